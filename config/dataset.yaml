@@ -1,0 +1,12 @@
+# Scene-seed ranges of the dataset splits (half-open [first, last)). They are disjoint, so a
+# scene used for training is never used for validation (planner tuning) or for the held-out
+# benchmark. `probemde generate --seed S` takes the seeds first+S, first+S+1, ... of each range.
+seed_ranges:
+  train: [0, 100000]
+  val: [100000, 110000]
+  test: [200000, 210000]
+# Share of --scenes that goes to each split (at least one scene each when --scenes >= 3).
+split_fractions:
+  train: 0.8
+  val: 0.1
+  test: 0.1

@@ -1,0 +1,65 @@
+"""Locating and reading the project's YAML configuration (config/ at the repository root)."""
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ProbeMDEError
+
+CONFIG_ENV = "PROBEMDE_CONFIG_DIR"
+
+
+@lru_cache(maxsize=None)
+def config_dir() -> Path:
+    """The config/ directory: $PROBEMDE_CONFIG_DIR, else the checkout this package lives in."""
+    env = os.environ.get(CONFIG_ENV)
+    if env:
+        p = Path(env)
+        if not p.is_dir():
+            raise ProbeMDEError(f"{CONFIG_ENV}={env} is not a directory")
+        return p
+    here = Path(os.path.realpath(__file__)).parent
+    for parent in here.parents:
+        candidate = parent / "config"
+        if (candidate / "dataset.yaml").is_file():
+            return candidate
+    raise ProbeMDEError(
+        "cannot find the ProbeMDE config/ directory; set PROBEMDE_CONFIG_DIR to the repository's config/"
+    )
+
+
+def load_yaml(name: str) -> dict[str, Any]:
+    """Read config/<name> (e.g. 'dataset.yaml', 'profiles/cpu.yaml') as a dict."""
+    path = config_dir() / name
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ProbeMDEError(f"config file '{path}' does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ProbeMDEError(f"config file '{path}' is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ProbeMDEError(f"config file '{path}' must hold a mapping")
+    return data
+
+
+def split_seed_ranges() -> dict[str, tuple[int, int]]:
+    """Half-open scene-seed ranges per split, checked to be disjoint."""
+    ranges = {k: (int(v[0]), int(v[1])) for k, v in load_yaml("dataset.yaml")["seed_ranges"].items()}
+    spans = sorted(ranges.values())
+    for (a0, a1), (b0, _) in zip(spans, spans[1:]):
+        if b0 < a1:
+            raise ProbeMDEError("config/dataset.yaml: seed_ranges overlap")
+    return ranges
+
+
+def split_of_seed(seed: int) -> str | None:
+    """The split whose seed range holds ``seed`` (None if none does)."""
+    for name, (lo, hi) in split_seed_ranges().items():
+        if lo <= seed < hi:
+            return name
+    return None

@@ -1,0 +1,28 @@
+"""The ensemble's answer for one image and one sparse set, as the planners and nodes consume it."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Prediction:
+    """Dense outputs at the ensemble's resolution (H, W).
+
+    depth     -- ensemble mean depth, metres
+    variance  -- pixelwise population variance U over members, metres^2
+    u_total   -- mean of U over all pixels (the paper's U_total), metres^2
+    gradient  -- dU_total / dS, the gradient of u_total w.r.t. the sparse-depth input map
+    members   -- (K, H, W) per-member depths, metres (optional, for diagnostics)
+    """
+
+    depth: np.ndarray
+    variance: np.ndarray
+    u_total: float
+    gradient: np.ndarray
+    members: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.depth.shape)  # type: ignore[return-value]

@@ -1,0 +1,306 @@
+"""Procedural airway scenes: a curved trachea with cartilage rings, a flat posterior membranous wall,
+tumour surrogates that can obstruct the lumen, and a carina, as a signed distance field.
+
+A scene is a small dict of numbers (geometry from ``seed``, camera pose from ``(seed, view)``), so every
+node rebuilds the same world from its JSON. Geometry is evaluated in a world frame in millimetres
+(airway axis roughly along +z); the public API speaks metres in ``camera_optical``.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from .camera import PinholeCamera
+from .errors import SceneError
+
+SCENE_VERSION = 1
+#: Rays that meet no tissue within this range (metres) get NaN depth.
+FAR_LIMIT_M = 0.15
+DEFAULT_FOV_DEG = 85.0
+MM = 1e-3
+
+
+@dataclass
+class Frame:
+    """One rendered endoscope frame: what the camera sees and the simulation's ground truth."""
+
+    rgb: np.ndarray        # (H, W, 3) uint8
+    depth: np.ndarray      # (H, W) float32, z in camera_optical, metres, NaN where invalid
+    camera: PinholeCamera
+    tissue: np.ndarray     # (H, W) uint8: 0 none, 1 airway wall, 2 tumour
+
+
+def _smooth_max(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
+    """Polynomial smooth maximum (union of free space with a rounded seam of width ~k)."""
+    h = torch.clamp(0.5 + 0.5 * (a - b) / k, 0.0, 1.0)
+    return b + (a - b) * h + k * h * (1.0 - h)
+
+
+def _smooth_min(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
+    return -_smooth_max(-a, -b, k)
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    x, y, z = axis
+    c, s, C = math.cos(angle), math.sin(angle), 1.0 - math.cos(angle)
+    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
+
+
+class AirwayScene:
+    """A deterministic procedural airway with an endoscope camera inside it."""
+
+    # keys every scene dict must hold, with their plausible ranges (checked by from_dict)
+    _RANGES: dict[str, tuple[float, float]] = {
+        "radius_mm": (3.0, 15.0), "length_mm": (30.0, 200.0), "ring_pitch_mm": (1.0, 10.0),
+        "ring_height_mm": (0.0, 2.0), "posterior_fraction": (0.3, 1.0), "fov_deg": (20.0, 140.0),
+        "exposure": (0.05, 20.0),
+    }
+
+    def __init__(self, params: dict[str, Any]):
+        self.params = params
+        p = params
+        self._bend = np.asarray(p["bend"], dtype=np.float64)           # (2, 3): amplitude, wavelength, phase for x, y
+        self._tumours = np.asarray(p["tumours"], dtype=np.float64).reshape(-1, 15)
+        self._pose = np.asarray(p["camera_pose"], dtype=np.float64).reshape(4, 4)   # camera_optical -> world (mm)
+        self._branch_axes = self._carina_axes()
+        self._precompute()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_seed(cls, seed: int, view: int = 0, fov_deg: float = DEFAULT_FOV_DEG) -> "AirwayScene":
+        """Geometry from ``seed``; camera pose from ``(seed, view)`` so views of one airway share it."""
+        if int(seed) < 0 or int(view) < 0:
+            raise SceneError(f"seed and view must be non-negative, got seed={seed} view={view}")
+        g = np.random.default_rng([int(seed), 0x5EED])
+        radius = g.uniform(6.0, 11.0)
+        length = g.uniform(70.0, 110.0)
+        bend = np.stack([g.uniform(0.0, 0.45 * radius, 2), g.uniform(90.0, 220.0, 2), g.uniform(0, 2 * np.pi, 2)])
+        n_tumours = int(g.choice([1, 1, 2, 2, 3]))
+        tumours = []
+        for i in range(n_tumours):
+            z = g.uniform(28.0, length - 8.0) if i else g.uniform(26.0, 55.0)
+            r = radius * (g.uniform(0.5, 1.0) if i == 0 else g.uniform(0.25, 0.6))
+            theta = g.uniform(0, 2 * np.pi)
+            stretch = g.uniform([0.8, 0.8, 0.9], [1.25, 1.25, 1.8])
+            bumps = g.normal(0, 1, 8)
+            tumours.append([z, theta, r, g.uniform(0.1, 0.4), *stretch, *bumps[:4] * 0.09, *bumps[4:] * np.pi])
+        params: dict[str, Any] = {
+            "version": SCENE_VERSION, "seed": int(seed), "view": int(view), "fov_deg": float(fov_deg),
+            "radius_mm": radius, "length_mm": length, "bend": bend.tolist(),
+            "radius_wave": [g.uniform(0.0, 0.08), g.uniform(40.0, 90.0), g.uniform(0, 2 * np.pi)],
+            "taper": g.uniform(0.0, 0.15),
+            "ring_pitch_mm": g.uniform(3.2, 5.0), "ring_height_mm": g.uniform(0.15, 0.5),
+            "ring_sharpness": g.uniform(1.5, 3.5),
+            "posterior_angle": g.uniform(0, 2 * np.pi), "posterior_fraction": g.uniform(0.62, 0.85),
+            "carina_angle": g.uniform(0, 2 * np.pi), "carina_spread": g.uniform(0.45, 0.75),
+            "branch_radius": g.uniform(0.55, 0.75), "branch_length_mm": g.uniform(12.0, 28.0),
+            "tumours": [[float(v) for v in t] for t in tumours],
+            # appearance
+            "mucosa_rgb": [g.uniform(0.72, 0.9), g.uniform(0.28, 0.42), g.uniform(0.25, 0.36)],
+            "tumour_rgb": [g.uniform(0.82, 0.95), g.uniform(0.52, 0.68), g.uniform(0.42, 0.58)],
+            "texture_contrast": g.uniform(0.15, 1.0), "vessel_density": g.uniform(0.0, 1.0),
+            "specular": g.uniform(0.25, 0.9), "shininess": g.uniform(15.0, 90.0),
+            "noise_seed": int(g.integers(0, 2**31 - 1)),
+        }
+        scene = cls({**params, "camera_pose": np.eye(4).tolist(), "exposure": 1.0,
+                     "vignetting": 0.0, "sensor_noise": 0.0})
+        v = np.random.default_rng([int(seed), int(view), 0xCA11])
+        params["camera_pose"] = scene._sample_pose(v).tolist()
+        # exposure is drawn independently of geometry: brightness must not give away absolute depth
+        params["exposure"] = float(np.exp(v.normal(0.0, 0.45)))
+        params["vignetting"] = float(v.uniform(0.3, 0.9))
+        params["sensor_noise"] = float(v.uniform(0.004, 0.02))
+        return cls(params)
+
+    def _sample_pose(self, g: np.random.Generator) -> np.ndarray:
+        """A camera inside the lumen, offset from the axis and tilted, looking roughly down the airway."""
+        R = self.params["radius_mm"]
+        for _ in range(200):
+            z0 = g.uniform(2.0, 22.0)
+            c0 = self._centerline_np(np.array([z0]))[0]
+            ang, off = g.uniform(0, 2 * np.pi), g.uniform(0.0, 0.42) * R
+            pos = np.array([c0[0] + off * math.cos(ang), c0[1] + off * math.sin(ang), z0])
+            tangent = self._centerline_np(np.array([z0 + 1.0]))[0] - c0
+            tangent = np.array([tangent[0], tangent[1], 1.0])
+            tangent /= np.linalg.norm(tangent)
+            tilt, tilt_dir = g.uniform(0.0, math.radians(22.0)), g.uniform(0, 2 * np.pi)
+            side = np.cross(tangent, [math.cos(tilt_dir), math.sin(tilt_dir), 0.0])
+            fwd = _rotation(side, tilt) @ tangent
+            up_hint = np.array([math.cos(g.uniform(0, 2 * np.pi)), math.sin(g.uniform(0, 2 * np.pi)), 0.0])
+            x = np.cross(up_hint, fwd)
+            x /= np.linalg.norm(x)
+            y = np.cross(fwd, x)
+            pose = np.eye(4)
+            pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, fwd, pos
+            clearance = float(self._sdf_mm(torch.tensor(pos[None], dtype=torch.float32))[0])
+            if clearance > 1.5:
+                return pose
+        raise SceneError(f"could not place a camera in scene seed {self.params['seed']}")
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """A plain-JSON description from which ``from_dict`` rebuilds the identical scene."""
+        return json.loads(json.dumps(self.params))
+
+    def to_json(self) -> str:
+        return json.dumps(self.params, separators=(",", ":"))
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "AirwayScene":
+        """Rebuild a scene; raise SceneError naming the first missing or out-of-range field."""
+        if not isinstance(d, dict):
+            raise SceneError("scene description must be a JSON object")
+        if d.get("version") != SCENE_VERSION:
+            raise SceneError(f"scene description version {d.get('version')!r} is not {SCENE_VERSION}")
+        required = ("seed", "view", "bend", "radius_wave", "taper", "ring_sharpness", "posterior_angle",
+                    "carina_angle", "carina_spread", "branch_radius", "branch_length_mm", "tumours",
+                    "mucosa_rgb", "tumour_rgb", "texture_contrast", "vessel_density", "specular", "shininess",
+                    "noise_seed", "camera_pose", "vignetting", "sensor_noise", *cls._RANGES)
+        missing = [k for k in required if k not in d]
+        if missing:
+            raise SceneError(f"scene description lacks {', '.join(missing)}")
+        for key, (lo, hi) in cls._RANGES.items():
+            v = d[key]
+            if not isinstance(v, (int, float)) or not lo <= v <= hi:
+                raise SceneError(f"scene field '{key}'={v!r} is outside [{lo}, {hi}]")
+        try:
+            if np.asarray(d["bend"], float).shape != (3, 2):
+                raise ValueError("bend must be 3x2")
+            if not isinstance(d["tumours"], list) or any(np.asarray(t, float).shape != (15,) for t in d["tumours"]):
+                raise ValueError("each tumour needs 15 numbers")
+            pose = np.asarray(d["camera_pose"], float)
+            if pose.shape != (4, 4) or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6):
+                raise ValueError("camera_pose must be a 4x4 rigid transform")
+        except (ValueError, TypeError) as exc:
+            raise SceneError(f"malformed scene description: {exc}") from None
+        return cls(dict(d))
+
+    @classmethod
+    def from_json(cls, text: str) -> "AirwayScene":
+        try:
+            return cls.from_dict(json.loads(text))
+        except json.JSONDecodeError as exc:
+            raise SceneError(f"scene description is not valid JSON: {exc}") from None
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def camera_to_world_mm(self) -> np.ndarray:
+        """4x4 pose of camera_optical in the world frame (translation in millimetres)."""
+        return self._pose.copy()
+
+    def camera(self, width: int, height: int) -> PinholeCamera:
+        return PinholeCamera.from_fov(width, height, self.params["fov_deg"])
+
+    def _centerline_np(self, z: np.ndarray) -> np.ndarray:
+        a, lam, ph = self._bend
+        cx = a[0] * (np.sin(2 * np.pi * z / lam[0] + ph[0]) - np.sin(ph[0]))
+        cy = a[1] * (np.sin(2 * np.pi * z / lam[1] + ph[1]) - np.sin(ph[1]))
+        return np.stack([cx, cy], axis=-1)
+
+    def _carina_axes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Start and end points (mm) of the two closed main-bronchus stubs beyond the carina."""
+        p = self.params
+        L, R = p["length_mm"], p["radius_mm"]
+        c = self._centerline_np(np.array([L]))[0]
+        start = np.array([c[0], c[1], L - 0.6 * R])
+        out = []
+        for sign in (1.0, -1.0):
+            a = p["carina_angle"]
+            d = np.array([sign * math.sin(p["carina_spread"]) * math.cos(a),
+                          sign * math.sin(p["carina_spread"]) * math.sin(a), math.cos(p["carina_spread"])])
+            out.append((start, start + d * p["branch_length_mm"]))
+        return out
+
+    def _precompute(self) -> None:
+        """Constants of the distance field as tensors, so each evaluation is a short chain of ops."""
+        p = self.params
+        a, lam, ph = self._bend
+        self._k_bend = (torch.tensor(a, dtype=torch.float32), torch.tensor(2 * np.pi / lam, dtype=torch.float32),
+                        torch.tensor(ph, dtype=torch.float32), torch.tensor(a * np.sin(ph), dtype=torch.float32))
+        self._e_post = (math.cos(p["posterior_angle"]), math.sin(p["posterior_angle"]))
+        starts = np.stack([s for s, _ in self._branch_axes])
+        dirs = np.stack([e - s for s, e in self._branch_axes])
+        self._k_branch = (torch.tensor(starts, dtype=torch.float32), torch.tensor(dirs, dtype=torch.float32),
+                          torch.tensor((dirs * dirs).sum(1), dtype=torch.float32))
+        t = self._tumours
+        R0 = p["radius_mm"]
+        cl = self._centerline_np(t[:, 0]) if len(t) else np.zeros((0, 2))
+        dist_axis = R0 - t[:, 2] + 2.0 * t[:, 2] * t[:, 3]   # column 3 = share of the diameter inside the wall
+        centres = np.stack([cl[:, 0] + dist_axis * np.cos(t[:, 1]), cl[:, 1] + dist_axis * np.sin(t[:, 1]), t[:, 0]], 1)
+        f32 = lambda v: torch.tensor(np.asarray(v), dtype=torch.float32)  # noqa: E731
+        self._k_tumour = (f32(centres), f32(1.0 / t[:, 4:7]), f32(t[:, 2]), f32(t[:, 7:11]), f32(t[:, 11:15]),
+                          f32(0.9 * t[:, 4:7].min(1)))
+
+    def _components_mm(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3)."""
+        p = self.params
+        q = q.to(torch.float32)
+        z = q[:, 2]
+        a, k, ph, offset = self._k_bend
+        c = a * torch.sin(z[:, None] * k + ph) - offset          # (N, 2) bent centreline
+        lx, ly = q[:, 0] - c[:, 0], q[:, 1] - c[:, 1]
+        rho = torch.sqrt(lx * lx + ly * ly + 1e-9)
+        R0, L = p["radius_mm"], p["length_mm"]
+        amp, wl, wph = p["radius_wave"]
+        radius = R0 * (1.0 + amp * torch.sin(z * (2 * math.pi / wl) + wph) - p["taper"] * torch.clamp(z / L, 0, 1))
+        # cartilage rings: C-shaped ridges on the anterior/lateral wall, absent on the posterior membrane
+        ex, ey = self._e_post
+        along_post = lx * ex + ly * ey
+        anterior = torch.clamp((0.55 - along_post / rho) * 2.0, 0.0, 1.0)
+        ring = (0.5 + 0.5 * torch.cos(z * (2 * math.pi / p["ring_pitch_mm"]))) ** p["ring_sharpness"]
+        tube = radius - p["ring_height_mm"] * ring * anterior - rho
+        # flatter posterior membranous wall with gentle longitudinal folds
+        membrane = p["posterior_fraction"] * radius + 0.12 * torch.sin(2.2 * (ly * ex - lx * ey)) - along_post
+        wall = _smooth_min(tube, membrane, 1.5)
+        wall = torch.minimum(wall, L - z)                       # the airway ends at the carina ...
+        starts, dirs, dd = self._k_branch                       # ... except for two closed bronchus stubs
+        rel = q[:, None, :] - starts                            # (N, 2, 3)
+        h = torch.clamp((rel * dirs).sum(-1) / dd, 0.0, 1.0)
+        dist = torch.linalg.vector_norm(rel - h[..., None] * dirs, dim=-1)
+        branches = p["branch_radius"] * R0 - dist
+        wall = _smooth_max(wall, _smooth_max(branches[:, 0], branches[:, 1], 1.0), 2.0)
+        wall = torch.minimum(wall, z + 25.0)                    # behind the camera: closed, never seen
+        centres, inv_stretch, radii, amps, phases, lipschitz = self._k_tumour
+        if len(radii) == 0:
+            return wall, torch.full_like(z, 1e3)
+        rel = (q[:, None, :] - centres) * inv_stretch           # (N, T, 3)
+        r = torch.linalg.vector_norm(rel, dim=-1) + 1e-9
+        u = rel / r[..., None]
+        freq = torch.stack([3 * u[..., 0], 4 * u[..., 1], 5 * u[..., 2], 7 * (u[..., 0] + u[..., 1])], -1)
+        bump = (amps * torch.sin(freq + phases)).sum(-1)
+        tumour = ((r - radii * (1.0 + bump)) * lipschitz).amin(1)
+        return wall, tumour
+
+    def _sdf_mm(self, q: torch.Tensor) -> torch.Tensor:
+        wall, tumour = self._components_mm(q)
+        return _smooth_min(wall, tumour, 1.0)
+
+    def signed_distance(self, points: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """Distance (metres) from points (N, 3) in camera_optical to tissue: positive in the lumen.
+
+        It is a bound-respecting approximation (|gradient| <= ~1), exact enough for contact queries.
+        """
+        is_np = not isinstance(points, torch.Tensor)
+        pts = torch.as_tensor(np.asarray(points, dtype=np.float64) if is_np else points)
+        flat = pts.reshape(-1, 3).to(torch.float64)
+        pose = torch.as_tensor(self._pose, dtype=torch.float64)
+        world = flat * 1e3 @ pose[:3, :3].T + pose[:3, 3]
+        d = (self._sdf_mm(world) * MM).reshape(pts.shape[:-1])
+        if is_np:
+            return d.numpy()
+        return d.to(pts.dtype) if pts.is_floating_point() else d
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, width: int, height: int) -> Frame:
+        """Render the endoscope image and ground-truth depth at ``width`` x ``height``."""
+        from .render import render_scene  # local: rendering pulls in textures only when needed
+
+        return render_scene(self, width, height)

@@ -1,0 +1,62 @@
+"""The ``probemde`` command line: one subcommand module per job, discovered in this package.
+
+Each module ``probemde_nodes.cli.<name>`` defines ``register(subparsers)``, which adds its
+parser and sets ``func`` to a callable ``(args) -> int``. User errors (ProbeMDEError) print as
+one line and exit 2; Ctrl-C exits 130. Neither dumps a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import pkgutil
+import sys
+
+from probemde_core import __version__
+from probemde_core.errors import ProbeMDEError
+
+#: Subcommands in the order --help lists them (DESIGN.md); modules not listed follow.
+ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay")
+_HELPERS = {"common", "__main__"}
+
+
+def _module_names() -> list[str]:
+    found = {m.name.rstrip("_") for m in pkgutil.iter_modules(__path__) if m.name not in _HELPERS}
+    return [n for n in ORDER if n in found] + sorted(found - set(ORDER))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="probemde",
+        description="ProbeMDE: uncertainty-guided active proprioception for monocular depth estimation.",
+        epilog="Run 'probemde COMMAND --help' for the options of one command.",
+    )
+    parser.add_argument("--version", action="version", version=f"probemde {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in _module_names():
+        # 'import' is a Python keyword, so that module is import_.py
+        mod = importlib.import_module(f"{__name__}.{name}_" if name == "import" else f"{__name__}.{name}")
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ProbeMDEError as exc:
+        print(f"probemde {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"probemde {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # disk full, permission denied ... in places not wrapped by core
+        where = f" '{exc.filename}'" if getattr(exc, "filename", None) else ""
+        print(f"probemde {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main())

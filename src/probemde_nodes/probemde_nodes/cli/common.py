@@ -1,0 +1,73 @@
+"""Argument types and options shared by the subcommands."""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got '{text}'") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
+    return value
+
+
+def resolution(text: str) -> tuple[int, int]:
+    """'128' or '160x128' (width x height) -> (width, height)."""
+    parts = text.lower().split("x")
+    try:
+        w, h = (int(parts[0]), int(parts[0])) if len(parts) == 1 else (int(parts[0]), int(parts[1]))
+    except (ValueError, IndexError):
+        raise argparse.ArgumentTypeError(f"expected a resolution like 128 or 160x128, got '{text}'") from None
+    if len(parts) > 2 or w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive resolution like 128 or 160x128, got '{text}'")
+    return w, h
+
+
+def seed_range(text: str) -> tuple[int, int]:
+    """'A:B' -> half-open range (A, B) with A < B."""
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a seed range A:B, got '{text}'") from None
+    if a < 0 or b <= a:
+        raise argparse.ArgumentTypeError(f"seed range A:B needs 0 <= A < B, got '{text}'")
+    return a, b
+
+
+def add_json_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", metavar="PATH", type=Path, default=None,
+                        help="also write the results as JSON to PATH")
+
+
+def progress(iterable=None, *, total: int | None = None, desc: str = "", unit: str = "it", disable=None):
+    """A tqdm bar on stderr; hidden when PROBEMDE_NO_PROGRESS is set (logs, CI)."""
+    if disable is None:
+        disable = bool(os.environ.get("PROBEMDE_NO_PROGRESS"))
+    return tqdm(iterable, total=total, desc=desc, unit=unit, dynamic_ncols=True, leave=False, disable=disable)

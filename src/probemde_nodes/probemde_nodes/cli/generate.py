@@ -1,0 +1,48 @@
+"""`probemde generate`: render a training/validation/test dataset of simulated airway frames."""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from probemde_core.datagen import generate_dataset
+from probemde_core.io_utils import write_json
+from probemde_core.scene import DEFAULT_FOV_DEG
+
+from .common import add_json_option, non_negative_int, positive_float, positive_int, progress, resolution
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "generate", help="render a dataset of simulated RGB-D frames",
+        description="Render N airway scenes x M camera views into DIR (one .npz per frame + manifest.json). "
+                    "Scenes are split into train/val/test by the disjoint seed ranges of config/dataset.yaml. "
+                    "Re-running the same command resumes an interrupted run.")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset directory (empty or resumable)")
+    p.add_argument("--scenes", type=positive_int, required=True, metavar="N", help="number of airway scenes")
+    p.add_argument("--views", type=positive_int, default=4, metavar="M", help="camera views per scene (default: 4)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
+                   help="offset into each split's seed range (default: 0)")
+    p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
+                   help="frame size, e.g. 128 or 160x128 (default: 128, the cpu profile)")
+    p.add_argument("--fov", type=positive_float, default=DEFAULT_FOV_DEG,
+                   help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
+    add_json_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+
+    def track(it, total):
+        return progress(it, total=total, desc="scenes", unit="scene")
+
+    m = generate_dataset(args.out, args.scenes, args.views, args.seed, args.resolution, args.fov, track)
+    n = {s: len(v) for s, v in m["splits"].items()}
+    dt = time.perf_counter() - t0
+    print(f"dataset {args.out}: {n['train']} train, {n['val']} val, {n['test']} test frames at "
+          f"{m['resolution'][0]}x{m['resolution'][1]} ({dt:.1f} s)")
+    if args.json:
+        write_json(args.json, {"out": str(args.out), "frames": n, "resolution": m["resolution"],
+                               "scene_seeds": m["scene_seeds"], "seconds": dt})
+    return 0

@@ -1,0 +1,73 @@
+"""`probemde scene`: render simulated airway scenes to RGB, depth (float + colour-mapped) and a preview."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from probemde_core.errors import ProbeMDEError
+from probemde_core.io_utils import atomic_write, ensure_writable_dir, read_json, write_json
+from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
+from probemde_core.viz import colorize_depth, save_png, scene_preview
+
+from .common import add_json_option, non_negative_int, positive_float, positive_int, progress, resolution
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "scene", help="render simulated airway scenes",
+        description="Render procedural airway scenes (trachea, cartilage rings, tumour surrogates, carina) as the "
+                    "endoscope sees them. For each scene DIR/<seed>_<view>/ gets rgb.png, depth.npy (float32 "
+                    "metres, NaN invalid), depth_mm.png (16-bit millimetres, 0 invalid), depth_color.png and "
+                    "scene.json; DIR/preview.png shows all of them.")
+    p.add_argument("--seed", type=non_negative_int, default=200000, help="scene seed (default: 200000)")
+    p.add_argument("--count", type=positive_int, default=1, help="render seeds SEED .. SEED+COUNT-1 (default: 1)")
+    p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
+    p.add_argument("--resolution", type=resolution, default=(256, 256), metavar="WxH",
+                   help="image size, e.g. 256 or 320x256 (default: 256)")
+    p.add_argument("--fov", type=positive_float, default=DEFAULT_FOV_DEG,
+                   help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
+    p.add_argument("--from-json", type=Path, metavar="FILE", default=None,
+                   help="render the scene described by FILE (a scene.json) instead of --seed")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    add_json_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    out = ensure_writable_dir(args.out)
+    if args.from_json is not None:
+        scenes = [AirwayScene.from_dict(read_json(args.from_json, "scene description"))]
+    else:
+        scenes = [AirwayScene.from_seed(args.seed + i, args.view, fov_deg=args.fov) for i in range(args.count)]
+    width, height = args.resolution
+    frames, records = [], []
+    for scene in progress(scenes, desc="rendering", unit="scene"):
+        frame = scene.render(width, height)
+        tag = f"{scene.params['seed']}_{scene.params['view']}"
+        d = out / tag
+        d.mkdir(exist_ok=True)
+        save_png(d / "rgb.png", frame.rgb)
+        atomic_write(d / "depth.npy", lambda tmp, f=frame: np.save(open(tmp, "wb"), f.depth))
+        mm = np.nan_to_num(frame.depth * 1e3, nan=0.0)
+        save_png(d / "depth_mm.png", np.clip(np.rint(mm), 0, 65535).astype(np.uint16))
+        save_png(d / "depth_color.png", colorize_depth(frame.depth))
+        write_json(d / "scene.json", scene.to_dict())
+        frames.append(frame)
+        valid = np.isfinite(frame.depth)
+        records.append({"seed": scene.params["seed"], "view": scene.params["view"], "dir": str(d),
+                        "valid_fraction": float(valid.mean()),
+                        "depth_min_m": float(np.nanmin(frame.depth)) if valid.any() else None,
+                        "depth_max_m": float(np.nanmax(frame.depth)) if valid.any() else None})
+    if not frames:
+        raise ProbeMDEError("nothing to render")
+    scene_preview(frames, [f"seed {r['seed']} view {r['view']}" for r in records], out / "preview.png")
+    for r in records:
+        lo, hi = (r["depth_min_m"] or float("nan")) * 1e3, (r["depth_max_m"] or float("nan")) * 1e3
+        print(f"seed {r['seed']} view {r['view']}: depth {lo:.1f}-{hi:.1f} mm, "
+              f"{100 * r['valid_fraction']:.1f}% valid -> {r['dir']}")
+    print(f"preview: {out / 'preview.png'}")
+    if args.json:
+        write_json(args.json, {"scenes": records, "preview": str(out / "preview.png")})
+    return 0

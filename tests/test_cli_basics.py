@@ -1,0 +1,84 @@
+"""The probemde CLI as a user meets it: help, scene rendering, generation, and one-line errors."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+PROBEMDE = [sys.executable, "-m", "probemde_nodes.cli"]
+
+
+def run(*args, **kw):
+    env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
+    return subprocess.run([*PROBEMDE, *args], capture_output=True, text=True, env=env, timeout=300, **kw)
+
+
+def assert_one_line_error(result, *needles):
+    """Non-zero exit, no traceback, and exactly one 'error:' line that names the problem."""
+    assert result.returncode != 0
+    assert "Traceback" not in result.stderr, result.stderr
+    errors = [ln for ln in result.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1, result.stderr
+    for n in needles:
+        assert n in errors[0], result.stderr
+
+
+def test_help_lists_the_subcommands():
+    r = run("--help")
+    assert r.returncode == 0
+    for name in ("scene", "generate", "import"):
+        assert name in r.stdout
+
+
+def test_scene_writes_rgb_depth_and_preview(tmp_path):
+    r = run("scene", "--seed", "200001", "--count", "2", "--resolution", "48x40", "--out", str(tmp_path),
+            "--json", str(tmp_path / "r.json"))
+    assert r.returncode == 0, r.stderr
+    d = tmp_path / "200001_0"
+    depth = np.load(d / "depth.npy")
+    assert depth.shape == (40, 48) and depth.dtype == np.float32
+    for name in ("rgb.png", "depth_color.png", "depth_mm.png", "scene.json"):
+        assert (d / name).stat().st_size > 0
+    assert (tmp_path / "preview.png").stat().st_size > 1000
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert [s["seed"] for s in report["scenes"]] == [200001, 200002]
+    # the written scene.json renders the same image again
+    r2 = run("scene", "--from-json", str(d / "scene.json"), "--resolution", "48x40", "--out", str(tmp_path / "again"))
+    assert r2.returncode == 0, r2.stderr
+    assert np.array_equal(np.load(tmp_path / "again" / "200001_0" / "depth.npy"), depth, equal_nan=True)
+
+
+def test_generate_cli_then_resume_is_quick(tmp_path):
+    args = ("generate", "--out", str(tmp_path / "d"), "--scenes", "3", "--views", "1", "--resolution", "16")
+    r = run(*args)
+    assert r.returncode == 0, r.stderr
+    assert "1 train, 1 val, 1 test" in r.stdout
+    assert run(*args).returncode == 0
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("frobnicate",), "invalid choice"),
+    (("generate", "--out", "x", "--scenes", "-3"), "positive integer"),
+    (("scene", "--out", "x", "--resolution", "0x5"), "resolution"),
+    (("scene", "--out", "x", "--bogus"), "unrecognized arguments"),
+])
+def test_bad_arguments_are_one_line_errors(args, needle):
+    assert_one_line_error(run(*args), needle)
+
+
+def test_unwritable_output(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert_one_line_error(run("scene", "--out", str(blocker / "sub"), "--resolution", "8"), "cannot create")
+    assert_one_line_error(run("generate", "--out", str(blocker), "--scenes", "1", "--resolution", "8"),
+                          "not a directory")
+
+
+def test_corrupt_scene_json(tmp_path):
+    bad = tmp_path / "scene.json"
+    bad.write_text('{"version": 1, "radius_mm": 8}')
+    assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")), "lacks")
+    bad.write_text("{oops")
+    assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")), "not valid JSON")
