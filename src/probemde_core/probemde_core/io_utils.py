@@ -9,6 +9,9 @@ from typing import Any, Callable
 
 from .errors import ProbeMDEError
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
     """Create ``path`` (and parents) and check that we can write there; raise a clear error otherwise."""
@@ -35,6 +38,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)          # mkstemp makes 0600; give the file normal permissions
         os.replace(tmp, dest)
     except OSError as exc:
         _remove_quietly(tmp)
