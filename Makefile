@@ -22,9 +22,13 @@ $(STAMP): requirements.txt src/probemde_core/setup.py src/probemde_nodes/setup.p
 		-e src/probemde_core -e src/probemde_nodes
 	@touch $(STAMP)
 
+# the demo's ROS graph stays on this host unless you say otherwise
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
 demo: venv
-	$(BIN)/probemde scene --seed 200000 --count 4 --out $(DEMO_OUT)
-	@echo "main job done: open $(DEMO_OUT)/preview.png"
+	rm -rf $(DEMO_OUT)
+	$(BIN)/probemde session --seed 200000 --out $(DEMO_OUT)
+	@echo "main job done: see $(DEMO_OUT)/fig4.png, $(DEMO_OUT)/session.json and the bag $(DEMO_OUT)/bag"
 
 test: venv
 	$(BIN)/python -m pytest

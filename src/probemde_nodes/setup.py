@@ -24,6 +24,11 @@ setup(
     entry_points={
         "console_scripts": [
             "probemde = probemde_nodes.cli:main",
+            "scene_publisher = probemde_nodes.nodes.scene_publisher:main",
+            "mde_server = probemde_nodes.nodes.mde_server:main",
+            "probe_planner = probemde_nodes.nodes.probe_planner:main",
+            "arm_driver = probemde_nodes.nodes.arm_driver:main",
+            "session_recorder = probemde_nodes.nodes.session_recorder:main",
         ],
     },
 )

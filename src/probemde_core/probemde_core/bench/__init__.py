@@ -1,1 +1,1 @@
-"""Benchmarks that print figures and the command reproducing them (`python -m probemde_core.bench.<name>`)."""
+"""Micro-benchmarks of the core (run as ``python -m probemde_core.bench.<name>``)."""

@@ -1,0 +1,10 @@
+# SVGD probe planner (probemde_nodes probe_planner).
+probe_planner:
+  ros__parameters:
+    strategy: probemde    # random | greedy_variance | stein_variance | greedy_gradient | probemde
+    per_iteration: 5      # the paper: 5 probes per iteration ...
+    iterations: 5         # ... for 5 iterations
+    epsilon: 0.0          # stop once U_total <= epsilon [m^2]; 0 = budget only
+    seed: 0
+    reachable_only: true  # choose only pixels the arm can reach (predicted depth + config/arm.yaml workspace)
+    arm_config: arm.yaml

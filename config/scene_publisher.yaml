@@ -1,0 +1,9 @@
+# Simulated endoscope camera (probemde_nodes scene_publisher).
+scene_publisher:
+  ros__parameters:
+    seed: 200000          # scene seed; 200000-209999 are held-out test scenes (config/dataset.yaml)
+    view: 0
+    width: 64             # the shipped ensemble's resolution; other sizes are resized by the MDE server
+    height: 64
+    fov_deg: 85.0
+    rate_hz: 4.0          # a static scene re-streamed like a live camera

@@ -1,0 +1,5 @@
+# Session recorder (probemde_nodes session_recorder): every ProbeMDE topic to a rosbag2 MCAP bag.
+session_recorder:
+  ros__parameters:
+    bag: session_bag
+    topics: [""]          # empty = every ProbeMDE topic

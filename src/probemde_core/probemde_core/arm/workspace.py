@@ -1,0 +1,174 @@
+"""The arm's reachable workspace as a (rho, z) table in the channel-exit frame, IK seeds from it, and the
+per-pixel reachability mask planners can use.
+
+Turning both tubes together by phi only rotates the tip about the channel axis (and the rotation limits
+cover a full turn), so the workspace is a solid of revolution: a 2-D boolean grid over (rho, z), filled
+from a dense closed-form sweep of (outer extension, relative rotation, inner extension).
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from ..camera import PinholeCamera
+from . import arcs
+from .config import ArmConfig
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+class Workspace:
+    """Reachable set and seed table of one arm configuration (build once; see ``arm_workspace``)."""
+
+    SEED_SHAPE = (33, 72, 25)   # coarse sweep for IK seeds (outer ext, relative rotation, inner ext)
+
+    def __init__(self, cfg: ArmConfig):
+        self.cfg = cfg
+        base = arcs.base_transform(cfg)
+        self._R_cam_ch, self._t_cam_ch = base[:3, :3], base[:3, 3]
+        n_o, n_r, n_i = cfg.reachability.samples
+        o = np.linspace(*cfg.outer.extension_limits_m, n_o)
+        r = np.linspace(0.0, np.pi, n_r)          # (rho, z) is even in the relative rotation
+        i = np.linspace(*cfg.inner.extension_limits_m, n_i)
+        pts = self._sweep(o, r, i)
+        rho = np.hypot(pts[..., 0], pts[..., 1]).ravel()
+        z = pts[..., 2].ravel()
+        g = cfg.reachability.grid_m
+        pad = 3 * g
+        self.rho_max = rho.max() + pad
+        self.z_min, self.z_max = z.min() - pad, z.max() + pad
+        shape = (int(np.ceil(self.rho_max / g)) + 1, int(np.ceil((self.z_max - self.z_min) / g)) + 1)
+        grid = np.zeros(shape, dtype=bool)
+        grid[np.rint(rho / g).astype(int), np.rint((z - self.z_min) / g).astype(int)] = True
+        # close the gaps the finite sweep leaves between samples (spacing up to ~2 cells)
+        # (mirrored about rho = 0 so the axis row is not eroded)
+        full = np.concatenate([grid[:0:-1], grid], axis=0)
+        full = ndimage.binary_closing(full, structure=np.ones((3, 3), bool), iterations=2, border_value=0)
+        self.grid = ndimage.binary_fill_holes(full)[shape[0] - 1:]
+        # seed table: (rho, z) -> (outer ext, relative rotation, inner ext, azimuth of the tip)
+        so, sr, si = (np.linspace(*lim, n) for lim, n in zip(
+            (cfg.outer.extension_limits_m, (-np.pi, np.pi), cfg.inner.extension_limits_m), self.SEED_SHAPE))
+        sr = sr[:-1] if np.isclose(sr[-1] - sr[0], 2 * np.pi) else sr
+        sp = self._sweep(so, sr, si)
+        O, Rr, I = np.meshgrid(so, sr, si, indexing="ij")
+        self._seed_params = np.stack([O.ravel(), Rr.ravel(), I.ravel(),
+                                      np.arctan2(sp[..., 1], sp[..., 0]).ravel()], axis=1)
+        self._seed_rz = np.stack([np.hypot(sp[..., 0], sp[..., 1]).ravel(), sp[..., 2].ravel()], axis=1)
+        self._tree = cKDTree(self._seed_rz)
+
+    def _sweep(self, outer_ext: np.ndarray, rel_rot: np.ndarray, inner_ext: np.ndarray) -> np.ndarray:
+        """Tip points (n_o, n_r, n_i, 3) in the channel frame (outer rotation 0), factored for speed."""
+        cfg = self.cfg
+        # outer tube pose alone, then the inner tube + wire tip in the outer tip's frame
+        straight, curved = arcs.split_extension(outer_ext, cfg.outer.curved_length_m)
+        T_o = arcs.trans_z(straight) @ arcs.arc(cfg.outer.curvature_per_m, curved)
+        straight, curved = arcs.split_extension(inner_ext, cfg.inner.curved_length_m)
+        T_i = arcs.trans_z(straight) @ arcs.arc(cfg.inner.curvature_per_m, curved)
+        p_i = (T_i @ np.array([0.0, 0.0, cfg.probe_wire.length_m, 1.0]))[:, :3]        # (n_i, 3)
+        Rz = arcs.rot_z(rel_rot)[:, :3, :3]                                              # (n_r, 3, 3)
+        rotated = np.einsum("rab,ib->ria", Rz, p_i)                                      # (n_r, n_i, 3)
+        return np.einsum("oab,rib->oria", T_o[:, :3, :3], rotated) + T_o[:, None, None, :3, 3]
+
+    # ------------------------------------------------------------------ queries
+    def to_channel(self, points_cam: np.ndarray) -> np.ndarray:
+        """Points (..., 3) from camera_optical to the channel-exit frame."""
+        return (np.asarray(points_cam, dtype=np.float64) - self._t_cam_ch) @ self._R_cam_ch
+
+    def contains(self, points_cam: np.ndarray) -> np.ndarray:
+        """Boolean (...) mask: can the probe tip reach these camera_optical points?"""
+        p = self.to_channel(points_cam)
+        g = self.cfg.reachability.grid_m
+        ir = np.rint(np.hypot(p[..., 0], p[..., 1]) / g).astype(np.int64)
+        iz = np.rint((p[..., 2] - self.z_min) / g).astype(np.int64)
+        ok = (ir < self.grid.shape[0]) & (iz >= 0) & (iz < self.grid.shape[1])
+        out = np.zeros(p.shape[:-1], dtype=bool)
+        out[ok] = self.grid[ir[ok], iz[ok]]
+        return out
+
+    def seed_candidates(self, points_cam: np.ndarray, k: int) -> np.ndarray:
+        """k actuator seeds (N, k, 4) per target from the table's nearest (rho, z) entries."""
+        p = self.to_channel(points_cam).reshape(-1, 3)
+        rz = np.stack([np.hypot(p[:, 0], p[:, 1]), p[:, 2]], axis=1)
+        _, idx = self._tree.query(rz, k=k)
+        idx = idx.reshape(len(p), k)
+        par = self._seed_params[idx]                                  # (N, k, 4)
+        phi = np.arctan2(p[:, 1], p[:, 0])[:, None]
+        theta_o = wrap_angle(phi - par[..., 3])
+        theta_i = wrap_angle(theta_o + par[..., 1])
+        return np.stack([theta_o, par[..., 0], theta_i, par[..., 2]], axis=-1)
+
+    def ray_reachable(self, directions: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Boolean (N, T): reachable points t * direction, without runs shorter than min_run_m.
+
+        Dropping short runs removes grid-boundary aliasing (a lone reachable cell where a ray grazes the
+        workspace edge) that would otherwise start a trace that cannot continue.
+        """
+        ok = self.contains(directions[:, None, :] * t[None, :, None])
+        step = float(t[1] - t[0]) if len(t) > 1 else 1.0
+        n = max(1, int(round(self.cfg.reachability.min_run_m / step)))
+        if n > 1:
+            ok = ndimage.binary_opening(ok, structure=np.ones((1, n), bool))
+        return ok
+
+    def ray_run(self, direction: np.ndarray, t: np.ndarray) -> tuple[int, int]:
+        """[first, last] indices of the first contiguous reachable run of ray points t * direction.
+
+        (-1, -1) if no point of the ray is reachable.
+        """
+        ok = self.ray_reachable(np.asarray(direction)[None, :], np.asarray(t))[0]
+        if not ok.any():
+            return -1, -1
+        first = int(np.argmax(ok))
+        rest = ok[first:]
+        last = first + (int(np.argmin(rest)) - 1 if not rest.all() else len(rest) - 1)
+        return first, last
+
+
+@lru_cache(maxsize=4)
+def arm_workspace(cfg: ArmConfig) -> Workspace:
+    """The workspace of ``cfg``, built once per process (about a second)."""
+    return Workspace(cfg)
+
+
+def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig | None = None) -> np.ndarray:
+    """Boolean (H, W): pixels whose ray the arm can trace from its first reachable point to the surface.
+
+    ``depth_m`` (H, W) is the depth along z where the ray meets tissue: ground truth, or a prediction when a
+    planner must decide before touching. The ray must be continuously reachable from its first reachable
+    point (beyond probing.min_depth_m, at least depth_margin_m short of the surface, so the approach ends in
+    free space) to depth_margin_m past the surface, and the surface must lie within probing.max_range_m.
+    NaN / non-positive depths are unreachable.
+    """
+    if cfg is None:
+        from .config import load_arm_config
+        cfg = load_arm_config()
+    ws = arm_workspace(cfg)
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
+    r = cfg.reachability
+    t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
+    t = np.arange(cfg.probing.min_depth_m, cfg.probing.max_range_m + r.depth_margin_m + r.ray_step_m, r.ray_step_m)
+    out = np.zeros(len(dirs), dtype=bool)
+    valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= cfg.probing.max_range_m)
+    for chunk in np.array_split(np.nonzero(valid)[0], max(1, int(valid.sum()) * len(t) // 2_000_000 + 1)):
+        if len(chunk) == 0:
+            continue
+        ok = ws.ray_reachable(dirs[chunk], t)                                    # (n, T)
+        first = np.where(ok.any(axis=1), np.argmax(ok, axis=1), len(t))
+        # first unreachable index after the run starts
+        idx = np.arange(len(t))[None, :]
+        after = np.where(~ok & (idx > first[:, None]), idx, len(t)).min(axis=1)
+        t_first = t[np.minimum(first, len(t) - 1)]
+        t_end = t[np.minimum(after, len(t)) - 1]
+        ts = t_s[chunk]
+        out[chunk] = (first < len(t)) & (t_first + r.depth_margin_m <= ts) & (t_end >= ts + r.depth_margin_m)
+    return out.reshape(camera.height, camera.width)

@@ -1,0 +1,133 @@
+"""Markdown tables of a benchmark JSON document, in the paper's Table I format (RMSE, SqRel in mm)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .metrics import HIGHER_IS_BETTER, METRIC_KEYS
+
+HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel (mm)", "rmse": "RMSE (mm)", "log_rmse": "Log RMSE",
+           "sc_inv": "ScInv", "delta1": "δ<1.25", "delta2": "δ<1.25²", "delta3": "δ<1.25³"}
+#: JSON holds metres; the tables show these metrics in millimetres.
+MM_METRICS = {"sq_rel": 1e3, "rmse": 1e3}
+LOWER_IS_BETTER = {k: not HIGHER_IS_BETTER[k] for k in METRIC_KEYS}
+LABELS = {"no_sparse": "No Sparse Ground-Truth", "random": "Random Selection", "greedy_variance": "Greedy Variance",
+          "stein_variance": "Stein Variance", "greedy_gradient": "Greedy Gradient", "probemde": "ProbeMDE (Ours)"}
+
+
+def _scale(key: str, value: float | None) -> float | None:
+    return None if value is None else value * MM_METRICS.get(key, 1.0)
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _pm(mean: float | None, half: float | None, digits: int = 3) -> str:
+    return _fmt(mean, digits) + ("" if half is None else f" ± {_fmt(half, digits)}")
+
+
+def _p(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return "<0.001" if value < 1e-3 else f"{value:.3f}"
+
+
+def final_table(doc: dict[str, Any]) -> str:
+    """Table I: one row per strategy at its final probe count; mean ± 95 % CI; best mean in bold."""
+    results = doc["results"]
+    rows = {s: entries[-1] for s, entries in results.items() if entries}
+    best = {}
+    for k in METRIC_KEYS:
+        vals = {s: _scale(k, e["mean"][k]) for s, e in rows.items() if e["mean"][k] is not None}
+        if vals:
+            pick = min if LOWER_IS_BETTER[k] else max
+            target = pick(vals.values())
+            best[k] = {s for s, v in vals.items() if round(v, 3) == round(target, 3)}
+    lines = ["| Method | " + " | ".join(HEADERS[k] for k in METRIC_KEYS) + " |",
+             "|---|" + "---:|" * len(METRIC_KEYS)]
+    for s, e in rows.items():
+        cells = []
+        for k in METRIC_KEYS:
+            cell = _pm(_scale(k, e["mean"][k]), _scale(k, e["ci95"][k]))
+            if s in best.get(k, ()):
+                m = _fmt(_scale(k, e["mean"][k]))
+                cell = cell.replace(m, f"**{m}**", 1)
+            cells.append(cell)
+        label = LABELS.get(s, s) + ("" if s == "no_sparse" else f" ({e['probes']} probes)")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def per_probe_table(doc: dict[str, Any], key: str) -> str:
+    """One metric (mean ± CI) per strategy and probe count."""
+    results = {s: e for s, e in doc["results"].items() if s != "no_sparse" and e}
+    if not results:
+        return ""
+    probes = [e["probes"] for e in next(iter(results.values()))]
+    lines = [f"| {HEADERS[key]} | " + " | ".join(f"{p} probes" for p in probes) + " |",
+             "|---|" + "---:|" * len(probes)]
+    for s, entries in results.items():
+        lines.append(f"| {LABELS.get(s, s)} | " + " | ".join(
+            _pm(_scale(key, e["mean"][key]), _scale(key, e["ci95"][key])) for e in entries) + " |")
+    return "\n".join(lines)
+
+
+def paired_table(doc: dict[str, Any]) -> str:
+    """ProbeMDE minus each baseline, per metric: mean difference ± 95 % CI and paired t-test p."""
+    paired = doc.get("paired") or {}
+    if not paired:
+        return ""
+    lines = ["| ProbeMDE − baseline | " + " | ".join(HEADERS[k] for k in METRIC_KEYS) + " |",
+             "|---|" + "---:|" * len(METRIC_KEYS)]
+    for s, entry in paired.items():
+        cells = []
+        for k in METRIC_KEYS:
+            c = entry["metrics"][k]
+            mark = "" if c["reference_better"] is None else (" ✓" if c["reference_better"] else " ✗")
+            cells.append(f"{_pm(_scale(k, c['mean_difference']), _scale(k, c['ci95']))} (p {_p(c['p_ttest'])}){mark}")
+        lines.append(f"| vs {LABELS.get(s, s)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def timing_table(doc: dict[str, Any]) -> str:
+    t = doc.get("timing") or {}
+    per = t.get("strategies") or {}
+    lines = ["| Strategy | planning per iteration, median (p95) ms | ensemble per prediction, median ms | wall s |",
+             "|---|---:|---:|---:|"]
+    for s, v in per.items():
+        plan = v["planning_per_iteration"]
+        ens = v["ensemble_per_prediction"]
+        lines.append(f"| {LABELS.get(s, s)} | {_fmt(plan['median_ms'], 2)} ({_fmt(plan['p95_ms'], 2)}) | "
+                     f"{_fmt(ens['median_ms'], 1)} | {_fmt(v['wall_s'], 1)} |")
+    single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
+    if single is not None:
+        lines.append(f"\nOne unbatched ensemble prediction with its gradient (the 0-probe one): median "
+                     f"{single:.1f} ms; predictions after each iteration run batched over strategies, and the "
+                     "table shows each one's share of the batch.")
+    return "\n".join(lines)
+
+
+def markdown_report(doc: dict[str, Any]) -> str:
+    """The whole report: Table I, AbsRel / RMSE per probe count, the paired comparison, timings."""
+    c = doc["config"]
+    seeds = c.get("seeds")
+    seed_text = f"{seeds[0]}:{seeds[1]}" if isinstance(seeds, list) and len(seeds) == 2 else str(seeds)
+    total = c.get("iterations", 0) * c.get("per_iteration", 0)
+    parts = [
+        f"Simulated benchmark over {c.get('scenes')} {c.get('split') or 'unchecked'} scenes (seeds {seed_text}) at "
+        f"{c['resolution'][0]}x{c['resolution'][1]}: {c.get('iterations')} iterations x {c.get('per_iteration')} "
+        f"probes ({total} in the end), touched depth = {c.get('touch')}. Mean ± 95 % confidence half-width "
+        "(Student t) across scenes. **SqRel and RMSE in millimetres**; the other errors are unitless. "
+        "Lower is better except for δ. Best mean per column in bold.",
+        "", final_table(doc), "",
+        "AbsRel by number of probes:", "", per_probe_table(doc, "abs_rel"), "",
+        "RMSE (mm) by number of probes:", "", per_probe_table(doc, "rmse"),
+    ]
+    paired = paired_table(doc)
+    if paired:
+        parts += ["", f"Paired comparison at {total} probes: per-scene ProbeMDE minus baseline (negative is better "
+                  "for errors, positive for δ); ✓ = ProbeMDE better on average, p = paired t-test "
+                  "(the JSON also has Wilcoxon).", "", paired]
+    parts += ["", "Timing:", "", timing_table(doc), ""]
+    return "\n".join(parts)

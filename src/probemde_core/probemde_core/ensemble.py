@@ -1,0 +1,249 @@
+"""The MDE ensemble at inference: mean depth, variance U, U_total and dU_total/dS (paper, Uncertainty Quantification).
+
+``Ensemble.load(path)`` reads an ensemble directory written by ``probemde train`` (``None`` = the
+default shipped in ``probemde_core/weights/default``). ``predict(rgb, sparse_points)`` works at the
+ensemble's resolution: an image of another size is resized to it (area filter when shrinking,
+bilinear when enlarging) and each point's (u, v) is mapped with the same pixel-centre convention as
+:meth:`PinholeCamera.scaled`, ``u' = (u + 0.5) * W_e / W - 0.5``; all outputs are (H_e, W_e).
+
+Members run batched with ``torch.func`` (stacked weights + ``vmap``) or in a per-member loop; both
+give the same numbers, ``batched`` picks one (see ``python -m probemde_core.bench.ensemble``).
+"""
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch.func import functional_call, stack_module_state, vmap
+
+from .checkpoint import load_checkpoint, read_ensemble_index
+from .errors import CheckpointError
+from .prediction import Prediction
+from .sparse import sparse_map
+from .unet import DepthUNet, GroupedUNet
+
+#: Where the shipped default ensemble lives (package data of probemde_core).
+DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / "default"
+#: Environment variable that overrides the default ensemble directory.
+WEIGHTS_ENV = "PROBEMDE_WEIGHTS"
+PRECISIONS = ("fp32", "bf16")
+#: Inference precision used when none is asked for (chosen from measurements, see module doc).
+DEFAULT_PRECISION = "fp32"
+#: Members batched with vmap by default (chosen from measurements).
+DEFAULT_BATCHED = True
+
+
+def default_weights_dir() -> Path:
+    """$PROBEMDE_WEIGHTS if set, else the package's shipped ``weights/default``."""
+    env = os.environ.get(WEIGHTS_ENV)
+    return Path(env) if env else DEFAULT_WEIGHTS_DIR
+
+
+def _resolve_dir(path: str | os.PathLike | None) -> Path:
+    if path is not None:
+        return Path(path)
+    d = default_weights_dir()
+    if not (d / "ensemble.json").is_file():
+        raise CheckpointError(
+            f"no default ensemble is installed at '{d}'; train one with `probemde train --data DIR --out OUT` "
+            f"and pass OUT (or set {WEIGHTS_ENV}=OUT)")
+    return d
+
+
+def prepare_rgb(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8 or float [0, 1] image -> float32 [0, 1] at width x height."""
+    img = np.asarray(rgb)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"rgb must be an (H, W, 3) image, got shape {img.shape}")
+    img = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img.astype(np.float32)
+    h, w = img.shape[:2]
+    if (w, h) != (width, height):
+        shrink = width < w and height < h
+        img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return img
+
+
+def scale_points(points_uvd: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """Map (u, v, depth_m) points from an image of ``from_size`` (W, H) to ``to_size`` pixel coordinates."""
+    pts = np.asarray(points_uvd, dtype=np.float64).reshape(-1, 3).copy()
+    if from_size != to_size and len(pts):
+        pts[:, 0] = (pts[:, 0] + 0.5) * to_size[0] / from_size[0] - 0.5
+        pts[:, 1] = (pts[:, 1] + 0.5) * to_size[1] / from_size[1] - 0.5
+    return pts
+
+
+class _Runner:
+    """Runs a list of same-architecture networks on one input: grouped, vmap, or as a loop."""
+
+    def __init__(self, models: Sequence[DepthUNet], batched: bool | str):
+        self.models = list(models)
+        self.mode = {True: "grouped", False: "loop"}.get(batched, batched) if len(self.models) > 1 else "loop"
+        if self.mode not in ("grouped", "vmap", "loop"):
+            raise ValueError(f"batched must be True, False, 'grouped', 'vmap' or 'loop', got {batched!r}")
+        self.batched = self.mode != "loop"
+        if self.mode == "grouped":
+            self.grouped = GroupedUNet(self.models).eval().requires_grad_(False)
+        if self.mode == "vmap":
+            params, buffers = stack_module_state(self.models)
+            self.params = {k: v.detach() for k, v in params.items()}
+            self.buffers = {k: v.detach() for k, v in buffers.items()}
+            base = copy.deepcopy(self.models[0]).to("meta")
+
+            def one(p, b, rgb, s):
+                return functional_call(base, (p, b), (rgb, s))
+
+            self._vmapped = vmap(one, in_dims=(0, 0, None, None))
+
+    def to(self, device: torch.device) -> "_Runner":
+        for m in self.models:
+            m.to(device)
+        if self.mode == "grouped":
+            self.grouped.to(device)
+        if self.mode == "vmap":
+            self.params = {k: v.to(device) for k, v in self.params.items()}
+            self.buffers = {k: v.to(device) for k, v in self.buffers.items()}
+        return self
+
+    def __call__(self, rgb: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """(B,3,H,W), (B,1,H,W) -> (K, B, H, W) log-depth, float32."""
+        if self.mode == "grouped":
+            out = self.grouped(rgb, s)
+        elif self.mode == "vmap":
+            out = self._vmapped(self.params, self.buffers, rgb, s)
+        else:
+            out = torch.stack([m(rgb, s) for m in self.models])
+        return out[:, :, 0] if out.dtype == torch.float64 else out[:, :, 0].float()
+
+
+class Ensemble:
+    """K depth networks trained alike from different seeds; their spread is the paper's uncertainty U."""
+
+    def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
+                 precision: str | None = None, batched: bool | None = None):
+        if not members:
+            raise ValueError("an ensemble needs at least one member")
+        self.config = dict(config)
+        self.device = torch.device(device)
+        self.precision = precision or DEFAULT_PRECISION
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got '{self.precision}'")
+        self.members = [m.eval().requires_grad_(False) for m in members]
+        self._runner = _Runner(self.members, DEFAULT_BATCHED if batched is None else batched).to(self.device)
+        w, h = self.config["resolution"]
+        self._resolution = (int(w), int(h))
+        self.encoding = dict(self.config["depth_encoding"])
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
+             precision: str | None = None, batched: bool | None = None) -> "Ensemble":
+        """Load an ensemble directory (``None`` = the shipped default); CheckpointError if absent or broken."""
+        d = _resolve_dir(path)
+        idx = read_ensemble_index(d)
+        members, configs = [], []
+        for i, stem in enumerate(idx["members"]):
+            expect = {k: configs[0][k] for k in ("architecture", "resolution", "depth_encoding")} if configs else None
+            model, cfg = load_checkpoint(d / stem, expect=expect)
+            members.append(model)
+            configs.append(cfg)
+        return cls(members, {**configs[0], "directory": str(d), "member_configs": configs},
+                   device=device, precision=precision, batched=batched)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """(width, height) of the images the networks take and of every output map."""
+        return self._resolution
+
+    @property
+    def size(self) -> int:
+        """Number of members K."""
+        return len(self.members)
+
+    def inputs(self, rgb: np.ndarray, sparse_points: np.ndarray | Sequence) -> tuple[np.ndarray, np.ndarray]:
+        """The network inputs for one image: rgb (H, W, 3) float [0, 1] and S (H, W) at the ensemble resolution."""
+        w, h = self.resolution
+        img = np.asarray(rgb)
+        pts = scale_points(np.asarray(sparse_points, dtype=np.float64).reshape(-1, 3),
+                           (img.shape[1], img.shape[0]), (w, h)) if img.ndim == 3 else None
+        img = prepare_rgb(img, w, h)
+        return img, sparse_map(pts, w, h, self.encoding)
+
+    def forward(self, rgb: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """Member depths (K, B, H, W) in metres for tensors rgb (B,3,H,W) [0, 1] and S (B,1,H,W)."""
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            log_depth = self._runner(rgb, s)
+        return torch.exp(log_depth)
+
+    def predict(self, rgb: np.ndarray, sparse_points: np.ndarray | Sequence = (), gradient: bool = True) -> Prediction:
+        """Mean depth, variance U, U_total and dU_total/dS for one image and its touched points (u, v, depth_m)."""
+        return self.predict_batch([rgb], [sparse_points], gradient=gradient)[0]
+
+    def predict_batch(self, rgbs: Sequence[np.ndarray], sparse_points: Sequence, gradient: bool = True) -> list[Prediction]:
+        """:meth:`predict` for several images in one pass (each with its own sparse set)."""
+        if len(rgbs) != len(sparse_points):
+            raise ValueError(f"{len(rgbs)} images but {len(sparse_points)} sparse sets")
+        pairs = [self.inputs(r, p) for r, p in zip(rgbs, sparse_points)]
+        dtype = next(self.members[0].parameters()).dtype
+        rgb_t = torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2).to(self.device, dtype).contiguous()
+        s_t = torch.from_numpy(np.stack([p[1] for p in pairs]))[:, None].to(self.device, dtype)
+        with torch.enable_grad() if gradient else torch.no_grad():
+            s_t.requires_grad_(gradient)
+            members = self.forward(rgb_t, s_t)                      # (K, B, H, W)
+            variance = members.var(dim=0, unbiased=False)          # population variance, m^2
+            u_total = variance.mean(dim=(1, 2))                     # (B,)
+            grad = torch.autograd.grad(u_total.sum(), s_t)[0][:, 0] if gradient else torch.zeros_like(variance)
+        mean = members.mean(dim=0)
+        out = []
+        for b in range(len(pairs)):
+            out.append(Prediction(depth=mean[b].detach().cpu().numpy().astype(np.float32),
+                                  variance=variance[b].detach().cpu().numpy().astype(np.float32),
+                                  u_total=float(u_total[b].detach()),
+                                  gradient=grad[b].detach().cpu().numpy().astype(np.float32),
+                                  members=members[:, b].detach().cpu().numpy().astype(np.float32)))
+        return out
+
+
+class RGBOnlyModel:
+    """The paper's "No Sparse Ground-Truth" baseline: one network that never sees touched depths."""
+
+    def __init__(self, model: DepthUNet, config: dict, device: str | torch.device = "cpu", precision: str | None = None):
+        self.model = model.eval().requires_grad_(False)
+        self.config = dict(config)
+        self.device = torch.device(device)
+        self.model.to(self.device)
+        self.precision = precision or DEFAULT_PRECISION
+        w, h = self.config["resolution"]
+        self._resolution = (int(w), int(h))
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        return self._resolution
+
+    def predict_depth(self, rgb: np.ndarray) -> np.ndarray:
+        """(H_e, W_e) float32 depth in metres from the image alone (S all unobserved)."""
+        return self.predict_depth_batch([rgb])[0]
+
+    @torch.no_grad()
+    def predict_depth_batch(self, rgbs: Sequence[np.ndarray]) -> np.ndarray:
+        """(B, H_e, W_e) depths in metres for several images."""
+        w, h = self.resolution
+        x = torch.from_numpy(np.stack([prepare_rgb(r, w, h) for r in rgbs])).permute(0, 3, 1, 2).contiguous()
+        s = torch.full((len(rgbs), 1, h, w), -1.0)
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            out = self.model(x.to(self.device), s.to(self.device))
+        return torch.exp(out[:, 0].float()).cpu().numpy().astype(np.float32)
+
+
+def load_rgb_only(path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
+                  precision: str | None = None) -> RGBOnlyModel:
+    """Load the RGB-only baseline of an ensemble directory (``None`` = the shipped default)."""
+    d = _resolve_dir(path)
+    idx = read_ensemble_index(d)
+    if not idx.get("rgb_only"):
+        raise CheckpointError(f"ensemble '{d}' has no RGB-only model (trained with --no-rgb-only?)")
+    model, cfg = load_checkpoint(d / idx["rgb_only"])
+    return RGBOnlyModel(model, cfg, device=device, precision=precision)

@@ -1,0 +1,313 @@
+"""Probe-point selection: the paper's ProbeMDE planner (SVGD over the negated uncertainty gradient)
+and its four baselines (random, greedy variance, Stein variance, greedy gradient).
+
+Every planner has one method, ``select(prediction, measured_mask, n, generator, mask=None)``,
+which returns an (n, 2) int64 array of pixels (u, v) = (column, row). The rules hold for all:
+
+* a pixel is *free* when it lies in the image, is not in ``measured_mask`` (already touched),
+  and is True in the optional ``mask`` of allowed pixels (e.g. valid depth or reachable by the
+  arm). ``mask`` can be given to the constructor (``make_planner(name, mask=M)``, applies to
+  every call) and/or to ``select`` (applies to that call); when both are given a pixel must be
+  allowed by both;
+* only free pixels are returned, never a duplicate; asking for more points than there are free
+  pixels raises ProbeMDEError;
+* the result depends only on the inputs and the numpy ``generator`` (same seed -> same pixels).
+
+SVGD planners (``stein_variance``, ``probemde``) turn a non-negative score map into a smooth
+density for SVGD (see ``DensityField``): zero it on non-free pixels, blur it with a Gaussian of
+``smoothing_sigma`` (a fraction of the image size), normalise it to sum to one, mix in a uniform
+``floor`` share (so log p is finite everywhere), and read log p and its gradient at continuous
+particle positions by bilinear interpolation. n particles start at pixels drawn from p (with
+sub-pixel jitter), move for ``iterations`` SVGD steps of ``step_size`` (image units: 1 = the
+longer image side) with AdaGrad and the median-heuristic bandwidth, stay clamped inside the
+image, and are rounded to pixels; a particle whose pixel is taken or not free moves to the
+nearest free pixel, particles in high density choosing first.
+"""
+from __future__ import annotations
+
+import inspect
+from typing import Protocol
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .errors import ProbeMDEError
+from .prediction import Prediction
+from .svgd import run_svgd
+
+PLANNER_NAMES = ("random", "greedy_variance", "stein_variance", "greedy_gradient", "probemde")
+
+__all__ = ["PLANNER_NAMES", "Planner", "make_planner", "free_pixels", "DensityField", "RandomPlanner",
+           "GreedyPlanner", "SteinPlanner", "planner_options"]
+
+
+class Planner(Protocol):
+    name: str
+
+    def select(self, prediction: Prediction, measured_mask: np.ndarray | None, n: int,
+               generator: np.random.Generator, mask: np.ndarray | None = None) -> np.ndarray: ...
+
+
+def free_pixels(shape: tuple[int, int], measured_mask: np.ndarray | None, *masks: np.ndarray | None) -> np.ndarray:
+    """Boolean (H, W) map of pixels a planner may choose: not measured and allowed by every given mask."""
+    free = np.ones(shape, dtype=bool)
+    for name, m in (("measured_mask", measured_mask),) + tuple(("mask", m) for m in masks):
+        if m is None:
+            continue
+        m = np.asarray(m)
+        if m.shape != tuple(shape):
+            raise ProbeMDEError(f"{name} has shape {m.shape}, the prediction is {tuple(shape)}")
+        m = m.astype(bool)
+        free &= ~m if name == "measured_mask" else m
+    return free
+
+
+def _pixels_of(flat_index: np.ndarray, width: int) -> np.ndarray:
+    """Flat raster indices -> (N, 2) int64 pixels (u, v)."""
+    flat_index = np.asarray(flat_index, dtype=np.int64)
+    return np.stack([flat_index % width, flat_index // width], axis=1)
+
+
+def _finite_or(x: np.ndarray, fill: float) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    return np.where(np.isfinite(x), x, fill)
+
+
+class _BasePlanner:
+    """Shared checks: the free-pixel map, the count, and the output format."""
+
+    name = "base"
+
+    def __init__(self, mask: np.ndarray | None = None):
+        self.mask = None if mask is None else np.asarray(mask, dtype=bool)
+
+    def select(self, prediction: Prediction, measured_mask: np.ndarray | None, n: int,
+               generator: np.random.Generator, mask: np.ndarray | None = None) -> np.ndarray:
+        """The next ``n`` probe pixels (n, 2) int64 (u, v), all free and distinct."""
+        shape = tuple(np.shape(prediction.depth))
+        if len(shape) != 2:
+            raise ProbeMDEError(f"prediction depth must be (H, W), got shape {shape}")
+        n = int(n)
+        if n < 0:
+            raise ProbeMDEError(f"number of probe points must be >= 0, got {n}")
+        free = free_pixels(shape, measured_mask, self.mask, mask)
+        n_free = int(free.sum())
+        if n > n_free:
+            raise ProbeMDEError(f"{self.name}: asked for {n} probe points but only {n_free} pixels are free "
+                                "(not yet measured and allowed by the mask)")
+        if n == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        pixels = self._select(prediction, free, n, generator)
+        return np.asarray(pixels, dtype=np.int64).reshape(n, 2)
+
+    def _select(self, prediction: Prediction, free: np.ndarray, n: int,
+                generator: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+
+class RandomPlanner(_BasePlanner):
+    """Random Selection: n free pixels uniformly at random, without replacement."""
+
+    name = "random"
+
+    def _select(self, prediction, free, n, generator):
+        idx = np.flatnonzero(free)
+        return _pixels_of(generator.choice(idx, size=n, replace=False), free.shape[1])
+
+
+class GreedyPlanner(_BasePlanner):
+    """Greedy Variance / Greedy Gradient: the n free pixels with the highest score (ties: raster order)."""
+
+    def __init__(self, score: str, mask: np.ndarray | None = None):
+        super().__init__(mask)
+        if score not in ("variance", "gradient_magnitude"):
+            raise ProbeMDEError(f"unknown greedy score '{score}'")
+        self.score = score
+        self.name = "greedy_variance" if score == "variance" else "greedy_gradient"
+
+    def score_map(self, prediction: Prediction) -> np.ndarray:
+        if self.score == "variance":
+            return _finite_or(prediction.variance, -np.inf)
+        return _finite_or(np.abs(np.asarray(prediction.gradient, dtype=np.float64)), -np.inf)
+
+    def _select(self, prediction, free, n, generator):
+        score = self.score_map(prediction)
+        if score.shape != free.shape:
+            raise ProbeMDEError(f"{self.score} map has shape {score.shape}, depth is {free.shape}")
+        idx = np.flatnonzero(free)
+        order = np.argsort(-score.reshape(-1)[idx], kind="stable")[:n]
+        return _pixels_of(idx[order], free.shape[1])
+
+
+class DensityField:
+    """A smooth density over the image from a non-negative score map: p, log p and grad log p.
+
+    Coordinates are image units z = (u, v) / s with s = max(W, H) - 1, so step sizes and
+    bandwidths do not depend on the resolution.
+    """
+
+    def __init__(self, score: np.ndarray, free: np.ndarray, smoothing_sigma: float, floor: float,
+                 power: float = 1.0):
+        h, w = score.shape
+        self.height, self.width = h, w
+        self.scale = float(max(max(w, h) - 1, 1))
+        m = np.clip(_finite_or(score, 0.0), 0.0, None) * free
+        if power != 1.0:
+            m = m ** power
+        sigma_px = smoothing_sigma * self.scale
+        if sigma_px > 0:
+            m = cv2.GaussianBlur(m, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px, borderType=cv2.BORDER_REFLECT)
+        total = m.sum()
+        uniform = np.full_like(m, 1.0 / m.size)
+        p = uniform if not total > 0 else (1.0 - floor) * (m / total) + floor * uniform
+        self.p = p
+        log_p = np.log(p)
+        # d log p / du, d log p / dv in pixel units, then per image unit
+        dv, du = np.gradient(log_p) if min(h, w) > 1 else (np.zeros_like(log_p), np.zeros_like(log_p))
+        field = np.stack([du, dv]) * self.scale
+        self._field = torch.from_numpy(field[None]).to(torch.float64)  # (1, 2, H, W)
+        # z (image units) -> grid_sample's [-1, 1] coordinates, and the clamp box
+        self._to_grid = torch.tensor([2.0 * self.scale / max(w - 1, 1), 2.0 * self.scale / max(h - 1, 1)],
+                                     dtype=torch.float64)
+        self._hi = torch.tensor([(w - 1) / self.scale, (h - 1) / self.scale], dtype=torch.float64)
+        self._lo = torch.zeros(2, dtype=torch.float64)
+
+    def grad_log_p(self, z: torch.Tensor) -> torch.Tensor:
+        """grad_z log p at particles z (N, 2) in image units, by bilinear interpolation."""
+        grid = (z * self._to_grid - 1.0)[None, None]  # (1, 1, N, 2)
+        out = F.grid_sample(self._field, grid, mode="bilinear", padding_mode="border", align_corners=True)
+        return out[0, :, 0, :].T
+
+    def clamp(self, z: torch.Tensor) -> torch.Tensor:
+        """Keep particles inside the image (pixel centres 0..W-1, 0..H-1)."""
+        return torch.maximum(torch.minimum(z, self._hi), self._lo)
+
+
+def _snap_to_free(uv: np.ndarray, free: np.ndarray, priority: np.ndarray) -> np.ndarray:
+    """Round continuous (u, v) to distinct free pixels: a taken/non-free pixel goes to the nearest free one.
+
+    Points are placed in order of decreasing ``priority`` (ties: input order); the nearest free
+    pixel is found by a vectorised search over the free pixels (ties: raster order). The loop runs
+    over the n requested points only.
+    """
+    h, w = free.shape
+    r = np.rint(uv).astype(np.int64)
+    r[:, 0] = np.clip(r[:, 0], 0, w - 1)
+    r[:, 1] = np.clip(r[:, 1], 0, h - 1)
+    avail = free.copy()
+    free_idx = np.flatnonzero(free)
+    free_uv = _pixels_of(free_idx, w).astype(np.float64)
+    taken = np.zeros(len(free_idx), dtype=bool)
+    out = np.empty_like(r)
+    for i in np.argsort(-priority, kind="stable"):
+        u, v = r[i]
+        if avail[v, u]:
+            chosen = v * w + u
+        else:
+            d2 = (free_uv[:, 0] - uv[i, 0]) ** 2 + (free_uv[:, 1] - uv[i, 1]) ** 2
+            d2[taken] = np.inf
+            chosen = free_idx[int(np.argmin(d2))]
+        avail.flat[chosen] = False
+        taken[np.searchsorted(free_idx, chosen)] = True
+        out[i] = (chosen % w, chosen // w)
+    return out
+
+
+class SteinPlanner(_BasePlanner):
+    """SVGD particles over a density made from a score map (Stein Variance, ProbeMDE).
+
+    ``target``: 'variance' (Stein Variance: p proportional to U) or 'negative_gradient'
+    (ProbeMDE: p proportional to max(-dU_total/dS, 0), where measuring reduces U_total most).
+
+    Defaults (see module docstring): smoothing_sigma=0.02 (image units; ~2.5 px at 128 px),
+    floor=0.01 (uniform share of probability), power=1 (p proportional to score**power),
+    iterations=100, step_size=0.01 (AdaGrad, image units per step), bandwidth=None (median
+    heuristic), init='sample' (from p) or 'uniform' (over free pixels).
+    """
+
+    def __init__(self, target: str, mask: np.ndarray | None = None, *, smoothing_sigma: float = 0.02,
+                 floor: float = 0.01, power: float = 1.0, iterations: int = 100, step_size: float = 0.01,
+                 bandwidth: float | None = None, init: str = "sample"):
+        super().__init__(mask)
+        if target not in ("variance", "negative_gradient"):
+            raise ProbeMDEError(f"unknown SVGD target '{target}' (expected variance or negative_gradient)")
+        if not smoothing_sigma >= 0:
+            raise ProbeMDEError(f"smoothing_sigma must be >= 0, got {smoothing_sigma}")
+        if not 0.0 < floor <= 1.0:
+            raise ProbeMDEError(f"floor must be in (0, 1], got {floor}")
+        if not power > 0:
+            raise ProbeMDEError(f"power must be positive, got {power}")
+        if int(iterations) < 0:
+            raise ProbeMDEError(f"iterations must be >= 0, got {iterations}")
+        if not step_size > 0:
+            raise ProbeMDEError(f"step_size must be positive, got {step_size}")
+        if bandwidth is not None and not bandwidth > 0:
+            raise ProbeMDEError(f"bandwidth must be positive (or None for the median heuristic), got {bandwidth}")
+        if init not in ("sample", "uniform"):
+            raise ProbeMDEError(f"init must be 'sample' or 'uniform', got '{init}'")
+        self.target = target
+        self.name = "stein_variance" if target == "variance" else "probemde"
+        self.smoothing_sigma, self.floor, self.power = float(smoothing_sigma), float(floor), float(power)
+        self.iterations, self.step_size = int(iterations), float(step_size)
+        self.bandwidth = None if bandwidth is None else float(bandwidth)
+        self.init = init
+
+    def score_map(self, prediction: Prediction) -> np.ndarray:
+        if self.target == "variance":
+            return _finite_or(prediction.variance, 0.0)
+        return -_finite_or(prediction.gradient, 0.0)
+
+    def density(self, prediction: Prediction, free: np.ndarray) -> DensityField:
+        score = self.score_map(prediction)
+        if score.shape != free.shape:
+            raise ProbeMDEError(f"{self.target} map has shape {score.shape}, depth is {free.shape}")
+        return DensityField(score, free, self.smoothing_sigma, self.floor, self.power)
+
+    def _select(self, prediction, free, n, generator):
+        field = self.density(prediction, free)
+        idx = np.flatnonzero(free)
+        if self.init == "sample":
+            weights = field.p.reshape(-1)[idx]
+            start = generator.choice(idx, size=n, replace=False, p=weights / weights.sum())
+        else:
+            start = generator.choice(idx, size=n, replace=False)
+        uv0 = _pixels_of(start, free.shape[1]) + generator.uniform(-0.5, 0.5, size=(n, 2))
+        z = run_svgd(uv0 / field.scale, field.grad_log_p, self.iterations, self.step_size,
+                     bandwidth=self.bandwidth, adagrad=True, project=field.clamp)
+        uv = np.asarray(z) * field.scale
+        r = np.clip(np.rint(uv).astype(np.int64), 0, [free.shape[1] - 1, free.shape[0] - 1])
+        priority = field.p[r[:, 1], r[:, 0]]
+        return _snap_to_free(uv, free, priority)
+
+
+def _build(name: str):
+    if name == "random":
+        return RandomPlanner
+    if name == "greedy_variance":
+        return lambda **kw: GreedyPlanner("variance", **kw)
+    if name == "greedy_gradient":
+        return lambda **kw: GreedyPlanner("gradient_magnitude", **kw)
+    if name == "stein_variance":
+        return lambda **kw: SteinPlanner("variance", **kw)
+    return lambda **kw: SteinPlanner("negative_gradient", **kw)
+
+
+def planner_options(name: str) -> list[str]:
+    """The keyword options ``make_planner(name, ...)`` accepts."""
+    if name not in PLANNER_NAMES:
+        raise ProbeMDEError(f"unknown planner '{name}' (expected one of {', '.join(PLANNER_NAMES)})")
+    cls = RandomPlanner if name == "random" else GreedyPlanner if name.startswith("greedy") else SteinPlanner
+    params = inspect.signature(cls.__init__).parameters
+    return [p for p in params if p not in ("self", "score", "target")]
+
+
+def make_planner(name: str, **config) -> Planner:
+    """The planner called ``name`` (one of PLANNER_NAMES) with its options, e.g. mask=, step_size=."""
+    allowed = planner_options(name)
+    unknown = sorted(set(config) - set(allowed))
+    if unknown:
+        raise ProbeMDEError(f"planner '{name}' has no option {', '.join(unknown)} "
+                            f"(options: {', '.join(allowed)})")
+    return _build(name)(**config)

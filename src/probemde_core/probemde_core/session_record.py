@@ -1,0 +1,139 @@
+"""What a closed-loop session produced, rebuilt from its message streams (live or from a bag).
+
+The live session monitor and ``probemde eval`` feed the same ``SessionAssembler`` with decoded
+messages (numpy images by stamp, status key-values, probe targets), so the metrics a bag yields are
+the metrics the live session printed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .benchmark import SceneResult, StrategyRun, summarise_runs
+from .metrics import METRIC_KEYS, depth_metrics
+from .prediction import Prediction
+
+PLANNER_STATUS = "probemde/probe_planner"
+MAX_BUFFERED = 64          # images kept per kind while waiting for the status that names them
+
+
+@dataclass
+class IterationSnapshot:
+    """The prediction the planner acted on after ``probes`` probes, with its ground truth."""
+
+    probes: int
+    measurements: int
+    stamp_ns: int
+    prediction: Prediction
+    ground_truth: np.ndarray | None
+    rgb: np.ndarray | None
+    metrics: dict[str, float] | None
+
+
+@dataclass
+class SessionAssembler:
+    """Pairs planner status messages with the depth/variance/gradient/ground truth of the stamp they name."""
+
+    strategy: str = "probemde"
+    images: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    pending: list[dict[str, Any]] = field(default_factory=list)
+    snapshots: list[IterationSnapshot] = field(default_factory=list)
+    targets: list[np.ndarray] = field(default_factory=list)
+    done: bool = False
+    done_reason: str = ""
+    seed: int | None = None
+
+    def add_image(self, kind: str, stamp_ns: int, array: np.ndarray) -> list[IterationSnapshot]:
+        """kind: depth | variance | gradient | ground_truth | rgb. Returns snapshots completed by it."""
+        store = self.images.setdefault(kind, {})
+        store[int(stamp_ns)] = array
+        while len(store) > MAX_BUFFERED:
+            del store[min(store)]
+        return self._resolve()
+
+    def add_status(self, name: str, phase: str, values: dict[str, str]) -> list[IterationSnapshot]:
+        if name == "probemde/scene_publisher" and "seed" in values:
+            self.seed = int(values["seed"])
+        if name != PLANNER_STATUS or "prediction_stamp_ns" not in values:
+            return []
+        self.strategy = values.get("strategy", self.strategy)
+        stamp = int(values["prediction_stamp_ns"])
+        if any(p["stamp"] == stamp for p in self.pending) or any(s.stamp_ns == stamp for s in self.snapshots):
+            return []
+        self.pending.append({"stamp": stamp, "probes": int(values["probes"]),
+                             "measurements": int(values.get("measurements", 0)), "phase": phase,
+                             "u_total": float(values.get("u_total", "nan")), "reason": values.get("reason", "")})
+        return self._resolve()
+
+    def add_targets(self, uv: np.ndarray) -> None:
+        self.targets.append(np.asarray(uv, dtype=np.int64).reshape(-1, 2))
+
+    def _resolve(self) -> list[IterationSnapshot]:
+        done = []
+        for p in list(self.pending):
+            parts = {k: self.images.get(k, {}).get(p["stamp"]) for k in ("depth", "variance", "gradient")}
+            if any(v is None for v in parts.values()):
+                continue
+            gt = self.images.get("ground_truth", {}).get(p["stamp"])
+            rgb = self.images.get("rgb", {}).get(p["stamp"])
+            if gt is None and "ground_truth" in self.images and self.images["ground_truth"]:
+                continue                          # ground truth of this stamp may still arrive
+            pred = Prediction(parts["depth"], parts["variance"], p["u_total"], parts["gradient"])
+            gt_r = None if gt is None else resize_nearest(gt, pred.depth.shape)
+            metrics = depth_metrics(pred.depth, gt_r) if gt_r is not None else None
+            snap = IterationSnapshot(p["probes"], p["measurements"], p["stamp"], pred, gt_r, rgb, metrics)
+            self.pending.remove(p)
+            self.snapshots.append(snap)
+            self.snapshots.sort(key=lambda s: s.probes)
+            if p["phase"] == "done":
+                self.done, self.done_reason = True, p["reason"]
+            done.append(snap)
+        return done
+
+
+def resize_nearest(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resample of a (H, W) map to ``shape`` (pixel centres aligned)."""
+    if array.shape == tuple(shape):
+        return array
+    h, w = shape
+    rows = np.clip(((np.arange(h) + 0.5) * array.shape[0] / h).astype(int), 0, array.shape[0] - 1)
+    cols = np.clip(((np.arange(w) + 0.5) * array.shape[1] / w).astype(int), 0, array.shape[1] - 1)
+    return array[rows][:, cols]
+
+
+def metrics_line(snapshot: IterationSnapshot) -> str:
+    """One table row in the paper's format (SqRel and RMSE in mm)."""
+    m = snapshot.metrics
+    if m is None:
+        return f"| {snapshot.probes:>6} | (no ground truth) |"
+    cells = [f"{m['abs_rel']:.3f}", f"{m['sq_rel'] * 1e3:.3f}", f"{m['rmse'] * 1e3:.3f}", f"{m['log_rmse']:.3f}",
+             f"{m['sc_inv']:.3f}", f"{m['delta1']:.3f}", f"{m['delta2']:.3f}", f"{m['delta3']:.3f}"]
+    return f"| {snapshot.probes:>6} | " + " | ".join(cells) + f" | {snapshot.prediction.u_total * 1e6:.3f} |"
+
+
+TABLE_HEADER = ("| probes | AbsRel | SqRel [mm] | RMSE [mm] | Log RMSE | ScInv | d<1.25 | d<1.25^2 | d<1.25^3 "
+                "| U_total [mm^2] |\n|" + " --- |" * 10)
+
+
+def results_doc(assembler: SessionAssembler, config: dict[str, Any]) -> dict[str, Any]:
+    """The benchmark's ``results`` form for the session's one strategy (DESIGN.md)."""
+    snaps = [s for s in assembler.snapshots if s.metrics is not None]
+    rows = [[s.metrics for s in snaps]]
+    results = summarise_runs(rows, [s.probes for s in snaps]) if snaps else []
+    for entry, s in zip(results, snaps):
+        entry["measurements"] = s.measurements
+        entry["u_total"] = s.prediction.u_total
+    return {"config": config, "results": {assembler.strategy: results}}
+
+
+def scene_result(assembler: SessionAssembler) -> SceneResult:
+    """The session as a benchmark SceneResult, so the paper's Fig. 4 code draws it."""
+    snaps = assembler.snapshots
+    run = StrategyRun(metrics=[s.metrics or {k: float("nan") for k in METRIC_KEYS} for s in snaps],
+                      probes=[s.probes for s in snaps], pixels=list(assembler.targets),
+                      predictions=[s.prediction for s in snaps])
+    last = snaps[-1] if snaps else None
+    return SceneResult(seed=assembler.seed if assembler.seed is not None else -1, runs={assembler.strategy: run},
+                       rgb=None if last is None else last.rgb, depth_gt=None if last is None else last.ground_truth)

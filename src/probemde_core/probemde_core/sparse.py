@@ -1,0 +1,194 @@
+"""Sparse ground-truth depth sets: the paper's three sampling strategies and the sparse-depth map S.
+
+Strategies (paper, "Ensemble Training"), all drawing only pixels with valid depth and fully
+determined by the ``numpy.random.Generator`` passed in:
+
+* ``random``            -- k distinct valid pixels, uniformly;
+* ``cluster``           -- a few Gaussian clusters around random valid centres;
+* ``pixel_likelihood``  -- every valid pixel independently with a fixed probability.
+
+Points are (u, v, depth_m): pixel column, row (DESIGN.md convention) and depth z in metres.
+
+Depth encoding inside S
+-----------------------
+S holds ``depth_m / SPARSE_DEPTH_SCALE_M`` (linear, SPARSE_DEPTH_SCALE_M = 0.1 m, i.e. depth in
+decimetres) at observed pixels and exactly -1 where unobserved (the paper's sentinel). Why:
+
+* metres would put airway depths (0.003-0.12 m) 10-300x below the |-1| sentinel, so the value of a
+  touch would be a tiny signal next to the observed/unobserved contrast and next to the
+  unit-scale RGB inputs; decimetres give 0.03-1.2, the same order as the other inputs;
+* log-depth of metres is negative (log 0.05 m = -3.0) and log(0.368 m) = -1 exactly, so it would
+  collide with the -1 sentinel; a log of decimetres still goes negative below 0.1 m;
+* a linear code keeps d u_total / d S meaningful at unobserved pixels as well: the gradient is
+  taken w.r.t. this very map (what the network sees), no masking or non-linearity in between.
+
+The scale is stored in every checkpoint's config (``depth_encoding``) so a model always gets
+the encoding it was trained with.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+#: Metres per unit of S at observed pixels (S = depth_m / SPARSE_DEPTH_SCALE_M).
+SPARSE_DEPTH_SCALE_M = 0.1
+#: Value of S at unobserved pixels (paper: -1).
+UNOBSERVED = -1.0
+#: The depth encoding recorded in checkpoints.
+DEPTH_ENCODING = {"sparse": "linear", "scale_m": SPARSE_DEPTH_SCALE_M, "unobserved": UNOBSERVED,
+                  "output": "log_metres"}
+#: Reference depth of the 'log' encoding: S = ln(depth_m / 0.1 mm), clamped at 0 (never near -1).
+LOG_DEPTH_REFERENCE_M = 1e-4
+STRATEGIES = ("random", "cluster", "pixel_likelihood")
+
+
+def valid_pixels(depth_m: np.ndarray) -> np.ndarray:
+    """Flat indices (row-major) of pixels whose depth is finite and positive."""
+    d = np.asarray(depth_m)
+    return np.flatnonzero(np.isfinite(d) & (d > 0))
+
+
+def _points_from_flat(depth_m: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    h, w = depth_m.shape
+    flat = np.asarray(flat, dtype=np.int64)
+    v, u = np.divmod(flat, w)
+    return np.stack([u, v, depth_m.reshape(-1)[flat]], axis=1).astype(np.float64).reshape(-1, 3)
+
+
+def random_indices(depth_m: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of ``k`` distinct valid pixels (all of them if fewer are valid)."""
+    valid = valid_pixels(depth_m)
+    k = int(min(max(k, 0), len(valid)))
+    return np.sort(rng.choice(valid, size=k, replace=False)) if k else np.zeros(0, np.int64)
+
+
+def cluster_indices(depth_m: np.ndarray, n_clusters: int, points_per_cluster: int, sigma_px: float,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of points in Gaussian clusters (std ``sigma_px``) around random valid centres.
+
+    Offsets that land outside the image or on invalid depth are dropped; duplicates are merged.
+    """
+    h, w = depth_m.shape
+    valid = valid_pixels(depth_m)
+    if len(valid) == 0 or n_clusters <= 0 or points_per_cluster <= 0:
+        return np.zeros(0, np.int64)
+    centres = rng.choice(valid, size=min(n_clusters, len(valid)), replace=False)
+    cv, cu = np.divmod(centres, w)
+    offsets = rng.normal(0.0, sigma_px, size=(len(centres), points_per_cluster, 2))
+    u = np.rint(cu[:, None] + offsets[..., 0]).astype(np.int64).ravel()
+    v = np.rint(cv[:, None] + offsets[..., 1]).astype(np.int64).ravel()
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    flat = np.unique(v[inside] * w + u[inside])
+    d = depth_m.reshape(-1)[flat]
+    return flat[np.isfinite(d) & (d > 0)]
+
+
+def pixel_likelihood_indices(depth_m: np.ndarray, probability: float, rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of valid pixels, each kept independently with ``probability``."""
+    valid = valid_pixels(depth_m)
+    return valid[rng.random(len(valid)) < probability]
+
+
+def sample_points(depth_m: np.ndarray, strategy: str, rng: np.random.Generator, **density) -> np.ndarray:
+    """(N, 3) points (u, v, depth_m) drawn from a ground-truth depth map with one strategy.
+
+    ``density``: ``k`` for random; ``n_clusters, points_per_cluster, sigma_px`` for cluster;
+    ``probability`` for pixel_likelihood.
+    """
+    depth_m = np.asarray(depth_m, dtype=np.float32)
+    if strategy == "random":
+        flat = random_indices(depth_m, int(density["k"]), rng)
+    elif strategy == "cluster":
+        flat = cluster_indices(depth_m, int(density["n_clusters"]), int(density["points_per_cluster"]),
+                               float(density["sigma_px"]), rng)
+    elif strategy == "pixel_likelihood":
+        flat = pixel_likelihood_indices(depth_m, float(density["probability"]), rng)
+    else:
+        raise ValueError(f"unknown sparse sampling strategy '{strategy}' (expected one of {', '.join(STRATEGIES)})")
+    return _points_from_flat(depth_m, flat)
+
+
+def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+def draw_training_indices(depth_m: np.ndarray, n_sets: int, rng: np.random.Generator, density: dict,
+                          n_empty: int = 1) -> list[np.ndarray]:
+    """``n_sets`` flat-index sets for one image: ``n_empty`` empty ones, then the three strategies in turn.
+
+    Densities are log-uniform in the profile's ranges (``density``: random_points, cluster_count,
+    cluster_points, cluster_sigma_frac, pixel_probability, each [lo, hi]), so training sees
+    anything from a single touch to a few hundred points.
+    """
+    depth_m = np.asarray(depth_m, dtype=np.float32)
+    h, w = depth_m.shape
+    sets: list[np.ndarray] = []
+    for j in range(n_sets):
+        if j < n_empty:
+            sets.append(np.zeros(0, np.int64))
+            continue
+        strategy = STRATEGIES[(j - n_empty) % len(STRATEGIES)]
+        if strategy == "random":
+            k = int(round(_log_uniform(rng, *density["random_points"])))
+            sets.append(random_indices(depth_m, k, rng))
+        elif strategy == "cluster":
+            lo, hi = density["cluster_count"]
+            n_c = int(rng.integers(int(lo), int(hi) + 1))
+            n_p = int(round(_log_uniform(rng, *density["cluster_points"])))
+            sigma = _log_uniform(rng, *density["cluster_sigma_frac"]) * max(h, w)
+            sets.append(cluster_indices(depth_m, n_c, n_p, sigma, rng))
+        else:
+            sets.append(pixel_likelihood_indices(depth_m, _log_uniform(rng, *density["pixel_probability"]), rng))
+    return sets
+
+
+def depth_encoding(kind: str = "linear") -> dict:
+    """The encoding record for ``kind``: 'linear' (depth_m / 0.1 m) or 'log' (ln(depth_m / 0.1 mm), >= 0)."""
+    if kind == "linear":
+        return dict(DEPTH_ENCODING)
+    if kind == "log":
+        return {**DEPTH_ENCODING, "sparse": "log", "scale_m": LOG_DEPTH_REFERENCE_M}
+    raise ValueError(f"unknown sparse depth encoding '{kind}' (expected linear or log)")
+
+
+def encode_depth(depth_m, encoding: dict | None = None):
+    """Encoded S values of depths in metres (numpy or torch, elementwise), per ``encoding``."""
+    enc = encoding or DEPTH_ENCODING
+    scaled = depth_m / float(enc["scale_m"])
+    if enc["sparse"] == "linear":
+        return scaled
+    if enc["sparse"] == "log":
+        if hasattr(scaled, "clamp"):
+            return scaled.clamp(min=1.0).log()
+        return np.log(np.maximum(scaled, 1.0))
+    raise ValueError(f"unknown sparse depth encoding '{enc['sparse']}'")
+
+
+def sparse_map(points_uvd: np.ndarray | Sequence, width: int, height: int,
+               encoding: dict | None = None) -> np.ndarray:
+    """The (H, W) float32 sparse-depth map S: encoded depth at touched pixels, -1 elsewhere.
+
+    (u, v) are rounded to the nearest pixel; later points overwrite earlier ones at the same pixel.
+    Raises ValueError for points outside the image or with non-finite / non-positive depth.
+    """
+    pts = np.asarray(points_uvd, dtype=np.float64).reshape(-1, 3) if len(points_uvd) else np.zeros((0, 3))
+    s = np.full((height, width), UNOBSERVED, dtype=np.float32)
+    if len(pts) == 0:
+        return s
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("sparse points must be finite (u, v, depth_m)")
+    if np.any(pts[:, 2] <= 0):
+        raise ValueError("sparse depths must be positive metres")
+    u = np.rint(pts[:, 0]).astype(np.int64)
+    v = np.rint(pts[:, 1]).astype(np.int64)
+    outside = (u < 0) | (u >= width) | (v < 0) | (v >= height)
+    if np.any(outside):
+        i = int(np.flatnonzero(outside)[0])
+        raise ValueError(f"sparse point ({pts[i, 0]:.2f}, {pts[i, 1]:.2f}) lies outside the {width}x{height} image")
+    flat = v * width + u
+    # keep the last point per pixel explicitly: first occurrence in the reversed list
+    _, first_rev = np.unique(flat[::-1], return_index=True)
+    keep = len(flat) - 1 - first_rev
+    s.reshape(-1)[flat[keep]] = encode_depth(pts[keep, 2], encoding).astype(np.float32)
+    return s

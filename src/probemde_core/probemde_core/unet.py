@@ -1,0 +1,184 @@
+"""The paper's sparse-conditioned U-Net (Fig. 2): RGB + sparse-depth map S -> log-depth (log metres).
+
+    S (B,1,H,W) --conv--> lifted S (16 ch) --+-- concat RGB (normalised inside) --> encoder
+    encoder: 3 x (conv 3x3, ReLU, max-pool 2)  -> H/8 x W/8 with widths[-1] channels (256 at `paper`)
+    decoder: 3 x (transposed conv 2x2 stride 2, concat skip, conv 3x3 + ReLU)   -> H x W
+    head:    concat lifted S again, final conv 3x3 -> log depth
+
+Widths come from the profile (``widths``: channels of the three encoder stages). Inputs: ``rgb``
+float in [0, 1] (B, 3, H, W) and ``sparse`` (B, 1, H, W) encoded as in :mod:`probemde_core.sparse`.
+H and W must be multiples of 8.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+#: Per-channel RGB statistics used to normalise the image inside the model (buffers, overwritten
+#: by the training data's statistics when a model is trained).
+DEFAULT_RGB_MEAN = (0.5, 0.5, 0.5)
+DEFAULT_RGB_STD = (0.25, 0.25, 0.25)
+
+
+class DepthUNet(nn.Module):
+    """Sparse-conditioned U-Net predicting log-depth in log metres."""
+
+    def __init__(self, widths: Sequence[int] = (64, 128, 256), sparse_channels: int = 16,
+                 init_log_depth: float = 0.0, convs_per_stage: int = 1) -> None:
+        super().__init__()
+        if int(convs_per_stage) < 1:
+            raise ValueError(f"convs_per_stage must be >= 1, got {convs_per_stage}")
+        self.convs_per_stage = int(convs_per_stage)
+        if len(widths) != 3 or any(int(w) <= 0 for w in widths):
+            raise ValueError(f"widths must be three positive channel counts, got {list(widths)}")
+        w1, w2, w3 = (int(w) for w in widths)
+        self.widths = (w1, w2, w3)
+        self.sparse_channels = int(sparse_channels)
+        self.register_buffer("rgb_mean", torch.tensor(DEFAULT_RGB_MEAN).view(1, 3, 1, 1))
+        self.register_buffer("rgb_std", torch.tensor(DEFAULT_RGB_STD).view(1, 3, 1, 1))
+        c = self.sparse_channels
+        self.lift = nn.Conv2d(1, c, 3, padding=1)
+        self.enc1 = nn.Conv2d(3 + c, w1, 3, padding=1)
+        self.enc2 = nn.Conv2d(w1, w2, 3, padding=1)
+        self.enc3 = nn.Conv2d(w2, w3, 3, padding=1)
+        self.up3 = nn.ConvTranspose2d(w3, w3, 2, stride=2)
+        self.dec3 = nn.Conv2d(w3 + w3, w2, 3, padding=1)
+        self.up2 = nn.ConvTranspose2d(w2, w2, 2, stride=2)
+        self.dec2 = nn.Conv2d(w2 + w2, w1, 3, padding=1)
+        self.up1 = nn.ConvTranspose2d(w1, w1, 2, stride=2)
+        self.dec1 = nn.Conv2d(w1 + w1, w1, 3, padding=1)
+        self.head = nn.Conv2d(w1 + c, 1, 3, padding=1)
+        # optional extra conv + ReLU per stage (the original U-Net has two): name_2, name_3, ...
+        for name, width in (("enc1", w1), ("enc2", w2), ("enc3", w3), ("dec3", w2), ("dec2", w1), ("dec1", w1)):
+            for j in range(2, self.convs_per_stage + 1):
+                setattr(self, f"{name}_{j}", nn.Conv2d(width, width, 3, padding=1))
+        with torch.no_grad():
+            self.head.bias.fill_(float(init_log_depth))
+
+    def _stage(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        x = F.relu(getattr(self, name)(x))
+        for j in range(2, self.convs_per_stage + 1):
+            x = F.relu(getattr(self, f"{name}_{j}")(x))
+        return x
+
+    def _cat(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return torch.cat([a, b], dim=1)
+
+    def _normalise(self, rgb: torch.Tensor) -> torch.Tensor:
+        return (rgb - self.rgb_mean) / self.rgb_std
+
+    def _lift(self, sparse: torch.Tensor) -> torch.Tensor:
+        return self.lift(sparse)
+
+    def _body(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        _check_size(rgb, sparse)
+        x = self._normalise(rgb)
+        s = self._lift(sparse)
+        e1 = self._stage("enc1", self._cat(x, s))                            # H
+        e2 = self._stage("enc2", F.max_pool2d(e1, 2))                        # H/2
+        e3 = self._stage("enc3", F.max_pool2d(e2, 2))                        # H/4
+        bottom = F.max_pool2d(e3, 2)                                         # H/8, widths[-1] channels
+        d3 = self._stage("dec3", self._cat(self.up3(bottom), e3))            # H/4
+        d2 = self._stage("dec2", self._cat(self.up2(d3), e2))                # H/2
+        d1 = self._stage("dec1", self._cat(self.up1(d2), e1))                # H
+        h = self._cat(d1, s)
+        # the 1-channel head always runs in float32: bf16 log-depth would quantise depth by ~1.6 %
+        with torch.autocast(device_type=h.device.type, enabled=False):
+            return self.head(_full(h))
+
+    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) rgb in [0, 1] and (B, 1, H, W) S -> (B, 1, H, W) log-depth (log metres)."""
+        return self._body(rgb, sparse)
+
+    def conv_names(self) -> list[str]:
+        """Names of every (non-transposed) conv layer."""
+        return [n for n, m in self.named_children() if type(m) is nn.Conv2d]
+
+    def architecture(self) -> dict:
+        """What a checkpoint records to rebuild this network."""
+        return {"name": "DepthUNet", "widths": list(self.widths), "sparse_channels": self.sparse_channels,
+                "convs_per_stage": self.convs_per_stage}
+
+
+def _full(x: torch.Tensor) -> torch.Tensor:
+    """Half-precision activations back to float32 (float64 stays float64)."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
+def _check_size(rgb: torch.Tensor, sparse: torch.Tensor) -> None:
+    if rgb.ndim != 4 or rgb.shape[1] != 3:
+        raise ValueError(f"rgb must be (B, 3, H, W), got {tuple(rgb.shape)}")
+    if sparse.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
+        raise ValueError(f"sparse map must be (B, 1, H, W) = {(rgb.shape[0], 1, *rgb.shape[2:])}, got {tuple(sparse.shape)}")
+    if rgb.shape[2] % 8 or rgb.shape[3] % 8:
+        raise ValueError(f"image size {rgb.shape[3]}x{rgb.shape[2]} must be a multiple of 8 (three 2x poolings)")
+
+
+def build_unet(architecture: dict) -> DepthUNet:
+    """Rebuild a network from :meth:`DepthUNet.architecture`."""
+    if architecture.get("name") != "DepthUNet":
+        raise ValueError(f"unknown architecture '{architecture.get('name')}'")
+    return DepthUNet(architecture["widths"], architecture.get("sparse_channels", 16),
+                     convs_per_stage=architecture.get("convs_per_stage", 1))
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+class GroupedUNet(DepthUNet):
+    """K same-architecture DepthUNets run as one network with grouped convolutions (groups=K).
+
+    Member k owns channel block k of every layer, so one forward pass computes all members
+    exactly as separately run networks would; autocast (bf16) applies to it like to any module.
+    """
+
+    _TRANSPOSED = ("up3", "up2", "up1")
+
+    def __init__(self, members: Sequence[DepthUNet]):
+        if not members:
+            raise ValueError("GroupedUNet needs at least one member")
+        arch = members[0].architecture()
+        if any(m.architecture() != arch for m in members):
+            raise ValueError("all members of a GroupedUNet must share one architecture")
+        nn.Module.__init__(self)
+        self.k = len(members)
+        self.widths = members[0].widths
+        self.sparse_channels = members[0].sparse_channels
+        self.convs_per_stage = members[0].convs_per_stage
+        self.register_buffer("rgb_mean", torch.cat([m.rgb_mean.reshape(1, 1, 3, 1, 1) for m in members], 1))
+        self.register_buffer("rgb_std", torch.cat([m.rgb_std.reshape(1, 1, 3, 1, 1) for m in members], 1))
+        for name in members[0].conv_names() + list(self._TRANSPOSED):
+            ref = getattr(members[0], name)
+            cls = nn.ConvTranspose2d if name in self._TRANSPOSED else nn.Conv2d
+            layer = cls(ref.in_channels * self.k, ref.out_channels * self.k, ref.kernel_size,
+                        stride=ref.stride, padding=ref.padding, groups=self.k, dtype=ref.weight.dtype)
+            with torch.no_grad():
+                layer.weight.copy_(torch.cat([getattr(m, name).weight for m in members], 0))
+                layer.bias.copy_(torch.cat([getattr(m, name).bias for m in members], 0))
+            setattr(self, name, layer)
+        self.to(members[0].head.weight.dtype)
+
+    def _cat(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Concatenate channels member by member: (B, K*Ca) + (B, K*Cb) -> (B, K*(Ca+Cb))."""
+        n, _, h, w = a.shape
+        return torch.cat([a.reshape(n, self.k, -1, h, w), b.reshape(n, self.k, -1, h, w)], 2).reshape(n, -1, h, w)
+
+    def _normalise(self, rgb: torch.Tensor) -> torch.Tensor:
+        n, _, h, w = rgb.shape
+        return ((rgb[:, None] - self.rgb_mean) / self.rgb_std).reshape(n, self.k * 3, h, w)
+
+    def _lift(self, sparse: torch.Tensor) -> torch.Tensor:
+        n, _, h, w = sparse.shape
+        return self.lift(sparse.expand(n, self.k, h, w))
+
+    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) rgb [0, 1] and (B, 1, H, W) S -> (K, B, 1, H, W) log-depth of every member."""
+        return self._body(rgb, sparse).permute(1, 0, 2, 3)[:, :, None]
+
+    def architecture(self) -> dict:
+        raise TypeError("a GroupedUNet is an inference view of several members; save the members instead")

@@ -1,0 +1,148 @@
+"""`probemde benchmark`: the simulated Table I benchmark of every probe strategy on held-out scenes."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from probemde_core.errors import ProbeMDEError
+
+from .common import add_json_option, non_negative_int, positive_int, progress, seed_range
+
+DESCRIPTION = """\
+Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
+ensemble's resolution, the ensemble predicts with no touches, then every strategy adds
+--per-iteration probes per iteration for --iterations iterations (touched depth = ground-truth
+depth at the chosen pixel); the eight metrics are taken after every iteration, plus the RGB-only
+'no_sparse' baseline. Prints Table I (mean +/- 95% CI; SqRel and RMSE in millimetres) and writes
+JSON (metres), Markdown and figures on request. Scenes must come from the test seed range of
+config/dataset.yaml (--split val benchmarks validation scenes, for choosing planner options)."""
+
+STRATEGIES = ("no_sparse", "random", "greedy_variance", "stein_variance", "greedy_gradient", "probemde")
+
+
+def _strategies(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list of strategies")
+    bad = [n for n in names if n not in STRATEGIES]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown strategy '{bad[0]}' (choose from {', '.join(STRATEGIES)})")
+    return names
+
+
+def _planner_option(text: str) -> tuple[str, str, object]:
+    """'probemde.step_size=0.02' -> ('probemde', 'step_size', 0.02)."""
+    try:
+        key, value = text.split("=", 1)
+        strategy, option = key.split(".", 1)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected STRATEGY.OPTION=VALUE, got '{text}'") from None
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    return strategy.strip(), option.strip(), parsed
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
+                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--weights", metavar="DIR", type=Path, default=None,
+                   help="ensemble directory written by `probemde train` (default: the shipped default ensemble)")
+    p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,
+                   help="half-open range of scene seeds (default: the first 50 seeds of the split's range)")
+    p.add_argument("--split", choices=("test", "val"), default="test",
+                   help="seed range the scenes must come from: test (held-out numbers, default) or val "
+                        "(for choosing planner options; never tune on test)")
+    p.add_argument("--iterations", metavar="N", type=non_negative_int, default=5,
+                   help="probe iterations per strategy (default 5, as in the paper)")
+    p.add_argument("--per-iteration", metavar="K", type=positive_int, default=5,
+                   help="probe points added per iteration (default 5, as in the paper)")
+    p.add_argument("--strategies", metavar="LIST", type=_strategies, default=list(STRATEGIES),
+                   help=f"comma-separated strategies (default all: {','.join(STRATEGIES)})")
+    p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=_planner_option, action="append", default=[],
+                   help="set a planner option, e.g. probemde.step_size=0.02 (repeatable; VALUE parsed as JSON)")
+    p.add_argument("--generator-seed", metavar="N", type=non_negative_int, default=0,
+                   help="seed of the planners' random generators (default 0)")
+    p.add_argument("--device", default="cpu", help="torch device for the ensemble (default cpu)")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default=None,
+                   help="ensemble inference precision (default: the ensemble module's default)")
+    add_json_option(p)
+    p.add_argument("--markdown", metavar="PATH", type=Path, default=None,
+                   help="write the Markdown tables (Table I, per-probe AbsRel/RMSE, paired comparison, timing)")
+    p.add_argument("--figure", metavar="PATH", type=Path, default=None,
+                   help="write the paper's Fig. 4 (RGB, ground truth, variance and prediction at 0 and final "
+                        "probes, probes marked) for one scene as a PNG")
+    p.add_argument("--figure-seed", metavar="S", type=non_negative_int, default=None,
+                   help="scene seed of --figure (default: the first benchmark seed; must be in the split)")
+    p.add_argument("--figure-strategy", choices=STRATEGIES[1:], default="probemde",
+                   help="strategy shown in --figure (default probemde)")
+    p.add_argument("--plots", metavar="DIR", type=Path, default=None,
+                   help="write metrics_vs_probes.png and planning_time.png into DIR")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from probemde_core import benchmark as bm
+    from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_planning_time, plot_scene_figure
+    from probemde_core.benchmark_report import markdown_report
+    from probemde_core.config import split_seed_ranges
+    from probemde_core.ensemble import Ensemble, load_rgb_only
+    from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
+
+    if args.seeds is None:
+        lo, hi = split_seed_ranges()[args.split]
+        args.seeds = (lo, min(lo + 50, hi))
+    seeds = list(range(*args.seeds))
+    bm.check_seeds(seeds, args.split)
+    strategies = bm.resolve_strategies(args.strategies)
+    if args.figure_seed is not None:
+        bm.check_seeds([args.figure_seed], args.split)
+    if args.figure is not None and args.figure_strategy not in strategies:
+        raise ProbeMDEError(f"--figure-strategy {args.figure_strategy} is not among --strategies")
+    planner_config: dict[str, dict] = {}
+    for strategy, option, value in args.planner_option:
+        if strategy not in strategies or strategy == bm.NO_SPARSE:
+            raise ProbeMDEError(f"--planner-option for '{strategy}', which is not a benchmarked planner")
+        planner_config.setdefault(strategy, {})[option] = value
+    for path in (args.json, args.markdown, args.figure):
+        if path is not None:
+            ensure_writable_dir(path.parent if str(path.parent) else ".")
+    if args.plots is not None:
+        ensure_writable_dir(args.plots)
+
+    ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision)
+    rgb_only = load_rgb_only(args.weights, device=args.device, precision=args.precision) \
+        if bm.NO_SPARSE in strategies else None
+    figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
+    keep = [figure_seed] if figure_seed in seeds else []
+    result = bm.run_benchmark(
+        ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
+        rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
+        keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"))
+    doc = result.to_json()
+    report = markdown_report(doc)
+    print(report)
+    if args.json is not None:
+        write_json(args.json, doc)
+    if args.markdown is not None:
+        atomic_write(args.markdown, lambda tmp: Path(tmp).write_text(report, encoding="utf-8"))
+    if args.plots is not None:
+        plot_metrics_vs_probes(doc, args.plots / "metrics_vs_probes.png")
+        plot_planning_time(doc, args.plots / "planning_time.png")
+    if args.figure is not None:
+        if figure_seed in seeds:
+            scene = next(s for s in result.scenes if s.seed == figure_seed)
+        else:
+            planners = {n: bm.make_planner(n, **planner_config.get(n, {})) for n in [args.figure_strategy]}
+            scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
+                                 generator_seed=args.generator_seed, keep_arrays=True)
+        plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
+    written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
+    if args.plots is not None:
+        written.append(str(args.plots))
+    if written:
+        print("wrote " + ", ".join(written), file=sys.stderr)
+    return 0

@@ -1,0 +1,71 @@
+"""`probemde session`: run the closed loop (camera, ensemble, planner, arm, recorder) on one scene."""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from probemde_core.benchmark_figures import plot_scene_figure
+from probemde_core.io_utils import write_json
+from probemde_core.planners import PLANNER_NAMES
+from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
+
+from .common import non_negative_int, positive_float, positive_int
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "session", help="run a closed-loop probing session over ROS 2",
+        description="Start the ProbeMDE node graph as separate processes (scene publisher, MDE ensemble server, "
+                    "SVGD probe planner, arm driver, session recorder), run the probing loop on one scene, print "
+                    "the eight metrics after every iteration, record every topic to an MCAP bag and draw the "
+                    "paper's Fig. 4. ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the "
+                    "environment. Ctrl-C stops every node and finalises the bag.")
+    p.add_argument("--seed", type=non_negative_int, default=200000, help="scene seed (default: 200000, a test scene)")
+    p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
+    p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
+    p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
+    p.add_argument("--epsilon", type=float, default=0.0,
+                   help="stop early once U_total <= EPSILON m^2 (default: 0, run the whole budget)")
+    p.add_argument("--weights", default="", help="ensemble weights directory (default: the shipped model)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
+    p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
+    p.add_argument("--json", type=Path, default=None, help="results JSON (default: OUT/session.json)")
+    p.add_argument("--figure", type=Path, default=None, help="Fig. 4 style PNG (default: OUT/fig4.png)")
+    p.add_argument("--keep-alive", action="store_true", help="keep the graph running after the loop, until Ctrl-C")
+    p.add_argument("--no-sim-arm", action="store_true",
+                   help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
+    p.add_argument("--no-sim-camera", action="store_true",
+                   help="do not start the simulated camera: an external driver publishes /camera/*")
+    p.add_argument("--timeout", type=positive_float, default=600.0, help="give up after this many seconds")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from probemde_nodes.session import SessionOptions, run_session   # rclpy only when a session runs
+
+    out = args.out or Path("out") / f"session_{args.seed}_{args.strategy}"
+    bag = args.bag or out / "bag"
+    opts = SessionOptions(seed=args.seed, strategy=args.strategy, iterations=args.iterations,
+                          per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
+                          log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
+                          keep_alive=args.keep_alive, timeout_s=args.timeout)
+    print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} probes; "
+          f"bag {bag}")
+    print(TABLE_HEADER)
+    t0 = time.perf_counter()
+    monitor, timing = run_session(opts, lambda snap: print(metrics_line(snap), flush=True))
+    assembler = monitor.assembler
+    config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
+              "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
+              "timing": timing, "wall_s": time.perf_counter() - t0, "stopped_by": assembler.done_reason}
+    doc = {**results_doc(assembler, config), "bag": str(bag)}
+    json_path = args.json or out / "session.json"
+    write_json(json_path, doc)
+    figure = args.figure or out / "fig4.png"
+    if assembler.snapshots and assembler.snapshots[-1].ground_truth is not None:
+        plot_scene_figure(scene_result(assembler), figure, assembler.strategy)
+        print(f"figure: {figure}")
+    print(f"results: {json_path}\nbag: {bag}\nsession wall time {config['wall_s']:.1f} s")
+    return 0

@@ -1,0 +1,65 @@
+"""`probemde train`: train the MDE ensemble (K members) and the RGB-only baseline on a dataset."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from probemde_core.io_utils import write_json
+from probemde_core.training import PROFILES, settings_from_profile, train
+
+from .common import add_json_option, positive_int, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "train", help="train the depth ensemble and the RGB-only baseline",
+        description="Train K ensemble members (different seeds, same data) and the RGB-only 'No Sparse "
+                    "Ground-Truth' model on a dataset from `probemde generate` / `probemde import`, keeping "
+                    "each model's weights of the epoch with the lowest validation loss. Re-running the same "
+                    "command resumes after the last finished epoch. Runs under torchrun for several "
+                    "processes/GPUs (DistributedDataParallel; the global batch is split across ranks).",
+        epilog="Example: probemde train --data data/cpu --out out/ensemble --profile cpu")
+    p.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset directory (with manifest.json)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output directory: ensemble.json, member_*/rgb_only weights, training_log.json, resume/")
+    p.add_argument("--profile", choices=PROFILES, default="cpu",
+                   help="config/profiles/<name>.yaml: resolution, widths, epochs, batch ... (default: cpu)")
+    p.add_argument("--epochs", type=positive_int, default=None, metavar="N", help="epochs per model (default: profile)")
+    p.add_argument("--members", type=positive_int, default=None, metavar="K",
+                   help="ensemble members (default: profile, 3)")
+    p.add_argument("--batch-size", type=positive_int, default=None, metavar="B",
+                   help="global batch size (default: profile)")
+    p.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
+                   help="use only the first N frames of the train and the val split (default: all)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="base seed: member k uses S+k, the RGB-only model S+1000 (default: profile, 0)")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default=None,
+                   help="training autocast precision (default: profile; bf16 uses AMX on CPU)")
+    p.add_argument("--device", default="auto", metavar="DEV",
+                   help="auto (CUDA if available), cpu, cuda or cuda:N (default: auto)")
+    p.add_argument("--threads", type=positive_int, default=None, metavar="N",
+                   help="CPU threads for torch (default: torch's choice)")
+    p.add_argument("--no-rgb-only", action="store_true", help="skip the RGB-only baseline model")
+    add_json_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = settings_from_profile(
+        args.profile, epochs=args.epochs, members=args.members, batch_size=args.batch_size,
+        max_frames=args.max_frames, seed=args.seed, precision=args.precision, device=args.device,
+        threads=args.threads, rgb_only=False if args.no_rgb_only else None)
+    result = train(args.data, args.out, settings, progress=progress, log=print)
+    if int(result.get("world_size", 1)) > 1 and not _is_rank0():
+        return 0
+    for m in result["models"]:
+        print(f"{m['model']}: best val loss {m['best_val_loss']:.5f} at epoch {m['best_epoch']}")
+    print(f"ensemble written to {args.out} ({result['train_seconds']:.0f} s of training)")
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
+def _is_rank0() -> bool:
+    import os
+    return int(os.environ.get("RANK", "0")) == 0

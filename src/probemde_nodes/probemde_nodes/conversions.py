@@ -1,0 +1,70 @@
+"""Message <-> numpy conversion for the common_interfaces types ProbeMDE speaks (no cv_bridge needed).
+
+Reading (``*_to_numpy``, from probemde_core.messages) checks the message and raises ValueError naming
+what is wrong, so a node can log a warning and keep running when another stack sends something malformed.
+"""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from std_msgs.msg import Header
+
+from probemde_core.camera import PinholeCamera
+from probemde_core.messages import ENCODINGS, cloud_to_numpy, image_to_numpy, stamp_ns, status_values
+
+__all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",
+           "numpy_to_cloud", "cloud_to_numpy", "status_array", "status_values"]
+
+FRAME_ID = "camera_optical"
+
+
+def header(stamp: Time, frame_id: str = FRAME_ID) -> Header:
+    return Header(stamp=stamp, frame_id=frame_id)
+
+
+def numpy_to_image(array: np.ndarray, encoding: str, hdr: Header) -> Image:
+    """rgb8 (H, W, 3) uint8 or 32FC1 (H, W) float32 array -> sensor_msgs/Image."""
+    dtype, channels = ENCODINGS[encoding]
+    a = np.ascontiguousarray(array, dtype=dtype)
+    h, w = a.shape[:2]
+    msg = Image(header=hdr, height=h, width=w, encoding=encoding, is_bigendian=0,
+                step=w * channels * np.dtype(dtype).itemsize)
+    msg.data = a.tobytes()
+    return msg
+
+
+def camera_info(camera: PinholeCamera, hdr: Header) -> CameraInfo:
+    """CameraInfo of an undistorted pinhole camera (plumb_bob with zero distortion)."""
+    k = [camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0]
+    p = [camera.fx, 0.0, camera.cx, 0.0, 0.0, camera.fy, camera.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return CameraInfo(header=hdr, width=camera.width, height=camera.height, distortion_model="plumb_bob",
+                      d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], p=p)
+
+
+def camera_from_info(msg: CameraInfo) -> PinholeCamera:
+    k = list(msg.k)
+    if msg.width == 0 or msg.height == 0 or k[0] <= 0 or k[4] <= 0:
+        raise ValueError("camera info has no valid size or focal length")
+    return PinholeCamera(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
+
+
+def numpy_to_cloud(columns: dict[str, np.ndarray], hdr: Header) -> PointCloud2:
+    """Unorganised float32 PointCloud2 whose fields are the given columns (all of length N)."""
+    names = list(columns)
+    n = len(next(iter(columns.values()))) if columns else 0
+    data = np.stack([np.asarray(columns[k], dtype=np.float32).reshape(n) for k in names], axis=1) if n else \
+        np.zeros((0, len(names)), np.float32)
+    fields = [PointField(name=k, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, k in enumerate(names)]
+    msg = PointCloud2(header=hdr, height=1, width=n, fields=fields, is_bigendian=False,
+                      point_step=4 * len(names), row_step=4 * len(names) * n, is_dense=True)
+    msg.data = np.ascontiguousarray(data).tobytes()
+    return msg
+
+
+def status_array(stamp: Time, node: str, phase: str, values: dict, level: int = 0) -> DiagnosticArray:
+    """A DiagnosticArray with one status 'probemde/<node>' whose message is the phase."""
+    status = DiagnosticStatus(level=bytes([level]), name=f"probemde/{node}", message=phase, hardware_id="probemde",
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+    return DiagnosticArray(header=header(stamp, ""), status=[status])

@@ -1,0 +1,1 @@
+"""The rclpy nodes of the ProbeMDE graph; each module has a ``main()`` console entry point."""

@@ -1,0 +1,147 @@
+"""Concentric-tube arm driver (simulated Virtuoso arm): probes each target ray until capacitance
+contact and publishes joint states, the capacitance signal, markers and all measurements so far.
+
+A lab's own arm driver replaces this node by answering /probemde/probe_targets with a
+/probemde/measurements cloud (x, y, z in camera_optical, u, v) stamped like the targets it answers.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, JointState, PointCloud2
+from std_msgs.msg import ColorRGBA, Float64, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.probe import SimulatedArm, probe
+from probemde_core.errors import ProbeMDEError
+from probemde_core.scene import AirwayScene
+
+from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, numpy_to_cloud, status_array
+from ..node_util import EVENT_QOS, LATCHED_QOS, STREAM_QOS, TOPICS, declare, run_node
+
+ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inner_translation"]
+
+
+class ArmDriver(Node):
+    def __init__(self) -> None:
+        super().__init__("arm_driver")
+        config = declare(self, "arm_config", "arm.yaml", "arm parameter file in config/")
+        seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
+        self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
+                                     (1, 10000))
+        self.rng = np.random.default_rng(seed)
+        self.arm = SimulatedArm(load_arm_config(config), self.rng)
+        self.scene = None
+        self.camera = None
+        self.points = np.zeros((0, 5))         # x, y, z, u, v of every contact so far
+        self.statuses: Counter = Counter()
+        self.simulated_s = 0.0
+        self.compute_s = 0.0
+        self.pending = None                    # targets that came before the scene and camera info
+        self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], EVENT_QOS)
+        self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], EVENT_QOS)
+        self.meas_pub = self.create_publisher(PointCloud2, TOPICS["measurements"], EVENT_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, TOPICS["markers"], EVENT_QOS)
+        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
+        self.create_subscription(String, TOPICS["scene"], self.on_scene, LATCHED_QOS)
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, STREAM_QOS)
+        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, EVENT_QOS)
+        self.publish_status("waiting")
+
+    def publish_status(self, phase: str) -> None:
+        values = {"probes": sum(self.statuses.values()), "contacts": len(self.points),
+                  "simulated_s": f"{self.simulated_s:.2f}", "compute_s": f"{self.compute_s:.3f}", **{f"status_{k}": v for k, v in self.statuses.items()}}
+        self.status_pub.publish(status_array(self.get_clock().now().to_msg(), "arm_driver", phase, values))
+
+    def on_scene(self, msg: String) -> None:
+        try:
+            self.scene = AirwayScene.from_json(msg.data)
+        except ProbeMDEError as exc:
+            self.get_logger().warning(f"ignoring scene description: {exc}")
+            return
+        self.points = np.zeros((0, 5))
+        self.statuses.clear()
+        self.publish_measurements(header(Time()))          # an empty set; stamp 0 answers no targets
+        self.get_logger().info(f"scene seed {self.scene.params['seed']} loaded")
+        self.answer_pending()
+
+    def answer_pending(self) -> None:
+        if self.pending is not None and self.scene is not None and self.camera is not None:
+            msg, self.pending = self.pending, None
+            self.on_targets(msg)
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = camera_from_info(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring camera info: {exc}")
+            return
+        self.answer_pending()
+
+    def on_targets(self, msg: PointCloud2) -> None:
+        if self.scene is None or self.camera is None:
+            self.pending = msg                 # answered once the scene and camera info are in
+            return
+        try:
+            cols = cloud_to_numpy(msg, ("x", "y", "z"))
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring targets: {exc}")
+            return
+        rays = np.stack([cols["x"], cols["y"], cols["z"]], 1).astype(np.float64)
+        uv, _ = self.camera.project(rays)
+        ok = np.isfinite(rays).all(1) & (rays[:, 2] > 0) & self.camera.contains(np.nan_to_num(uv, nan=-1.0))
+        if not ok.all():
+            self.get_logger().warning(f"rejecting {int((~ok).sum())} target(s) outside the image")
+        self.publish_status("probing")
+        markers = MarkerArray()
+        for pixel in uv[ok]:
+            result = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
+            self.statuses[result.status] += 1
+            self.simulated_s += result.duration_s
+            self.compute_s += result.compute_s
+            self.publish_trace(result)
+            if result.status == "contact" and result.measured_uv is not None:
+                p = result.sensed_point_m
+                self.points = np.vstack([self.points, [p[0], p[1], p[2], *result.measured_uv]])
+            markers.markers.append(self.path_marker(result, len(markers.markers)))
+        self.marker_pub.publish(markers)
+        self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
+        self.publish_status("idle")
+
+    def publish_trace(self, result) -> None:
+        n = len(result.time_s)
+        for i in np.unique(np.linspace(0, n - 1, min(n, self.trace_samples)).astype(int)) if n else []:
+            stamp = self.get_clock().now().to_msg()
+            self.joint_pub.publish(JointState(header=header(stamp, "arm_base"), name=ACTUATOR_NAMES,
+                                              position=[float(a) for a in result.actuators[i]]))
+            self.cap_pub.publish(Float64(data=float(result.signal_pf[i])))
+
+    def path_marker(self, result, index: int) -> Marker:
+        """The tip's path of one probe as a line strip (green on contact, red otherwise)."""
+        m = Marker(header=header(self.get_clock().now().to_msg(), FRAME_ID), ns="probe_paths", id=index,
+                   type=Marker.LINE_STRIP, action=Marker.ADD)
+        m.scale.x = 0.0004
+        m.pose.orientation.w = 1.0
+        m.color = ColorRGBA(r=0.1, g=0.9, b=0.2, a=1.0) if result.status == "contact" else \
+            ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0)
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in result.tip_path_m[:: max(1, len(result.tip_path_m) // 50)]]
+        return m
+
+    def publish_measurements(self, hdr) -> None:
+        p = self.points
+        self.meas_pub.publish(numpy_to_cloud({"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "u": p[:, 3], "v": p[:, 4]},
+                                             hdr))
+
+
+def main(args=None) -> int:
+    return run_node(ArmDriver, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

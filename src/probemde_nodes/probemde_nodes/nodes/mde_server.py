@@ -1,0 +1,122 @@
+"""MDE ensemble server: for each camera image and the measurements so far, publish the ensemble's
+mean depth (32FC1, metres, REP 118), its camera info, the variance U and the gradient of U_total.
+
+It predicts on an incoming image when the image content or the sparse set changed since the last
+prediction, so every output carries the stamp of the image it was computed from.
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_srvs.srv import Trigger
+
+from probemde_core.ensemble import Ensemble
+
+from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
+                           stamp_ns, status_array)
+from ..node_util import LATCHED_QOS, EVENT_QOS, STREAM_QOS, TOPICS, declare, run_node
+
+
+class MDEServer(Node):
+    def __init__(self) -> None:
+        super().__init__("mde_server")
+        weights = declare(self, "weights", "", "ensemble weights directory ('' = the shipped default)")
+        device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
+        self.ensemble = Ensemble.load(weights or None, device=device)
+        self.camera = None
+        self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
+        self.reset_offset = 0
+        self.measurements_stamp = 0
+        self.last_key = None
+        self.depth_pub = self.create_publisher(Image, TOPICS["depth"], STREAM_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], STREAM_QOS)
+        self.variance_pub = self.create_publisher(Image, TOPICS["variance"], STREAM_QOS)
+        self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], STREAM_QOS)
+        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, STREAM_QOS)
+        self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements, EVENT_QOS)
+        self.create_subscription(Image, TOPICS["image"], self.on_image, STREAM_QOS)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        w, h = self.ensemble.resolution
+        self.get_logger().info(f"ensemble of {self.ensemble.size} members at {w}x{h} ready")
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = camera_from_info(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring camera info: {exc}")
+
+    def on_measurements(self, msg: PointCloud2) -> None:
+        try:
+            cols = cloud_to_numpy(msg, ("x", "y", "z"))
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring measurements: {exc}")
+            return
+        pts = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
+        if len(pts) < self.reset_offset:          # the arm started a new set
+            self.reset_offset = 0
+        good = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
+        if not good.all():
+            self.get_logger().warning(f"dropping {int((~good).sum())} measurement(s) with non-finite or z <= 0")
+        self.points = pts[good]
+        self.measurements_stamp = stamp_ns(msg.header.stamp)
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.reset_offset = len(self.points)
+        self.last_key = None
+        response.success, response.message = True, "sparse set cleared"
+        return response
+
+    def sparse_points(self, width: int, height: int) -> np.ndarray:
+        """Measured points as (u, v, depth_m) on the ensemble's pixel grid."""
+        pts = self.points[self.reset_offset:]
+        cam = self.camera.scaled(width, height)
+        uv, z = cam.project(pts)
+        inside = cam.contains(uv)
+        if not inside.all():
+            self.get_logger().warning(f"{int((~inside).sum())} measurement(s) project outside the image")
+        return np.column_stack([uv[inside], z[inside]])
+
+    def on_image(self, msg: Image) -> None:
+        if self.camera is None:
+            return
+        try:
+            rgb = image_to_numpy(msg, ("rgb8", "bgr8"))
+            if rgb.shape[:2] != (self.camera.height, self.camera.width):
+                raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match camera info "
+                                 f"{self.camera.width}x{self.camera.height}")
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring image: {exc}")
+            return
+        key = (hashlib.blake2b(rgb.tobytes(), digest_size=8).digest(), len(self.points) - self.reset_offset,
+               self.measurements_stamp)
+        if key == self.last_key:
+            return
+        self.last_key = key
+        w, h = self.ensemble.resolution
+        sparse = self.sparse_points(w, h)
+        t0 = time.perf_counter()
+        pred = self.ensemble.predict(rgb, sparse)
+        predict_ms = (time.perf_counter() - t0) * 1e3
+        hdr = header(msg.header.stamp)
+        self.status_pub.publish(status_array(self.get_clock().now().to_msg(), "mde_server", "predicted", {
+            "image_stamp_ns": stamp_ns(msg.header.stamp), "measurements": len(sparse),
+            "measurements_stamp_ns": self.measurements_stamp, "u_total": f"{pred.u_total:.6e}",
+            "predict_ms": f"{predict_ms:.1f}"}))
+        self.info_pub.publish(camera_info(self.camera.scaled(w, h), hdr))
+        self.variance_pub.publish(numpy_to_image(pred.variance.astype(np.float32), "32FC1", hdr))
+        self.gradient_pub.publish(numpy_to_image(pred.gradient.astype(np.float32), "32FC1", hdr))
+        self.depth_pub.publish(numpy_to_image(pred.depth.astype(np.float32), "32FC1", hdr))
+
+
+def main(args=None) -> int:
+    return run_node(MDEServer, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

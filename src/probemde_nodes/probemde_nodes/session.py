@@ -1,0 +1,211 @@
+"""The closed-loop session: start the node graph as separate processes (as `ros2 launch` would),
+watch it through a monitor node, print the metrics after every iteration, and shut everything down
+cleanly - also on Ctrl-C or when a node dies - so the bag is always finalised.
+
+A blocking Python facade over the ROS graph, in the spirit of nav2_simple_commander.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import Image, PointCloud2
+
+from probemde_core.config import config_dir
+from probemde_core.errors import ProbeMDEError
+from probemde_core.session_record import SessionAssembler, IterationSnapshot
+
+from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_values
+from .node_util import EVENT_QOS, STATUS_READER_QOS, STREAM_QOS, TOPICS
+
+#: start order; the recorder goes first so it sees everything, and stops last
+NODES = ("session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver")
+
+
+class SessionError(ProbeMDEError):
+    """The session could not complete (a node died, or it timed out)."""
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+
+    def last_lines(self, n: int = 3) -> str:
+        try:
+            lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            return ""
+        return " | ".join(lines[-n:])
+
+
+def node_command(name: str, params: dict) -> list[str]:
+    """The command line of one node: its module, config/<name>.yaml, then -p overrides."""
+    cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
+    params_file = config_dir() / f"{name}.yaml"
+    if params_file.is_file():
+        cmd += ["--params-file", str(params_file)]
+    for key, value in params.items():
+        cmd += ["-p", f"{key}:={value}"]
+    return cmd
+
+
+def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
+    log_path = log_dir / f"{name}.log"
+    log = open(log_path, "w")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    popen = subprocess.Popen(node_command(name, params), stdout=log, stderr=subprocess.STDOUT, env=env,
+                             start_new_session=True)   # Ctrl-C reaches us; we stop children in order
+    log.close()
+    return NodeProcess(name, popen, log_path)
+
+
+def stop_nodes(procs: list[NodeProcess], timeout_s: float = 15.0) -> None:
+    """SIGINT in reverse start order (recorder last), escalate to SIGKILL after ``timeout_s``."""
+    for proc in reversed(procs):
+        if proc.popen.poll() is None:
+            proc.popen.send_signal(signal.SIGINT)
+            try:
+                proc.popen.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.popen.kill()
+                proc.popen.wait()
+
+
+class SessionMonitor(Node):
+    """Listens to the graph like any other stack and rebuilds the per-iteration record."""
+
+    def __init__(self, on_snapshot: Callable[[IterationSnapshot], None]):
+        super().__init__("session_monitor")
+        self.assembler = SessionAssembler()
+        self.on_snapshot = on_snapshot
+        self.compute = {"ensemble_ms": 0.0, "planner_ms": 0.0, "arm_compute_s": 0.0, "arm_simulated_s": 0.0}
+        self._seen_predictions: set[str] = set()
+        for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
+                               ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
+                               ("image", "rgb", "rgb8")):
+            self.create_subscription(Image, TOPICS[key], lambda m, k=kind, e=enc: self.on_image(k, e, m), STREAM_QOS)
+        self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
+        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, EVENT_QOS)
+
+    def emit(self, snaps: list[IterationSnapshot]) -> None:
+        for s in snaps:
+            self.on_snapshot(s)
+
+    def on_image(self, kind: str, encoding: str, msg: Image) -> None:
+        try:
+            array = image_to_numpy(msg, encoding)
+        except ValueError:
+            return
+        self.emit(self.assembler.add_image(kind, stamp_ns(msg.header.stamp), array))
+
+    def on_status(self, msg: DiagnosticArray) -> None:
+        for name, phase, values in status_values(msg):
+            if name == "probemde/mde_server" and phase == "predicted":
+                key = values.get("image_stamp_ns", "")
+                if key not in self._seen_predictions:
+                    self._seen_predictions.add(key)
+                    self.compute["ensemble_ms"] += float(values.get("predict_ms", 0.0))
+            elif name == "probemde/probe_planner":
+                self.compute["planner_ms"] = float(values.get("planner_ms_total", self.compute["planner_ms"]))
+            elif name == "probemde/arm_driver":
+                self.compute["arm_compute_s"] = float(values.get("compute_s", self.compute["arm_compute_s"]))
+                self.compute["arm_simulated_s"] = float(values.get("simulated_s", self.compute["arm_simulated_s"]))
+            self.emit(self.assembler.add_status(name, phase, values))
+
+    def on_targets(self, msg: PointCloud2) -> None:
+        try:
+            cols = cloud_to_numpy(msg, ("u", "v"))
+        except ValueError:
+            return
+        self.assembler.add_targets(np.stack([cols["u"], cols["v"]], 1).round().astype(np.int64))
+
+
+@dataclass
+class SessionOptions:
+    seed: int = 200000
+    strategy: str = "probemde"
+    iterations: int = 5
+    per_iteration: int = 5
+    epsilon: float = 0.0
+    weights: str = ""
+    bag: Path = Path("out/session/bag")
+    log_dir: Path = Path("out/session/logs")
+    sim_camera: bool = True
+    sim_arm: bool = True
+    keep_alive: bool = False
+    timeout_s: float = 600.0
+    extra_params: dict = field(default_factory=dict)
+
+
+def node_params(opts: SessionOptions) -> dict[str, dict]:
+    p = {
+        "session_recorder": {"bag": str(opts.bag)},
+        "scene_publisher": {"seed": opts.seed},
+        "mde_server": {"weights": opts.weights} if opts.weights else {},
+        "probe_planner": {"strategy": opts.strategy, "iterations": opts.iterations,
+                          "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon)},
+        "arm_driver": {"seed": opts.seed},
+    }
+    for name, extra in opts.extra_params.items():
+        p.setdefault(name, {}).update(extra)
+    return p
+
+
+def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot], None],
+                log: Callable[[str], None] = print) -> tuple[SessionMonitor, dict]:
+    """Run the graph until the planner reports done; return the monitor (its record) and timing."""
+    if opts.bag.exists():
+        raise ProbeMDEError(f"bag '{opts.bag}' already exists; choose another --bag or remove it")
+    opts.log_dir.mkdir(parents=True, exist_ok=True)
+    opts.bag.parent.mkdir(parents=True, exist_ok=True)
+    wanted = [n for n in NODES if (n != "scene_publisher" or opts.sim_camera) and (n != "arm_driver" or opts.sim_arm)]
+    params = node_params(opts)
+    rclpy.init()
+    monitor = SessionMonitor(on_snapshot)
+    procs: list[NodeProcess] = []
+    t_start = time.perf_counter()
+    timing = {}
+    try:
+        for name in wanted:
+            procs.append(start_node(name, params[name], opts.log_dir))
+        deadline = time.monotonic() + opts.timeout_s
+        first_prediction = None
+        while not monitor.assembler.done:
+            rclpy.spin_once(monitor, timeout_sec=0.05)
+            if first_prediction is None and monitor.assembler.snapshots:
+                first_prediction = time.perf_counter()
+            dead = [p for p in procs if p.popen.poll() is not None]
+            if dead:
+                p = dead[0]
+                raise SessionError(f"node '{p.name}' exited with code {p.popen.returncode}: {p.last_lines()} "
+                                   f"(log: {p.log_path})")
+            if time.monotonic() > deadline:
+                raise SessionError(f"session did not finish within {opts.timeout_s:.0f} s (logs in {opts.log_dir})")
+        t_done = time.perf_counter()
+        settle = time.monotonic() + 1.0                       # let the recorder take the last messages
+        while time.monotonic() < settle:
+            rclpy.spin_once(monitor, timeout_sec=0.05)
+        timing = {"session_s": t_done - t_start,
+                  "startup_s": (first_prediction or t_done) - t_start, "loop_s": t_done - (first_prediction or t_done),
+                  **monitor.compute}
+        if opts.keep_alive:
+            log("graph kept alive for other stacks: Ctrl-C to stop")
+            while all(p.popen.poll() is None for p in procs):
+                rclpy.spin_once(monitor, timeout_sec=0.2)
+    finally:
+        stop_nodes(procs)
+        monitor.destroy_node()
+        rclpy.try_shutdown()
+    return monitor, timing

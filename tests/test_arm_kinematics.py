@@ -1,0 +1,182 @@
+"""Concentric-tube arm kinematics: URDF, actuator -> joint mapping, FK, Jacobian, IK, workspace, config."""
+import math
+
+import numpy as np
+import pytest
+import pytorch_kinematics as pk
+import torch
+
+from probemde_core.arm import arcs
+from probemde_core.arm.config import arm_config_from_dict, load_arm_config, to_dict
+from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
+from probemde_core.arm.urdf import generate_urdf, joint_names, urdf_path
+from probemde_core.arm.workspace import arm_workspace
+from probemde_core.errors import ProbeMDEError
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_arm_config()
+
+
+@pytest.fixture(scope="module")
+def kin(cfg):
+    return arm_kinematics(cfg)
+
+
+def random_actuators(kin, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(kin.lower.numpy(), kin.upper.numpy(), size=(n, 4))
+
+
+def test_committed_urdf_is_generated_from_config(cfg):
+    assert urdf_path(cfg).read_text() == generate_urdf(cfg), \
+        "urdf/virtuoso_arm.urdf is stale: run python -m probemde_core.arm"
+
+
+def test_urdf_loads_in_pytorch_kinematics(cfg):
+    chain = pk.build_chain_from_urdf(urdf_path(cfg).read_bytes())
+    frames = chain.get_frame_names(exclude_fixed=False)
+    for name in ("endoscope_tip", "camera_optical", "arm_base", "channel_exit", "outer_tip", "inner_tip", "probe_tip"):
+        assert name in frames
+    assert chain.get_joint_parameter_names() == joint_names(cfg)
+    # camera_optical follows REP 103 relative to the body frame: optical z = body x (forward)
+    T = chain.forward_kinematics(torch.zeros(1, chain.n_joints))["camera_optical"].get_matrix()[0]
+    assert torch.allclose(T[:3, 2], torch.tensor([1.0, 0.0, 0.0]), atol=1e-6)
+
+
+def test_arm_base_is_a_few_mm_from_the_camera(cfg, kin):
+    T = kin.frames(np.zeros((1, 4)))[kin.chain.frame_to_idx["arm_base"], 0]
+    offset = T[:3, 3].numpy()
+    assert np.allclose(offset, cfg.endoscope.arm_base_xyz_m, atol=1e-9)
+    assert 0.001 < np.linalg.norm(offset) < 0.01
+
+
+def test_fk_matches_closed_form_constant_curvature_arc(cfg, kin):
+    """Outer tube alone, bending in the plane turned by phi: tip on the analytic circle."""
+    kappa, lc = cfg.outer.curvature_per_m, cfg.outer.curved_length_m
+    tilt = math.radians(cfg.endoscope.clearance_tilt_deg)
+    R_tilt = np.array([[math.cos(tilt), 0, math.sin(tilt)], [0, 1, 0], [-math.sin(tilt), 0, math.cos(tilt)]])
+    w = cfg.probe_wire.length_m
+    for phi, s in [(0.0, 0.01), (0.7, lc), (-2.5, 0.004), (3.0, 0.025)]:
+        a = kappa * s
+        # arc end in the bending plane, then the straight wire along the end tangent
+        local = np.array([(1 - math.cos(a)) / kappa + w * math.sin(a), 0.0, math.sin(a) / kappa + w * math.cos(a)])
+        Rz = np.array([[math.cos(phi), -math.sin(phi), 0], [math.sin(phi), math.cos(phi), 0], [0, 0, 1]])
+        expected = np.asarray(cfg.endoscope.arm_base_xyz_m) + R_tilt @ Rz @ local
+        got = kin.forward(np.array([[phi, s, 0.0, 0.0]])).numpy()[0]
+        assert np.allclose(got, expected, atol=1e-8), (phi, s, got - expected)
+
+
+def test_fk_matches_closed_form_two_tubes(cfg, kin):
+    a = random_actuators(kin, 300)
+    a[:50, 1] = cfg.outer.curved_length_m + 0.003      # straight part of the outer tube exposed
+    assert np.abs(kin.forward(a).numpy() - arcs.tip_position(cfg, a)).max() < 1e-8
+    scale = (1.02, 0.97)                                # the perturbed "real" arm too
+    assert np.abs(kin.forward(a, scale).numpy() - arcs.tip_position(cfg, a, scale)).max() < 1e-8
+
+
+def test_joint_mapping_explicit_values(cfg):
+    n = cfg.outer.segments
+    lc, kappa = cfg.outer.curved_length_m, cfg.outer.curvature_per_m
+    a = torch.tensor([[0.3, lc + 0.002, -0.5, 0.01]], dtype=torch.float64)
+    q = actuators_to_joints(a, cfg)[0].numpy()
+    names = joint_names(cfg)
+    j = {name: q[i] for i, name in enumerate(names)}
+    assert j["outer_rotation"] == pytest.approx(0.3)
+    assert j["inner_rotation"] == pytest.approx(-0.8)          # relative to the outer tube
+    assert j["outer_translation"] == pytest.approx(0.002)      # straight part beyond the curved length
+    bends = sum(v for k, v in j.items() if k.startswith("outer_bend"))
+    assert bends == pytest.approx(kappa * lc)
+    assert j["outer_chord_1"] == pytest.approx(2 * math.sin(kappa * lc / (2 * n)) / kappa)
+    assert j["outer_bend_0"] == pytest.approx(kappa * lc / (2 * n))
+    assert j[f"outer_bend_{n}"] == pytest.approx(kappa * lc / (2 * n))
+    assert j["outer_bend_1"] == pytest.approx(kappa * lc / n)
+    ki = cfg.inner.curvature_per_m
+    assert j["inner_translation"] == 0.0                        # inner extension inside its curved length
+    assert sum(v for k, v in j.items() if k.startswith("inner_bend")) == pytest.approx(ki * 0.01)
+    assert len(q) == len(names) == 2 * (3 + 2 * n)
+
+
+def test_joint_mapping_derivative_matches_finite_differences(cfg, kin):
+    a = torch.as_tensor(random_actuators(kin, 20, seed=1))
+    a[:, 1] = torch.clamp(a[:, 1], max=cfg.outer.curved_length_m - 0.002)   # away from the kink
+    _, M = actuators_to_joints(a, cfg, with_derivative=True)
+    h = 1e-7
+    for k in range(4):
+        d = torch.zeros(4, dtype=torch.float64)
+        d[k] = h
+        fd = (actuators_to_joints(a + d, cfg) - actuators_to_joints(a - d, cfg)) / (2 * h)
+        assert torch.allclose(M[:, :, k], fd, atol=1e-6), k
+
+
+def test_actuator_jacobian_matches_finite_differences(cfg, kin):
+    a = random_actuators(kin, 25, seed=2)
+    a[:, 1] = np.clip(a[:, 1], 0.001, cfg.outer.curved_length_m - 0.002)
+    a[:, 3] = np.clip(a[:, 3], 0.001, cfg.inner.curved_length_m - 0.002)
+    _, J = kin.tip_and_jacobian(a)
+    steps = np.array([1e-6, 1e-8, 1e-6, 1e-8])
+    for k in range(4):
+        d = np.zeros(4)
+        d[k] = steps[k]
+        fd = (kin.forward(a + d) - kin.forward(a - d)) / (2 * steps[k])
+        assert torch.allclose(J[:, :, k], fd, rtol=1e-5, atol=1e-7), k
+
+
+def test_ik_converges_for_reachable_targets(cfg, kin):
+    ws = arm_workspace(cfg)
+    a = random_actuators(kin, 60, seed=3)
+    targets = arcs.tip_position(cfg, a)
+    sol = kin.solve(targets, ws.seed_candidates(targets, cfg.ik.seeds))
+    assert sol.success.all()
+    assert kin.within_limits(sol.actuators).all()
+    err = np.linalg.norm(kin.forward(sol.actuators).numpy() - targets, axis=1)
+    assert err.max() < cfg.ik.tolerance_m
+
+
+def test_ik_reports_failure_for_unreachable_targets(cfg, kin):
+    ws = arm_workspace(cfg)
+    targets = np.array([[0.0, 0.0, 0.12],       # beyond the arm's length
+                        [0.0, 0.0, -0.01],      # behind the camera
+                        [-0.03, 0.0, 0.01]])    # far to the side, close in: the tubes cannot bend that much
+    assert not ws.contains(targets).any()
+    sol = kin.solve(targets, ws.seed_candidates(targets, cfg.ik.seeds))
+    assert not sol.success.any()
+    assert np.isnan(sol.actuators).all()
+    assert (sol.error_m > cfg.ik.tolerance_m).all()
+
+
+def test_workspace_holds_the_arms_tip_positions(cfg, kin):
+    ws = arm_workspace(cfg)
+    tips = arcs.tip_position(cfg, random_actuators(kin, 2000, seed=4))
+    assert ws.contains(tips).mean() > 0.99
+    reach = cfg.outer.extension_limits_m[1] + cfg.inner.extension_limits_m[1] + cfg.probe_wire.length_m
+    far = np.asarray(cfg.endoscope.arm_base_xyz_m) + np.array([[0, 0, reach + 0.005], [reach, 0, 0.0]])
+    assert not ws.contains(far).any()
+
+
+def test_config_errors_name_the_problem(cfg):
+    d = to_dict(cfg)
+    d["safety"]["max_penetration_m"] = 0.0002
+    with pytest.raises(ProbeMDEError, match="max_penetration_m"):
+        arm_config_from_dict(d)
+    d = to_dict(cfg)
+    d["sensor"]["bogus"] = 1
+    with pytest.raises(ProbeMDEError, match="unknown key"):
+        arm_config_from_dict(d)
+    d = to_dict(cfg)
+    del d["tubes"]["inner"]
+    with pytest.raises(ProbeMDEError, match="tubes"):
+        arm_config_from_dict(d)
+    d = to_dict(cfg)
+    d["sensor"]["threshold_pf"] = 0.1          # noise + drift could fake a contact in free space
+    with pytest.raises(ProbeMDEError, match="threshold_pf"):
+        arm_config_from_dict(d)
+    assert arm_config_from_dict(to_dict(cfg)) == cfg
+
+
+def test_urdf_joint_limits_hold_over_the_actuator_box(cfg, kin):
+    lo, hi = (np.asarray(t) for t in kin.chain.get_joint_limits())
+    corners = np.array(np.meshgrid(*zip(kin.lower.numpy(), kin.upper.numpy()), indexing="ij")).reshape(4, -1).T
+    q = kin.joints(np.concatenate([corners, random_actuators(kin, 200, seed=5)])).numpy()
+    assert (q >= lo - 1e-9).all() and (q <= hi + 1e-9).all()

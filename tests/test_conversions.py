@@ -1,0 +1,83 @@
+"""Message <-> numpy conversion: round trips and the rejection of malformed messages."""
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import PointField
+
+from probemde_core.camera import PinholeCamera
+from probemde_nodes import conversions as cv
+
+HDR = cv.header(Time(sec=12, nanosec=345))
+
+
+def test_rgb8_and_32fc1_round_trip():
+    rgb = np.random.default_rng(0).integers(0, 255, (5, 7, 3), dtype=np.uint8)
+    msg = cv.numpy_to_image(rgb, "rgb8", HDR)
+    assert (msg.height, msg.width, msg.step, msg.encoding) == (5, 7, 21, "rgb8")
+    assert msg.header.frame_id == "camera_optical"
+    assert np.array_equal(cv.image_to_numpy(msg, "rgb8"), rgb)
+    depth = np.linspace(0.01, 0.1, 35, dtype=np.float32).reshape(5, 7)
+    msg = cv.numpy_to_image(depth, "32FC1", HDR)
+    assert msg.step == 28
+    assert np.array_equal(cv.image_to_numpy(msg, "32FC1"), depth)
+    assert cv.stamp_ns(msg.header.stamp) == 12_000_000_345
+
+
+def test_bgr8_is_converted_and_padded_rows_are_read():
+    bgr = np.zeros((2, 3, 3), np.uint8)
+    bgr[..., 0] = 200                                   # blue
+    msg = cv.numpy_to_image(bgr, "bgr8", HDR)
+    msg.step = 12                                        # pad each 9-byte row to 12 bytes
+    msg.data = b"".join(bgr[r].tobytes() + b"\0\0\0" for r in range(2))
+    rgb = cv.image_to_numpy(msg, ("rgb8", "bgr8"))
+    assert rgb.shape == (2, 3, 3) and (rgb[..., 2] == 200).all() and (rgb[..., 0] == 0).all()
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda m: setattr(m, "encoding", "mono16"), "encoding"),
+    (lambda m: setattr(m, "height", 9), "bytes"),
+    (lambda m: setattr(m, "data", b"\0" * 3), "bytes"),
+])
+def test_malformed_images_are_rejected(mutate, match):
+    msg = cv.numpy_to_image(np.zeros((4, 4), np.float32), "32FC1", HDR)
+    mutate(msg)
+    with pytest.raises(ValueError, match=match):
+        cv.image_to_numpy(msg, "32FC1")
+
+
+def test_camera_info_round_trip():
+    cam = PinholeCamera.from_fov(64, 48, 85.0)
+    info = cv.camera_info(cam, HDR)
+    assert list(info.k)[2] == cam.cx and info.distortion_model == "plumb_bob"
+    assert cv.camera_from_info(info) == cam
+    info.k = [0.0] * 9
+    with pytest.raises(ValueError, match="focal"):
+        cv.camera_from_info(info)
+
+
+def test_point_cloud_round_trip_any_field_order():
+    cols = {"u": np.arange(4.0), "v": np.arange(4.0) * 2, "x": np.ones(4), "y": np.zeros(4), "z": np.full(4, 0.5)}
+    msg = cv.numpy_to_cloud(cols, HDR)
+    assert msg.width == 4 and msg.point_step == 20
+    back = cv.cloud_to_numpy(msg, ("z", "u"))
+    assert np.array_equal(back["z"], np.full(4, 0.5, np.float32)) and np.array_equal(back["u"], np.arange(4.0))
+    empty = cv.cloud_to_numpy(cv.numpy_to_cloud({"x": np.zeros(0)}, HDR), ("x",))
+    assert empty["x"].shape == (0,)
+
+
+def test_malformed_clouds_are_rejected():
+    msg = cv.numpy_to_cloud({"x": np.ones(3)}, HDR)
+    with pytest.raises(ValueError, match="lacks field"):
+        cv.cloud_to_numpy(msg, ("x", "y"))
+    msg.fields[0].datatype = PointField.FLOAT64
+    with pytest.raises(ValueError, match="FLOAT32"):
+        cv.cloud_to_numpy(msg, ("x",))
+    msg = cv.numpy_to_cloud({"x": np.ones(3)}, HDR)
+    msg.width = 5
+    with pytest.raises(ValueError, match="bytes"):
+        cv.cloud_to_numpy(msg, ("x",))
+
+
+def test_status_round_trip():
+    msg = cv.status_array(Time(sec=1), "probe_planner", "probing", {"iteration": 2, "u_total": "1e-6"})
+    assert cv.status_values(msg) == [("probemde/probe_planner", "probing", {"iteration": "2", "u_total": "1e-6"})]

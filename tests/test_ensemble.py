@@ -1,0 +1,148 @@
+"""Ensemble inference: mean, population variance U, U_total and its autograd gradient w.r.t. S."""
+import numpy as np
+import pytest
+import torch
+
+from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
+from probemde_core.ensemble import Ensemble, load_rgb_only, scale_points
+from probemde_core.errors import CheckpointError
+from probemde_core.prediction import Prediction
+from probemde_core.sparse import DEPTH_ENCODING, sparse_map
+from probemde_core.unet import DepthUNet
+
+W, H = 24, 16
+
+
+def _members(k=3, widths=(4, 8, 8)):
+    out = []
+    for i in range(k):
+        torch.manual_seed(10 + i)
+        out.append(DepthUNet(widths, init_log_depth=-3.0 + 0.2 * i))
+    return out
+
+
+def _write(tmp_path, members, resolution=(W, H), rgb_only=True):
+    cfg = {"profile": "cpu", "resolution": list(resolution), "depth_encoding": DEPTH_ENCODING}
+    names = []
+    for i, m in enumerate(members):
+        save_checkpoint(tmp_path / f"member_{i}", m, {**cfg, "seed": i})
+        names.append(f"member_{i}")
+    if rgb_only:
+        save_checkpoint(tmp_path / "rgb_only", _members(1)[0], {**cfg, "seed": 1000})
+    write_ensemble_index(tmp_path, names, "rgb_only" if rgb_only else None, {})
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(0)
+    rgb = (rng.random((H, W, 3)) * 255).astype(np.uint8)
+    pts = np.array([[3.0, 4.0, 0.04], [20.2, 11.7, 0.07], [10, 8, 0.05]])
+    return rgb, pts
+
+
+def test_outputs_are_mean_population_variance_and_its_mean(tmp_path, scene):
+    ens = Ensemble.load(_write(tmp_path, _members()))
+    assert ens.resolution == (W, H) and ens.size == 3
+    p = ens.predict(*scene)
+    assert isinstance(p, Prediction) and p.depth.shape == (H, W) and p.members.shape == (3, H, W)
+    np.testing.assert_allclose(p.depth, p.members.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(p.variance, np.var(p.members.astype(np.float64), axis=0), rtol=1e-3, atol=1e-12)
+    assert p.u_total == pytest.approx(float(p.variance.astype(np.float64).mean()), rel=1e-5)
+    assert np.all(p.depth > 0) and p.gradient.shape == (H, W) and np.abs(p.gradient).max() > 0
+
+
+def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
+    members = [m.double() for m in _members()]
+    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, batched=True)
+    rgb, pts = scene
+    p = ens.predict(rgb, pts)
+    img, s0 = ens.inputs(rgb, pts)
+    x = torch.from_numpy(img).permute(2, 0, 1)[None].double()
+
+    def u_total(s):
+        with torch.no_grad():
+            d = ens.forward(x, torch.from_numpy(s)[None, None].double())
+        return float(d.var(dim=0, unbiased=False).mean())
+
+    assert u_total(s0.astype(np.float64)) == pytest.approx(p.u_total, rel=1e-9)
+    s0 = s0.astype(np.float64)
+    flat = np.argsort(np.abs(p.gradient).ravel())[::-1]
+    pixels = list(flat[:3]) + [np.ravel_multi_index((4, 3), (H, W)), np.ravel_multi_index((8, 10), (H, W))]
+    eps = 1e-5
+    for f in pixels:
+        v, u = np.unravel_index(f, (H, W))
+        sp, sm = s0.copy(), s0.copy()
+        sp[v, u] += eps
+        sm[v, u] -= eps
+        fd = (u_total(sp) - u_total(sm)) / (2 * eps)
+        assert p.gradient[v, u] == pytest.approx(fd, rel=1e-3, abs=1e-6 * float(np.abs(p.gradient).max()))
+
+
+def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path, scene):
+    d = _write(tmp_path, _members())
+    ref = Ensemble.load(d, batched="loop").predict(*scene)
+    for mode in ("grouped", "vmap"):
+        p = Ensemble.load(d, batched=mode).predict(*scene)
+        np.testing.assert_allclose(p.members, ref.members, rtol=1e-5)
+        np.testing.assert_allclose(p.gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
+    ens = Ensemble.load(d)
+    rgb, pts = scene
+    batch = ens.predict_batch([rgb, rgb], [pts, np.zeros((0, 3))])
+    np.testing.assert_allclose(batch[0].gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
+    np.testing.assert_allclose(batch[1].depth, ens.predict(rgb, []).depth, rtol=1e-5)
+    assert not np.allclose(batch[0].depth, batch[1].depth)  # touches change the prediction
+    no_grad = ens.predict(rgb, pts, gradient=False)
+    np.testing.assert_allclose(no_grad.depth, ref.depth, rtol=1e-5)
+
+
+def test_images_of_another_size_are_resized_and_points_scaled(tmp_path, scene):
+    ens = Ensemble.load(_write(tmp_path, _members()))
+    rgb, pts = scene
+    big = np.repeat(np.repeat(rgb, 2, axis=0), 2, axis=1)            # 2x: area-resizing returns rgb
+    big_pts = pts.copy()
+    big_pts[:, :2] = (pts[:, :2] + 0.5) * 2 - 0.5
+    np.testing.assert_allclose(scale_points(big_pts, (2 * W, 2 * H), (W, H)), pts, atol=1e-9)
+    a, b = ens.predict(big, big_pts), ens.predict(rgb, pts)
+    assert a.depth.shape == (H, W)
+    np.testing.assert_allclose(a.depth, b.depth, rtol=1e-5)
+    np.testing.assert_array_equal(ens.inputs(big, big_pts)[1], sparse_map(pts, W, H, ens.encoding))
+    with pytest.raises(ValueError, match="outside"):
+        ens.predict(rgb, [[W + 3, 0, 0.05]])
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        ens.predict(rgb[..., 0], pts)
+
+
+def test_bf16_precision_runs_close_to_fp32(tmp_path, scene):
+    d = _write(tmp_path, _members())
+    a = Ensemble.load(d, precision="fp32").predict(*scene)
+    b = Ensemble.load(d, precision="bf16").predict(*scene)
+    np.testing.assert_allclose(b.depth, a.depth, rtol=2e-2)
+    assert np.corrcoef(a.gradient.ravel(), b.gradient.ravel())[0, 1] > 0.95
+    with pytest.raises(ValueError, match="precision"):
+        Ensemble.load(d, precision="fp8")
+
+
+def test_rgb_only_model(tmp_path, scene):
+    d = _write(tmp_path, _members())
+    m = load_rgb_only(d)
+    depth = m.predict_depth(scene[0])
+    assert depth.shape == (H, W) and depth.dtype == np.float32 and np.all(depth > 0)
+    d2 = _write(tmp_path / "noro", _members(), rgb_only=False) if (tmp_path / "noro").mkdir() is None else None
+    with pytest.raises(CheckpointError, match="no RGB-only model"):
+        load_rgb_only(d2)
+
+
+def test_missing_default_and_mismatched_members_raise_clear_errors(tmp_path, monkeypatch):
+    monkeypatch.setenv("PROBEMDE_WEIGHTS", str(tmp_path / "absent"))
+    with pytest.raises(CheckpointError, match="no default ensemble is installed.*probemde train"):
+        Ensemble.load()
+    with pytest.raises(CheckpointError, match="no default ensemble"):
+        load_rgb_only()
+    d = _write(tmp_path / "ok", _members()) if (tmp_path / "ok").mkdir() is None else None
+    monkeypatch.setenv("PROBEMDE_WEIGHTS", str(d))
+    assert Ensemble.load().size == 3
+    # a member of another resolution does not belong to this ensemble
+    save_checkpoint(d / "member_2", _members(1)[0], {"resolution": [32, 32], "depth_encoding": DEPTH_ENCODING})
+    with pytest.raises(CheckpointError, match="member_2.json.*resolution"):
+        Ensemble.load(d)

@@ -1,0 +1,167 @@
+"""`probemde session` end to end over real DDS: the loop improves depth, the graph swaps in an external
+arm driver, and a dying node or Ctrl-C stops the session cleanly with a complete bag."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from probemde_nodes import conversions as cv
+from probemde_nodes.node_util import EVENT_QOS, STREAM_QOS
+
+from rosgraph import Graph, isolate_domain
+
+SEED = "200001"
+
+
+def session(out: Path, *extra: str, **popen) -> subprocess.Popen:
+    env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1"}
+    cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
+           "--timeout", "400", *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **popen)
+
+
+def read_bag(bag: Path) -> dict[str, int]:
+    """Message count per topic, read completely with the mcap library (summary and every record)."""
+    files = sorted(bag.glob("*.mcap"))
+    assert files, f"no .mcap in {bag}"
+    counts: dict[str, int] = {}
+    with open(files[0], "rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_summary() is not None, "bag was not finalised"
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+@pytest.fixture(autouse=True)
+def domain():
+    isolate_domain()
+
+
+@pytest.mark.slow
+def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
+    proc = session(tmp_path)
+    out, err = proc.communicate(timeout=500)
+    assert proc.returncode == 0, err[-3000:]
+    rows = [ln for ln in out.splitlines() if ln.startswith("|") and ln.split("|")[1].strip().isdigit()]
+    assert [int(r.split("|")[1]) for r in rows] == [0, 5, 10, 15, 20, 25], out
+    doc = json.loads((tmp_path / "session.json").read_text())
+    entries = doc["results"]["probemde"]
+    assert [e["probes"] for e in entries] == [0, 5, 10, 15, 20, 25]
+    first, last = entries[0]["mean"], entries[-1]["mean"]
+    assert last["abs_rel"] < first["abs_rel"] and last["rmse"] < first["rmse"], (first, last)
+    assert entries[-1]["measurements"] > 10, "most probes made contact"
+    counts = read_bag(Path(doc["bag"]))
+    for topic in ("/camera/image_raw", "/sim/depth_ground_truth", "/probemde/depth", "/probemde/variance",
+                  "/probemde/uncertainty_gradient", "/probemde/probe_targets", "/probemde/measurements",
+                  "/arm/joint_states", "/arm/capacitance", "/probemde/status", "/probemde/markers"):
+        assert counts.get(topic, 0) > 0, f"{topic} missing from the bag: {counts}"
+    assert counts["/probemde/probe_targets"] == 5
+    assert (tmp_path / "fig4.png").stat().st_size > 10_000
+
+
+class GroundTruthArm:
+    """An external arm driver as a lab would write it: answers targets with measurements (here from the
+    simulator's ground truth instead of a robot)."""
+
+    def __init__(self, graph: Graph):
+        self.node = graph.node("lab_arm_driver")
+        self.gt = None
+        self.camera = None
+        self.points = []
+        self.answered = 0
+        self.pub = self.node.create_publisher(PointCloud2, "/probemde/measurements", EVENT_QOS)
+        self.node.create_subscription(Image, "/sim/depth_ground_truth", self.on_gt, STREAM_QOS)
+        self.node.create_subscription(CameraInfo, "/camera/camera_info", self.on_info, STREAM_QOS)
+        self.node.create_subscription(PointCloud2, "/probemde/probe_targets", self.on_targets, EVENT_QOS)
+
+    def on_gt(self, msg):
+        self.gt = cv.image_to_numpy(msg, "32FC1")
+
+    def on_info(self, msg):
+        self.camera = cv.camera_from_info(msg)
+
+    def on_targets(self, msg):
+        t = cv.cloud_to_numpy(msg, ("x", "y", "z"))
+        rays = np.stack([t["x"], t["y"], t["z"]], 1).astype(np.float64)
+        uv, _ = self.camera.project(rays)
+        for (u, v), ray in zip(np.rint(uv).astype(int), rays):
+            z = float(self.gt[v, u])
+            if np.isfinite(z):
+                self.points.append([*(ray * z / ray[2]), u, v])
+        p = np.array(self.points).reshape(-1, 5)
+        self.pub.publish(cv.numpy_to_cloud({"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "u": p[:, 3], "v": p[:, 4]},
+                                           msg.header))
+        self.answered += 1
+
+
+@pytest.mark.slow
+def test_session_with_an_external_arm_driver(tmp_path):
+    graph = Graph()
+    arm = GroundTruthArm(graph)
+    proc = session(tmp_path, "--no-sim-arm", "--iterations", "2")
+    try:
+        assert graph.wait_for(lambda: proc.poll() is not None, 400), "session did not finish"
+        out, err = proc.communicate()
+        assert proc.returncode == 0, err[-3000:]
+        assert arm.answered == 2
+        entries = json.loads((tmp_path / "session.json").read_text())["results"]["probemde"]
+        assert [e["measurements"] for e in entries] == [0, 5, 10]
+        assert entries[-1]["mean"]["abs_rel"] < entries[0]["mean"]["abs_rel"]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        graph.close()
+
+
+def wait_for_rows(proc: subprocess.Popen, n: int, timeout: float = 300) -> list[str]:
+    """Read the session's stdout until ``n`` metric rows were printed."""
+    rows, lines = [], []
+    deadline = time.monotonic() + timeout
+    while len(rows) < n and time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if line.startswith("|") and line.split("|")[1].strip().isdigit():
+            rows.append(line)
+    assert len(rows) >= n, "".join(lines) + proc.stderr.read()
+    return rows
+
+
+def child_pid(parent: int, module: str) -> int:
+    out = subprocess.run(["pgrep", "-P", str(parent), "-f", module], capture_output=True, text=True).stdout.split()
+    assert out, f"no child process {module}"
+    return int(out[0])
+
+
+@pytest.mark.slow
+def test_a_killed_node_stops_the_session_cleanly_with_a_readable_bag(tmp_path):
+    proc = session(tmp_path)
+    wait_for_rows(proc, 1)
+    os.kill(child_pid(proc.pid, "probemde_nodes.nodes.mde_server"), signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode not in (0, None)
+    assert "Traceback" not in err, err
+    assert "mde_server" in err and "exited" in err, err
+    assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1
+
+
+@pytest.mark.slow
+def test_ctrl_c_finalises_the_bag(tmp_path):
+    proc = session(tmp_path)
+    wait_for_rows(proc, 2)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert "interrupted" in err
+    assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 2

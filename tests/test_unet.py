@@ -1,0 +1,99 @@
+"""The sparse-conditioned U-Net of Fig. 2 and its grouped (all members at once) form."""
+import pytest
+import torch
+
+from probemde_core.unet import DepthUNet, GroupedUNet, build_unet, count_parameters
+
+
+def test_paper_widths_reach_h_over_8_with_256_channels_and_output_log_depth():
+    m = DepthUNet((64, 128, 256))
+    seen = {}
+    m.up3.register_forward_hook(lambda mod, inp, out: seen.update(bottom=inp[0].shape))
+    m.head.register_forward_hook(lambda mod, inp, out: seen.update(head_in=inp[0].shape))
+    out = m(torch.rand(1, 3, 32, 48), -torch.ones(1, 1, 32, 48))
+    assert out.shape == (1, 1, 32, 48)
+    assert seen["bottom"] == (1, 256, 4, 6)                 # H/8 x W/8, 256 channels
+    assert seen["head_in"][1] == 64 + 16                     # last decoder layer + lifted S (16 channels)
+    assert m.lift.out_channels == 16 and m.enc1.in_channels == 3 + 16
+
+
+def test_head_bias_sets_initial_log_depth_and_sparse_input_matters():
+    torch.manual_seed(0)
+    m = DepthUNet((4, 8, 8), init_log_depth=-3.0)
+    assert float(m.head.bias.detach()) == -3.0
+    s = (-torch.ones(1, 1, 16, 16)).requires_grad_(True)
+    m(torch.rand(1, 3, 16, 16), s).sum().backward()
+    assert s.grad.abs().sum() > 0
+    # the lifted S reaches the head directly: the touched pixel's neighbourhood responds
+    assert s.grad[0, 0, 8, 8] != 0
+
+
+def test_rgb_is_normalised_inside_with_buffers():
+    m = DepthUNet((4, 8, 8))
+    names = dict(m.named_buffers())
+    assert set(names) == {"rgb_mean", "rgb_std"}
+    x = torch.rand(1, 3, 16, 16)
+    s = -torch.ones(1, 1, 16, 16)
+    a = m(x, s)
+    with torch.no_grad():
+        m.rgb_mean += 0.1
+    assert not torch.allclose(a, m(x, s))
+
+
+def test_rejects_sizes_that_are_not_multiples_of_8_or_mismatched_maps():
+    m = DepthUNet((4, 8, 8))
+    with pytest.raises(ValueError, match="multiple of 8"):
+        m(torch.rand(1, 3, 20, 16), -torch.ones(1, 1, 20, 16))
+    with pytest.raises(ValueError, match="sparse map"):
+        m(torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 8, 16))
+
+
+def test_bf16_autocast_keeps_a_float32_head():
+    m = DepthUNet((4, 8, 8))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = m(torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 16, 16))
+    assert out.dtype == torch.float32
+
+
+def test_grouped_network_equals_members_run_one_by_one():
+    members = []
+    for k in range(3):
+        torch.manual_seed(k)
+        m = DepthUNet((4, 8, 12), init_log_depth=-3.0 + 0.1 * k)
+        with torch.no_grad():
+            m.rgb_mean.fill_(0.4 + 0.05 * k)
+        members.append(m.eval())
+    g = GroupedUNet(members).eval()
+    x, s = torch.rand(2, 3, 16, 24), -torch.ones(2, 1, 16, 24)
+    s[:, :, 3, 5] = 0.4
+    with torch.no_grad():
+        out = g(x, s)
+        ref = torch.stack([m(x, s) for m in members])
+    assert out.shape == (3, 2, 1, 16, 24)
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="share one architecture"):
+        GroupedUNet([members[0], DepthUNet((4, 8, 8))])
+
+
+def test_architecture_round_trip_and_parameter_count():
+    m = DepthUNet((8, 16, 32), sparse_channels=16)
+    m2 = build_unet(m.architecture())
+    assert m2.architecture() == m.architecture()
+    assert count_parameters(m2) == count_parameters(m) > 0
+    with pytest.raises(ValueError):
+        build_unet({"name": "ResNet"})
+    with pytest.raises(ValueError):
+        DepthUNet((8, 16))
+
+
+def test_two_convs_per_stage_round_trip_and_grouped_equivalence():
+    members = []
+    for k in range(2):
+        torch.manual_seed(k)
+        members.append(DepthUNet((4, 8, 8), convs_per_stage=2).eval())
+    assert hasattr(members[0], "enc1_2") and hasattr(members[0], "dec1_2")
+    assert build_unet(members[0].architecture()).convs_per_stage == 2
+    x, s = torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 16, 16)
+    with torch.no_grad():
+        torch.testing.assert_close(GroupedUNet(members)(x, s), torch.stack([m(x, s) for m in members]),
+                                   rtol=1e-5, atol=1e-5)
