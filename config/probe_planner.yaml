@@ -8,3 +8,5 @@ probe_planner:
     seed: 0
     reachable_only: true  # choose only pixels the arm can reach (predicted depth + config/arm.yaml workspace)
     arm_config: arm.yaml
+    exhaustive: 0         # > 0: no planning; probe a grid of about N reachable points (paper, Physical Experiments)
+    exhaustive_batch: 25  # exhaustive mode: targets sent per batch (each batch waits for its measurements)

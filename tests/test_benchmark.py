@@ -13,7 +13,7 @@ from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import ProbeMDEError
 from probemde_core.metrics import depth_metrics
-from probemde_core.sparse import DEPTH_ENCODING, sparse_map
+from probemde_core.sparse import DEPTH_ENCODING, encode_depth, sparse_map
 from probemde_core.unet import DepthUNet
 
 RES = (32, 32)
@@ -112,9 +112,10 @@ def test_touched_pixels_get_exactly_their_ground_truth(result, frames, weights):
             assert np.isfinite(gt[px[:, 1], px[:, 0]]).all()
             np.testing.assert_array_equal(run.sparse_points[:, :2], px)
             np.testing.assert_array_equal(run.sparse_points[:, 2], gt[px[:, 1], px[:, 0]].astype(np.float64))
-            # ... and that is what the network sees in S (depth / scale at those pixels, -1 elsewhere)
-            s = sparse_map(run.sparse_points, *RES)
-            np.testing.assert_array_equal(s[px[:, 1], px[:, 0]], (gt[px[:, 1], px[:, 0]].astype(np.float64) / 0.1).astype(np.float32))
+            # ... and that is what the network sees in S (encoded depth at those pixels, -1 elsewhere)
+            s = sparse_map(run.sparse_points, *RES, ens.encoding)
+            expected = encode_depth(gt[px[:, 1], px[:, 0]].astype(np.float64), ens.encoding).astype(np.float32)
+            np.testing.assert_array_equal(s[px[:, 1], px[:, 0]], expected)
             assert (s == -1).sum() == RES[0] * RES[1] - 12
     # per scene: one 0-probe prediction, then one batch per iteration with every strategy's growing set
     assert len(ens.calls) == 2 * (1 + 3)

@@ -42,7 +42,7 @@ def scene():
 
 
 def test_outputs_are_mean_population_variance_and_its_mean(tmp_path, scene):
-    ens = Ensemble.load(_write(tmp_path, _members()))
+    ens = Ensemble.load(_write(tmp_path, _members()), precision="fp32")
     assert ens.resolution == (W, H) and ens.size == 3
     p = ens.predict(*scene)
     assert isinstance(p, Prediction) and p.depth.shape == (H, W) and p.members.shape == (3, H, W)
@@ -54,7 +54,8 @@ def test_outputs_are_mean_population_variance_and_its_mean(tmp_path, scene):
 
 def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
     members = [m.double() for m in _members()]
-    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, batched=True)
+    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, batched="grouped",
+                   precision="fp32")
     rgb, pts = scene
     p = ens.predict(rgb, pts)
     img, s0 = ens.inputs(rgb, pts)
@@ -81,12 +82,12 @@ def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
 
 def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path, scene):
     d = _write(tmp_path, _members())
-    ref = Ensemble.load(d, batched="loop").predict(*scene)
+    ref = Ensemble.load(d, batched="loop", precision="fp32").predict(*scene)
     for mode in ("grouped", "vmap"):
-        p = Ensemble.load(d, batched=mode).predict(*scene)
+        p = Ensemble.load(d, batched=mode, precision="fp32").predict(*scene)
         np.testing.assert_allclose(p.members, ref.members, rtol=1e-5)
         np.testing.assert_allclose(p.gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
-    ens = Ensemble.load(d)
+    ens = Ensemble.load(d, precision="fp32")
     rgb, pts = scene
     batch = ens.predict_batch([rgb, rgb], [pts, np.zeros((0, 3))])
     np.testing.assert_allclose(batch[0].gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
@@ -97,7 +98,7 @@ def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path
 
 
 def test_images_of_another_size_are_resized_and_points_scaled(tmp_path, scene):
-    ens = Ensemble.load(_write(tmp_path, _members()))
+    ens = Ensemble.load(_write(tmp_path, _members()), precision="fp32")
     rgb, pts = scene
     big = np.repeat(np.repeat(rgb, 2, axis=0), 2, axis=1)            # 2x: area-resizing returns rgb
     big_pts = pts.copy()

@@ -83,7 +83,7 @@ def test_training_sets_include_empty_then_strategies_at_varying_density():
 
 def test_sparse_map_encodes_depth_scaled_with_minus_one_elsewhere():
     pts = np.array([[1.2, 2.4, 0.05], [3.0, 0.0, 0.02]])
-    s = sparse.sparse_map(pts, 5, 4)
+    s = sparse.sparse_map(pts, 5, 4, sparse.depth_encoding("linear"))
     assert s.shape == (4, 5) and s.dtype == np.float32
     assert s[2, 1] == pytest.approx(0.05 / sparse.SPARSE_DEPTH_SCALE_M)
     assert s[0, 3] == pytest.approx(0.02 / sparse.SPARSE_DEPTH_SCALE_M)
@@ -95,7 +95,7 @@ def test_sparse_map_encodes_depth_scaled_with_minus_one_elsewhere():
 
 def test_sparse_map_later_points_overwrite_earlier_and_empty_is_all_unobserved():
     s = sparse.sparse_map(np.array([[1, 1, 0.05], [1.4, 0.6, 0.08], [0, 0, 0.01]]), 3, 3)
-    assert s[1, 1] == pytest.approx(0.8)
+    assert s[1, 1] == pytest.approx(np.log(0.08 / sparse.LOG_DEPTH_REFERENCE_M))  # default: log code
     assert np.all(sparse.sparse_map(np.zeros((0, 3)), 4, 2) == -1.0)
     assert np.all(sparse.sparse_map([], 4, 2) == -1.0)
 

@@ -6,6 +6,8 @@ resolution: [512, 512]            # width, height (multiples of 8)
 model:
   widths: [64, 128, 256]          # channels of the 3 encoder stages (H, H/2, H/4 -> pooled to H/8)
   sparse_channels: 16             # S lifted to 16 channels by a 2-D conv (paper)
+  convs_per_stage: 1              # conv + ReLU per encoder/decoder stage (paper: 1)
+  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
 training:
   members: 3                      # K
   epochs: 50
@@ -22,6 +24,9 @@ training:
     cluster_points: [3, 60]       # ... points drawn per cluster
     cluster_sigma_frac: [0.01, 0.06]   # ... cluster std as a fraction of the image size
     pixel_probability: [1.0e-4, 5.0e-3]  # pixel likelihood: per-pixel probability
+  depth_stretch:                  # scale GT + touches of a sample together (0 = off)
+    probability: 0.5
+    range: [0.6, 1.6]
 dataset:                          # what `probemde generate` should make for this profile
   scenes: 2500
   views: 4

@@ -157,6 +157,7 @@ class StrategyRun:
     sparse_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # what the ensemble got
     planning_s: list[float] = field(default_factory=list)
     touch_s: list[float] = field(default_factory=list)
+    failed_touches: list[int] = field(default_factory=list)      # per iteration: probes that gave no depth
     ensemble_s: list[float] = field(default_factory=list)       # share of the batched predictions
     predictions: list[Prediction] = field(default_factory=list)  # only when kept (figures)
 
@@ -182,8 +183,12 @@ def _rng(generator_seed: int, scene_seed: int, strategy: str) -> np.random.Gener
 
 def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: int, per_iteration: int,
               touch: TouchFn = ground_truth_touch, render: RenderFn = render_seed, rgb_only: Any = None,
-              generator_seed: int = 0, keep_arrays: bool = False) -> SceneResult:
-    """Run every planner on scene ``seed`` for ``iterations`` x ``per_iteration`` probes; metrics after each."""
+              generator_seed: int = 0, keep_arrays: bool = False,
+              allowed: Callable[[Any], np.ndarray] | None = None) -> SceneResult:
+    """Run every planner on scene ``seed`` for ``iterations`` x ``per_iteration`` probes; metrics after each.
+
+    ``allowed(frame)`` optionally restricts the pixels planners may choose (e.g. the arm's reach).
+    """
     w, h = ensemble.resolution
     t0 = time.perf_counter()
     frame = render(int(seed), w, h)
@@ -193,9 +198,11 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
     if gt.shape != (h, w):
         raise ProbeMDEError(f"scene {seed} rendered as {gt.shape[1]}x{gt.shape[0]}, the ensemble needs {w}x{h}")
     valid = np.isfinite(gt) & (gt > 0)
+    if allowed is not None:
+        valid &= np.asarray(allowed(frame), dtype=bool)
     need = iterations * per_iteration
     if valid.sum() < need:
-        raise ProbeMDEError(f"scene {seed} has only {int(valid.sum())} valid-depth pixels, {need} probes needed")
+        raise ProbeMDEError(f"scene {seed} has only {int(valid.sum())} valid (and allowed) pixels, {need} probes needed")
 
     result = SceneResult(seed=int(seed), runs={}, render_s=render_s)
     if keep_arrays:
@@ -238,6 +245,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.touch_s.append(time.perf_counter() - t0)
             measured[n][px[:, 1], px[:, 0]] = True
             ok = np.isfinite(touched).all(axis=1) & (touched[:, 2] > 0)
+            run.failed_touches.append(int((~ok).sum()))
             good = touched[ok]
             # a touch re-projected elsewhere (arm mode) also marks where it landed as measured
             ru = np.clip(np.rint(good[:, 0]).astype(np.int64), 0, w - 1)
@@ -316,9 +324,15 @@ class BenchmarkResult:
         out["ensemble_single_prediction"] = _timing_summary(firsts)
         return out
 
+    def failed_touches(self) -> dict[str, int]:
+        """Per strategy, probes that returned no depth (unreachable, no contact...): they count in the budget."""
+        return {n: int(sum(sum(s.runs[n].failed_touches) for s in self.scenes)) for n in self.strategies
+                if n != NO_SPARSE}
+
     def to_json(self, include_per_scene: bool = True) -> dict:
         """{"config", "results", "paired", "timing"[, "per_scene"]}; depths in metres."""
-        doc = {"config": self.config, "results": self.results(), "paired": self.paired(), "timing": self.timing()}
+        doc = {"config": self.config, "results": self.results(), "paired": self.paired(), "timing": self.timing(),
+               "failed_touches": self.failed_touches()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}
                                 for s in self.strategies}
@@ -349,7 +363,8 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
                   planner_config: dict[str, dict] | None = None, touch: TouchFn = ground_truth_touch,
                   render: RenderFn = render_seed, split: str | None = "test", generator_seed: int = 0,
                   keep_arrays_for: Iterable[int] = (), progress: Callable[[Iterable], Iterable] | None = None,
-                  extra_config: dict | None = None) -> BenchmarkResult:
+                  extra_config: dict | None = None,
+                  allowed: Callable[[Any], np.ndarray] | None = None) -> BenchmarkResult:
     """Run the benchmark over ``seeds`` (all in ``split``'s range unless split is None, which warns).
 
     ``planner_config`` maps a strategy to its ``make_planner`` options. ``rgb_only`` is the
@@ -392,5 +407,5 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
     for seed in it:
         scenes.append(run_scene(ensemble, seed, planners, iterations, per_iteration, touch=touch, render=render,
                                 rgb_only=rgb_only if NO_SPARSE in names else None,
-                                generator_seed=generator_seed, keep_arrays=seed in keep))
+                                generator_seed=generator_seed, keep_arrays=seed in keep, allowed=allowed))
     return BenchmarkResult(config=config, strategies=names, scenes=scenes, wall_s=time.perf_counter() - t_all)

@@ -100,6 +100,10 @@ def timing_table(doc: dict[str, Any]) -> str:
         ens = v["ensemble_per_prediction"]
         lines.append(f"| {LABELS.get(s, s)} | {_fmt(plan['median_ms'], 2)} ({_fmt(plan['p95_ms'], 2)}) | "
                      f"{_fmt(ens['median_ms'], 1)} | {_fmt(v['wall_s'], 1)} |")
+    failed = doc.get("failed_touches") or {}
+    if any(failed.values()):
+        lines.append("\nProbes that returned no depth (counted in the budget): " +
+                     ", ".join(f"{LABELS.get(k, k)} {v}" for k, v in failed.items()))
     single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
     if single is not None:
         lines.append(f"\nOne unbatched ensemble prediction with its gradient (the 0-probe one): median "

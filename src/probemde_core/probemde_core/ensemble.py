@@ -6,8 +6,9 @@ ensemble's resolution: an image of another size is resized to it (area filter wh
 bilinear when enlarging) and each point's (u, v) is mapped with the same pixel-centre convention as
 :meth:`PinholeCamera.scaled`, ``u' = (u + 0.5) * W_e / W - 0.5``; all outputs are (H_e, W_e).
 
-Members run batched with ``torch.func`` (stacked weights + ``vmap``) or in a per-member loop; both
-give the same numbers, ``batched`` picks one (see ``python -m probemde_core.bench.ensemble``).
+Members run in a per-member loop, as one grouped-convolution network (:class:`GroupedUNet`), or
+with ``torch.func`` (stacked weights + ``vmap``); all give the same numbers and ``batched`` picks
+one. On the 2-core CPU the loop measured fastest (``python -m probemde_core.bench.ensemble``).
 """
 from __future__ import annotations
 
@@ -32,10 +33,15 @@ DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / "default"
 #: Environment variable that overrides the default ensemble directory.
 WEIGHTS_ENV = "PROBEMDE_WEIGHTS"
 PRECISIONS = ("fp32", "bf16")
-#: Inference precision used when none is asked for (chosen from measurements, see module doc).
-DEFAULT_PRECISION = "fp32"
-#: Members batched with vmap by default (chosen from measurements).
-DEFAULT_BATCHED = True
+#: Inference precision used when none is asked for. bf16 autocast (AMX; the S lift and the output
+#: head stay float32) changed every val metric by < 0.2 % (limit: 1 %) and ran the 3-member planning
+#: step 1.06x faster at 64x64 and 1.67x at 512x512 than fp32 (bench.ensemble); gradient correlation
+#: with fp32 0.99999 / 0.9992. Pass precision="fp32" for exact work (finite-difference checks).
+DEFAULT_PRECISION = "bf16"
+#: How members run by default: "loop" (one forward per member), "grouped" (one grouped-conv network)
+#: or "vmap". Measured on the 2-core CPU (bench.ensemble): the loop is fastest in fp32 at 64x64 and
+#: at 512x512 (grouped 0.84x / 0.69x, vmap 0.85x / 0.87x of its speed), so the loop is the default.
+DEFAULT_BATCHED = "loop"
 
 
 def default_weights_dir() -> Path:

@@ -11,19 +11,23 @@ Points are (u, v, depth_m): pixel column, row (DESIGN.md convention) and depth z
 
 Depth encoding inside S
 -----------------------
-S holds ``depth_m / SPARSE_DEPTH_SCALE_M`` (linear, SPARSE_DEPTH_SCALE_M = 0.1 m, i.e. depth in
-decimetres) at observed pixels and exactly -1 where unobserved (the paper's sentinel). Why:
+S is -1 where unobserved (the paper's sentinel) and, at touched pixels, by default
+``ln(depth_m / 0.1 mm)`` (the ``log`` encoding; clamped at 0, i.e. depths under 0.1 mm read as
+0.1 mm). Airway depths of 3-120 mm give 3.4-7.1. Why:
 
-* metres would put airway depths (0.003-0.12 m) 10-300x below the |-1| sentinel, so the value of a
-  touch would be a tiny signal next to the observed/unobserved contrast and next to the
-  unit-scale RGB inputs; decimetres give 0.03-1.2, the same order as the other inputs;
-* log-depth of metres is negative (log 0.05 m = -3.0) and log(0.368 m) = -1 exactly, so it would
-  collide with the -1 sentinel; a log of decimetres still goes negative below 0.1 m;
-* a linear code keeps d u_total / d S meaningful at unobserved pixels as well: the gradient is
-  taken w.r.t. this very map (what the network sees), no masking or non-linearity in between.
+* log, because the network outputs log-depth: a touch then corrects the prediction additively
+  (S - const - f is linear), and a global scale error is one offset. Measured on 600 training
+  frames, 4-5 epochs (64x64): with the linear code (depth / 0.1 m) the network did not learn to use
+  touches at all, with the log code it did (train loss 0.068 vs 0.089 under depth stretch);
+* not log of metres: that is negative (ln 0.05 m = -3.0) and ln(0.368 m) = -1 exactly, so it would
+  collide with the sentinel; the 0.1 mm reference keeps every real depth far above -1;
+* not plain metres: 0.003-0.12 m sits 10-300x below |-1|, a faint signal next to the
+  observed/unobserved contrast and the unit-scale RGB.
 
-The scale is stored in every checkpoint's config (``depth_encoding``) so a model always gets
-the encoding it was trained with.
+The ``linear`` encoding (``depth_m / 0.1 m``) stays available (``model.sparse_encoding`` in a
+profile). Either code is an affine or monotone map applied before the network, so d u_total / d S
+is taken w.r.t. this very map, at unobserved pixels too. The encoding is stored in every
+checkpoint's config (``depth_encoding``), so a model always gets the code it was trained with.
 """
 from __future__ import annotations
 
@@ -31,15 +35,18 @@ from typing import Sequence
 
 import numpy as np
 
-#: Metres per unit of S at observed pixels (S = depth_m / SPARSE_DEPTH_SCALE_M).
+#: Metres per unit of S in the 'linear' encoding (S = depth_m / SPARSE_DEPTH_SCALE_M).
 SPARSE_DEPTH_SCALE_M = 0.1
-#: Value of S at unobserved pixels (paper: -1).
-UNOBSERVED = -1.0
-#: The depth encoding recorded in checkpoints.
-DEPTH_ENCODING = {"sparse": "linear", "scale_m": SPARSE_DEPTH_SCALE_M, "unobserved": UNOBSERVED,
-                  "output": "log_metres"}
 #: Reference depth of the 'log' encoding: S = ln(depth_m / 0.1 mm), clamped at 0 (never near -1).
 LOG_DEPTH_REFERENCE_M = 1e-4
+#: Value of S at unobserved pixels (paper: -1).
+UNOBSERVED = -1.0
+LINEAR_ENCODING = {"sparse": "linear", "scale_m": SPARSE_DEPTH_SCALE_M, "unobserved": UNOBSERVED,
+                   "output": "log_metres"}
+LOG_ENCODING = {"sparse": "log", "scale_m": LOG_DEPTH_REFERENCE_M, "unobserved": UNOBSERVED,
+                "output": "log_metres"}
+#: The default encoding (recorded in checkpoints as ``depth_encoding``).
+DEPTH_ENCODING = LOG_ENCODING
 STRATEGIES = ("random", "cluster", "pixel_likelihood")
 
 
@@ -146,9 +153,9 @@ def draw_training_indices(depth_m: np.ndarray, n_sets: int, rng: np.random.Gener
 def depth_encoding(kind: str = "linear") -> dict:
     """The encoding record for ``kind``: 'linear' (depth_m / 0.1 m) or 'log' (ln(depth_m / 0.1 mm), >= 0)."""
     if kind == "linear":
-        return dict(DEPTH_ENCODING)
+        return dict(LINEAR_ENCODING)
     if kind == "log":
-        return {**DEPTH_ENCODING, "sparse": "log", "scale_m": LOG_DEPTH_REFERENCE_M}
+        return dict(LOG_ENCODING)
     raise ValueError(f"unknown sparse depth encoding '{kind}' (expected linear or log)")
 
 

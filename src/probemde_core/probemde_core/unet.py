@@ -71,7 +71,9 @@ class DepthUNet(nn.Module):
         return (rgb - self.rgb_mean) / self.rgb_std
 
     def _lift(self, sparse: torch.Tensor) -> torch.Tensor:
-        return self.lift(sparse)
+        # float32 even under bf16 autocast: bf16 would round log-encoded touches by up to 3 %
+        with torch.autocast(device_type=sparse.device.type, enabled=False):
+            return self.lift(_full(sparse))
 
     def _body(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         _check_size(rgb, sparse)
@@ -174,7 +176,8 @@ class GroupedUNet(DepthUNet):
 
     def _lift(self, sparse: torch.Tensor) -> torch.Tensor:
         n, _, h, w = sparse.shape
-        return self.lift(sparse.expand(n, self.k, h, w))
+        with torch.autocast(device_type=sparse.device.type, enabled=False):
+            return self.lift(_full(sparse).expand(n, self.k, h, w))
 
     def forward(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) rgb [0, 1] and (B, 1, H, W) S -> (K, B, 1, H, W) log-depth of every member."""

@@ -91,6 +91,7 @@ class SessionMonitor(Node):
         self.assembler = SessionAssembler()
         self.on_snapshot = on_snapshot
         self.compute = {"ensemble_ms": 0.0, "planner_ms": 0.0, "arm_compute_s": 0.0, "arm_simulated_s": 0.0}
+        self.arm_status: dict[str, str] = {}     # the arm driver's last status values (probes, contacts, ...)
         self._seen_predictions: set[str] = set()
         for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
                                ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
@@ -120,6 +121,7 @@ class SessionMonitor(Node):
             elif name == "probemde/probe_planner":
                 self.compute["planner_ms"] = float(values.get("planner_ms_total", self.compute["planner_ms"]))
             elif name == "probemde/arm_driver":
+                self.arm_status = dict(values)
                 self.compute["arm_compute_s"] = float(values.get("compute_s", self.compute["arm_compute_s"]))
                 self.compute["arm_simulated_s"] = float(values.get("simulated_s", self.compute["arm_simulated_s"]))
             self.emit(self.assembler.add_status(name, phase, values))
@@ -145,6 +147,8 @@ class SessionOptions:
     sim_camera: bool = True
     sim_arm: bool = True
     keep_alive: bool = False
+    exhaustive: int = 0                 # > 0: probe a grid of about N reachable points, no planning loop
+    exhaustive_batch: int = 25
     timeout_s: float = 600.0
     extra_params: dict = field(default_factory=dict)
 
@@ -155,7 +159,8 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         "scene_publisher": {"seed": opts.seed},
         "mde_server": {"weights": opts.weights} if opts.weights else {},
         "probe_planner": {"strategy": opts.strategy, "iterations": opts.iterations,
-                          "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon)},
+                          "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
+                          "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch)},
         "arm_driver": {"seed": opts.seed},
     }
     for name, extra in opts.extra_params.items():

@@ -1,1 +1,1 @@
-"""Micro-benchmarks of the core (run as ``python -m probemde_core.bench.<name>``)."""
+"""Benchmarks that print figures and the command reproducing them (`python -m probemde_core.bench.<name>`)."""

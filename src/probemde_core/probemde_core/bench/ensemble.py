@@ -28,7 +28,8 @@ from ..unet import DepthUNet, count_parameters
 
 
 def _timeit(fn, repeats: int) -> dict:
-    fn()  # warm-up (oneDNN primitive creation)
+    fn()  # warm-up (oneDNN primitive creation / JIT)
+    fn()
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -93,7 +94,7 @@ def planning_latency(resolution: tuple[int, int], widths: list[int], repeats: in
 
 
 def _shipped_mode() -> str:
-    return {True: "grouped", False: "loop"}.get(DEFAULT_BATCHED, DEFAULT_BATCHED)
+    return {True: "grouped", False: "loop"}.get(DEFAULT_BATCHED, DEFAULT_BATCHED)  # type: ignore[arg-type]
 
 
 def accuracy(data_dir: str, weights: str, limit: int | None) -> dict:

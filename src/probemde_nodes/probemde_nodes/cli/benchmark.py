@@ -81,6 +81,10 @@ def register(subparsers) -> None:
                    help="strategy shown in --figure (default probemde)")
     p.add_argument("--plots", metavar="DIR", type=Path, default=None,
                    help="write metrics_vs_probes.png and planning_time.png into DIR")
+    p.add_argument("--probe", choices=("gt", "arm"), default="gt",
+                   help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
+                        "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
+                        "failed probes count against the budget)")
     p.set_defaults(func=run)
 
 
@@ -118,10 +122,17 @@ def run(args: argparse.Namespace) -> int:
         if bm.NO_SPARSE in strategies else None
     figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
     keep = [figure_seed] if figure_seed in seeds else []
+    probing = {}
+    if args.probe == "arm":
+        from probemde_core.arm.benchmark_touch import ArmProbing
+
+        arm = ArmProbing(seed=args.generator_seed)
+        probing = {"touch": arm, "render": arm.render, "allowed": arm.allowed}
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
-        keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"))
+        keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
+        extra_config={"probe": args.probe}, **probing)
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
@@ -138,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             planners = {n: bm.make_planner(n, **planner_config.get(n, {})) for n in [args.figure_strategy]}
             scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
-                                 generator_seed=args.generator_seed, keep_arrays=True)
+                                 generator_seed=args.generator_seed, keep_arrays=True, **probing)
         plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
     written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
     if args.plots is not None:

@@ -23,8 +23,8 @@ def register(sub) -> None:
     p.add_argument("--views", type=positive_int, default=4, metavar="M", help="camera views per scene (default: 4)")
     p.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
                    help="offset into each split's seed range (default: 0)")
-    p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
-                   help="frame size, e.g. 128 or 160x128 (default: 128, the cpu profile)")
+    p.add_argument("--resolution", type=resolution, default=(64, 64), metavar="WxH",
+                   help="frame size, e.g. 64 or 160x128 (default: 64, the cpu profile; the paper profile is 512)")
     p.add_argument("--fov", type=positive_float, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
     add_json_option(p)

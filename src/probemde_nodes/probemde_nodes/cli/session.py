@@ -33,6 +33,12 @@ def register(sub) -> None:
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
     p.add_argument("--json", type=Path, default=None, help="results JSON (default: OUT/session.json)")
     p.add_argument("--figure", type=Path, default=None, help="Fig. 4 style PNG (default: OUT/fig4.png)")
+    p.add_argument("--exhaustive", type=positive_int, nargs="?", const=300, default=None, metavar="N",
+                   help="no planning loop: probe the scene on a regular grid of about N (default 300) reachable "
+                        "points with the arm and record every contact, for `probemde eval BAG --protocol "
+                        "exhaustive` (the paper's physical-experiment protocol)")
+    p.add_argument("--exhaustive-batch", type=positive_int, default=25, metavar="B",
+                   help="with --exhaustive: targets sent per batch (default: 25)")
     p.add_argument("--keep-alive", action="store_true", help="keep the graph running after the loop, until Ctrl-C")
     p.add_argument("--no-sim-arm", action="store_true",
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
@@ -45,14 +51,20 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from probemde_nodes.session import SessionOptions, run_session   # rclpy only when a session runs
 
-    out = args.out or Path("out") / f"session_{args.seed}_{args.strategy}"
+    mode = "exhaustive" if args.exhaustive else args.strategy
+    out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
     opts = SessionOptions(seed=args.seed, strategy=args.strategy, iterations=args.iterations,
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
-                          keep_alive=args.keep_alive, timeout_s=args.timeout)
-    print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} probes; "
-          f"bag {bag}")
+                          keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
+                          exhaustive_batch=args.exhaustive_batch)
+    if args.exhaustive:
+        print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
+              f"batches of {args.exhaustive_batch}; bag {bag}")
+    else:
+        print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} "
+              f"probes; bag {bag}")
     print(TABLE_HEADER)
     t0 = time.perf_counter()
     monitor, timing = run_session(opts, lambda snap: print(metrics_line(snap), flush=True))
@@ -60,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
     config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "timing": timing, "wall_s": time.perf_counter() - t0, "stopped_by": assembler.done_reason}
+    if args.exhaustive:
+        config.update(exhaustive_summary(args, monitor.arm_status, assembler))
+        for key in ("strategy", "iterations", "per_iteration", "epsilon"):
+            config.pop(key)
     doc = {**results_doc(assembler, config), "bag": str(bag)}
     json_path = args.json or out / "session.json"
     write_json(json_path, doc)
@@ -67,5 +83,18 @@ def run(args: argparse.Namespace) -> int:
     if assembler.snapshots and assembler.snapshots[-1].ground_truth is not None:
         plot_scene_figure(scene_result(assembler), figure, assembler.strategy)
         print(f"figure: {figure}")
+    if args.exhaustive:
+        e = config["exhaustive"]
+        print(f"exhaustive: {e['targets']} grid points probed, {e['contacts']} made contact; evaluate with "
+              f"`probemde eval {bag} --protocol exhaustive`")
     print(f"results: {json_path}\nbag: {bag}\nsession wall time {config['wall_s']:.1f} s")
     return 0
+
+
+def exhaustive_summary(args: argparse.Namespace, arm_status: dict, assembler) -> dict:
+    """How the exhaustive probing went: grid points asked for and sent, contacts, the arm's outcome counts."""
+    statuses = {k[len("status_"):]: int(v) for k, v in arm_status.items() if k.startswith("status_")}
+    targets = assembler.snapshots[-1].probes if assembler.snapshots else 0
+    return {"exhaustive": {"requested": args.exhaustive, "batch": args.exhaustive_batch, "targets": targets,
+                           "probed": int(arm_status.get("probes", 0)), "contacts": int(arm_status.get("contacts", 0)),
+                           "statuses": statuses}}

@@ -4,6 +4,12 @@ until the probe budget or the uncertainty threshold epsilon (the paper's problem
 Targets go out as a PointCloud2 of (u, v) on the depth image grid and unit rays (x, y, z) in
 camera_optical; the arm driver answers with a measurements cloud stamped like the targets, and the
 next prediction computed from those measurements starts the next iteration.
+
+With ``exhaustive: N`` (> 0) the node plans nothing: on the first prediction it lays a regular
+grid of about N pixels over the pixels the arm can reach (reachability from the predicted depth;
+the whole image if fewer than N are reachable), sends them in batches of ``exhaustive_batch``,
+waiting for each batch's measurements like the normal loop, and reports 'done' (reason
+'exhaustive') after the last - the physical-experiment protocol's exhaustive probing.
 """
 from __future__ import annotations
 
@@ -16,6 +22,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from probemde_core.arm import reachability_mask
 from probemde_core.arm.config import load_arm_config
+from probemde_core.exhaustive import exhaustive_grid
 from probemde_core.planners import PLANNER_NAMES, make_planner
 from probemde_core.prediction import Prediction
 
@@ -36,11 +43,19 @@ class ProbePlanner(Node):
         self.epsilon = declare(self, "epsilon", 0.0, "stop once U_total <= epsilon [m^2] (0 = use the budget only)",
                                (0.0, 1.0))
         seed = declare(self, "seed", 0, "seed of the planner's random generator", (0, 2**31 - 1))
+        self.exhaustive = declare(self, "exhaustive", 0, "probe a grid of about N reachable points instead of "
+                                  "planning (0 = off, the normal loop)", (0, 1_000_000))
+        self.exhaustive_batch = declare(self, "exhaustive_batch", 25, "targets per batch in exhaustive mode",
+                                        (1, 10000))
+        if self.exhaustive:
+            self.strategy = "exhaustive"
         self.reachable_only = declare(self, "reachable_only", True,
                                       "only choose pixels the simulated arm can reach (arm config below)")
         self.arm_config = load_arm_config(declare(self, "arm_config", "arm.yaml", "arm parameter file in config/")) \
             if self.reachable_only else None
-        self.planner = make_planner(self.strategy)
+        self.planner = None if self.exhaustive else make_planner(self.strategy)
+        self.grid = None                         # exhaustive mode: every target pixel, and how many were sent
+        self.sent = 0
         self.rng = np.random.default_rng(seed)
         self.camera = None
         self.images: dict[int, dict[str, np.ndarray]] = {}
@@ -102,6 +117,9 @@ class ProbePlanner(Node):
         u_total = float(status["u_total"])
         prediction = Prediction(depth=parts["depth"], variance=parts["variance"], u_total=u_total,
                                 gradient=parts["gradient"])
+        if self.exhaustive:
+            self.probe_exhaustively(stamp, prediction, status)
+            return
         probes = self.iteration * self.per_iteration
         values = {"probes": probes, "measurements": status["measurements"], "prediction_stamp_ns": stamp,
                   "u_total": status["u_total"]}
@@ -126,6 +144,37 @@ class ProbePlanner(Node):
         rays = cam.rays(pixels.astype(np.float64))
         now = self.get_clock().now().to_msg()
         self.targets_stamp = stamp_ns(now)
+        self.iteration += 1
+        self.publish_status("probing", values)
+        self.target_pub.publish(numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0],
+                                                "y": rays[:, 1], "z": rays[:, 2]}, header(now)))
+
+    def probe_exhaustively(self, stamp: int, prediction: Prediction, status: dict) -> None:
+        """Exhaustive mode: the grid on the first prediction, then one batch per prediction, then done."""
+        h, w = prediction.depth.shape
+        cam = self.camera.scaled(w, h)
+        if self.grid is None:
+            reachable = reachability_mask(cam, prediction.depth, self.arm_config) if self.reachable_only else None
+            if reachable is None or reachable.sum() < self.exhaustive:
+                if reachable is not None:
+                    self.get_logger().warning(f"only {int(reachable.sum())} pixels reachable in the predicted depth; "
+                                              f"laying the grid over the whole image")
+                reachable = np.ones((h, w), dtype=bool)
+            self.grid = exhaustive_grid(reachable, self.exhaustive)
+            self.get_logger().info(f"exhaustive probing: {len(self.grid)} grid points in batches of "
+                                   f"{self.exhaustive_batch}")
+        values = {"probes": self.sent, "measurements": status["measurements"], "prediction_stamp_ns": stamp,
+                  "u_total": status["u_total"], "budget": len(self.grid), "grid_points": len(self.grid)}
+        if self.sent >= len(self.grid):
+            self.done = True
+            self.publish_status("done", {**values, "reason": "exhaustive"})
+            self.get_logger().info(f"done: {self.sent} grid points probed, {status['measurements']} measurements")
+            return
+        pixels = self.grid[self.sent:self.sent + self.exhaustive_batch]
+        rays = cam.rays(pixels.astype(np.float64))
+        now = self.get_clock().now().to_msg()
+        self.targets_stamp = stamp_ns(now)
+        self.sent += len(pixels)
         self.iteration += 1
         self.publish_status("probing", values)
         self.target_pub.publish(numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0],
