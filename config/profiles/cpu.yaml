@@ -10,7 +10,7 @@ model:
   sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
 training:
   members: 3
-  epochs: 8
+  epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)
   batch_size: 16
   lr: 3.0e-4
   precision: bf16                 # AMX bf16 autocast (head and S lift stay float32)

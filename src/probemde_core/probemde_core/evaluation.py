@@ -34,7 +34,7 @@ def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, Any]:
         if topic in info.topics and info.topics[topic].type_name != type_name:
             raise BagError(f"topic {topic} in '{path}' is {info.topics[topic].type_name}, expected {type_name}")
     wanted = [t for t in (*IMAGE_TOPICS, STATUS_TOPIC, TARGETS_TOPIC) if t in info.topics]
-    assembler = SessionAssembler()
+    assembler = SessionAssembler(expect_ground_truth="/sim/depth_ground_truth" in info.topics)
     for m in read_bag(path, wanted, info=info):
         msg = decode_cdr(m.type_name, m.data, info.topics[m.topic].definition)
         try:

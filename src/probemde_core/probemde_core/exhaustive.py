@@ -70,7 +70,7 @@ def exhaustive_grid(mask: np.ndarray, n: int) -> np.ndarray:
     def grid(spacing: float) -> np.ndarray:
         axes = []
         for size in (w, h):
-            k = int(math.floor((size - 1) / spacing))
+            k = math.floor((size - 1) / spacing)
             start = ((size - 1) - k * spacing) / 2.0
             axes.append(np.unique(np.rint(start + spacing * np.arange(k + 1)).astype(np.int64)))
         vv, uu = np.meshgrid(axes[1], axes[0], indexing="ij")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -9,7 +10,25 @@ from matplotlib.figure import Figure
 
 from .benchmark_report import LABELS, final_table, per_probe_table
 from .exhaustive import ExhaustiveResult, voronoi_depth
+from .errors import ProbeMDEError
 from .io_utils import atomic_write
+
+
+def check_writable(paths: list[str | os.PathLike | None]) -> None:
+    """ProbeMDEError unless every given output could be created (checked before a long job; creates nothing)."""
+    for p in paths:
+        if p is None:
+            continue
+        path = Path(p)
+        if path.is_dir():
+            raise ProbeMDEError(f"output '{path}' is a directory, expected a file path")
+        parent = path.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ProbeMDEError(f"cannot write '{path}': '{parent}' is not a directory")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ProbeMDEError(f"cannot write '{path}': '{parent}' is not writable")
 
 
 def exhaustive_markdown(doc: dict[str, Any]) -> str:
@@ -18,13 +37,13 @@ def exhaustive_markdown(doc: dict[str, Any]) -> str:
     total = c["iterations"] * c["per_iteration"]
     seed = f", scene seed {c['scene_seed']}" if c.get("scene_seed") is not None else ""
     parts = [
-        f"Exhaustive-probing protocol on bag `{c['bag']}`{seed}: {c['recorded_probes']} recorded contacts "
-        f"(median spacing {c['probe_spacing_px']:.1f} px on the {c['resolution'][0]}x{c['resolution'][1]} "
-        f"ensemble grid). Each strategy adds {c['per_iteration']} probes per iteration for {c['iterations']} "
-        f"iterations ({total} in the end), every query snapped to the nearest recorded probe not yet used; "
-        f"metrics on the {c['recorded_probes'] - total} recorded probes not given to the model (no dense ground "
-        "truth). One scene, so no confidence intervals. **SqRel and RMSE in millimetres**; lower is better "
-        "except for δ. Best per column in bold.",
+        (f"Exhaustive-probing protocol on bag `{c['bag']}`{seed}: {c['recorded_probes']} recorded contacts "
+         f"(median spacing {c['probe_spacing_px']:.1f} px on the {c['resolution'][0]}x{c['resolution'][1]} "
+         f"ensemble grid). Each strategy adds {c['per_iteration']} probes per iteration for {c['iterations']} "
+         f"iterations ({total} in the end), every query snapped to the nearest recorded probe not yet used; "
+         f"metrics on the {c['recorded_probes'] - total} recorded probes not given to the model (no dense ground "
+         "truth). One scene, so no confidence intervals. **SqRel and RMSE in millimetres**; lower is better "
+         "except for δ. Best per column in bold."),
         "", final_table(doc), "",
         "AbsRel (held-out probes) by number of probes:", "", per_probe_table(doc, "abs_rel"), "",
         "RMSE (mm, held-out probes) by number of probes:", "", per_probe_table(doc, "rmse"), "",

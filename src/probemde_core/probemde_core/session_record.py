@@ -44,6 +44,7 @@ class SessionAssembler:
     done: bool = False
     done_reason: str = ""
     seed: int | None = None
+    expect_ground_truth: bool = False       # wait for ground truth before scoring (simulated camera)
 
     def add_image(self, kind: str, stamp_ns: int, array: np.ndarray) -> list[IterationSnapshot]:
         """kind: depth | variance | gradient | ground_truth | rgb. Returns snapshots completed by it."""
@@ -76,10 +77,10 @@ class SessionAssembler:
             parts = {k: self.images.get(k, {}).get(p["stamp"]) for k in ("depth", "variance", "gradient")}
             if any(v is None for v in parts.values()):
                 continue
-            gt = self.images.get("ground_truth", {}).get(p["stamp"])
-            rgb = self.images.get("rgb", {}).get(p["stamp"])
-            if gt is None and "ground_truth" in self.images and self.images["ground_truth"]:
-                continue                          # ground truth of this stamp may still arrive
+            gt = _same_or_nearest(self.images.get("ground_truth", {}), p["stamp"])
+            rgb = _same_or_nearest(self.images.get("rgb", {}), p["stamp"])
+            if gt is None and self.expect_ground_truth:
+                continue                          # the camera's ground truth has not arrived yet
             pred = Prediction(parts["depth"], parts["variance"], p["u_total"], parts["gradient"])
             gt_r = None if gt is None else resize_nearest(gt, pred.depth.shape)
             metrics = depth_metrics(pred.depth, gt_r) if gt_r is not None else None
@@ -91,6 +92,16 @@ class SessionAssembler:
                 self.done, self.done_reason = True, p["reason"]
             done.append(snap)
         return done
+
+
+def _same_or_nearest(store: dict[int, np.ndarray], stamp: int) -> np.ndarray | None:
+    """The frame of ``stamp``, else the one nearest in time: the scene is static (the paper's assumption),
+    so any frame of it serves when the very first one was published before this reader joined."""
+    if stamp in store:
+        return store[stamp]
+    if not store:
+        return None
+    return store[min(store, key=lambda s: abs(s - stamp))]
 
 
 def resize_nearest(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -13,6 +13,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+#: the MDE server's outputs: as STREAM_QOS, but a late joiner (recorder, monitor, planner) still gets the
+#: last prediction; volatile subscribers of other stacks match it too
+PREDICTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: scene description and session status: late joiners get the last value
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -39,10 +43,10 @@ TOPIC_TYPES = {
     TOPICS["camera_info"]: ("sensor_msgs/msg/CameraInfo", STREAM_QOS),
     TOPICS["ground_truth"]: ("sensor_msgs/msg/Image", STREAM_QOS),
     TOPICS["scene"]: ("std_msgs/msg/String", LATCHED_QOS),
-    TOPICS["depth"]: ("sensor_msgs/msg/Image", STREAM_QOS),
-    TOPICS["depth_info"]: ("sensor_msgs/msg/CameraInfo", STREAM_QOS),
-    TOPICS["variance"]: ("sensor_msgs/msg/Image", STREAM_QOS),
-    TOPICS["gradient"]: ("sensor_msgs/msg/Image", STREAM_QOS),
+    TOPICS["depth"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
+    TOPICS["depth_info"]: ("sensor_msgs/msg/CameraInfo", PREDICTION_QOS),
+    TOPICS["variance"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
+    TOPICS["gradient"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
     TOPICS["targets"]: ("sensor_msgs/msg/PointCloud2", EVENT_QOS),
     TOPICS["measurements"]: ("sensor_msgs/msg/PointCloud2", EVENT_QOS),
     TOPICS["joint_states"]: ("sensor_msgs/msg/JointState", EVENT_QOS),

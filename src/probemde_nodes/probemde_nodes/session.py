@@ -26,9 +26,10 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
 from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_values
-from .node_util import EVENT_QOS, STATUS_READER_QOS, STREAM_QOS, TOPICS
+from .node_util import EVENT_QOS, STATUS_READER_QOS, TOPIC_TYPES, TOPICS, recording_qos
 
-#: start order; the recorder goes first so it sees everything, and stops last
+#: the graph's nodes; run_session starts the recorder, planner and arm, then the MDE server, then the camera,
+#: each group once the previous one is discovered; stop_nodes stops them in reverse, the recorder last
 NODES = ("session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver")
 
 
@@ -86,9 +87,9 @@ def stop_nodes(procs: list[NodeProcess], timeout_s: float = 15.0) -> None:
 class SessionMonitor(Node):
     """Listens to the graph like any other stack and rebuilds the per-iteration record."""
 
-    def __init__(self, on_snapshot: Callable[[IterationSnapshot], None]):
+    def __init__(self, on_snapshot: Callable[[IterationSnapshot], None], expect_ground_truth: bool = True):
         super().__init__("session_monitor")
-        self.assembler = SessionAssembler()
+        self.assembler = SessionAssembler(expect_ground_truth=expect_ground_truth)
         self.on_snapshot = on_snapshot
         self.compute = {"ensemble_ms": 0.0, "planner_ms": 0.0, "arm_compute_s": 0.0, "arm_simulated_s": 0.0}
         self.arm_status: dict[str, str] = {}     # the arm driver's last status values (probes, contacts, ...)
@@ -96,7 +97,10 @@ class SessionMonitor(Node):
         for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
                                ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
                                ("image", "rgb", "rgb8")):
-            self.create_subscription(Image, TOPICS[key], lambda m, k=kind, e=enc: self.on_image(k, e, m), STREAM_QOS)
+            # queue deeply (like the recorder): a monitor starved of CPU must not lose the image of a snapshot
+            qos = TOPIC_TYPES[TOPICS[key]][1]
+            self.create_subscription(Image, TOPICS[key], lambda m, k=kind, e=enc: self.on_image(k, e, m),
+                                     recording_qos(qos))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, EVENT_QOS)
 
@@ -168,6 +172,37 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
     return p
 
 
+#: (endpoint kind, topic) whose discovery shows that a node we started is up and listening
+READY_ENDPOINT = {"session_recorder": ("subscription", TOPICS["depth"]),
+                  "probe_planner": ("subscription", TOPICS["depth"]),
+                  "arm_driver": ("subscription", TOPICS["targets"]),
+                  "mde_server": ("publisher", TOPICS["depth"]),
+                  "scene_publisher": ("publisher", TOPICS["ground_truth"])}
+
+
+def graph_ready(monitor: Node, names: list[str]) -> bool:
+    """True once the monitor discovered the READY_ENDPOINT of every node in ``names``."""
+    for name in names:
+        kind, topic = READY_ENDPOINT[name]
+        infos = (monitor.get_subscriptions_info_by_topic(topic) if kind == "subscription"
+                 else monitor.get_publishers_info_by_topic(topic))
+        if not any(i.node_name == name for i in infos):
+            return False
+    return True
+
+
+def check_running(procs: list[NodeProcess], deadline: float, opts: SessionOptions, doing: str = "") -> None:
+    """SessionError if a node died or the session ran out of time."""
+    dead = [p for p in procs if p.popen.poll() is not None]
+    if dead:
+        p = dead[0]
+        raise SessionError(f"node '{p.name}' exited with code {p.popen.returncode}: {p.last_lines()} "
+                           f"(log: {p.log_path})")
+    if time.monotonic() > deadline:
+        what = f" ({doing})" if doing else ""
+        raise SessionError(f"session did not finish within {opts.timeout_s:.0f} s{what} (logs in {opts.log_dir})")
+
+
 def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot], None],
                 log: Callable[[str], None] = print) -> tuple[SessionMonitor, dict]:
     """Run the graph until the planner reports done; return the monitor (its record) and timing."""
@@ -178,26 +213,28 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     wanted = [n for n in NODES if (n != "scene_publisher" or opts.sim_camera) and (n != "arm_driver" or opts.sim_arm)]
     params = node_params(opts)
     rclpy.init()
-    monitor = SessionMonitor(on_snapshot)
+    monitor = SessionMonitor(on_snapshot, expect_ground_truth=opts.sim_camera)
     procs: list[NodeProcess] = []
     t_start = time.perf_counter()
     timing = {}
     try:
-        for name in wanted:
-            procs.append(start_node(name, params[name], opts.log_dir))
         deadline = time.monotonic() + opts.timeout_s
+        # readers of the ensemble's (volatile) outputs first, then the ensemble, then the camera: no reader
+        # misses the first prediction for want of a matched publisher
+        order = [[n for n in wanted if n not in ("mde_server", "scene_publisher")],
+                 [n for n in wanted if n == "mde_server"], [n for n in wanted if n == "scene_publisher"]]
+        for group in order:
+            for name in group:
+                procs.append(start_node(name, params[name], opts.log_dir))
+            while not graph_ready(monitor, group):
+                rclpy.spin_once(monitor, timeout_sec=0.05)
+                check_running(procs, deadline, opts, f"waiting for {', '.join(group)} to start")
         first_prediction = None
         while not monitor.assembler.done:
             rclpy.spin_once(monitor, timeout_sec=0.05)
             if first_prediction is None and monitor.assembler.snapshots:
                 first_prediction = time.perf_counter()
-            dead = [p for p in procs if p.popen.poll() is not None]
-            if dead:
-                p = dead[0]
-                raise SessionError(f"node '{p.name}' exited with code {p.popen.returncode}: {p.last_lines()} "
-                                   f"(log: {p.log_path})")
-            if time.monotonic() > deadline:
-                raise SessionError(f"session did not finish within {opts.timeout_s:.0f} s (logs in {opts.log_dir})")
+            check_running(procs, deadline, opts)
         t_done = time.perf_counter()
         settle = time.monotonic() + 1.0                       # let the recorder take the last messages
         while time.monotonic() < settle:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation import assemble_bag
-from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
+from probemde_core.io_utils import atomic_write, write_json
 from probemde_core.planners import PLANNER_NAMES
 from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc
 
@@ -74,12 +74,10 @@ def run(args: argparse.Namespace) -> int:
 def run_exhaustive_protocol(args: argparse.Namespace) -> int:
     from probemde_core.ensemble import Ensemble
     from probemde_core.exhaustive import load_probe_set, resolve_exhaustive_strategies, run_exhaustive
-    from probemde_core.exhaustive_report import exhaustive_markdown, plot_exhaustive_figure
+    from probemde_core.exhaustive_report import check_writable, exhaustive_markdown, plot_exhaustive_figure
 
     names = resolve_exhaustive_strategies((args.strategies or ",".join(PLANNER_NAMES)).split(","))
-    for out in (args.json, args.markdown, args.figure):
-        if out is not None:
-            ensure_writable_dir(out.parent)          # fail before the replay, not after it
+    check_writable([args.json, args.markdown, args.figure])       # fail before the replay, not after it
     probe_set = load_probe_set(args.bag)
     ensemble = Ensemble.load(args.weights or None)
     figure_strategy = "probemde" if "probemde" in names else names[0]

@@ -19,7 +19,7 @@ from probemde_core.ensemble import Ensemble
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_array)
-from ..node_util import LATCHED_QOS, EVENT_QOS, STREAM_QOS, TOPICS, declare, run_node
+from ..node_util import EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STREAM_QOS, TOPICS, declare, run_node
 
 
 class MDEServer(Node):
@@ -33,10 +33,10 @@ class MDEServer(Node):
         self.reset_offset = 0
         self.measurements_stamp = 0
         self.last_key = None
-        self.depth_pub = self.create_publisher(Image, TOPICS["depth"], STREAM_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], STREAM_QOS)
-        self.variance_pub = self.create_publisher(Image, TOPICS["variance"], STREAM_QOS)
-        self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], STREAM_QOS)
+        self.depth_pub = self.create_publisher(Image, TOPICS["depth"], PREDICTION_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], PREDICTION_QOS)
+        self.variance_pub = self.create_publisher(Image, TOPICS["variance"], PREDICTION_QOS)
+        self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], PREDICTION_QOS)
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, STREAM_QOS)
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements, EVENT_QOS)

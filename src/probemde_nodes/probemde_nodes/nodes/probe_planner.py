@@ -28,7 +28,7 @@ from probemde_core.prediction import Prediction
 
 from ..conversions import (camera_from_info, header, image_to_numpy, numpy_to_cloud, stamp_ns,
                            status_array, status_values)
-from ..node_util import EVENT_QOS, LATCHED_QOS, STATUS_READER_QOS, STREAM_QOS, TOPICS, declare, run_node
+from ..node_util import EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STATUS_READER_QOS, TOPICS, declare, run_node
 
 
 class ProbePlanner(Node):
@@ -67,9 +67,9 @@ class ProbePlanner(Node):
         self.planner_ms_total = 0.0
         self.target_pub = self.create_publisher(PointCloud2, TOPICS["targets"], EVENT_QOS)
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
-        self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_info, STREAM_QOS)
+        self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_info, PREDICTION_QOS)
         for key in ("depth", "variance", "gradient"):
-            self.create_subscription(Image, TOPICS[key], lambda msg, k=key: self.on_image(k, msg), STREAM_QOS)
+            self.create_subscription(Image, TOPICS[key], lambda msg, k=key: self.on_image(k, msg), PREDICTION_QOS)
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.publish_status("waiting", {})
 
