@@ -131,6 +131,11 @@ def _min_pairwise_distance(px):
     return d.min()
 
 
+#: a density that follows the score closely (the shipped defaults mix in more uniform mass, tuned on validation
+#: scenes); these tests check the mechanism: SVGD follows the density and its repulsion spreads the points
+SHARP = {"floor": 0.01, "power": 1.0, "smoothing_sigma": 0.02}
+
+
 def test_probemde_spreads_points_where_greedy_clusters():
     shape = (64, 64)
     neg_grad = blob(shape, 20, 20, 3.0) + 0.6 * blob(shape, 45, 44, 6.0)
@@ -139,7 +144,7 @@ def test_probemde_spreads_points_where_greedy_clusters():
     assert _min_pairwise_distance(greedy) <= 1.5  # neighbours on the sharp peak
     spreads = []
     for s in range(6):
-        px = make_planner("probemde").select(pred, None, 5, np.random.default_rng(s))
+        px = make_planner("probemde", **SHARP).select(pred, None, 5, np.random.default_rng(s))
         spreads.append(_min_pairwise_distance(px))
         # and yet they stay on the informative blobs, not in the empty image
         assert np.all(neg_grad[px[:, 1], px[:, 0]] > 0.05)
@@ -152,7 +157,7 @@ def test_probemde_follows_negated_gradient():
     grad = -(blob(shape, 12, 24, 4.0, amp=1.0) + blob(shape, 36, 24, 4.0, amp=0.25))
     grad += blob(shape, 24, 6, 4.0, amp=3.0)  # positive: touching there would raise uncertainty
     pred = prediction(np.ones(shape), grad)
-    planner = make_planner("probemde")
+    planner = make_planner("probemde", **SHARP)
     left = right = top = 0
     for s in range(20):
         px = planner.select(pred, None, 5, np.random.default_rng(s))
@@ -168,7 +173,7 @@ def test_stein_variance_follows_variance_and_avoids_measured():
     var = blob(shape, 10, 10, 4.0) + 1e-3
     measured = blob(shape, 10, 10, 4.0) > 0.9  # the core of the blob is already measured
     pred = prediction(var, np.zeros(shape))
-    px = make_planner("stein_variance").select(pred, measured, 5, np.random.default_rng(0))
+    px = make_planner("stein_variance", **SHARP).select(pred, measured, 5, np.random.default_rng(0))
     assert not measured[px[:, 1], px[:, 0]].any()
     assert np.all(np.hypot(px[:, 0] - 10, px[:, 1] - 10) < 12)
 

@@ -221,14 +221,16 @@ class SteinPlanner(_BasePlanner):
     ``target``: 'variance' (Stein Variance: p proportional to U) or 'negative_gradient'
     (ProbeMDE: p proportional to max(-dU_total/dS, 0), where measuring reduces U_total most).
 
-    Defaults (see module docstring): smoothing_sigma=0.02 (image units; ~2.5 px at 128 px),
-    floor=0.01 (uniform share of probability), power=1 (p proportional to score**power),
+    Defaults (see module docstring): smoothing_sigma=0.01 (image units; ~0.6 px at 64 px),
+    floor=0.1 (uniform share of probability), power=0.5 (p proportional to score**power),
     iterations=100, step_size=0.01 (AdaGrad, image units per step), bandwidth=None (median
-    heuristic), init='sample' (from p) or 'uniform' (over free pixels).
+    heuristic), init='sample' (from p) or 'uniform' (over free pixels). smoothing_sigma, floor and
+    power were chosen on validation scenes 100000-100023 with the shipped ensemble, never on test
+    scenes (docs/BENCHMARKS.md has the sweep).
     """
 
-    def __init__(self, target: str, mask: np.ndarray | None = None, *, smoothing_sigma: float = 0.02,
-                 floor: float = 0.01, power: float = 1.0, iterations: int = 100, step_size: float = 0.01,
+    def __init__(self, target: str, mask: np.ndarray | None = None, *, smoothing_sigma: float = 0.01,
+                 floor: float = 0.1, power: float = 0.5, iterations: int = 100, step_size: float = 0.01,
                  bandwidth: float | None = None, init: str = "sample"):
         super().__init__(mask)
         if target not in ("variance", "negative_gradient"):

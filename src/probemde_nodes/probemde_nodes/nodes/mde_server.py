@@ -1,8 +1,9 @@
 """MDE ensemble server: for each camera image and the measurements so far, publish the ensemble's
 mean depth (32FC1, metres, REP 118), its camera info, the variance U and the gradient of U_total.
 
-It predicts on an incoming image when the image content or the sparse set changed since the last
-prediction, so every output carries the stamp of the image it was computed from.
+Every camera frame gets its outputs, stamped like that frame; the ensemble runs again only when the image
+content or the sparse set changed (a static scene streams the cached prediction), so a stack that
+subscribes late still receives depth.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ class MDEServer(Node):
         self.reset_offset = 0
         self.measurements_stamp = 0
         self.last_key = None
+        self.last = None                          # (prediction, sparse count, predict_ms) of last_key
         self.depth_pub = self.create_publisher(Image, TOPICS["depth"], PREDICTION_QOS)
         self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], PREDICTION_QOS)
         self.variance_pub = self.create_publisher(Image, TOPICS["variance"], PREDICTION_QOS)
@@ -95,19 +97,25 @@ class MDEServer(Node):
             return
         key = (hashlib.blake2b(rgb.tobytes(), digest_size=8).digest(), len(self.points) - self.reset_offset,
                self.measurements_stamp)
-        if key == self.last_key:
-            return
-        self.last_key = key
+        if key != self.last_key:
+            w, h = self.ensemble.resolution
+            sparse = self.sparse_points(w, h)
+            t0 = time.perf_counter()
+            self.last = (self.ensemble.predict(rgb, sparse), len(sparse), (time.perf_counter() - t0) * 1e3)
+            self.last_key = key
+            computed = True
+        else:
+            computed = False                   # same image content and sparse set: the same prediction
+        self.publish(msg.header.stamp, *self.last, computed)
+
+    def publish(self, stamp, pred, n_sparse: int, predict_ms: float, computed: bool) -> None:
+        """Outputs stamped like the image they belong to, so every camera frame gets its depth."""
         w, h = self.ensemble.resolution
-        sparse = self.sparse_points(w, h)
-        t0 = time.perf_counter()
-        pred = self.ensemble.predict(rgb, sparse)
-        predict_ms = (time.perf_counter() - t0) * 1e3
-        hdr = header(msg.header.stamp)
+        hdr = header(stamp)
         self.status_pub.publish(status_array(self.get_clock().now().to_msg(), "mde_server", "predicted", {
-            "image_stamp_ns": stamp_ns(msg.header.stamp), "measurements": len(sparse),
+            "image_stamp_ns": stamp_ns(stamp), "measurements": n_sparse,
             "measurements_stamp_ns": self.measurements_stamp, "u_total": f"{pred.u_total:.6e}",
-            "predict_ms": f"{predict_ms:.1f}"}))
+            "predict_ms": f"{predict_ms if computed else 0.0:.1f}", "computed": computed}))
         self.info_pub.publish(camera_info(self.camera.scaled(w, h), hdr))
         self.variance_pub.publish(numpy_to_image(pred.variance.astype(np.float32), "32FC1", hdr))
         self.gradient_pub.publish(numpy_to_image(pred.gradient.astype(np.float32), "32FC1", hdr))

@@ -108,7 +108,10 @@ class ProbePlanner(Node):
     def try_plan(self, stamp: int) -> None:
         """Act on the prediction of ``stamp`` once all its parts arrived and it includes our last probes."""
         parts, status = self.images.get(stamp, {}), self.server_status.get(stamp)
-        if self.done or status is None or len(parts) < 3 or self.camera is None:
+        if self.done:
+            self.forget(stamp, older_too=True)   # keep nothing once the session is over (--keep-alive)
+            return
+        if status is None or len(parts) < 3 or self.camera is None:
             return
         if int(status["measurements_stamp_ns"]) < self.targets_stamp:
             self.forget(stamp)
