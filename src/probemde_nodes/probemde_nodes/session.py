@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
 from probemde_core.config import config_dir
@@ -212,7 +214,17 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     opts.bag.parent.mkdir(parents=True, exist_ok=True)
     wanted = [n for n in NODES if (n != "scene_publisher" or opts.sim_camera) and (n != "arm_driver" or opts.sim_arm)]
     params = node_params(opts)
-    rclpy.init()
+    # Ctrl-C only sets a flag, turned into KeyboardInterrupt between spins: raised inside rclpy it can leave
+    # half-built tasks whose __del__ prints a traceback
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    interrupted = threading.Event()
+    previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.set())
+
+    def spin(timeout_s: float) -> None:
+        rclpy.spin_once(monitor, timeout_sec=timeout_s)
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+
     monitor = SessionMonitor(on_snapshot, expect_ground_truth=opts.sim_camera)
     procs: list[NodeProcess] = []
     t_start = time.perf_counter()
@@ -227,27 +239,31 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
             for name in group:
                 procs.append(start_node(name, params[name], opts.log_dir))
             while not graph_ready(monitor, group):
-                rclpy.spin_once(monitor, timeout_sec=0.05)
+                spin(0.05)
                 check_running(procs, deadline, opts, f"waiting for {', '.join(group)} to start")
         first_prediction = None
         while not monitor.assembler.done:
-            rclpy.spin_once(monitor, timeout_sec=0.05)
+            spin(0.05)
             if first_prediction is None and monitor.assembler.snapshots:
                 first_prediction = time.perf_counter()
             check_running(procs, deadline, opts)
         t_done = time.perf_counter()
         settle = time.monotonic() + 1.0                       # let the recorder take the last messages
         while time.monotonic() < settle:
-            rclpy.spin_once(monitor, timeout_sec=0.05)
+            spin(0.05)
         timing = {"session_s": t_done - t_start,
                   "startup_s": (first_prediction or t_done) - t_start, "loop_s": t_done - (first_prediction or t_done),
                   **monitor.compute}
         if opts.keep_alive:
             log("graph kept alive for other stacks: Ctrl-C to stop")
-            while all(p.popen.poll() is None for p in procs):
-                rclpy.spin_once(monitor, timeout_sec=0.2)
+            try:
+                while all(p.popen.poll() is None for p in procs):
+                    spin(0.2)
+            except KeyboardInterrupt:             # the normal end of --keep-alive: results are complete
+                pass
     finally:
         stop_nodes(procs)
         monitor.destroy_node()
         rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, previous_handler)
     return monitor, timing
