@@ -78,6 +78,7 @@ class GroundTruthArm:
         self.camera = None
         self.points = []
         self.answered = 0
+        self.pending = None
         self.pub = self.node.create_publisher(PointCloud2, "/probemde/measurements", EVENT_QOS)
         self.node.create_subscription(Image, "/sim/depth_ground_truth", self.on_gt, STREAM_QOS)
         self.node.create_subscription(CameraInfo, "/camera/camera_info", self.on_info, STREAM_QOS)
@@ -85,11 +86,21 @@ class GroundTruthArm:
 
     def on_gt(self, msg):
         self.gt = cv.image_to_numpy(msg, "32FC1")
+        self.answer_pending()
 
     def on_info(self, msg):
         self.camera = cv.camera_from_info(msg)
+        self.answer_pending()
+
+    def answer_pending(self):
+        if self.pending is not None and self.gt is not None and self.camera is not None:
+            msg, self.pending = self.pending, None
+            self.on_targets(msg)
 
     def on_targets(self, msg):
+        if self.gt is None or self.camera is None:      # targets can come before the camera stream: wait
+            self.pending = msg
+            return
         t = cv.cloud_to_numpy(msg, ("x", "y", "z"))
         rays = np.stack([t["x"], t["y"], t["z"]], 1).astype(np.float64)
         uv, _ = self.camera.project(rays)
