@@ -1,4 +1,6 @@
 """The nodes over real DDS: another stack's plain subscriber gets /probemde/depth; bad input is survived."""
+import time
+
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
@@ -55,7 +57,8 @@ def test_bad_messages_are_rejected_with_a_warning_and_the_server_keeps_running(g
         meas_pub = node.create_publisher(PointCloud2, "/probemde/measurements", EVENT_QOS)
         depths = []
         node.create_subscription(Image, "/probemde/depth", depths.append, 10)
-        assert graph.wait_for(lambda: node.count_subscribers("/camera/image_raw") > 0, 60, (server,))
+        topics = ("/camera/image_raw", "/camera/camera_info", "/probemde/measurements")
+        assert graph.wait_for(lambda: all(node.count_subscribers(t) > 0 for t in topics), 60, (server,))
         cam = PinholeCamera.from_fov(RES, RES)
         rgb = np.full((RES, RES, 3), 120, np.uint8)
         stamp = [0]
@@ -69,12 +72,25 @@ def test_bad_messages_are_rejected_with_a_warning_and_the_server_keeps_running(g
         def log():
             return (tmp_path / "mde_server.log").read_text()
 
-        publish(lambda h: cv.numpy_to_image(np.zeros((RES, RES), np.float32), "32FC1", h))   # wrong encoding
-        publish(lambda h: cv.numpy_to_image(np.zeros((RES + 4, RES, 3), np.uint8), "rgb8", h))  # wrong size
-        nan_cloud = cv.numpy_to_cloud({"x": [np.nan], "y": [0.0], "z": [0.05]}, cv.header(Time(sec=1)))
-        meas_pub.publish(nan_cloud)                                                            # NaN measurement
-        assert graph.wait_for(lambda: "encoding '32FC1'" in log() and "does not match camera info" in log()
-                              and "non-finite" in log(), 60, (server,)), log()
+        def publish_bad_input():
+            # the server ignores images until a camera info has arrived, and callbacks of different topics are
+            # not ordered, so the bad input is sent again until every warning is in the log
+            publish(lambda h: cv.numpy_to_image(np.zeros((RES, RES), np.float32), "32FC1", h))   # wrong encoding
+            publish(lambda h: cv.numpy_to_image(np.zeros((RES + 4, RES, 3), np.uint8), "rgb8", h))  # wrong size
+            meas_pub.publish(cv.numpy_to_cloud({"x": [np.nan], "y": [0.0], "z": [0.05]},           # NaN measurement
+                                               cv.header(Time(sec=1))))
+
+        def warned():
+            text = log()
+            if "encoding '32FC1'" in text and "does not match camera info" in text and "non-finite" in text:
+                return True
+            if time.monotonic() > next_send[0]:
+                publish_bad_input()
+                next_send[0] = time.monotonic() + 1.0
+            return False
+
+        next_send = [0.0]
+        assert graph.wait_for(warned, 60, (server,)), log()
         publish(lambda h: cv.numpy_to_image(rgb, "rgb8", h))
         assert graph.wait_for(lambda: depths, 60, (server,)), "the server stopped answering after bad input"
         assert server.poll() is None
