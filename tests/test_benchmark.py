@@ -223,7 +223,8 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     out = tmp_path / "out"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 2}",
                "--iterations", "2", "--per-iteration", "3", "--strategies", "no_sparse,random,probemde",
-               "--planner-option", "probemde.iterations=30", "--json", str(out / "b.json"),
+               "--planner-option", "probemde.iterations=30", "--uncertainty", "log_depth",
+               "--json", str(out / "b.json"),
                "--markdown", str(out / "b.md"), "--figure", str(out / "fig4.png"),
                "--figure-seed", str(SEEDS[0] + 5), "--plots", str(out / "plots")])
     assert rc == 0
@@ -231,6 +232,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     assert list(doc["results"]) == ["no_sparse", "random", "probemde"]
     assert [e["probes"] for e in doc["results"]["probemde"]] == [0, 3, 6]
     assert doc["config"]["planner_config"]["probemde"] == {"iterations": 30}
+    assert doc["config"]["uncertainty"] == "log_depth"
     assert "Table" not in capsys.readouterr().err
     assert "RMSE (mm)" in (out / "b.md").read_text()
     for f in ("fig4.png", "plots/metrics_vs_probes.png", "plots/planning_time.png"):
@@ -260,7 +262,7 @@ def test_cli_missing_weights_and_rgb_only(tmp_path, capsys):
 
 
 def test_cli_bad_arguments_exit_2(capsys):
-    for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"]):
+    for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"], ["--uncertainty", "m2"]):
         with pytest.raises(SystemExit) as exc:
             _cli(["benchmark"] + argv)
         assert exc.value.code == 2

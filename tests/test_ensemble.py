@@ -52,6 +52,19 @@ def test_outputs_are_mean_population_variance_and_its_mean(tmp_path, scene):
     assert np.all(p.depth > 0) and p.gradient.shape == (H, W) and np.abs(p.gradient).max() > 0
 
 
+def test_log_depth_uncertainty_is_the_variance_of_log_depth(tmp_path, scene):
+    path = _write(tmp_path, _members())
+    depth_u = Ensemble.load(path, precision="fp32").predict(*scene)
+    log_u = Ensemble.load(path, precision="fp32", uncertainty="log_depth").predict(*scene)
+    np.testing.assert_allclose(log_u.depth, depth_u.depth, rtol=1e-6)           # the prediction is the same
+    np.testing.assert_allclose(log_u.variance, np.var(np.log(log_u.members.astype(np.float64)), axis=0),
+                               rtol=1e-3, atol=1e-10)
+    assert log_u.u_total == pytest.approx(float(log_u.variance.astype(np.float64).mean()), rel=1e-5)
+    assert np.abs(log_u.gradient).max() > 0 and not np.allclose(log_u.gradient, depth_u.gradient)
+    with pytest.raises(ValueError, match="uncertainty must be one of depth, log_depth"):
+        Ensemble.load(path, uncertainty="depth_squared")
+
+
 def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
     members = [m.double() for m in _members()]
     ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, batched="grouped",

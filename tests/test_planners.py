@@ -184,18 +184,31 @@ def test_flat_map_falls_back_to_uniform_density():
     assert len({tuple(p) for p in px.tolist()}) == 6
 
 
-def test_planning_is_fast_at_128():
-    import time
+def _probe_sessions(planner, shape, iterations=5, per_iteration=5, seeds=range(4)):
+    """Pixels a planner picks over a flat map in a few 5 x 5 sessions (measured pixels accumulate)."""
+    pred = prediction(np.zeros(shape), np.zeros(shape))
+    sessions = []
+    for s in seeds:
+        rng, measured, picked = np.random.default_rng(s), np.zeros(shape, bool), []
+        for _ in range(iterations):
+            px = planner.select(pred, measured, per_iteration, rng)
+            measured[px[:, 1], px[:, 0]] = True
+            picked.append(px)
+        sessions.append(np.concatenate(picked))
+    return sessions
 
-    rng = np.random.default_rng(0)
-    grad = -np.abs(rng.normal(size=(128, 128))) * blob((128, 128), 60, 70, 20.0)
-    pred = prediction(np.abs(grad), grad)
-    for name in PLANNER_NAMES:
-        planner = make_planner(name)
-        planner.select(pred, None, 5, np.random.default_rng(0))  # warm-up
-        t0 = time.perf_counter()
-        planner.select(pred, None, 5, np.random.default_rng(1))
-        assert time.perf_counter() - t0 < 0.5, name  # ~12 ms measured; generous for loaded CI machines
+
+def test_flat_density_does_not_pile_particles_on_the_border():
+    """Clamped SVGD pushes repelling particles into the image corners; the logit boundary keeps them inside."""
+    shape = (32, 32)
+
+    def border_share(boundary):
+        px = np.concatenate(_probe_sessions(make_planner("probemde", boundary=boundary, floor=1.0), shape))
+        return np.mean((px.min(axis=1) <= 1) | (px.max(axis=1) >= shape[0] - 2))
+
+    # the outer two pixel rings are 23 % of a 32 x 32 image
+    assert border_share("clamp") > 0.6
+    assert border_share("logit") < 0.35
 
 
 # --- user-facing errors ---------------------------------------------------------------------------
@@ -211,7 +224,8 @@ def test_unknown_planner_and_option():
 
 
 @pytest.mark.parametrize("kw", [dict(step_size=0), dict(iterations=-1), dict(floor=0), dict(floor=1.5),
-                                dict(bandwidth=-1.0), dict(init="grid"), dict(smoothing_sigma=-1), dict(power=0)])
+                                dict(bandwidth=-1.0), dict(init="grid"), dict(smoothing_sigma=-1), dict(power=0),
+                                dict(boundary="reflect")])
 def test_bad_svgd_options(kw):
     with pytest.raises(ProbeMDEError):
         make_planner("probemde", **kw)

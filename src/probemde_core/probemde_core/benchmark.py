@@ -399,7 +399,8 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
               "touch": getattr(touch, "__name__", type(touch).__name__),
               "planner_config": {n: _json_clean(planner_config.get(n, {})) for n in planners},
               "ensemble": getattr(ensemble, "config", {}).get("directory"),
-              "ensemble_members": getattr(ensemble, "size", None), "units": "metres",
+              "ensemble_members": getattr(ensemble, "size", None),
+              "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
               **(extra_config or {})}
     scenes = []
     t_all = time.perf_counter()

@@ -69,19 +69,25 @@ def save_checkpoint(path: str | os.PathLike, model: DepthUNet, config: dict[str,
     return weights, cfg
 
 
+def _read_header(path: Path, fmt: str, what: str) -> dict[str, Any]:
+    """A ProbeMDE JSON file of format ``fmt`` and this VERSION; CheckpointError naming ``what`` otherwise."""
+    try:
+        doc = read_json(path, what)
+    except ProbeMDEError as exc:
+        raise CheckpointError(str(exc)) from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise CheckpointError(f"'{path}' is not a ProbeMDE {what}")
+    if doc.get("version") != VERSION:
+        raise CheckpointError(f"{what} '{path}' has version {doc.get('version')}, this ProbeMDE reads {VERSION}")
+    return doc
+
+
 def read_checkpoint_config(path: str | os.PathLike) -> dict[str, Any]:
     """The JSON config of a checkpoint (``path`` = stem, .json or .safetensors), checked for format."""
     cfg_path = _stem(path).with_suffix(".json")
     if not cfg_path.is_file():
         raise CheckpointError(f"checkpoint config '{cfg_path}' does not exist")
-    try:
-        cfg = read_json(cfg_path, "checkpoint config")
-    except ProbeMDEError as exc:
-        raise CheckpointError(str(exc)) from None
-    if not isinstance(cfg, dict) or cfg.get("format") != FORMAT:
-        raise CheckpointError(f"'{cfg_path}' is not a ProbeMDE checkpoint config")
-    if cfg.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint '{cfg_path}' has version {cfg.get('version')}, this ProbeMDE reads {VERSION}")
+    cfg = _read_header(cfg_path, FORMAT, "checkpoint config")
     for key in ("architecture", "resolution", "depth_encoding", "weights_sha256"):
         if key not in cfg:
             raise CheckpointError(f"checkpoint config '{cfg_path}' lacks '{key}'")
@@ -144,14 +150,7 @@ def read_ensemble_index(directory: str | os.PathLike) -> dict[str, Any]:
     if not p.is_file():
         raise CheckpointError(f"'{d}' is not a ProbeMDE ensemble (no {ENSEMBLE_INDEX}); "
                               "train one with `probemde train`")
-    try:
-        idx = read_json(p, "ensemble index")
-    except ProbeMDEError as exc:
-        raise CheckpointError(str(exc)) from None
-    if not isinstance(idx, dict) or idx.get("format") != ENSEMBLE_FORMAT:
-        raise CheckpointError(f"'{p}' is not a ProbeMDE ensemble index")
-    if idx.get("version") != VERSION:
-        raise CheckpointError(f"ensemble index '{p}' has version {idx.get('version')}, this ProbeMDE reads {VERSION}")
+    idx = _read_header(p, ENSEMBLE_FORMAT, "ensemble index")
     if not isinstance(idx.get("members"), list) or not idx["members"]:
         raise CheckpointError(f"ensemble index '{p}' lists no members")
     return idx

@@ -126,13 +126,21 @@ class _Runner:
         return out[:, :, 0] if out.dtype == torch.float64 else out[:, :, 0].float()
 
 
+#: what U is the variance of: 'depth' (the paper's U, m^2) or 'log_depth' (ln depth, unitless: a relative
+#: uncertainty that does not grow with distance; an option for experiments, docs/BENCHMARKS.md)
+UNCERTAINTIES = ("depth", "log_depth")
+
+
 class Ensemble:
     """K depth networks trained alike from different seeds; their spread is the paper's uncertainty U."""
 
     def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
-                 precision: str | None = None, batched: bool | None = None):
+                 precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth"):
         if not members:
             raise ValueError("an ensemble needs at least one member")
+        if uncertainty not in UNCERTAINTIES:
+            raise ValueError(f"uncertainty must be one of {', '.join(UNCERTAINTIES)}, got '{uncertainty}'")
+        self.uncertainty = uncertainty
         self.config = dict(config)
         self.device = torch.device(device)
         self.precision = precision or DEFAULT_PRECISION
@@ -146,7 +154,7 @@ class Ensemble:
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-             precision: str | None = None, batched: bool | None = None) -> "Ensemble":
+             precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth") -> "Ensemble":
         """Load an ensemble directory (``None`` = the shipped default); CheckpointError if absent or broken."""
         d = _resolve_dir(path)
         idx = read_ensemble_index(d)
@@ -157,7 +165,7 @@ class Ensemble:
             members.append(model)
             configs.append(cfg)
         return cls(members, {**configs[0], "directory": str(d), "member_configs": configs},
-                   device=device, precision=precision, batched=batched)
+                   device=device, precision=precision, batched=batched, uncertainty=uncertainty)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -199,7 +207,8 @@ class Ensemble:
         with torch.enable_grad() if gradient else torch.no_grad():
             s_t.requires_grad_(gradient)
             members = self.forward(rgb_t, s_t)                      # (K, B, H, W)
-            variance = members.var(dim=0, unbiased=False)          # population variance, m^2
+            spread_of = members if self.uncertainty == "depth" else members.log()
+            variance = spread_of.var(dim=0, unbiased=False)        # population variance, m^2 (or unitless)
             u_total = variance.mean(dim=(1, 2))                     # (B,)
             grad = torch.autograd.grad(u_total.sum(), s_t)[0][:, 0] if gradient else torch.zeros_like(variance)
         mean = members.mean(dim=0)

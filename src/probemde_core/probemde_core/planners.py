@@ -184,6 +184,29 @@ class DensityField:
         """Keep particles inside the image (pixel centres 0..W-1, 0..H-1)."""
         return torch.maximum(torch.minimum(z, self._hi), self._lo)
 
+    # Unconstrained coordinates y: z = lo + (hi - lo) * sigmoid(y), with lo/hi the outer pixel edges.
+    # SVGD on a box with clamping piles particles on the border (repulsion pushes them out, nothing
+    # pushes back); in y the box is all of R^2 and the change of variables adds the term
+    # log|dz/dy| that keeps particles inside, so y-particles map back to samples of p.
+
+    def _box(self) -> tuple[torch.Tensor, torch.Tensor]:
+        half_pixel = 0.5 / self.scale
+        return self._lo - half_pixel, self._hi - self._lo + 2 * half_pixel
+
+    def to_unconstrained(self, z: torch.Tensor) -> torch.Tensor:
+        lo, span = self._box()
+        return torch.logit(((torch.as_tensor(z, dtype=torch.float64) - lo) / span).clamp(1e-6, 1 - 1e-6))
+
+    def from_unconstrained(self, y: torch.Tensor) -> torch.Tensor:
+        lo, span = self._box()
+        return lo + span * torch.sigmoid(y)
+
+    def grad_log_p_unconstrained(self, y: torch.Tensor) -> torch.Tensor:
+        """grad_y of log p(z(y)) + log|dz/dy|, the density of y whose image under z(y) is p."""
+        _, span = self._box()
+        s = torch.sigmoid(y)
+        return self.grad_log_p(self.from_unconstrained(y)) * span * s * (1 - s) + (1 - 2 * s)
+
 
 def _snap_to_free(uv: np.ndarray, free: np.ndarray, priority: np.ndarray) -> np.ndarray:
     """Round continuous (u, v) to distinct free pixels: a taken/non-free pixel goes to the nearest free one.
@@ -224,14 +247,14 @@ class SteinPlanner(_BasePlanner):
     Defaults (see module docstring): smoothing_sigma=0.01 (image units; ~0.6 px at 64 px),
     floor=0.1 (uniform share of probability), power=0.5 (p proportional to score**power),
     iterations=100, step_size=0.01 (AdaGrad, image units per step), bandwidth=None (median
-    heuristic), init='sample' (from p) or 'uniform' (over free pixels). smoothing_sigma, floor and
+    heuristic), init='sample' (from p) or 'uniform' (over free pixels), smoothing_sigma, floor and
     power were chosen on validation scenes 100000-100023 with the shipped ensemble, never on test
     scenes (docs/BENCHMARKS.md has the sweep).
     """
 
     def __init__(self, target: str, mask: np.ndarray | None = None, *, smoothing_sigma: float = 0.01,
                  floor: float = 0.1, power: float = 0.5, iterations: int = 100, step_size: float = 0.01,
-                 bandwidth: float | None = None, init: str = "sample"):
+                 bandwidth: float | None = None, init: str = "sample", boundary: str = "clamp"):
         super().__init__(mask)
         if target not in ("variance", "negative_gradient"):
             raise ProbeMDEError(f"unknown SVGD target '{target}' (expected variance or negative_gradient)")
@@ -255,6 +278,9 @@ class SteinPlanner(_BasePlanner):
         self.iterations, self.step_size = int(iterations), float(step_size)
         self.bandwidth = None if bandwidth is None else float(bandwidth)
         self.init = init
+        if boundary not in ("clamp", "logit"):
+            raise ProbeMDEError(f"boundary must be 'clamp' or 'logit', got '{boundary}'")
+        self.boundary = boundary
 
     def score_map(self, prediction: Prediction) -> np.ndarray:
         if self.target == "variance":
@@ -276,9 +302,15 @@ class SteinPlanner(_BasePlanner):
         else:
             start = generator.choice(idx, size=n, replace=False)
         uv0 = _pixels_of(start, free.shape[1]) + generator.uniform(-0.5, 0.5, size=(n, 2))
-        z = run_svgd(uv0 / field.scale, field.grad_log_p, self.iterations, self.step_size,
-                     bandwidth=self.bandwidth, adagrad=True, project=field.clamp)
-        uv = np.asarray(z) * field.scale
+        z0 = torch.from_numpy(uv0 / field.scale)
+        if self.boundary == "logit":
+            y = run_svgd(field.to_unconstrained(z0), field.grad_log_p_unconstrained, self.iterations,
+                         self.step_size, bandwidth=self.bandwidth, adagrad=True)
+            z = field.clamp(field.from_unconstrained(y))
+        else:
+            z = run_svgd(z0, field.grad_log_p, self.iterations, self.step_size,
+                         bandwidth=self.bandwidth, adagrad=True, project=field.clamp)
+        uv = z.numpy() * field.scale
         r = np.clip(np.rint(uv).astype(np.int64), 0, [free.shape[1] - 1, free.shape[0] - 1])
         priority = field.p[r[:, 1], r[:, 0]]
         return _snap_to_free(uv, free, priority)

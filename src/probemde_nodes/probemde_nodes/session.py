@@ -6,10 +6,7 @@ A blocking Python facade over the ROS graph, in the spirit of nav2_simple_comman
 """
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -23,12 +20,12 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
-from probemde_core.config import config_dir
 from probemde_core.errors import ProbeMDEError
 from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
 from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_values
 from .node_util import EVENT_QOS, STATUS_READER_QOS, TOPIC_TYPES, TOPICS, recording_qos
+from .processes import NodeProcess, start_node, stop_nodes
 
 #: the graph's nodes; run_session starts the recorder, planner and arm, then the MDE server, then the camera,
 #: each group once the previous one is discovered; stop_nodes stops them in reverse, the recorder last
@@ -37,53 +34,6 @@ NODES = ("session_recorder", "scene_publisher", "mde_server", "probe_planner", "
 
 class SessionError(ProbeMDEError):
     """The session could not complete (a node died, or it timed out)."""
-
-
-@dataclass
-class NodeProcess:
-    name: str
-    popen: subprocess.Popen
-    log_path: Path
-
-    def last_lines(self, n: int = 3) -> str:
-        try:
-            lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
-        except OSError:
-            return ""
-        return " | ".join(lines[-n:])
-
-
-def node_command(name: str, params: dict) -> list[str]:
-    """The command line of one node: its module, config/<name>.yaml, then -p overrides."""
-    cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
-    params_file = config_dir() / f"{name}.yaml"
-    if params_file.is_file():
-        cmd += ["--params-file", str(params_file)]
-    for key, value in params.items():
-        cmd += ["-p", f"{key}:={value}"]
-    return cmd
-
-
-def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
-    log_path = log_dir / f"{name}.log"
-    log = open(log_path, "w")
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    popen = subprocess.Popen(node_command(name, params), stdout=log, stderr=subprocess.STDOUT, env=env,
-                             start_new_session=True)   # Ctrl-C reaches us; we stop children in order
-    log.close()
-    return NodeProcess(name, popen, log_path)
-
-
-def stop_nodes(procs: list[NodeProcess], timeout_s: float = 15.0) -> None:
-    """SIGINT in reverse start order (recorder last), escalate to SIGKILL after ``timeout_s``."""
-    for proc in reversed(procs):
-        if proc.popen.poll() is None:
-            proc.popen.send_signal(signal.SIGINT)
-            try:
-                proc.popen.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.popen.kill()
-                proc.popen.wait()
 
 
 class SessionMonitor(Node):

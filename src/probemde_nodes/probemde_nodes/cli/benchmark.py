@@ -69,6 +69,9 @@ def register(subparsers) -> None:
     p.add_argument("--device", default="cpu", help="torch device for the ensemble (default cpu)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default=None,
                    help="ensemble inference precision (default: the ensemble module's default)")
+    p.add_argument("--uncertainty", choices=("depth", "log_depth"), default="depth",
+                   help="U is the ensemble variance of depth (m^2, the paper's; default) or of log depth "
+                        "(relative; an experiment, see docs/BENCHMARKS.md)")
     add_json_option(p)
     p.add_argument("--markdown", metavar="PATH", type=Path, default=None,
                    help="write the Markdown tables (Table I, per-probe AbsRel/RMSE, paired comparison, timing)")
@@ -117,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plots is not None:
         ensure_writable_dir(args.plots)
 
-    ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision)
+    ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision,
+                             uncertainty=args.uncertainty)
     rgb_only = load_rgb_only(args.weights, device=args.device, precision=args.precision) \
         if bm.NO_SPARSE in strategies else None
     figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None

@@ -21,17 +21,7 @@ from probemde_core.bag.errors import BagTruncatedWarning
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 
-from .common import add_json_option, positive_float, progress
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got '{text}'") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative number of seconds, got {value}")
-    return value
+from .common import add_json_option, non_negative_float, positive_float, progress
 
 
 def register(sub) -> None:
@@ -47,9 +37,9 @@ def register(sub) -> None:
     p.add_argument("--topics", nargs="+", metavar="TOPIC", default=None,
                    help="replay only these topics (default: every topic in the bag)")
     p.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
-    p.add_argument("--delay", type=_non_negative_float, default=0.5, metavar="SECONDS",
+    p.add_argument("--delay", type=non_negative_float, default=0.5, metavar="SECONDS",
                    help="wait this long after creating the publishers so subscribers discover them (default: 0.5)")
-    p.add_argument("--wait-for-subscribers", type=_non_negative_float, default=0.0, metavar="SECONDS",
+    p.add_argument("--wait-for-subscribers", type=non_negative_float, default=0.0, metavar="SECONDS",
                    help="before starting, wait up to SECONDS until every replayed topic has a subscriber "
                         "(default: 0, do not wait)")
     add_json_option(p)

@@ -1,0 +1,59 @@
+"""The graph's nodes as child processes: their command lines, start-up with a log file each, and an
+orderly stop (SIGINT in reverse start order, SIGKILL after a timeout)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from probemde_core.config import config_dir
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+
+    def last_lines(self, n: int = 3) -> str:
+        try:
+            lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            return ""
+        return " | ".join(lines[-n:])
+
+
+def node_command(name: str, params: dict) -> list[str]:
+    """The command line of one node: its module, config/<name>.yaml, then -p overrides."""
+    cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
+    params_file = config_dir() / f"{name}.yaml"
+    if params_file.is_file():
+        cmd += ["--params-file", str(params_file)]
+    for key, value in params.items():
+        cmd += ["-p", f"{key}:={value}"]
+    return cmd
+
+
+def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
+    log_path = log_dir / f"{name}.log"
+    log = open(log_path, "w")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    popen = subprocess.Popen(node_command(name, params), stdout=log, stderr=subprocess.STDOUT, env=env,
+                             start_new_session=True)   # Ctrl-C reaches us; we stop children in order
+    log.close()
+    return NodeProcess(name, popen, log_path)
+
+
+def stop_nodes(procs: list[NodeProcess], timeout_s: float = 15.0) -> None:
+    """SIGINT in reverse start order (recorder last), escalate to SIGKILL after ``timeout_s``."""
+    for proc in reversed(procs):
+        if proc.popen.poll() is None:
+            proc.popen.send_signal(signal.SIGINT)
+            try:
+                proc.popen.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.popen.kill()
+                proc.popen.wait()
