@@ -211,6 +211,24 @@ def test_flat_density_does_not_pile_particles_on_the_border():
     assert border_share("logit") < 0.35
 
 
+def test_exclusion_radius_keeps_the_density_off_touched_neighbourhoods():
+    shape = (40, 40)
+    grad = -blob(shape, 20, 20, 5.0)
+    measured = np.zeros(shape, bool)
+    measured[20, 20] = True
+    pred = prediction(np.ones(shape), grad)
+
+    def distances(**kw):
+        planner = make_planner("probemde", **SHARP, **kw)
+        px = np.concatenate([planner.select(pred, measured, 5, np.random.default_rng(s)) for s in range(8)])
+        return np.hypot(px[:, 0] - 20, px[:, 1] - 20)
+
+    radius_px = 0.15 * 39
+    assert np.median(distances(exclusion_radius=0.0)) < 5.0           # drawn to the touched peak
+    far = distances(exclusion_radius=0.15)
+    assert np.mean(far > radius_px - 1) > 0.9 and np.median(far) < radius_px + 6   # just outside the disc
+
+
 # --- user-facing errors ---------------------------------------------------------------------------
 
 def test_unknown_planner_and_option():
@@ -225,7 +243,7 @@ def test_unknown_planner_and_option():
 
 @pytest.mark.parametrize("kw", [dict(step_size=0), dict(iterations=-1), dict(floor=0), dict(floor=1.5),
                                 dict(bandwidth=-1.0), dict(init="grid"), dict(smoothing_sigma=-1), dict(power=0),
-                                dict(boundary="reflect")])
+                                dict(boundary="reflect"), dict(exclusion_radius=-0.1)])
 def test_bad_svgd_options(kw):
     with pytest.raises(ProbeMDEError):
         make_planner("probemde", **kw)

@@ -14,13 +14,16 @@ which returns an (n, 2) int64 array of pixels (u, v) = (column, row). The rules 
 * the result depends only on the inputs and the numpy ``generator`` (same seed -> same pixels).
 
 SVGD planners (``stein_variance``, ``probemde``) turn a non-negative score map into a smooth
-density for SVGD (see ``DensityField``): zero it on non-free pixels, blur it with a Gaussian of
+density for SVGD (see ``DensityField``): zero it on non-free pixels and within
+``exclusion_radius`` of every measured pixel (the per-iteration SVGD has no memory of earlier
+probes otherwise, and the ensemble's gradient barely drops next to a touch), blur it with a Gaussian of
 ``smoothing_sigma`` (a fraction of the image size), normalise it to sum to one, mix in a uniform
 ``floor`` share (so log p is finite everywhere), and read log p and its gradient at continuous
 particle positions by bilinear interpolation. n particles start at pixels drawn from p (with
-sub-pixel jitter), move for ``iterations`` SVGD steps of ``step_size`` (image units: 1 = the
-longer image side) with AdaGrad and the median-heuristic bandwidth, stay clamped inside the
-image, and are rounded to pixels; a particle whose pixel is taken or not free moves to the
+sub-pixel jitter), move for ``iterations`` SVGD steps of ``step_size`` with AdaGrad and the
+median-heuristic bandwidth in unconstrained logit coordinates of the image (``boundary='logit'``;
+with 'clamp' they move in image units, 1 = the longer image side, and are clamped inside the image,
+which piles particles on the border when the density is flat), and are rounded to pixels; a particle whose pixel is taken or not free moves to the
 nearest free pixel, particles in high density choosing first.
 """
 from __future__ import annotations
@@ -99,11 +102,12 @@ class _BasePlanner:
                                 "(not yet measured and allowed by the mask)")
         if n == 0:
             return np.zeros((0, 2), dtype=np.int64)
-        pixels = self._select(prediction, free, n, generator)
+        measured = np.zeros(shape, dtype=bool) if measured_mask is None else np.asarray(measured_mask, dtype=bool)
+        pixels = self._select(prediction, free, n, generator, measured)
         return np.asarray(pixels, dtype=np.int64).reshape(n, 2)
 
-    def _select(self, prediction: Prediction, free: np.ndarray, n: int,
-                generator: np.random.Generator) -> np.ndarray:
+    def _select(self, prediction: Prediction, free: np.ndarray, n: int, generator: np.random.Generator,
+                measured: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -112,7 +116,7 @@ class RandomPlanner(_BasePlanner):
 
     name = "random"
 
-    def _select(self, prediction, free, n, generator):
+    def _select(self, prediction, free, n, generator, measured):
         idx = np.flatnonzero(free)
         return _pixels_of(generator.choice(idx, size=n, replace=False), free.shape[1])
 
@@ -132,7 +136,7 @@ class GreedyPlanner(_BasePlanner):
             return _finite_or(prediction.variance, -np.inf)
         return _finite_or(np.abs(np.asarray(prediction.gradient, dtype=np.float64)), -np.inf)
 
-    def _select(self, prediction, free, n, generator):
+    def _select(self, prediction, free, n, generator, measured):
         score = self.score_map(prediction)
         if score.shape != free.shape:
             raise ProbeMDEError(f"{self.score} map has shape {score.shape}, depth is {free.shape}")
@@ -246,15 +250,18 @@ class SteinPlanner(_BasePlanner):
 
     Defaults (see module docstring): smoothing_sigma=0.01 (image units; ~0.6 px at 64 px),
     floor=0.1 (uniform share of probability), power=0.5 (p proportional to score**power),
-    iterations=100, step_size=0.01 (AdaGrad, image units per step), bandwidth=None (median
-    heuristic), init='sample' (from p) or 'uniform' (over free pixels), smoothing_sigma, floor and
-    power were chosen on validation scenes 100000-100023 with the shipped ensemble, never on test
-    scenes (docs/BENCHMARKS.md has the sweep).
+    iterations=100, step_size=0.04 (AdaGrad, per step in the particles' coordinates), bandwidth=None
+    (median heuristic), init='sample' (from p) or 'uniform' (over free pixels), boundary='logit'
+    (or 'clamp'), exclusion_radius=0.15 (image units; ~9.5 px at 64 px). smoothing_sigma, floor,
+    power, exclusion_radius, boundary and step_size were chosen on validation scenes 100000-100023
+    and confirmed on 100100-100199 with the shipped ensemble, never on test scenes
+    (docs/BENCHMARKS.md has the sweep).
     """
 
     def __init__(self, target: str, mask: np.ndarray | None = None, *, smoothing_sigma: float = 0.01,
-                 floor: float = 0.1, power: float = 0.5, iterations: int = 100, step_size: float = 0.01,
-                 bandwidth: float | None = None, init: str = "sample", boundary: str = "clamp"):
+                 floor: float = 0.1, power: float = 0.5, iterations: int = 100, step_size: float = 0.04,
+                 bandwidth: float | None = None, init: str = "sample", boundary: str = "logit",
+                 exclusion_radius: float = 0.15):
         super().__init__(mask)
         if target not in ("variance", "negative_gradient"):
             raise ProbeMDEError(f"unknown SVGD target '{target}' (expected variance or negative_gradient)")
@@ -281,20 +288,27 @@ class SteinPlanner(_BasePlanner):
         if boundary not in ("clamp", "logit"):
             raise ProbeMDEError(f"boundary must be 'clamp' or 'logit', got '{boundary}'")
         self.boundary = boundary
+        if not exclusion_radius >= 0:
+            raise ProbeMDEError(f"exclusion_radius must be >= 0, got {exclusion_radius}")
+        self.exclusion_radius = float(exclusion_radius)
 
     def score_map(self, prediction: Prediction) -> np.ndarray:
         if self.target == "variance":
             return _finite_or(prediction.variance, 0.0)
         return -_finite_or(prediction.gradient, 0.0)
 
-    def density(self, prediction: Prediction, free: np.ndarray) -> DensityField:
+    def density(self, prediction: Prediction, free: np.ndarray, measured: np.ndarray | None = None) -> DensityField:
         score = self.score_map(prediction)
         if score.shape != free.shape:
             raise ProbeMDEError(f"{self.target} map has shape {score.shape}, depth is {free.shape}")
-        return DensityField(score, free, self.smoothing_sigma, self.floor, self.power)
+        support = free
+        if self.exclusion_radius > 0 and measured is not None and measured.any():
+            radius_px = self.exclusion_radius * (max(free.shape) - 1)
+            support = free & (cv2.distanceTransform((~measured).astype(np.uint8), cv2.DIST_L2, 5) > radius_px)
+        return DensityField(score, support, self.smoothing_sigma, self.floor, self.power)
 
-    def _select(self, prediction, free, n, generator):
-        field = self.density(prediction, free)
+    def _select(self, prediction, free, n, generator, measured):
+        field = self.density(prediction, free, measured)
         idx = np.flatnonzero(free)
         if self.init == "sample":
             weights = field.p.reshape(-1)[idx]

@@ -1,5 +1,6 @@
-"""Is the paper's sign convention right here? ProbeMDE's SVGD over max(-dU/dS, 0) vs over max(+dU/dS, 0),
-on validation scenes only (never test scenes), with the shipped ensemble and ground-truth touches.
+"""Is the paper's sign convention right here? ProbeMDE's SVGD over max(-dU/dS, 0) against SVGD over
+max(+dU/dS, 0) and over |dU/dS|, on validation scenes only (never test scenes), with the shipped ensemble
+and ground-truth touches; paired differences against the paper's sign with 95 % CIs.
 
     python -m probemde_core.bench.gradient_sign [--seeds 100000:100024]
 """
@@ -15,17 +16,17 @@ from ..ensemble import Ensemble
 from ..planners import make_planner
 
 
-class FlippedGradient:
-    """The ProbeMDE planner fed the negated gradient map, i.e. drawn to where +dU/dS is large."""
+class TransformedGradient:
+    """The ProbeMDE planner fed a transformed gradient map: 'flipped' (drawn to +dU/dS) or 'magnitude' (|dU/dS|)."""
 
-    name = "probemde_flipped_sign"
-
-    def __init__(self) -> None:
+    def __init__(self, transform: str) -> None:
+        self.name = f"probemde_{transform}"
+        self.transform = {"flipped": lambda g: -g, "magnitude": lambda g: -np.abs(g)}[transform]
         self.inner = make_planner("probemde")
 
     def select(self, prediction, measured_mask, n, generator, mask=None):
-        return self.inner.select(replace(prediction, gradient=-prediction.gradient), measured_mask, n, generator,
-                                 mask=mask)
+        return self.inner.select(replace(prediction, gradient=self.transform(prediction.gradient)), measured_mask,
+                                 n, generator, mask=mask)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = (int(x) for x in args.seeds.split(":"))
     bm.check_seeds(range(lo, hi), "val")
     ens = Ensemble.load()
-    planners = {"probemde": make_planner("probemde"), "flipped_sign": FlippedGradient()}
+    planners = {"probemde": make_planner("probemde"), "flipped_sign": TransformedGradient("flipped"),
+                "magnitude": TransformedGradient("magnitude")}
     final = {k: [] for k in planners}
     for seed in range(lo, hi):
         scene = bm.run_scene(ens, seed, planners, 5, 5)
@@ -43,8 +45,14 @@ def main(argv: list[str] | None = None) -> int:
             final[k].append(scene.runs[k].metrics[-1])
     print(f"{hi - lo} validation scenes, 25 probes, ground-truth touches")
     for k, rows in final.items():
-        print(f"{k}: AbsRel {np.mean([m['abs_rel'] for m in rows]):.4f}  "
-              f"RMSE {np.mean([m['rmse'] for m in rows]) * 1e3:.3f} mm")
+        line = (f"{k:14s} AbsRel {np.mean([m['abs_rel'] for m in rows]):.4f}  "
+                f"RMSE {np.mean([m['rmse'] for m in rows]) * 1e3:.3f} mm")
+        if k != "probemde":
+            d = bm.paired_comparison(rows, final["probemde"])
+            line += "   minus paper's sign: " + ", ".join(
+                f"{name} {d[key]['mean_difference'] * f:+.4f} ± {d[key]['ci95'] * f:.4f} (p {d[key]['p_ttest']:.3f})"
+                for key, name, f in (("abs_rel", "AbsRel", 1.0), ("rmse", "RMSE [mm]", 1e3)))
+        print(line)
     print(f"reproduce: python -m probemde_core.bench.gradient_sign --seeds {args.seeds}")
     return 0
 
