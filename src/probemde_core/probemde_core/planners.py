@@ -16,15 +16,16 @@ which returns an (n, 2) int64 array of pixels (u, v) = (column, row). The rules 
 SVGD planners (``stein_variance``, ``probemde``) turn a non-negative score map into a smooth
 density for SVGD (see ``DensityField``): zero it on non-free pixels and within
 ``exclusion_radius`` of every measured pixel (the per-iteration SVGD has no memory of earlier
-probes otherwise, and the ensemble's gradient barely drops next to a touch), blur it with a Gaussian of
-``smoothing_sigma`` (a fraction of the image size), normalise it to sum to one, mix in a uniform
-``floor`` share (so log p is finite everywhere), and read log p and its gradient at continuous
-particle positions by bilinear interpolation. n particles start at pixels drawn from p (with
-sub-pixel jitter), move for ``iterations`` SVGD steps of ``step_size`` with AdaGrad and the
+probes otherwise, and the ensemble's gradient barely drops next to a touch), blur it with a
+Gaussian of ``smoothing_sigma`` (a fraction of the image size), normalise it to sum to one, mix in
+a uniform ``floor`` share (so log p is finite everywhere), and read log p and its gradient at
+continuous particle positions by bilinear interpolation. n particles start at pixels drawn from p
+(with sub-pixel jitter), move for ``iterations`` SVGD steps of ``step_size`` with AdaGrad and the
 median-heuristic bandwidth in unconstrained logit coordinates of the image (``boundary='logit'``;
-with 'clamp' they move in image units, 1 = the longer image side, and are clamped inside the image,
-which piles particles on the border when the density is flat), and are rounded to pixels; a particle whose pixel is taken or not free moves to the
-nearest free pixel, particles in high density choosing first.
+with 'clamp' they move in image units, 1 = the longer image side, clamped inside the image, which
+piles particles on the border when the density is flat), and are rounded to pixels; a particle
+whose pixel is taken or not free moves to the nearest free pixel, particles in high density
+choosing first.
 """
 from __future__ import annotations
 
@@ -297,7 +298,8 @@ class SteinPlanner(_BasePlanner):
             return _finite_or(prediction.variance, 0.0)
         return -_finite_or(prediction.gradient, 0.0)
 
-    def density(self, prediction: Prediction, free: np.ndarray, measured: np.ndarray | None = None) -> DensityField:
+    def density(self, prediction: Prediction, free: np.ndarray,
+                measured: np.ndarray | None = None) -> DensityField:
         score = self.score_map(prediction)
         if score.shape != free.shape:
             raise ProbeMDEError(f"{self.target} map has shape {score.shape}, depth is {free.shape}")

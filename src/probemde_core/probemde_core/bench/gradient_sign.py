@@ -6,14 +6,13 @@ and ground-truth touches; paired differences against the paper's sign with 95 % 
 """
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 
 import numpy as np
 
 from .. import benchmark as bm
-from ..ensemble import Ensemble
 from ..planners import make_planner
+from .validation import run_validation, validation_seeds
 
 
 class TransformedGradient:
@@ -30,20 +29,12 @@ class TransformedGradient:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", default="100000:100024", help="validation seed range A:B (default 100000:100024)")
-    args = ap.parse_args(argv)
-    lo, hi = (int(x) for x in args.seeds.split(":"))
-    bm.check_seeds(range(lo, hi), "val")
-    ens = Ensemble.load()
+    seeds = validation_seeds(__doc__, argv)
     planners = {"probemde": make_planner("probemde"), "flipped_sign": TransformedGradient("flipped"),
                 "magnitude": TransformedGradient("magnitude")}
-    final = {k: [] for k in planners}
-    for seed in range(lo, hi):
-        scene = bm.run_scene(ens, seed, planners, 5, 5)
-        for k in planners:
-            final[k].append(scene.runs[k].metrics[-1])
-    print(f"{hi - lo} validation scenes, 25 probes, ground-truth touches")
+    _, runs = run_validation(planners, seeds)
+    final = {k: [r.metrics[-1] for r in rs] for k, rs in runs.items()}
+    print(f"{len(seeds)} validation scenes, 25 probes, ground-truth touches")
     for k, rows in final.items():
         line = (f"{k:14s} AbsRel {np.mean([m['abs_rel'] for m in rows]):.4f}  "
                 f"RMSE {np.mean([m['rmse'] for m in rows]) * 1e3:.3f} mm")
@@ -53,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{name} {d[key]['mean_difference'] * f:+.4f} ± {d[key]['ci95'] * f:.4f} (p {d[key]['p_ttest']:.3f})"
                 for key, name, f in (("abs_rel", "AbsRel", 1.0), ("rmse", "RMSE [mm]", 1e3)))
         print(line)
-    print(f"reproduce: python -m probemde_core.bench.gradient_sign --seeds {args.seeds}")
+    print(f"reproduce: python -m probemde_core.bench.gradient_sign --seeds {seeds.start}:{seeds.stop}")
     return 0
 
 

@@ -9,13 +9,10 @@ image) and AbsRel / RMSE after 25 probes.
 """
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from .. import benchmark as bm
-from ..ensemble import Ensemble
 from ..planners import make_planner
+from .validation import run_validation, validation_seeds
 
 RING_PX = 2
 
@@ -35,29 +32,20 @@ def border_share(pixels: np.ndarray, width: int, height: int, ring_px: int = RIN
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", default="100000:100024", help="validation seed range A:B (default 100000:100024)")
-    args = ap.parse_args(argv)
-    lo, hi = (int(x) for x in args.seeds.split(":"))
-    bm.check_seeds(range(lo, hi), "val")
-    ens = Ensemble.load()
-    w, h = ens.resolution
+    seeds = validation_seeds(__doc__, argv)
     planners = {label: make_planner("probemde", **kw) for label, kw in PLANNERS.items()}
-    pixels = {k: [] for k in planners}
-    final = {k: [] for k in planners}
-    for seed in range(lo, hi):
-        scene = bm.run_scene(ens, seed, planners, 5, 5)
-        for k in planners:
-            pixels[k].extend(scene.runs[k].pixels)
-            final[k].append(scene.runs[k].metrics[-1])
+    ens, runs = run_validation(planners, seeds)
+    w, h = ens.resolution
+    pixels = {k: [px for r in rs for px in r.pixels] for k, rs in runs.items()}
+    final = {k: [r.metrics[-1] for r in rs] for k, rs in runs.items()}
     ring = 1.0 - (w - 2 * RING_PX) * (h - 2 * RING_PX) / (w * h)
-    print(f"{hi - lo} validation scenes at {w}x{h}, 25 probes, ground-truth touches; "
+    print(f"{len(seeds)} validation scenes at {w}x{h}, 25 probes, ground-truth touches; "
           f"the outer {RING_PX} pixel rings are {ring:.1%} of the image")
     for k in planners:
         share = border_share(np.concatenate(pixels[k]), w, h)
         print(f"{k:28s} probes on the border {share:6.1%}   AbsRel {np.mean([m['abs_rel'] for m in final[k]]):.4f}"
               f"   RMSE {np.mean([m['rmse'] for m in final[k]]) * 1e3:.3f} mm")
-    print(f"reproduce: python -m probemde_core.bench.svgd_boundary --seeds {args.seeds}")
+    print(f"reproduce: python -m probemde_core.bench.svgd_boundary --seeds {seeds.start}:{seeds.stop}")
     return 0
 
 
