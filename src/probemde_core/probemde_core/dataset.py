@@ -17,7 +17,6 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -183,10 +182,3 @@ def load_split(root: str | os.PathLike, split: str, resolution: tuple[int, int] 
         intrinsics=np.stack([np.asarray(f.intrinsics, np.float64) for f in frames]),
         seeds=np.array([f.seed for f in frames], dtype=np.int64),
     )
-
-
-def iter_frames(root: str | os.PathLike, split: str) -> Iterable[tuple[str, FrameRecord]]:
-    """Frames of one split, one at a time (for tools that need not hold the split in memory)."""
-    m = read_manifest(root)
-    for n in m["splits"].get(split, []):
-        yield n, read_frame(Path(root) / n)

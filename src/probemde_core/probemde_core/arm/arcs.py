@@ -81,15 +81,3 @@ def tip_position(cfg: ArmConfig, actuators: np.ndarray, curvature_scale=(1.0, 1.
     """Probe-tip positions (B, 3) in camera_optical, closed form."""
     T = base_transform(cfg) @ tip_pose_channel(cfg, actuators, curvature_scale)
     return T[:, :3, 3]
-
-
-def tip_in_plane(cfg: ArmConfig, outer_ext: np.ndarray, rel_rot: np.ndarray, inner_ext: np.ndarray) -> np.ndarray:
-    """Tip (..., 3) in the channel frame with the outer rotation at 0, for a broadcast sweep of the rest.
-
-    Rotating the outer (and inner) tube by phi only turns this point about the channel axis, so the
-    workspace is the solid of revolution of these points' (rho, z).
-    """
-    o, r, i = np.broadcast_arrays(np.asarray(outer_ext, float), np.asarray(rel_rot, float),
-                                  np.asarray(inner_ext, float))
-    a = np.stack([np.zeros(o.size), o.ravel(), r.ravel(), i.ravel()], axis=1)
-    return tip_pose_channel(cfg, a)[:, :3, 3].reshape(o.shape + (3,))

@@ -182,11 +182,3 @@ class _Scanner:
 def scan_messages(path: str | Path, report: ScanReport) -> Iterator[Message]:
     """Every complete message of an MCAP file in file order, filling ``report`` as it goes."""
     return _Scanner(Path(path), report).messages()
-
-
-def scan_file(path: str | Path) -> ScanReport:
-    """Scan a whole file (schemas, channels, counts, truncation) without keeping the messages."""
-    report = ScanReport()
-    for _ in scan_messages(path, report):
-        pass
-    return report
