@@ -146,5 +146,9 @@ def scene_result(assembler: SessionAssembler) -> SceneResult:
                       probes=[s.probes for s in snaps], pixels=list(assembler.targets),
                       predictions=[s.prediction for s in snaps])
     last = snaps[-1] if snaps else None
+    # the camera image and the ground truth come on separate topics: a snapshot can be completed before its
+    # image arrived, and the scene is static, so any frame received serves the figure
+    rgb = None if last is None else next((s.rgb for s in reversed(snaps) if s.rgb is not None),
+                                         _same_or_nearest(assembler.images.get("rgb", {}), last.stamp_ns))
     return SceneResult(seed=assembler.seed if assembler.seed is not None else -1, runs={assembler.strategy: run},
-                       rgb=None if last is None else last.rgb, depth_gt=None if last is None else last.ground_truth)
+                       rgb=rgb, depth_gt=None if last is None else last.ground_truth)

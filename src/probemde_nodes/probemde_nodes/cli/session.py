@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -81,8 +82,12 @@ def run(args: argparse.Namespace) -> int:
     write_json(json_path, doc)
     figure = args.figure or out / "fig4.png"
     if assembler.snapshots and assembler.snapshots[-1].ground_truth is not None:
-        plot_scene_figure(scene_result(assembler), figure, assembler.strategy)
-        print(f"figure: {figure}")
+        scene = scene_result(assembler)
+        if scene.rgb is None:
+            print("figure: skipped, no camera image reached the monitor", file=sys.stderr)
+        else:
+            plot_scene_figure(scene, figure, assembler.strategy)
+            print(f"figure: {figure}")
     if args.exhaustive:
         e = config["exhaustive"]
         print(f"exhaustive: {e['targets']} grid points probed, {e['contacts']} made contact; evaluate with "
