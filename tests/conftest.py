@@ -1,7 +1,14 @@
-"""Shared pytest setup: quiet progress bars and a bounded thread count on small CI machines."""
+"""Shared pytest setup for every layer (core, cli, ros): quiet progress bars, a bounded thread count on small CI
+machines, and this folder on sys.path so tests import the shared helpers (``helpers``, ``rclpy_bags``)."""
 import os
+import sys
+from pathlib import Path
 
 os.environ.setdefault("PROBEMDE_NO_PROGRESS", "1")
+
+_TESTS = str(Path(__file__).resolve().parent)
+if _TESTS not in sys.path:
+    sys.path.insert(0, _TESTS)
 
 import torch  # noqa: E402
 

@@ -6,22 +6,23 @@ SessionAssembler the live session monitor uses, give the metrics the live sessio
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any
 
 import numpy as np
 
 from .bag import BagError, bag_info, decode_cdr, read_bag
-from .messages import cloud_to_numpy, image_to_numpy, stamp_ns, status_values
+from .contract import TOPIC_TYPES, TOPICS, StatusError
+from .messages import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
 from .session_record import SessionAssembler
 
-IMAGE_TOPICS = {"/probemde/depth": ("depth", "32FC1"), "/probemde/variance": ("variance", "32FC1"),
-                "/probemde/uncertainty_gradient": ("gradient", "32FC1"),
-                "/sim/depth_ground_truth": ("ground_truth", "32FC1"), "/camera/image_raw": ("rgb", ("rgb8", "bgr8"))}
-STATUS_TOPIC = "/probemde/status"
-TARGETS_TOPIC = "/probemde/probe_targets"
-REQUIRED = ("/probemde/depth", "/probemde/variance", "/probemde/uncertainty_gradient", STATUS_TOPIC)
-EXPECTED_TYPES = {"/probemde/depth": "sensor_msgs/msg/Image", STATUS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
-                  TARGETS_TOPIC: "sensor_msgs/msg/PointCloud2"}
+IMAGE_TOPICS = {TOPICS["depth"]: ("depth", "32FC1"), TOPICS["variance"]: ("variance", "32FC1"),
+                TOPICS["gradient"]: ("gradient", "32FC1"), TOPICS["ground_truth"]: ("ground_truth", "32FC1"),
+                TOPICS["image"]: ("rgb", ("rgb8", "bgr8"))}
+STATUS_TOPIC = TOPICS["status"]
+TARGETS_TOPIC = TOPICS["targets"]
+REQUIRED = (TOPICS["depth"], TOPICS["variance"], TOPICS["gradient"], STATUS_TOPIC)
+EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (TOPICS["depth"], STATUS_TOPIC, TARGETS_TOPIC)}
 
 
 def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, Any]:
@@ -34,7 +35,8 @@ def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, Any]:
         if topic in info.topics and info.topics[topic].type_name != type_name:
             raise BagError(f"topic {topic} in '{path}' is {info.topics[topic].type_name}, expected {type_name}")
     wanted = [t for t in (*IMAGE_TOPICS, STATUS_TOPIC, TARGETS_TOPIC) if t in info.topics]
-    assembler = SessionAssembler(expect_ground_truth="/sim/depth_ground_truth" in info.topics)
+    assembler = SessionAssembler(expect_ground_truth=TOPICS["ground_truth"] in info.topics)
+    dropped: list[StatusError] = []
     for m in read_bag(path, wanted, info=info):
         msg = decode_cdr(m.type_name, m.data, info.topics[m.topic].definition)
         try:
@@ -42,13 +44,16 @@ def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, Any]:
                 kind, enc = IMAGE_TOPICS[m.topic]
                 assembler.add_image(kind, stamp_ns(msg.header.stamp), image_to_numpy(msg, enc))
             elif m.topic == STATUS_TOPIC:
-                for name, phase, values in status_values(msg):
-                    assembler.add_status(name, phase, values)
+                for record in status_records(msg, dropped.append):
+                    assembler.add_record(record)
             else:
                 cols = cloud_to_numpy(msg, ("u", "v"))
                 assembler.add_targets(np.stack([cols["u"], cols["v"]], 1).round())
         except ValueError as exc:
             raise BagError(f"bad {m.topic} message in '{path}': {exc}") from None
+    if dropped:
+        warnings.warn(f"bag '{path}': dropped {len(dropped)} status message(s) that break the contract; the first: "
+                      f"{dropped[0]}", stacklevel=2)
     if not assembler.snapshots:
         raise BagError(f"bag '{path}' holds no completed planning iteration")
     return assembler, info

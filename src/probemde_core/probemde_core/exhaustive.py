@@ -9,13 +9,13 @@ space, on the ensemble's pixel grid) that is not yet in the sparse set, that pro
 depth joins the sparse set, and after every iteration the eight metrics are taken on the recorded
 probes *not* given to the model (prediction sampled at their pixels vs their measured depths).
 
-Planners choose inside the probed region (pixels within 1.5 grid spacings of a recorded probe),
-the offline stand-in for the live planner's reachability mask; a query pixel and the pixel of
-the probe it snapped to both count as measured for the planner afterwards.
+Each strategy runs its own ``ProbingLoop`` (the loop of the live session and the benchmark) with
+the probed region (pixels within 1.5 grid spacings of a recorded probe) as its allowed pixels, the
+offline stand-in for the live planner's reachability mask, and ``RecordedProbes`` as its touch
+sensor; the loop's rules (probed pixels, fallback outside the region) are the live ones.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 import zlib
@@ -26,69 +26,26 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .bag import BagError, bag_info, decode_cdr, read_bag
-from .benchmark import summarise_runs
 from .camera import PinholeCamera
+from .contract import SCENE_PUBLISHER, TOPIC_TYPES, TOPICS
 from .errors import ProbeMDEError
-from .messages import cloud_to_numpy, image_to_numpy, status_values
+from .loop import ProbingLoop
+from .messages import cloud_to_numpy, image_to_numpy, status_records
 from .metrics import depth_metrics
 from .planners import PLANNER_NAMES, make_planner
 from .prediction import Prediction
+from .stats import json_clean, summarise_runs
 
-IMAGE_TOPIC = "/camera/image_raw"
-INFO_TOPIC = "/camera/camera_info"
-MEASUREMENTS_TOPIC = "/probemde/measurements"
+IMAGE_TOPIC = TOPICS["image"]
+INFO_TOPIC = TOPICS["camera_info"]
+MEASUREMENTS_TOPIC = TOPICS["measurements"]
 #: the session's ensemble outputs, to tell which profile (resolution) recorded the bag
-SESSION_INFO_TOPIC = "/probemde/camera_info"
-STATUS_TOPIC = "/probemde/status"
+SESSION_INFO_TOPIC = TOPICS["depth_info"]
+STATUS_TOPIC = TOPICS["status"]
 REQUIRED = (IMAGE_TOPIC, INFO_TOPIC, MEASUREMENTS_TOPIC)
-EXPECTED_TYPES = {IMAGE_TOPIC: "sensor_msgs/msg/Image", INFO_TOPIC: "sensor_msgs/msg/CameraInfo",
-                  MEASUREMENTS_TOPIC: "sensor_msgs/msg/PointCloud2", SESSION_INFO_TOPIC: "sensor_msgs/msg/CameraInfo",
-                  STATUS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray"}
+EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (*REQUIRED, SESSION_INFO_TOPIC, STATUS_TOPIC)}
 #: a planner's region reaches this many median probe spacings beyond the recorded probes
 REGION_SPACINGS = 1.5
-
-
-# ----------------------------------------------------------------------------- the probing grid
-
-def exhaustive_grid(mask: np.ndarray, n: int) -> np.ndarray:
-    """About ``n`` distinct pixels (u, v) int64 of a regular square grid, centred, kept where ``mask`` is True.
-
-    The spacing (>= 1 px) is chosen by bisection so the count is as close to ``n`` as the grid allows;
-    a mask with at most ``n`` pixels gives all of them. Raster order.
-    """
-    mask = np.asarray(mask, dtype=bool)
-    if mask.ndim != 2:
-        raise ProbeMDEError(f"mask must be (H, W), got shape {mask.shape}")
-    n = int(n)
-    if n <= 0:
-        raise ProbeMDEError(f"grid size must be positive, got {n}")
-    h, w = mask.shape
-    if mask.sum() <= n:
-        v, u = np.nonzero(mask)
-        return np.stack([u, v], axis=1).astype(np.int64)
-
-    def grid(spacing: float) -> np.ndarray:
-        axes = []
-        for size in (w, h):
-            k = math.floor((size - 1) / spacing)
-            start = ((size - 1) - k * spacing) / 2.0
-            axes.append(np.unique(np.rint(start + spacing * np.arange(k + 1)).astype(np.int64)))
-        vv, uu = np.meshgrid(axes[1], axes[0], indexing="ij")
-        keep = mask[vv, uu]
-        return np.stack([uu[keep], vv[keep]], axis=1)
-
-    lo, hi = 1.0, float(max(w, h))
-    best = grid(lo)
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        g = grid(mid)
-        if abs(len(g) - n) < abs(len(best) - n) or (abs(len(g) - n) == abs(len(best) - n) and len(g) > len(best)):
-            best = g
-        if len(g) > n:
-            lo = mid
-        else:
-            hi = mid
-    return best.astype(np.int64)
 
 
 # ----------------------------------------------------------------------------- what the bag holds
@@ -160,9 +117,9 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
         elif m.topic == SESSION_INFO_TOPIC and session_info is None:
             session_info = m
         elif m.topic == STATUS_TOPIC and seed is None:
-            for name, _, values in status_values(_decode(info, m)):
-                if name == "probemde/scene_publisher" and "seed" in values:
-                    seed = int(values["seed"])
+            for record in status_records(_decode(info, m), lambda exc: None):   # a bad status only hides the seed
+                if record.node == SCENE_PUBLISHER:
+                    seed = record.seed
     for key, topic in (("measurements", MEASUREMENTS_TOPIC), ("image", IMAGE_TOPIC), ("info", INFO_TOPIC)):
         if key not in raw:
             raise BagError(f"bag '{path}' has no {topic} message")
@@ -313,20 +270,7 @@ class ExhaustiveResult:
         doc = {"config": self.config, "results": self.results(), "runs": runs,
                "recorded_probes": {"uv": ps.uv.tolist(), "uv_on_grid": self.grid_uv.tolist(),
                                    "depth_m": ps.depth_m.tolist()}}
-        return _json_clean(doc)
-
-
-def _json_clean(obj: Any) -> Any:
-    """NaN/inf -> None and numpy scalars -> Python, so the JSON is strict."""
-    if isinstance(obj, dict):
-        return {k: _json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_clean(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
+        return json_clean(doc)
 
 
 def resolve_exhaustive_strategies(names: Iterable[str]) -> list[str]:
@@ -351,6 +295,26 @@ def check_profile(ensemble_resolution: tuple[int, int], probe_set: ProbeSet) -> 
         raise BagError(f"bag '{probe_set.source}' was recorded with an ensemble at {rec[0]}x{rec[1]}, but the "
                        f"given ensemble works at {w}x{h} (another profile); pass the weights of the profile "
                        "that recorded it with --weights")
+
+
+class RecordedProbes:
+    """The offline touch sensor: each query pixel snaps to the nearest recorded probe not yet used.
+
+    Returns the snapped probes' (u, v, depth_m) on the camera image's grid (what the ensemble is given)
+    and logs queries, probe indices and snap distances into ``run``.
+    """
+
+    def __init__(self, probe_set: ProbeSet, grid_uv: np.ndarray, run: ExhaustiveRun):
+        self.probe_set, self.grid_uv, self.run = probe_set, grid_uv, run
+        self.used = np.zeros(len(probe_set), dtype=bool)
+
+    def __call__(self, pixels: np.ndarray) -> np.ndarray:
+        idx = snap_to_probes(pixels, self.grid_uv, self.used)
+        self.used[idx] = True
+        self.run.queries.append(pixels)
+        self.run.chosen.append(idx)
+        self.run.snap_distance_px.append(np.hypot(*(self.grid_uv[idx] - pixels).T))
+        return self.probe_set.sparse_points(idx)
 
 
 def _rng(seed: int, strategy: str) -> np.random.Generator:
@@ -380,38 +344,34 @@ def run_exhaustive(ensemble: Any, probe_set: ProbeSet, strategies: Sequence[str]
     w, h = ensemble.resolution
     grid_uv = probe_set.uv_on_grid(w, h)
     region = probed_region(grid_uv, (h, w))
-    rows, cols = pixel_index(grid_uv, w, h)
     first = ensemble.predict(probe_set.rgb, np.zeros((0, 3)), gradient=iterations > 0)
     m0 = held_out_metrics(first.depth, grid_uv, probe_set.depth_m, np.ones(n_probes, dtype=bool))
-    runs, current, used, measured, rngs = {}, {}, {}, {}, {}
+    runs, current = {}, {}
     for n in names:
         runs[n] = ExhaustiveRun(probes=[0], metrics=[m0], held_out=[n_probes],
                                 predictions=[first] if n in keep else [])
-        current[n], used[n] = first, np.zeros(n_probes, dtype=bool)
-        measured[n], rngs[n] = np.zeros((h, w), dtype=bool), _rng(seed, n)
+        current[n] = first
+    loops, touchers = {}, {}
+    for n in names:
+        touchers[n] = RecordedProbes(probe_set, grid_uv, runs[n])
+        loops[n] = ProbingLoop(planners[n], (h, w), _rng(seed, n), iterations=iterations,
+                               per_iteration=per_iteration, allowed=region,
+                               image_size=(probe_set.camera.width, probe_set.camera.height))
     steps = range(1, iterations + 1)
     for it in (progress(steps) if progress is not None else steps):
         for n in names:
-            run = runs[n]
-            allowed = region if int((region & ~measured[n]).sum()) >= per_iteration else None
+            run, loop = runs[n], loops[n]
             t0 = time.perf_counter()
-            px = planners[n].select(current[n], measured[n], per_iteration, rngs[n], mask=allowed)
+            px = loop.next_targets(current[n])
             run.planning_s.append(time.perf_counter() - t0)
-            idx = snap_to_probes(px, grid_uv, used[n])
-            used[n][idx] = True
-            measured[n][px[:, 1], px[:, 0]] = True
-            measured[n][rows[idx], cols[idx]] = True
-            run.queries.append(px)
-            run.chosen.append(idx)
-            run.snap_distance_px.append(np.hypot(*(grid_uv[idx] - px).T))
-            run.probes.append(run.probes[-1] + len(idx))
-        preds = ensemble.predict_batch([probe_set.rgb] * len(names),
-                                       [probe_set.sparse_points(runs[n].given) for n in names],
+            loop.record(touchers[n](px))
+            run.probes.append(loop.attempts)
+        preds = ensemble.predict_batch([probe_set.rgb] * len(names), [loops[n].sparse_points for n in names],
                                        gradient=it < iterations)
         for n, p in zip(names, preds):
-            run = runs[n]
-            run.metrics.append(held_out_metrics(p.depth, grid_uv, probe_set.depth_m, ~used[n]))
-            run.held_out.append(int((~used[n]).sum()))
+            run, used = runs[n], touchers[n].used
+            run.metrics.append(held_out_metrics(p.depth, grid_uv, probe_set.depth_m, ~used))
+            run.held_out.append(int((~used).sum()))
             if n in keep:
                 run.predictions.append(p)
             current[n] = p

@@ -1,13 +1,16 @@
 """Reading ROS message contents into numpy without ROS: works on rclpy messages and on the dataclasses
 a bag decoder (rosbags) returns alike, since both carry the same field names.
 
-Each function checks the message and raises ValueError naming what is wrong.
+Each function checks the message and raises ValueError naming what is wrong; ``status_records`` hands a
+status that breaks the contract (probemde_core.contract) to a callback instead, so one bad status drops alone.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
+
+from .contract import STATUS_RECORDS, StatusError, StatusRecord, decode_status
 
 FLOAT32 = 7                       # sensor_msgs/PointField.FLOAT32
 ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "32FC1": (np.float32, 1), "mono8": (np.uint8, 1)}
@@ -59,3 +62,17 @@ def cloud_to_numpy(msg: Any, required: tuple[str, ...]) -> dict[str, np.ndarray]
 def status_values(msg: Any) -> list[tuple[str, str, dict[str, str]]]:
     """(name, phase, values) of each status in a diagnostic_msgs/DiagnosticArray."""
     return [(s.name, s.message, {kv.key: kv.value for kv in s.values}) for s in msg.status]
+
+
+def status_records(msg: Any, on_error: Callable[[StatusError], None]) -> list[StatusRecord]:
+    """The ProbeMDE node statuses of a DiagnosticArray as contract records. Statuses of other names are
+    skipped; one that breaks the contract is passed to ``on_error`` (e.g. to log a warning) and dropped."""
+    records = []
+    for name, phase, values in status_values(msg):
+        if name not in STATUS_RECORDS:
+            continue
+        try:
+            records.append(decode_status(name, phase, values))
+        except StatusError as exc:
+            on_error(exc)
+    return records

@@ -4,19 +4,45 @@ The light sits at the camera (as in an endoscope) with inverse-square falloff; t
 wet specular highlights, procedural mucosa/vessel/tumour textures and bump-mapped normals; the image
 gets vignetting, a per-scene random exposure (so brightness does not reveal absolute depth) and sensor
 noise. Everything is deterministic given the scene's seed and view.
+
+This module owns ``Frame`` and all rendering (``render_frame``, ``render_views``); it reads the scene
+only through its public distance field ``AirwayScene.sdf_mm`` / ``components_mm`` and never imports
+scene.py at run time (``AirwayScene.render`` calls ``render_frame``: one direction, no cycle).
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from .scene import FAR_LIMIT_M, AirwayScene, Frame
+from .camera import PinholeCamera
+
+if TYPE_CHECKING:
+    from .scene import AirwayScene
+
+#: Rays that meet no tissue within this range (metres) get NaN depth.
+FAR_LIMIT_M = 0.15
 
 MAX_STEPS = 160
 STEP_RELAXATION = 0.8       # < 1: the field is only approximately 1-Lipschitz (rings, bends)
 REFERENCE_DISTANCE_MM = 10.0
+
+#: A distance field: world points (N, 3) in mm -> signed distance (N,) in mm.
+SDF = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class Frame:
+    """One rendered endoscope frame: what the camera sees and the simulation's ground truth."""
+
+    rgb: np.ndarray        # (H, W, 3) uint8
+    depth: np.ndarray      # (H, W) float32, z in camera_optical, metres, NaN where invalid
+    camera: PinholeCamera
+    tissue: np.ndarray     # (H, W) uint8: 0 none, 1 airway wall, 2 tumour
 
 
 class WaveNoise:
@@ -45,7 +71,7 @@ class WaveNoise:
         return (0.5 * torch.cos(p @ self.k + self.phase) * self.amp) @ self.k.T
 
 
-def sphere_trace(sdf, origins: torch.Tensor, dirs: torch.Tensor, max_t: torch.Tensor,
+def sphere_trace(sdf: SDF, origins: torch.Tensor, dirs: torch.Tensor, max_t: torch.Tensor,
                  max_steps: int = MAX_STEPS) -> tuple[torch.Tensor, torch.Tensor]:
     """March rays origins + t * dirs (mm) until |sdf| is small; return t (N,) and a hit mask (N,).
 
@@ -78,7 +104,7 @@ def sphere_trace(sdf, origins: torch.Tensor, dirs: torch.Tensor, max_t: torch.Te
     return t, hit
 
 
-def _normals(sdf, p: torch.Tensor, h: float = 0.03) -> torch.Tensor:
+def _normals(sdf: SDF, p: torch.Tensor, h: float = 0.03) -> torch.Tensor:
     """Unit surface normals by the tetrahedral finite-difference gradient of the SDF."""
     k = torch.tensor([[1, -1, -1], [-1, -1, 1], [-1, 1, -1], [1, 1, 1]], dtype=p.dtype)
     g = sum(k[i] * sdf(p + h * k[i])[:, None] for i in range(4))
@@ -115,8 +141,8 @@ def _albedo(scene: AirwayScene, p: torch.Tensor, is_tumour: torch.Tensor) -> tor
     return torch.where(is_tumour[:, None], tum, colour).clamp(0.0, 1.0)
 
 
-def render_scene(scene: AirwayScene, width: int, height: int) -> Frame:
-    """Sphere-trace and shade ``scene`` from its camera; depth is z in camera_optical (metres)."""
+def render_frame(scene: AirwayScene, width: int, height: int) -> Frame:
+    """Render ``scene``'s endoscope image and ground-truth depth (z in camera_optical, metres) at width x height."""
     return render_views([scene], width, height)[0]
 
 
@@ -140,7 +166,7 @@ def render_views(views: list[AirwayScene], width: int, height: int) -> list[Fram
     dirs = torch.einsum("pc,vwc->vpw", d_cam, poses[:, :3, :3]).reshape(-1, 3)
     origins = poses[:, :3, 3].repeat_interleave(n_pix, 0)
     dz = d_cam[:, 2].repeat(len(views))
-    t, hit = sphere_trace(scene._sdf_mm, origins, dirs, FAR_LIMIT_M * 1e3 / dz)
+    t, hit = sphere_trace(scene.sdf_mm, origins, dirs, FAR_LIMIT_M * 1e3 / dz)
 
     depth = torch.full((len(dirs),), float("nan"))
     depth[hit] = t[hit] * dz[hit] * 1e-3
@@ -161,12 +187,13 @@ def render_views(views: list[AirwayScene], width: int, height: int) -> list[Fram
 _VIEW_KEYS = ("view", "camera_pose", "exposure", "vignetting", "sensor_noise")
 
 
-def _shade(scene: AirwayScene, p: torch.Tensor, dirs: torch.Tensor, dist: torch.Tensor):
+def _shade(scene: AirwayScene, p: torch.Tensor, dirs: torch.Tensor,
+           dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Linear radiance (N, 3) and tissue class (N,) at surface points lit from the camera."""
     prm = scene.params
-    wall, tum = scene._components_mm(p)
+    wall, tum = scene.components_mm(p)
     is_tumour = tum < wall
-    n = _normals(scene._sdf_mm, p)
+    n = _normals(scene.sdf_mm, p)
     n = _bump(n, p, WaveNoise(int(prm["noise_seed"]) + 3, 1.6, 16), strength=0.9)
     cos = (n * -dirs).sum(1).clamp_min(0.0)
     albedo = _albedo(scene, p, is_tumour)

@@ -3,13 +3,14 @@ tumour surrogates that can obstruct the lumen, and a carina, as a signed distanc
 
 A scene is a small dict of numbers (geometry from ``seed``, camera pose from ``(seed, view)``), so every
 node rebuilds the same world from its JSON. Geometry is evaluated in a world frame in millimetres
-(airway axis roughly along +z); the public API speaks metres in ``camera_optical``.
+(airway axis roughly along +z); the public API speaks metres in ``camera_optical``, and ``sdf_mm`` /
+``components_mm`` expose the world-frame field for renderers. Rendering lives in ``render.py``;
+``AirwayScene.render`` is its shortcut (render.py never imports this module at run time).
 """
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,22 +18,11 @@ import torch
 
 from .camera import PinholeCamera
 from .errors import SceneError
+from .render import Frame, render_frame
 
 SCENE_VERSION = 1
-#: Rays that meet no tissue within this range (metres) get NaN depth.
-FAR_LIMIT_M = 0.15
 DEFAULT_FOV_DEG = 85.0
 MM = 1e-3
-
-
-@dataclass
-class Frame:
-    """One rendered endoscope frame: what the camera sees and the simulation's ground truth."""
-
-    rgb: np.ndarray        # (H, W, 3) uint8
-    depth: np.ndarray      # (H, W) float32, z in camera_optical, metres, NaN where invalid
-    camera: PinholeCamera
-    tissue: np.ndarray     # (H, W) uint8: 0 none, 1 airway wall, 2 tumour
 
 
 def _smooth_max(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
@@ -140,7 +130,7 @@ class AirwayScene:
             y = np.cross(fwd, x)
             pose = np.eye(4)
             pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, fwd, pos
-            clearance = float(self._sdf_mm(torch.tensor(pos[None], dtype=torch.float32))[0])
+            clearance = float(self.sdf_mm(torch.tensor(pos[None], dtype=torch.float32))[0])
             if clearance > 1.5:
                 return pose
         raise SceneError(f"could not place a camera in scene seed {self.params['seed']}")
@@ -196,6 +186,10 @@ class AirwayScene:
         """4x4 pose of camera_optical in the world frame (translation in millimetres)."""
         return self._pose.copy()
 
+    def render(self, width: int, height: int) -> Frame:
+        """The endoscope frame (rgb, depth in metres with NaN where invalid, camera) at width x height."""
+        return render_frame(self, width, height)
+
     def camera(self, width: int, height: int) -> PinholeCamera:
         return PinholeCamera.from_fov(width, height, self.params["fov_deg"])
 
@@ -239,8 +233,8 @@ class AirwayScene:
         self._k_tumour = (f32(centres), f32(1.0 / t[:, 4:7]), f32(t[:, 2]), f32(t[:, 7:11]), f32(t[:, 11:15]),
                           f32(0.9 * t[:, 4:7].min(1)))
 
-    def _components_mm(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3)."""
+    def components_mm(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3) in mm."""
         p = self.params
         q = q.to(torch.float32)
         z = q[:, 2]
@@ -279,8 +273,9 @@ class AirwayScene:
         tumour = ((r - radii * (1.0 + bump)) * lipschitz).amin(1)
         return wall, tumour
 
-    def _sdf_mm(self, q: torch.Tensor) -> torch.Tensor:
-        wall, tumour = self._components_mm(q)
+    def sdf_mm(self, q: torch.Tensor) -> torch.Tensor:
+        """Signed distance (mm, positive in the lumen) to any tissue, for world points (N, 3) in mm."""
+        wall, tumour = self.components_mm(q)
         return _smooth_min(wall, tumour, 1.0)
 
     def signed_distance(self, points: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
@@ -293,14 +288,7 @@ class AirwayScene:
         flat = pts.reshape(-1, 3).to(torch.float64)
         pose = torch.as_tensor(self._pose, dtype=torch.float64)
         world = flat * 1e3 @ pose[:3, :3].T + pose[:3, 3]
-        d = (self._sdf_mm(world) * MM).reshape(pts.shape[:-1])
+        d = (self.sdf_mm(world) * MM).reshape(pts.shape[:-1])
         if is_np:
             return d.numpy()
         return d.to(pts.dtype) if pts.is_floating_point() else d
-
-    # ------------------------------------------------------------------ rendering
-    def render(self, width: int, height: int) -> Frame:
-        """Render the endoscope image and ground-truth depth at ``width`` x ``height``."""
-        from .render import render_scene  # local: rendering pulls in textures only when needed
-
-        return render_scene(self, width, height)

@@ -1,8 +1,8 @@
 """What a closed-loop session produced, rebuilt from its message streams (live or from a bag).
 
 The live session monitor and ``probemde eval`` feed the same ``SessionAssembler`` with decoded
-messages (numpy images by stamp, status key-values, probe targets), so the metrics a bag yields are
-the metrics the live session printed.
+messages (numpy images by stamp, status records of probemde_core.contract, probe targets), so the
+metrics a bag yields are the metrics the live session printed.
 """
 from __future__ import annotations
 
@@ -11,11 +11,16 @@ from typing import Any
 
 import numpy as np
 
-from .benchmark import SceneResult, StrategyRun, summarise_runs
+from .contract import (KEY_MEASUREMENTS, KEY_PREDICTION_STAMP_NS, KEY_PROBES, KEY_REASON, KEY_SEED, KEY_STRATEGY,
+                       KEY_U_TOTAL, PHASE_DONE, PROBE_PLANNER, SCENE_PUBLISHER, PlannerStatus, ScenePublisherStatus,
+                       StatusRecord, status_name)
 from .metrics import METRIC_KEYS, depth_metrics
 from .prediction import Prediction
+from .results import SceneResult, StrategyRun
+from .stats import summarise_runs
 
-PLANNER_STATUS = "probemde/probe_planner"
+PLANNER_STATUS = status_name(PROBE_PLANNER)
+SCENE_STATUS = status_name(SCENE_PUBLISHER)
 MAX_BUFFERED = 64          # images kept per kind while waiting for the status that names them
 
 
@@ -54,18 +59,33 @@ class SessionAssembler:
             del store[min(store)]
         return self._resolve()
 
-    def add_status(self, name: str, phase: str, values: dict[str, str]) -> list[IterationSnapshot]:
-        if name == "probemde/scene_publisher" and "seed" in values:
-            self.seed = int(values["seed"])
-        if name != PLANNER_STATUS or "prediction_stamp_ns" not in values:
+    def add_record(self, record: StatusRecord) -> list[IterationSnapshot]:
+        """A decoded status (contract.decode_status): the scene's seed, or a planner status naming a prediction."""
+        if isinstance(record, ScenePublisherStatus):
+            self.seed = record.seed
+        if not isinstance(record, PlannerStatus) or record.prediction_stamp_ns is None or record.probes is None:
             return []
-        self.strategy = values.get("strategy", self.strategy)
-        stamp = int(values["prediction_stamp_ns"])
+        return self._add_iteration(record.strategy, record.prediction_stamp_ns, record.probes,
+                                   0 if record.measurements is None else record.measurements, record.phase,
+                                   float("nan") if record.u_total is None else record.u_total, record.reason or "")
+
+    def add_status(self, name: str, phase: str, values: dict[str, str]) -> list[IterationSnapshot]:
+        """Raw status key-values, read leniently (only what pairing needs; ValueError if those are ill-typed)."""
+        if name == SCENE_STATUS and KEY_SEED in values:
+            self.seed = int(values[KEY_SEED])
+        if name != PLANNER_STATUS or KEY_PREDICTION_STAMP_NS not in values:
+            return []
+        return self._add_iteration(values.get(KEY_STRATEGY, self.strategy), int(values[KEY_PREDICTION_STAMP_NS]),
+                                   int(values[KEY_PROBES]), int(values.get(KEY_MEASUREMENTS, 0)), phase,
+                                   float(values.get(KEY_U_TOTAL, "nan")), values.get(KEY_REASON, ""))
+
+    def _add_iteration(self, strategy: str, stamp: int, probes: int, measurements: int, phase: str, u_total: float,
+                       reason: str) -> list[IterationSnapshot]:
+        self.strategy = strategy
         if any(p["stamp"] == stamp for p in self.pending) or any(s.stamp_ns == stamp for s in self.snapshots):
             return []
-        self.pending.append({"stamp": stamp, "probes": int(values["probes"]),
-                             "measurements": int(values.get("measurements", 0)), "phase": phase,
-                             "u_total": float(values.get("u_total", "nan")), "reason": values.get("reason", "")})
+        self.pending.append({"stamp": stamp, "probes": probes, "measurements": measurements, "phase": phase,
+                             "u_total": u_total, "reason": reason})
         return self._resolve()
 
     def add_targets(self, uv: np.ndarray) -> None:
@@ -88,7 +108,7 @@ class SessionAssembler:
             self.pending.remove(p)
             self.snapshots.append(snap)
             self.snapshots.sort(key=lambda s: s.probes)
-            if p["phase"] == "done":
+            if p["phase"] == PHASE_DONE:
                 self.done, self.done_reason = True, p["reason"]
             done.append(snap)
         return done
@@ -129,7 +149,7 @@ TABLE_HEADER = ("| probes | AbsRel | SqRel [mm] | RMSE [mm] | Log RMSE | ScInv |
 
 
 def results_doc(assembler: SessionAssembler, config: dict[str, Any]) -> dict[str, Any]:
-    """The benchmark's ``results`` form for the session's one strategy (DESIGN.md)."""
+    """The benchmark's ``results`` form for the session's one strategy (docs/ARCHITECTURE.md)."""
     snaps = [s for s in assembler.snapshots if s.metrics is not None]
     rows = [[s.metrics for s in snaps]]
     results = summarise_runs(rows, [s.probes for s in snaps]) if snaps else []

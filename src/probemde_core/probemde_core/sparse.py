@@ -7,7 +7,7 @@ determined by the ``numpy.random.Generator`` passed in:
 * ``cluster``           -- a few Gaussian clusters around random valid centres;
 * ``pixel_likelihood``  -- every valid pixel independently with a fixed probability.
 
-Points are (u, v, depth_m): pixel column, row (DESIGN.md convention) and depth z in metres.
+Points are (u, v, depth_m): pixel column, row (docs/ARCHITECTURE.md, "Conventions") and depth z in metres.
 
 Depth encoding inside S
 -----------------------

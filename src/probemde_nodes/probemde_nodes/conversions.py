@@ -12,10 +12,11 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from probemde_core.camera import PinholeCamera
-from probemde_core.messages import ENCODINGS, cloud_to_numpy, image_to_numpy, stamp_ns, status_values
+from probemde_core.contract import HARDWARE_ID, StatusRecord, encode_status, status_name
+from probemde_core.messages import ENCODINGS, cloud_to_numpy, image_to_numpy, stamp_ns, status_records, status_values
 
 __all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",
-           "numpy_to_cloud", "cloud_to_numpy", "status_array", "status_values"]
+           "numpy_to_cloud", "cloud_to_numpy", "status_array", "status_message", "status_values", "status_records"]
 
 FRAME_ID = "camera_optical"
 
@@ -63,8 +64,17 @@ def numpy_to_cloud(columns: dict[str, np.ndarray], hdr: Header) -> PointCloud2:
     return msg
 
 
-def status_array(stamp: Time, node: str, phase: str, values: dict, level: int = 0) -> DiagnosticArray:
-    """A DiagnosticArray with one status 'probemde/<node>' whose message is the phase."""
-    status = DiagnosticStatus(level=bytes([level]), name=f"probemde/{node}", message=phase, hardware_id="probemde",
+def _status(stamp: Time, name: str, phase: str, values: dict, level: int) -> DiagnosticArray:
+    status = DiagnosticStatus(level=bytes([level]), name=name, message=phase, hardware_id=HARDWARE_ID,
                               values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
     return DiagnosticArray(header=header(stamp, ""), status=[status])
+
+
+def status_message(stamp: Time, record: StatusRecord, level: int = 0) -> DiagnosticArray:
+    """A DiagnosticArray with one node's status record, encoded as the contract says."""
+    return _status(stamp, *encode_status(record), level)
+
+
+def status_array(stamp: Time, node: str, phase: str, values: dict, level: int = 0) -> DiagnosticArray:
+    """A DiagnosticArray with one status 'probemde/<node>' whose message is the phase (untyped values)."""
+    return _status(stamp, status_name(node), phase, values, level)

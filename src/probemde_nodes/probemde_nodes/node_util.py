@@ -1,4 +1,5 @@
-"""What every ProbeMDE node shares: QoS profiles, declared parameters with ranges, and main()."""
+"""What every ProbeMDE node shares: the rclpy QoS profiles of the contract's QoS kinds, declared parameters
+with ranges, and main(). Topic names and types live in probemde_core.contract (re-exported here)."""
 from __future__ import annotations
 
 import sys
@@ -9,6 +10,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from probemde_core.contract import QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
+from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
+
+__all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "QOS_PROFILES", "TOPICS",
+           "TOPIC_TYPES", "topic_qos", "recording_qos", "message_class", "declare", "run_node"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -27,33 +34,19 @@ STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, relia
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-TOPICS = {
-    "image": "/camera/image_raw", "camera_info": "/camera/camera_info", "ground_truth": "/sim/depth_ground_truth",
-    "scene": "/sim/scene_description", "depth": "/probemde/depth", "depth_info": "/probemde/camera_info",
-    "variance": "/probemde/variance", "gradient": "/probemde/uncertainty_gradient",
-    "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
-    "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
-    "markers": "/probemde/markers",
-}
+#: contract QoS kind -> the profile its publishers offer
+QOS_PROFILES: dict[str, QoSProfile] = {QOS_STREAM: STREAM_QOS, QOS_PREDICTION: PREDICTION_QOS, QOS_LATCHED: LATCHED_QOS,
+                                       QOS_EVENT: EVENT_QOS}
 
 
-#: every topic of a session: (ROS type name, QoS its publisher offers)
-TOPIC_TYPES = {
-    TOPICS["image"]: ("sensor_msgs/msg/Image", STREAM_QOS),
-    TOPICS["camera_info"]: ("sensor_msgs/msg/CameraInfo", STREAM_QOS),
-    TOPICS["ground_truth"]: ("sensor_msgs/msg/Image", STREAM_QOS),
-    TOPICS["scene"]: ("std_msgs/msg/String", LATCHED_QOS),
-    TOPICS["depth"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
-    TOPICS["depth_info"]: ("sensor_msgs/msg/CameraInfo", PREDICTION_QOS),
-    TOPICS["variance"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
-    TOPICS["gradient"]: ("sensor_msgs/msg/Image", PREDICTION_QOS),
-    TOPICS["targets"]: ("sensor_msgs/msg/PointCloud2", EVENT_QOS),
-    TOPICS["measurements"]: ("sensor_msgs/msg/PointCloud2", EVENT_QOS),
-    TOPICS["joint_states"]: ("sensor_msgs/msg/JointState", EVENT_QOS),
-    TOPICS["capacitance"]: ("std_msgs/msg/Float64", EVENT_QOS),
-    TOPICS["status"]: ("diagnostic_msgs/msg/DiagnosticArray", LATCHED_QOS),
-    TOPICS["markers"]: ("visualization_msgs/msg/MarkerArray", EVENT_QOS),
-}
+def topic_qos(topic: str) -> QoSProfile:
+    """The QoS the contract says publishers of ``topic`` offer; its readers subscribe with it too."""
+    return QOS_PROFILES[TOPIC_QOS[topic]]
+
+
+#: every topic of a session: (ROS type name, QoS its publisher offers), derived from probemde_core.contract
+TOPIC_TYPES: dict[str, tuple[str, QoSProfile]] = {topic: (type_name, topic_qos(topic))
+                                                  for topic, type_name in TOPIC_TYPE_NAMES.items()}
 
 
 def recording_qos(offered: QoSProfile) -> QoSProfile:

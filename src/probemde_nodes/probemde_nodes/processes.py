@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from probemde_core.config import config_dir
+from probemde_core.contract import NODES
 
 
 @dataclass
@@ -27,7 +28,9 @@ class NodeProcess:
 
 
 def node_command(name: str, params: dict) -> list[str]:
-    """The command line of one node: its module, config/<name>.yaml, then -p overrides."""
+    """The command line of one node of the contract's NODES: its module, config/<name>.yaml, then -p overrides."""
+    if name not in NODES:
+        raise ValueError(f"unknown node '{name}' (expected one of {', '.join(NODES)})")
     cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
     params_file = config_dir() / f"{name}.yaml"
     if params_file.is_file():

@@ -20,16 +20,18 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
+from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER, SESSION_MONITOR,
+                                     SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus, StatusError,
+                                     encode_status)
 from probemde_core.errors import ProbeMDEError
 from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
-from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_values
-from .node_util import EVENT_QOS, STATUS_READER_QOS, TOPIC_TYPES, TOPICS, recording_qos
+from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
+from .node_util import STATUS_READER_QOS, recording_qos, topic_qos
 from .processes import NodeProcess, start_node, stop_nodes
 
-#: the graph's nodes; run_session starts the recorder, planner and arm, then the MDE server, then the camera,
-#: each group once the previous one is discovered; stop_nodes stops them in reverse, the recorder last
-NODES = ("session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver")
+# the graph's nodes are contract.NODES: run_session starts the recorder, planner and arm, then the MDE server, then
+# the camera, each group once the previous one is discovered; stop_nodes stops them in reverse, the recorder last
 
 
 class SessionError(ProbeMDEError):
@@ -40,21 +42,21 @@ class SessionMonitor(Node):
     """Listens to the graph like any other stack and rebuilds the per-iteration record."""
 
     def __init__(self, on_snapshot: Callable[[IterationSnapshot], None], expect_ground_truth: bool = True):
-        super().__init__("session_monitor")
+        super().__init__(SESSION_MONITOR)
         self.assembler = SessionAssembler(expect_ground_truth=expect_ground_truth)
         self.on_snapshot = on_snapshot
         self.compute = {"ensemble_ms": 0.0, "planner_ms": 0.0, "arm_compute_s": 0.0, "arm_simulated_s": 0.0}
-        self.arm_status: dict[str, str] = {}     # the arm driver's last status values (probes, contacts, ...)
-        self._seen_predictions: set[str] = set()
+        self.arm: ArmStatus | None = None         # the arm driver's last status
+        self.arm_status: dict[str, str] = {}     # ... as its published values (probes, contacts, status_<outcome>)
+        self._seen_predictions: set[int] = set()
         for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
                                ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
                                ("image", "rgb", "rgb8")):
             # queue deeply (like the recorder): a monitor starved of CPU must not lose the image of a snapshot
-            qos = TOPIC_TYPES[TOPICS[key]][1]
             self.create_subscription(Image, TOPICS[key], lambda m, k=kind, e=enc: self.on_image(k, e, m),
-                                     recording_qos(qos))
+                                     recording_qos(topic_qos(TOPICS[key])))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
-        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, EVENT_QOS)
+        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
 
     def emit(self, snaps: list[IterationSnapshot]) -> None:
         for s in snaps:
@@ -68,19 +70,21 @@ class SessionMonitor(Node):
         self.emit(self.assembler.add_image(kind, stamp_ns(msg.header.stamp), array))
 
     def on_status(self, msg: DiagnosticArray) -> None:
-        for name, phase, values in status_values(msg):
-            if name == "probemde/mde_server" and phase == "predicted":
-                key = values.get("image_stamp_ns", "")
-                if key not in self._seen_predictions:
-                    self._seen_predictions.add(key)
-                    self.compute["ensemble_ms"] += float(values.get("predict_ms", 0.0))
-            elif name == "probemde/probe_planner":
-                self.compute["planner_ms"] = float(values.get("planner_ms_total", self.compute["planner_ms"]))
-            elif name == "probemde/arm_driver":
-                self.arm_status = dict(values)
-                self.compute["arm_compute_s"] = float(values.get("compute_s", self.compute["arm_compute_s"]))
-                self.compute["arm_simulated_s"] = float(values.get("simulated_s", self.compute["arm_simulated_s"]))
-            self.emit(self.assembler.add_status(name, phase, values))
+        for record in status_records(msg, self.on_bad_status):
+            if isinstance(record, ServerStatus):
+                if record.image_stamp_ns not in self._seen_predictions:
+                    self._seen_predictions.add(record.image_stamp_ns)
+                    self.compute["ensemble_ms"] += record.predict_ms
+            elif isinstance(record, PlannerStatus):
+                self.compute["planner_ms"] = record.planner_ms_total
+            elif isinstance(record, ArmStatus):
+                self.arm, self.arm_status = record, encode_status(record)[2]
+                self.compute["arm_compute_s"] = record.compute_s
+                self.compute["arm_simulated_s"] = record.simulated_s
+            self.emit(self.assembler.add_record(record))
+
+    def on_bad_status(self, exc: StatusError) -> None:
+        self.get_logger().warning(f"dropping status: {exc}")
 
     def on_targets(self, msg: PointCloud2) -> None:
         try:
@@ -111,13 +115,13 @@ class SessionOptions:
 
 def node_params(opts: SessionOptions) -> dict[str, dict]:
     p = {
-        "session_recorder": {"bag": str(opts.bag)},
-        "scene_publisher": {"seed": opts.seed},
-        "mde_server": {"weights": opts.weights} if opts.weights else {},
-        "probe_planner": {"strategy": opts.strategy, "iterations": opts.iterations,
-                          "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
-                          "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch)},
-        "arm_driver": {"seed": opts.seed},
+        SESSION_RECORDER: {"bag": str(opts.bag)},
+        SCENE_PUBLISHER: {"seed": opts.seed},
+        MDE_SERVER: {"weights": opts.weights} if opts.weights else {},
+        PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
+                        "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
+                        "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch)},
+        ARM_DRIVER: {"seed": opts.seed},
     }
     for name, extra in opts.extra_params.items():
         p.setdefault(name, {}).update(extra)
@@ -125,11 +129,11 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
 
 
 #: (endpoint kind, topic) whose discovery shows that a node we started is up and listening
-READY_ENDPOINT = {"session_recorder": ("subscription", TOPICS["depth"]),
-                  "probe_planner": ("subscription", TOPICS["depth"]),
-                  "arm_driver": ("subscription", TOPICS["targets"]),
-                  "mde_server": ("publisher", TOPICS["depth"]),
-                  "scene_publisher": ("publisher", TOPICS["ground_truth"])}
+READY_ENDPOINT = {SESSION_RECORDER: ("subscription", TOPICS["depth"]),
+                  PROBE_PLANNER: ("subscription", TOPICS["depth"]),
+                  ARM_DRIVER: ("subscription", TOPICS["targets"]),
+                  MDE_SERVER: ("publisher", TOPICS["depth"]),
+                  SCENE_PUBLISHER: ("publisher", TOPICS["ground_truth"])}
 
 
 def graph_ready(monitor: Node, names: list[str]) -> bool:
@@ -162,7 +166,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         raise ProbeMDEError(f"bag '{opts.bag}' already exists; choose another --bag or remove it")
     opts.log_dir.mkdir(parents=True, exist_ok=True)
     opts.bag.parent.mkdir(parents=True, exist_ok=True)
-    wanted = [n for n in NODES if (n != "scene_publisher" or opts.sim_camera) and (n != "arm_driver" or opts.sim_arm)]
+    wanted = [n for n in NODES if (n != SCENE_PUBLISHER or opts.sim_camera) and (n != ARM_DRIVER or opts.sim_arm)]
     params = node_params(opts)
     # Ctrl-C only sets a flag, turned into KeyboardInterrupt between spins: raised inside rclpy it can leave
     # half-built tasks whose __del__ prints a traceback
@@ -183,8 +187,8 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         deadline = time.monotonic() + opts.timeout_s
         # readers of the ensemble's (volatile) outputs first, then the ensemble, then the camera: no reader
         # misses the first prediction for want of a matched publisher
-        order = [[n for n in wanted if n not in ("mde_server", "scene_publisher")],
-                 [n for n in wanted if n == "mde_server"], [n for n in wanted if n == "scene_publisher"]]
+        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
+                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
         for group in order:
             for name in group:
                 procs.append(start_node(name, params[name], opts.log_dir))

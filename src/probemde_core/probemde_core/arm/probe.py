@@ -66,7 +66,7 @@ class ProbeResult:
         return self.depth_m - self.gt_depth_m if self.status == "contact" else math.nan
 
     def to_json(self) -> dict[str, Any]:
-        """The per-probe record of ``probemde probe --json`` (DESIGN.md); null where undefined."""
+        """The per-probe record of ``probemde probe --json`` (docs/ARCHITECTURE.md); null where undefined."""
         f = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
         return {"pixel": [float(self.pixel[0]), float(self.pixel[1])], "status": self.status,
                 "depth_m": f(self.depth_m), "gt_depth_m": f(self.gt_depth_m), "error_m": f(self.error_m),
@@ -108,11 +108,13 @@ class SimulatedArm:
         return self._base + (p - self._base) @ self._R_err.T + self._t_err
 
     def read_encoders(self, actuators: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Encoder readings of ``actuators``: the true values plus Gaussian noise drawn from ``rng``."""
         e = self.cfg.encoder
         std = np.array([e.rotation_std_rad, e.translation_std_m, e.rotation_std_rad, e.translation_std_m])
         return np.asarray(actuators) + rng.normal(0.0, 1.0, np.shape(actuators)) * std
 
     def home(self) -> np.ndarray:
+        """Actuators of the retracted arm at the current tube rotations."""
         return np.array([self.rotations[0], 0.0, self.rotations[1], 0.0])
 
 
@@ -198,6 +200,7 @@ class _Trace:
         self._approach_spans: list[tuple[int, int]] = []
 
     def in_approach(self, index: int) -> bool:
+        """Whether sample ``index`` belongs to an approach move (not to tracing the ray)."""
         return any(a <= index < b for a, b in self._approach_spans)
 
     def add(self, a: np.ndarray, p_nom: np.ndarray, p_true: np.ndarray, approach: bool = False) -> None:
@@ -226,7 +229,8 @@ class _Trace:
             last = int(np.searchsorted(np.concatenate(self.time), cfg.probing.max_duration_s))
             self.outcome = ("no_contact", f"timed out after {cfg.probing.max_duration_s:.0f} s", min(last, n - 1))
 
-    def arrays(self, end: int | None):
+    def arrays(self, end: int | None) -> list[np.ndarray]:
+        """Actuators, nominal and real tips, signed distances, signals, times; up to sample ``end`` if given."""
         cat = lambda xs, w: np.concatenate(xs) if xs else np.zeros((0, w) if w else 0)  # noqa: E731
         out = [cat(self.a, 4), cat(self.p_nom, 3), cat(self.p_true, 3), cat(self.sd, 0), cat(self.sig, 0),
                cat(self.time, 0)]
@@ -260,69 +264,102 @@ def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedAr
 
 def _probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None,
            rng: np.random.Generator | None) -> ProbeResult:
+    """Check the pixel, pick the arm and noise rng, and run one probe (see _ProbeRun)."""
     wall0 = time.perf_counter()
+    uv = _checked_pixel(camera, pixel)
+    arm = arm if arm is not None else SimulatedArm(rng=rng)
+    rng = rng if rng is not None else arm.rng
+    return _ProbeRun(scene, camera, uv, arm, rng, wall0).run()
+
+
+def _checked_pixel(camera: PinholeCamera, pixel: Sequence[float]) -> np.ndarray:
+    """The pixel as a float (u, v) array; a clear ProbeMDEError if it is malformed or outside the image."""
     uv = np.asarray(pixel, dtype=np.float64).reshape(-1)
     if uv.shape != (2,) or not np.all(np.isfinite(uv)):
         raise ProbeMDEError(f"a pixel is (u, v); got {pixel!r}")
     if not camera.contains(uv[None])[0]:
         raise ProbeMDEError(f"pixel ({uv[0]:g}, {uv[1]:g}) is outside the {camera.width}x{camera.height} image "
                             f"(u in [0, {camera.width - 1}], v in [0, {camera.height - 1}])")
-    arm = arm if arm is not None else SimulatedArm(rng=rng)
-    rng = rng if rng is not None else arm.rng
-    cfg = arm.cfg
-    ray = camera.rays(uv[None])[0]
-    result = ProbeResult(pixel=(float(uv[0]), float(uv[1])), status="unreachable", ray_m=ray)
+    return uv
 
-    def finish(res: ProbeResult) -> ProbeResult:
+
+class _ProbeRun:
+    """One probe of one pixel's ray: the state its stages share, and one method per stage.
+
+    Stages, in order: workspace and clearance checks, tare, cold start and approach onto the ray, tracing
+    the ray chunk by chunk (re-approaching on another IK branch at dead ends), then recording the path and
+    classifying the outcome. ``pending`` holds the solved waypoints not yet driven; ``pending[0]`` is where
+    the tip is, at ray waypoint ``chunk_start``; ``reached`` is the furthest waypoint driven to so far.
+    """
+
+    def __init__(self, scene, camera: PinholeCamera, uv: np.ndarray, arm: SimulatedArm,
+                 rng: np.random.Generator, wall0_s: float):
+        self.scene, self.camera, self.uv, self.arm, self.rng = scene, camera, uv, arm, rng
+        self.cfg = arm.cfg
+        self.wall0_s = wall0_s
+        self.ray = camera.rays(uv[None])[0]
+        self.result = ProbeResult(pixel=(float(uv[0]), float(uv[1])), status="unreachable", ray_m=self.ray)
+        p = self.cfg.probing
+        self.t_grid_m = np.arange(p.min_depth_m, p.max_range_m + 0.5 * p.waypoint_spacing_m, p.waypoint_spacing_m)
+        self.last = -1                              # last ray waypoint inside the workspace
+        self.home = arm.home()
+        self.trace: _Trace | None = None
+        self.tare_pf = math.nan
+        self.prev = self.home                       # last solved waypoint the next chunk continues from
+        self.pending = self.home[None]
+        self.chunk_start = self.reached = self.reapproaches = 0
+
+    def run(self) -> ProbeResult:
+        """Run the stages in order; a failure before the tip reaches the ray ends the probe with its reason."""
+        first, self.last = self.arm.ws.ray_run(self.ray, self.t_grid_m)
+        if first < 0:
+            return self._fail("no point of the ray lies in the arm's workspace")
+        home_sd_m = float(self.scene.signed_distance(self.arm.true_tip(self.home))[0])
+        if home_sd_m <= 0:
+            return self._fail("the retracted probe tip is already inside tissue (endoscope against the wall)")
+        self._tare(home_sd_m)
+        found = self._cold_start(first, self.home, None)
+        if found is None:
+            return self._fail("inverse kinematics found no solution for the start of the ray")
+        self._approach(self.home, *found)
+        self._trace_ray()
+        self._record_path()
+        self._classify()
+        return self._done()
+
+    def _fail(self, reason: str) -> ProbeResult:
+        """End the probe early with the default status (unreachable) and ``reason``."""
+        self.result.reason = reason
+        return self._done()
+
+    def _done(self) -> ProbeResult:
+        """Fill ground truth for a probe without contact (for the report) and the compute time."""
+        res = self.result
         if res.status != "contact":
-            res.gt_depth_m = ground_truth_depth(scene, camera, uv)
-        res.compute_s = time.perf_counter() - wall0
+            res.gt_depth_m = ground_truth_depth(self.scene, self.camera, self.uv)
+        res.compute_s = time.perf_counter() - self.wall0_s
         return res
 
-    p = cfg.probing
-    t_grid = np.arange(p.min_depth_m, p.max_range_m + 0.5 * p.waypoint_spacing_m, p.waypoint_spacing_m)
-    first, last = arm.ws.ray_run(ray, t_grid)
-    if first < 0:
-        result.reason = "no point of the ray lies in the arm's workspace"
-        return finish(result)
-    home = arm.home()
-    home_tip = arm.true_tip(home)
-    home_sd = float(scene.signed_distance(home_tip)[0])
-    if home_sd <= 0:
-        result.reason = "the retracted probe tip is already inside tissue (endoscope against the wall)"
-        return finish(result)
+    def _tare(self, home_sd_m: float) -> None:
+        """Draw this probe's sensor, tare it in free space at home, and start the trace after the tare."""
+        cfg = self.cfg
+        sensor = CapacitanceSensor(cfg.sensor, self.rng)
+        n_tare = cfg.sensor.tare_samples
+        tare_t = cfg.control_dt_s * np.arange(1, n_tare + 1)
+        self.tare_pf = float(sensor.sample(np.full(n_tare, home_sd_m), tare_t).mean())
+        self.trace = _Trace(self.arm, self.scene, sensor, self.tare_pf, float(tare_t[-1]))
 
-    # tare in free space at home
-    sensor = CapacitanceSensor(cfg.sensor, rng)
-    n_tare = cfg.sensor.tare_samples
-    tare_t = cfg.control_dt_s * np.arange(1, n_tare + 1)
-    tare = float(sensor.sample(np.full(n_tare, home_sd), tare_t).mean())
-    trace = _Trace(arm, scene, sensor, tare, float(tare_t[-1]))
+    def _cold_start(self, j0: int, current: np.ndarray, avoid: np.ndarray | None) -> tuple[np.ndarray, int] | None:
+        """A fresh IK branch (actuators, waypoint) on the first of a few waypoints from j0 that IK can solve.
 
-    def solve_chunk(idx: np.ndarray, prev: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """IK solutions (m, 4) for ray waypoints idx, continuous from prev; stops at the first failure.
-
-        Warm start from the last solved waypoint ``prev`` (continued by ``velocity`` per waypoint), so
-        damped least squares stays on prev's branch of the redundant (4 actuators, 3-D tip) solutions.
+        The workspace table's edge is a few cells generous, hence several tries. Of the distinct solutions
+        from the table's seeds (not ``avoid``'s branch) keep the one whose warm continuation follows the ray
+        furthest over a short lookahead (some branches run into a joint limit within millimetres), then the
+        least motor motion from ``current``.
         """
-        if len(idx) == 0:
-            return np.zeros((0, 4))
-        targets = t_grid[idx, None] * ray[None]
-        # predictor: continue the last waypoint step linearly (corrector: DLS from there)
-        seeds = prev[None] + np.arange(1, len(idx) + 1)[:, None] * velocity[None]
-        sol = arm.kin.solve(targets, np.clip(seeds, arm.lower, arm.upper), cfg.ik.nullspace_gain)
-        ok = sol.success
-        sols = _unwrap_from(prev, sol.actuators[:int(np.argmin(ok)) if not ok.all() else len(ok)])
-        inside = (sols >= arm.lower - 1e-12).all(1) & (sols <= arm.upper + 1e-12).all(1)
-        return sols[:int(np.argmin(inside)) if not inside.all() else len(inside)]
-
-    def cold_start(j0: int, current: np.ndarray, avoid: np.ndarray | None) -> tuple[np.ndarray, int] | None:
-        """A fresh IK branch on the first of a few waypoints from j0 that IK can solve (the table's edge is a
-        few cells generous), from the workspace-table seeds. Of the distinct solutions (not ``avoid``'s
-        branch) keep the one whose warm continuation follows the ray furthest over a short lookahead (some
-        branches run into a joint limit within millimetres), then the least motor motion from ``current``."""
-        for j in range(j0, min(j0 + START_TRIES, last + 1)):
-            target = t_grid[j] * ray
+        arm, cfg = self.arm, self.cfg
+        for j in range(j0, min(j0 + START_TRIES, self.last + 1)):
+            target = self.t_grid_m[j] * self.ray
             cands = arm.ws.seed_candidates(target[None], SEED_CANDIDATES)[0]
             sol = arm.kin.solve(np.repeat(target[None], len(cands), 0), cands)
             ok = _nearest_turn(current, sol.actuators[sol.success], arm.lower, arm.upper)
@@ -331,20 +368,31 @@ def _probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedA
                 ok = ok[_motion_cost(avoid[None], ok, cfg) > BRANCH_SEPARATION_S]
             if len(ok) == 0:
                 continue
-            ahead = np.arange(j + 1, min(j + 1 + LOOKAHEAD_WAYPOINTS, last + 1))
-            prefix = np.zeros(len(ok))
-            if len(ahead):
-                look = arm.kin.solve(np.tile(t_grid[ahead, None] * ray[None], (len(ok), 1)),
-                                     np.repeat(ok, len(ahead), 0), cfg.ik.nullspace_gain)
-                prefix = np.cumprod(look.success.reshape(len(ok), len(ahead)), axis=1).sum(1)
+            prefix = self._lookahead_prefix(j, ok)
             if avoid is not None and prefix.max() == 0:
                 continue
             order = np.lexsort((_motion_cost(current[None], ok, cfg), -prefix))
             return ok[order[0]], j
         return None
 
-    def move_to(a_from: np.ndarray, a_to: np.ndarray) -> None:
+    def _lookahead_prefix(self, j: int, starts: np.ndarray) -> np.ndarray:
+        """Per start (N, 4): how many waypoints after j its warm IK continuation solves before a failure."""
+        ahead = np.arange(j + 1, min(j + 1 + LOOKAHEAD_WAYPOINTS, self.last + 1))
+        prefix = np.zeros(len(starts))
+        if len(ahead):
+            look = self.arm.kin.solve(np.tile(self.t_grid_m[ahead, None] * self.ray[None], (len(starts), 1)),
+                                      np.repeat(starts, len(ahead), 0), self.cfg.ik.nullspace_gain)
+            prefix = np.cumprod(look.success.reshape(len(starts), len(ahead)), axis=1).sum(1)
+        return prefix
+
+    def _approach(self, a_from: np.ndarray, start: np.ndarray, j: int) -> None:
+        """Move from ``a_from`` onto the ray at waypoint j (``start``), which becomes the branch followed."""
+        self._move_to(a_from, start)
+        self._start_branch(start, j)
+
+    def _move_to(self, a_from: np.ndarray, a_to: np.ndarray) -> None:
         """Retract to the channel, turn the tubes (the tip does not move while retracted), extend to a_to."""
+        arm, cfg = self.arm, self.cfg
         pulled = np.array([a_from[0], 0.0, a_from[2], 0.0])
         turned = np.array([a_to[0], 0.0, a_to[2], 0.0])
         n_in = int(np.ceil(max(a_from[1], a_from[3]) / APPROACH_NODE_M)) + 1
@@ -353,114 +401,163 @@ def _probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedA
         nodes = np.concatenate([a_from + f_in * (pulled - a_from), turned + f_out * (a_to - turned)])
         a_s, pn_s, pt_s = _expand(nodes, arm.nominal_tip(nodes), arm.true_tip(nodes),
                                   cfg.speeds.approach_speed_m_s, cfg)
-        trace.add(a_s, pn_s, pt_s, approach=True)
+        self.trace.add(a_s, pn_s, pt_s, approach=True)
 
-    found = cold_start(first, home, None)
-    if found is None:
-        result.reason = "inverse kinematics found no solution for the start of the ray"
-        return finish(result)
-    start, first = found
-    move_to(home, start)
-    prev, chunk_start, reached, reapproaches = start, first, first, 0
-    pending = start[None]
-    while trace.outcome is None:
-        # pending[0] is where the tip is; FK nodes between successive waypoints, then control samples
+    def _start_branch(self, start: np.ndarray, j: int) -> None:
+        """Make the tip's pose ``start`` at waypoint j the origin of the waypoints solved next."""
+        self.prev, self.chunk_start, self.reached = start, j, j
+        self.pending = start[None]
+
+    def _trace_ray(self) -> None:
+        """Drive and re-solve waypoints until the trace ends, the ray is done, or no IK branch is left."""
+        while self.trace.outcome is None:
+            dead_end = self._drive_pending() if len(self.pending) > 1 else False
+            if self.trace.outcome is not None or self.reached >= self.last:
+                return
+            nxt = self._solve_next_chunk(dead_end)
+            if len(nxt):
+                self.pending = np.concatenate([self.prev[None], nxt])
+            elif not self._reapproach():
+                return
+
+    def _drive_pending(self) -> bool:
+        """Drive the tip through the pending waypoints at trace speed; True if it leaves the ray at once.
+
+        FK nodes between successive waypoints become control samples. Where the nominal tip jumps off the
+        ray, the part before it is kept and the rest re-solved warm from its end (a dead end if nothing is
+        kept: then the next step re-approaches on another branch).
+        """
+        pending, arm, cfg = self.pending, self.arm, self.cfg
+        f = np.linspace(0.0, 1.0, SUBNODES + 1)[1:]
+        nodes = np.concatenate([pending[:1], (pending[:-1, None] + f[None, :, None]
+                                              * (pending[1:, None] - pending[:-1, None])).reshape(-1, 4)])
+        tip_nom = arm.nominal_tip(nodes)
+        off = self._off_ray_nodes(tip_nom)
         dead_end = False
-        if len(pending) > 1:
-            f = np.linspace(0.0, 1.0, SUBNODES + 1)[1:]
-            nodes = np.concatenate([pending[:1], (pending[:-1, None] + f[None, :, None]
-                                                  * (pending[1:, None] - pending[:-1, None])).reshape(-1, 4)])
-            tip_nom = arm.nominal_tip(nodes)
-            along = tip_nom @ ray
-            cross = np.linalg.norm(tip_nom - along[:, None] * ray[None], axis=1)
-            off = np.nonzero(cross > p.max_cross_track_m)[0]
-            if len(off):
-                # the solutions jump off the ray here: keep the part before it and re-solve the rest
-                # warm from its end (or re-approach on another branch if even the next waypoint fails)
-                keep = (int(off[0]) - 1) // SUBNODES
-                nodes, pending = nodes[:keep * SUBNODES + 1], pending[:keep + 1]
-                tip_nom = tip_nom[:len(nodes)]
-                dead_end = keep == 0
-            if len(nodes) > 1:
-                a_s, pn_s, pt_s = _expand(nodes, tip_nom, arm.true_tip(nodes), cfg.speeds.trace_speed_m_s, cfg)
-                trace.add(a_s, pn_s, pt_s)
-            reached = chunk_start + len(pending) - 1
-            if trace.outcome is not None:
-                break
-        if reached >= last:
-            break
-        prev, chunk_start = pending[-1], reached
-        idx = np.arange(reached, min(reached + CHUNK_WAYPOINTS, last + 1))
-        velocity = pending[-1] - pending[-2] if len(pending) > 1 else np.zeros(4)
-        nxt = np.zeros((0, 4)) if dead_end else solve_chunk(idx[1:], prev, velocity)
-        if len(nxt) == 0:
-            # this branch ends here (joint limit / workspace edge): retract and re-approach the ray
-            # one waypoint further on another branch, as an operator would
-            found = cold_start(reached + 1, prev, prev) if reapproaches < MAX_REAPPROACHES else None
-            if found is None:
-                last = reached
-                break
-            reapproaches += 1
-            start, j = found
-            move_to(prev, start)
-            if trace.outcome is not None:
-                break
-            prev, chunk_start, reached = start, j, j
-            pending = start[None]
-            continue
-        pending = np.concatenate([prev[None], nxt])
+        if len(off):
+            keep = (int(off[0]) - 1) // SUBNODES
+            nodes, self.pending = nodes[:keep * SUBNODES + 1], pending[:keep + 1]
+            tip_nom = tip_nom[:len(nodes)]
+            dead_end = keep == 0
+        if len(nodes) > 1:
+            a_s, pn_s, pt_s = _expand(nodes, tip_nom, arm.true_tip(nodes), cfg.speeds.trace_speed_m_s, cfg)
+            self.trace.add(a_s, pn_s, pt_s)
+        self.reached = self.chunk_start + len(self.pending) - 1
+        return dead_end
 
-    end = trace.outcome[2] if trace.outcome is not None else None
-    a, p_nom, p_true, sd, sig, times = trace.arrays(end)
-    if not within_joint_limits(a, arm.lower, arm.upper):
-        raise RuntimeError("internal error: a commanded actuator left the joint limits")
-    result.actuators, result.commanded_tip_m, result.tip_path_m = a, p_nom, p_true
-    result.signal_pf, result.time_s, result.tare_pf = sig, times, tare
-    result.max_penetration_m = penetration_m(sd)
-    stop_a = a[-1] if len(a) else home
-    retract_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
-    result.duration_s = float((times[-1] if len(times) else 0.0) + retract_s)
-    arm.rotations = np.array([stop_a[0], stop_a[2]])
-    if trace.outcome is None:
-        depth_end = t_grid[min(reached, len(t_grid) - 1)] * ray[2]
-        if t_grid[reached] >= p.max_range_m - 1e-9:
-            result.status = "no_contact"
-            result.reason = f"no tissue within {p.max_range_m * 1e3:.0f} mm along the ray"
+    def _off_ray_nodes(self, tip_nom: np.ndarray) -> np.ndarray:
+        """Indices of nominal tips (N, 3) farther from the ray than probing.max_cross_track_m."""
+        along = tip_nom @ self.ray
+        cross = np.linalg.norm(tip_nom - along[:, None] * self.ray[None], axis=1)
+        return np.nonzero(cross > self.cfg.probing.max_cross_track_m)[0]
+
+    def _solve_next_chunk(self, dead_end: bool) -> np.ndarray:
+        """IK for the next chunk of waypoints after the reached one, warm from it (none at a dead end)."""
+        self.prev, self.chunk_start = self.pending[-1], self.reached
+        if dead_end:
+            return np.zeros((0, 4))
+        idx = np.arange(self.reached, min(self.reached + CHUNK_WAYPOINTS, self.last + 1))
+        velocity = self.pending[-1] - self.pending[-2] if len(self.pending) > 1 else np.zeros(4)
+        return self._solve_chunk(idx[1:], self.prev, velocity)
+
+    def _solve_chunk(self, idx: np.ndarray, prev: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """IK solutions (m, 4) for ray waypoints idx, continuous from prev; stops at the first failure.
+
+        Warm start from the last solved waypoint ``prev`` continued linearly by ``velocity`` per waypoint
+        (predictor; damped least squares corrects), so IK stays on prev's branch of the redundant (4
+        actuators, 3-D tip) solutions.
+        """
+        if len(idx) == 0:
+            return np.zeros((0, 4))
+        arm = self.arm
+        targets = self.t_grid_m[idx, None] * self.ray[None]
+        seeds = prev[None] + np.arange(1, len(idx) + 1)[:, None] * velocity[None]
+        sol = arm.kin.solve(targets, np.clip(seeds, arm.lower, arm.upper), self.cfg.ik.nullspace_gain)
+        ok = sol.success
+        sols = _unwrap_from(prev, sol.actuators[:int(np.argmin(ok)) if not ok.all() else len(ok)])
+        inside = (sols >= arm.lower - 1e-12).all(1) & (sols <= arm.upper + 1e-12).all(1)
+        return sols[:int(np.argmin(inside)) if not inside.all() else len(inside)]
+
+    def _reapproach(self) -> bool:
+        """At a branch's end (joint limit / workspace edge) retract and re-approach the ray one waypoint on.
+
+        As an operator would, on another IK branch; False when none is found or the re-approaches are spent.
+        """
+        if self.reapproaches >= MAX_REAPPROACHES:
+            return False
+        found = self._cold_start(self.reached + 1, self.prev, self.prev)
+        if found is None:
+            return False
+        self.reapproaches += 1
+        self._approach(self.prev, *found)
+        return True
+
+    def _record_path(self) -> None:
+        """Copy the samples up to the stopping one into the result; leave the arm at the stop's rotations."""
+        arm, cfg, res = self.arm, self.cfg, self.result
+        end = self.trace.outcome[2] if self.trace.outcome is not None else None
+        a, p_nom, p_true, sd, sig, times = self.trace.arrays(end)
+        if not within_joint_limits(a, arm.lower, arm.upper):
+            raise RuntimeError("internal error: a commanded actuator left the joint limits")
+        res.actuators, res.commanded_tip_m, res.tip_path_m = a, p_nom, p_true
+        res.signal_pf, res.time_s, res.tare_pf = sig, times, self.tare_pf
+        res.max_penetration_m = penetration_m(sd)
+        stop_a = a[-1] if len(a) else self.home
+        retract_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
+        res.duration_s = float((times[-1] if len(times) else 0.0) + retract_s)
+        arm.rotations = np.array([stop_a[0], stop_a[2]])
+
+    def _classify(self) -> None:
+        """Status and reason from the trace's outcome (or from where the ray ended); measure on contact."""
+        res = self.result
+        if self.trace.outcome is None:
+            self._classify_ray_end()
+            return
+        res.status, res.reason, _ = self.trace.outcome
+        if res.status == "contact":
+            self._measure_contact()
+
+    def _classify_ray_end(self) -> None:
+        """No contact on the traced part: the whole range was free (no_contact) or the ray left the workspace."""
+        p, res, t_grid_m = self.cfg.probing, self.result, self.t_grid_m
+        depth_end_m = t_grid_m[min(self.reached, len(t_grid_m) - 1)] * self.ray[2]
+        if t_grid_m[self.reached] >= p.max_range_m - 1e-9:
+            res.status = "no_contact"
+            res.reason = f"no tissue within {p.max_range_m * 1e3:.0f} mm along the ray"
         else:
-            result.status = "unreachable"
-            result.reason = f"the ray leaves the arm's workspace at depth {depth_end * 1e3:.1f} mm before contact"
-        return finish(result)
-    status, reason, _ = trace.outcome
-    result.status, result.reason = status, reason
-    if status != "contact":
-        return finish(result)
-    det = detect_contact(sig, tare, cfg.sensor)
-    c = det.contact
-    result.true_contact_m = p_true[c]
-    if trace.in_approach(c):
-        # the tip met tissue on its way to the ray: a real touch, but not of this pixel's ray
-        result.status = "unreachable"
-        result.reason = ("tissue felt on the approach, before the tip reached the ray (the tissue on this ray "
-                         "is nearer than the arm can bend to)")
-        return finish(result)
-    measured = arm.read_encoders(a[c], rng)
-    sensed = arm.nominal_tip(measured)[0]
-    uv_m, z = camera.project(sensed[None])
-    result.sensed_point_m = sensed
-    result.measured_uv = (float(uv_m[0, 0]), float(uv_m[0, 1]))
-    result.depth_m = float(z[0])
-    result.gt_depth_m = ground_truth_depth(scene, camera, uv_m[0]) if np.isfinite(uv_m).all() else math.nan
-    return finish(result)
+            res.status = "unreachable"
+            res.reason = f"the ray leaves the arm's workspace at depth {depth_end_m * 1e3:.1f} mm before contact"
+
+    def _measure_contact(self) -> None:
+        """The sensed point from noisy encoder readings at the contact sample, re-projected to (u, v, depth).
+
+        A contact felt on the approach is a real touch, but not of this pixel's ray: reported unreachable.
+        """
+        arm, res = self.arm, self.result
+        c = detect_contact(res.signal_pf, self.tare_pf, self.cfg.sensor).contact
+        res.true_contact_m = res.tip_path_m[c]
+        if self.trace.in_approach(c):
+            res.status = "unreachable"
+            res.reason = ("tissue felt on the approach, before the tip reached the ray (the tissue on this ray "
+                          "is nearer than the arm can bend to)")
+            return
+        measured = arm.read_encoders(res.actuators[c], self.rng)
+        sensed = arm.nominal_tip(measured)[0]
+        uv_m, z = self.camera.project(sensed[None])
+        res.sensed_point_m = sensed
+        res.measured_uv = (float(uv_m[0, 0]), float(uv_m[0, 1]))
+        res.depth_m = float(z[0])
+        res.gt_depth_m = ground_truth_depth(self.scene, self.camera, uv_m[0]) if np.isfinite(uv_m).all() else math.nan
 
 
 class ArmTouch:
-    """``touch(pixel) -> (u, v, depth_m) | None`` for the benchmark's ``--probe arm`` mode.
+    """The simulated arm as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
+    on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
 
     Built from (scene, camera, arm config, rng): one simulated arm probes every requested pixel in turn
-    (tube rotations carry over, as on the real robot). It returns the re-projected measured pixel and depth
-    on contact, and None on any failure (unreachable, no contact, safety stop, or a sensed point that
-    re-projects outside the image); every ProbeResult is kept in ``results`` so the benchmark can count
-    failures against the strategy's budget and report them.
+    (tube rotations carry over, as on the real robot). A row holds the re-projected measured pixel and
+    depth on contact, NaN on any failure (unreachable, no contact, safety stop, or a sensed point that
+    re-projects outside the image); every ProbeResult is kept in ``results``.
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfig | None = None,
@@ -470,31 +567,13 @@ class ArmTouch:
         self.arm = SimulatedArm(cfg, self.rng)
         self.results: list[ProbeResult] = []
 
-    def __call__(self, pixel: Sequence[float]) -> tuple[float, float, float] | None:
-        res = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
-        self.results.append(res)
-        if res.status != "contact" or res.measured_uv is None:
-            return None
-        if not self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
-            return None
-        return res.measured_uv[0], res.measured_uv[1], res.depth_m
-
-    def many(self, frame, pixels: np.ndarray) -> np.ndarray:
-        """The benchmark core's TouchFn form: (n, 2) pixels -> (n, 3) (u, v, depth_m), NaN rows on failure.
-
-        ``frame`` is accepted for that signature and unused (the scene given at construction is probed).
-        """
+    def __call__(self, pixels: np.ndarray) -> np.ndarray:
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         out = np.full((len(px), 3), np.nan)
-        for i, p in enumerate(px):
-            got = self(p)
-            if got is not None:
-                out[i] = got
+        for i, pixel in enumerate(px):
+            res = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
+            self.results.append(res)
+            if res.status == "contact" and res.measured_uv is not None and \
+                    self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
+                out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)
         return out
-
-
-def make_touch(scene, camera: PinholeCamera, cfg: ArmConfig | None = None,
-               rng: np.random.Generator | None = None) -> ArmTouch:
-    """The benchmark's touch callable backed by the simulated arm (see ArmTouch)."""
-    return ArmTouch(scene, camera, cfg, rng)
-

@@ -15,7 +15,7 @@ import sys
 from probemde_core import __version__
 from probemde_core.errors import ProbeMDEError
 
-#: Subcommands in the order --help lists them (DESIGN.md); modules not listed follow.
+#: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
 ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay")
 _HELPERS = {"common", "__main__"}
 

@@ -126,17 +126,16 @@ def run(args: argparse.Namespace) -> int:
         if bm.NO_SPARSE in strategies else None
     figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
     keep = [figure_seed] if figure_seed in seeds else []
-    probing = {}
+    world = None                      # the default: ground-truth touches
     if args.probe == "arm":
-        from probemde_core.arm.benchmark_touch import ArmProbing
+        from probemde_core.arm.world import ArmWorld
 
-        arm = ArmProbing(seed=args.generator_seed)
-        probing = {"touch": arm, "render": arm.render, "allowed": arm.allowed}
+        world = ArmWorld(seed=args.generator_seed)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
-        extra_config={"probe": args.probe}, **probing)
+        extra_config={"probe": args.probe}, world=world)
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
@@ -153,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             planners = {n: bm.make_planner(n, **planner_config.get(n, {})) for n in [args.figure_strategy]}
             scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
-                                 generator_seed=args.generator_seed, keep_arrays=True, **probing)
+                                 generator_seed=args.generator_seed, keep_arrays=True, world=world)
         plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
     written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
     if args.plots is not None:

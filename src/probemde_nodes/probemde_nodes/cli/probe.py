@@ -48,7 +48,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     width, height = args.resolution
     scene = AirwayScene.from_seed(args.seed, args.view)
-    camera = scene.camera(width, height)          # the intrinsics scene.render(width, height) uses
+    camera = scene.camera(width, height)          # the intrinsics render_frame(scene, width, height) uses
     outside = [f"{u:g},{v:g}" for u, v in args.pixels if not camera.contains(np.array([[u, v]]))[0]]
     if outside:
         raise ProbeMDEError(f"pixel(s) {' '.join(outside)} outside the {width}x{height} image "

@@ -8,6 +8,7 @@ import numpy as np
 
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import atomic_write, ensure_writable_dir, read_json, write_json
+from probemde_core.render import render_frame
 from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
 from probemde_core.viz import colorize_depth, save_png, scene_preview
 
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     width, height = args.resolution
     frames, records = [], []
     for scene in progress(scenes, desc="rendering", unit="scene"):
-        frame = scene.render(width, height)
+        frame = render_frame(scene, width, height)
         tag = f"{scene.params['seed']}_{scene.params['view']}"
         d = out / tag
         d.mkdir(exist_ok=True)

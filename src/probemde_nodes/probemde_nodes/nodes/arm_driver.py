@@ -19,18 +19,19 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from probemde_core.arm.config import load_arm_config
 from probemde_core.arm.probe import SimulatedArm, probe
+from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
 
-from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, numpy_to_cloud, status_array
-from ..node_util import EVENT_QOS, LATCHED_QOS, STREAM_QOS, TOPICS, declare, run_node
+from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, numpy_to_cloud, status_message
+from ..node_util import declare, run_node, topic_qos
 
 ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inner_translation"]
 
 
 class ArmDriver(Node):
     def __init__(self) -> None:
-        super().__init__("arm_driver")
+        super().__init__(ARM_DRIVER)
         config = declare(self, "arm_config", "arm.yaml", "arm parameter file in config/")
         seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
@@ -44,20 +45,21 @@ class ArmDriver(Node):
         self.simulated_s = 0.0
         self.compute_s = 0.0
         self.pending = None                    # targets that came before the scene and camera info
-        self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], EVENT_QOS)
-        self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], EVENT_QOS)
-        self.meas_pub = self.create_publisher(PointCloud2, TOPICS["measurements"], EVENT_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, TOPICS["markers"], EVENT_QOS)
-        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
-        self.create_subscription(String, TOPICS["scene"], self.on_scene, LATCHED_QOS)
-        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, STREAM_QOS)
-        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, EVENT_QOS)
-        self.publish_status("waiting")
+        self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], topic_qos(TOPICS["joint_states"]))
+        self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], topic_qos(TOPICS["capacitance"]))
+        self.meas_pub = self.create_publisher(PointCloud2, TOPICS["measurements"], topic_qos(TOPICS["measurements"]))
+        self.marker_pub = self.create_publisher(MarkerArray, TOPICS["markers"], topic_qos(TOPICS["markers"]))
+        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
+        self.create_subscription(String, TOPICS["scene"], self.on_scene, topic_qos(TOPICS["scene"]))
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
+                                 topic_qos(TOPICS["camera_info"]))
+        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
+        self.publish_status(PHASE_WAITING)
 
     def publish_status(self, phase: str) -> None:
-        values = {"probes": sum(self.statuses.values()), "contacts": len(self.points),
-                  "simulated_s": f"{self.simulated_s:.2f}", "compute_s": f"{self.compute_s:.3f}", **{f"status_{k}": v for k, v in self.statuses.items()}}
-        self.status_pub.publish(status_array(self.get_clock().now().to_msg(), "arm_driver", phase, values))
+        status = ArmStatus(phase=phase, probes=sum(self.statuses.values()), contacts=len(self.points),
+                           simulated_s=self.simulated_s, compute_s=self.compute_s, outcomes=self.statuses)
+        self.status_pub.publish(status_message(self.get_clock().now().to_msg(), status))
 
     def on_scene(self, msg: String) -> None:
         try:
@@ -98,7 +100,7 @@ class ArmDriver(Node):
         ok = np.isfinite(rays).all(1) & (rays[:, 2] > 0) & self.camera.contains(np.nan_to_num(uv, nan=-1.0))
         if not ok.all():
             self.get_logger().warning(f"rejecting {int((~ok).sum())} target(s) outside the image")
-        self.publish_status("probing")
+        self.publish_status(PHASE_PROBING)
         markers = MarkerArray()
         for pixel in uv[ok]:
             result = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
@@ -112,7 +114,7 @@ class ArmDriver(Node):
             markers.markers.append(self.path_marker(result, len(markers.markers)))
         self.marker_pub.publish(markers)
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
-        self.publish_status("idle")
+        self.publish_status(PHASE_IDLE)
 
     def publish_trace(self, result) -> None:
         n = len(result.time_s)

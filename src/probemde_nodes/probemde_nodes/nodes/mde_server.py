@@ -16,16 +16,17 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 
+from probemde_core.contract import MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
-                           stamp_ns, status_array)
-from ..node_util import EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STREAM_QOS, TOPICS, declare, run_node
+                           stamp_ns, status_message)
+from ..node_util import declare, run_node, topic_qos
 
 
 class MDEServer(Node):
     def __init__(self) -> None:
-        super().__init__("mde_server")
+        super().__init__(MDE_SERVER)
         weights = declare(self, "weights", "", "ensemble weights directory ('' = the shipped default)")
         device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
         self.ensemble = Ensemble.load(weights or None, device=device)
@@ -35,14 +36,16 @@ class MDEServer(Node):
         self.measurements_stamp = 0
         self.last_key = None
         self.last = None                          # (prediction, sparse count, predict_ms) of last_key
-        self.depth_pub = self.create_publisher(Image, TOPICS["depth"], PREDICTION_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], PREDICTION_QOS)
-        self.variance_pub = self.create_publisher(Image, TOPICS["variance"], PREDICTION_QOS)
-        self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], PREDICTION_QOS)
-        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
-        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info, STREAM_QOS)
-        self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements, EVENT_QOS)
-        self.create_subscription(Image, TOPICS["image"], self.on_image, STREAM_QOS)
+        self.depth_pub = self.create_publisher(Image, TOPICS["depth"], topic_qos(TOPICS["depth"]))
+        self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], topic_qos(TOPICS["depth_info"]))
+        self.variance_pub = self.create_publisher(Image, TOPICS["variance"], topic_qos(TOPICS["variance"]))
+        self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], topic_qos(TOPICS["gradient"]))
+        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
+        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
+                                 topic_qos(TOPICS["camera_info"]))
+        self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
+                                 topic_qos(TOPICS["measurements"]))
+        self.create_subscription(Image, TOPICS["image"], self.on_image, topic_qos(TOPICS["image"]))
         self.create_service(Trigger, "~/reset", self.on_reset)
         w, h = self.ensemble.resolution
         self.get_logger().info(f"ensemble of {self.ensemble.size} members at {w}x{h} ready")
@@ -112,10 +115,10 @@ class MDEServer(Node):
         """Outputs stamped like the image they belong to, so every camera frame gets its depth."""
         w, h = self.ensemble.resolution
         hdr = header(stamp)
-        self.status_pub.publish(status_array(self.get_clock().now().to_msg(), "mde_server", "predicted", {
-            "image_stamp_ns": stamp_ns(stamp), "measurements": n_sparse,
-            "measurements_stamp_ns": self.measurements_stamp, "u_total": f"{pred.u_total:.6e}",
-            "predict_ms": f"{predict_ms if computed else 0.0:.1f}", "computed": computed}))
+        status = ServerStatus(image_stamp_ns=stamp_ns(stamp), measurements=n_sparse,
+                              measurements_stamp_ns=self.measurements_stamp, u_total=pred.u_total,
+                              predict_ms=predict_ms if computed else 0.0, computed=computed)
+        self.status_pub.publish(status_message(self.get_clock().now().to_msg(), status))
         self.info_pub.publish(camera_info(self.camera.scaled(w, h), hdr))
         self.variance_pub.publish(numpy_to_image(pred.variance.astype(np.float32), "32FC1", hdr))
         self.gradient_pub.publish(numpy_to_image(pred.gradient.astype(np.float32), "32FC1", hdr))

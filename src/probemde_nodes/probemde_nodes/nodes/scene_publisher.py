@@ -11,26 +11,28 @@ from std_srvs.srv import Trigger
 from sensor_msgs.msg import CameraInfo, Image
 from diagnostic_msgs.msg import DiagnosticArray
 
+from probemde_core.render import render_frame
+from probemde_core.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherStatus
 from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
 
-from ..conversions import camera_info, header, numpy_to_image, status_array
-from ..node_util import LATCHED_QOS, STREAM_QOS, TOPICS, declare, run_node
+from ..conversions import camera_info, header, numpy_to_image, status_message
+from ..node_util import declare, run_node, topic_qos
 
 
 class ScenePublisher(Node):
     def __init__(self) -> None:
-        super().__init__("scene_publisher")
+        super().__init__(SCENE_PUBLISHER)
         self.seed = declare(self, "seed", 200000, "scene seed of the simulated airway", (0, 2**31 - 1))
         self.view = declare(self, "view", 0, "camera view index within the scene", (0, 10000))
         self.width = declare(self, "width", 64, "image width [px]", (8, 4096))
         self.height = declare(self, "height", 64, "image height [px]", (8, 4096))
         self.fov_deg = declare(self, "fov_deg", DEFAULT_FOV_DEG, "horizontal field of view [deg]", (20.0, 140.0))
         rate = declare(self, "rate_hz", 4.0, "frame rate of the (static) camera stream [Hz]", (0.1, 60.0))
-        self.image_pub = self.create_publisher(Image, TOPICS["image"], STREAM_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, TOPICS["camera_info"], STREAM_QOS)
-        self.gt_pub = self.create_publisher(Image, TOPICS["ground_truth"], STREAM_QOS)
-        self.scene_pub = self.create_publisher(String, TOPICS["scene"], LATCHED_QOS)
-        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], LATCHED_QOS)
+        self.image_pub = self.create_publisher(Image, TOPICS["image"], topic_qos(TOPICS["image"]))
+        self.info_pub = self.create_publisher(CameraInfo, TOPICS["camera_info"], topic_qos(TOPICS["camera_info"]))
+        self.gt_pub = self.create_publisher(Image, TOPICS["ground_truth"], topic_qos(TOPICS["ground_truth"]))
+        self.scene_pub = self.create_publisher(String, TOPICS["scene"], topic_qos(TOPICS["scene"]))
+        self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_service(Trigger, "~/next_scene", self.on_next_scene)
         self.load_scene()
         self.create_timer(1.0 / rate, self.publish_frame)
@@ -38,12 +40,11 @@ class ScenePublisher(Node):
     def load_scene(self) -> None:
         """Render the current seed once; the scene is static, the stream republishes it."""
         self.scene = AirwayScene.from_seed(self.seed, self.view, fov_deg=self.fov_deg)
-        self.frame = self.scene.render(self.width, self.height)
+        self.frame = render_frame(self.scene, self.width, self.height)
         self.scene_pub.publish(String(data=self.scene.to_json()))
         stamp = self.get_clock().now().to_msg()
-        self.status_pub.publish(status_array(stamp, "scene_publisher", "streaming",
-                                             {"seed": self.seed, "view": self.view,
-                                              "resolution": f"{self.width}x{self.height}"}))
+        self.status_pub.publish(status_message(stamp, ScenePublisherStatus(seed=self.seed, view=self.view,
+                                                                           width=self.width, height=self.height)))
         self.get_logger().info(f"scene seed {self.seed} view {self.view} at {self.width}x{self.height}")
 
     def publish_frame(self) -> None:

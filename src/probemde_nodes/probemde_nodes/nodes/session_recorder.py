@@ -7,13 +7,14 @@ import sys
 from rclpy.node import Node
 
 from probemde_core.bag import BagWriter
+from probemde_core.contract import SESSION_RECORDER, TOPIC_TYPES
 
-from ..node_util import TOPIC_TYPES, declare, message_class, recording_qos, run_node
+from ..node_util import declare, message_class, recording_qos, run_node, topic_qos
 
 
 class SessionRecorder(Node):
     def __init__(self) -> None:
-        super().__init__("session_recorder")
+        super().__init__(SESSION_RECORDER)
         path = declare(self, "bag", "session_bag", "bag directory to write (must not exist yet)")
         topics = declare(self, "topics", [""], "topics to record (empty = every ProbeMDE topic)")
         chosen = [t for t in topics if t] or list(TOPIC_TYPES)
@@ -23,7 +24,7 @@ class SessionRecorder(Node):
         self.writer = BagWriter(path)
         self.count = 0
         for topic in chosen:
-            type_name, qos = TOPIC_TYPES[topic]
+            type_name, qos = TOPIC_TYPES[topic], topic_qos(topic)
             self.create_subscription(message_class(type_name), topic,
                                      lambda data, t=topic, n=type_name, q=qos: self.record(t, n, q, data), recording_qos(qos),
                                      raw=True)
@@ -36,7 +37,7 @@ class SessionRecorder(Node):
 
     def destroy_node(self) -> None:
         self.writer.close()
-        print(f"[session_recorder] bag closed with {self.count} messages", file=sys.stderr, flush=True)
+        print(f"[{SESSION_RECORDER}] bag closed with {self.count} messages", file=sys.stderr, flush=True)
         super().destroy_node()
 
 

@@ -1,0 +1,36 @@
+"""Shared shell of the planner studies on validation scenes: the --seeds option and one run per scene."""
+from __future__ import annotations
+
+import argparse
+
+from probemde_core import benchmark as bm
+from probemde_core.ensemble import Ensemble
+from probemde_core.errors import ProbeMDEError
+
+
+def validation_seeds(description: str, argv: list[str] | None, default: str = "100000:100024") -> range:
+    """Parse ``--seeds A:B`` and check the range lies in the validation split (never tune on test)."""
+    ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", default=default, help=f"validation seed range A:B (default {default})")
+    args = ap.parse_args(argv)
+    try:
+        lo, hi = (int(x) for x in args.seeds.split(":"))
+    except ValueError:
+        ap.error(f"--seeds expects A:B, got '{args.seeds}'")
+    seeds = range(lo, hi)
+    try:
+        bm.check_seeds(seeds, "val")
+    except ProbeMDEError as exc:
+        ap.error(str(exc))
+    return seeds
+
+
+def run_validation(planners: dict, seeds: range) -> tuple[Ensemble, dict[str, list[bm.StrategyRun]]]:
+    """The shipped ensemble, and every planner's run (5 x 5 ground-truth touches) on every scene."""
+    ens = Ensemble.load()
+    runs = {k: [] for k in planners}
+    for seed in seeds:
+        scene = bm.run_scene(ens, seed, planners, 5, 5)
+        for k in planners:
+            runs[k].append(scene.runs[k])
+    return ens, runs

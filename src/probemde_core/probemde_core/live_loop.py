@@ -1,0 +1,117 @@
+"""The live session's ProbingLoop, as the planner node builds it: planners restricted to what the arm can
+reach in the *predicted* depth, exhaustive grids, and arm contacts mapped onto the prediction's grid."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arm import reachability_mask
+from .arm.config import ArmConfig
+from .camera import PinholeCamera
+from .contract import ServerStatus
+from .grid_planner import GridPlanner, exhaustive_grid
+from .loop import ProbingLoop
+from .planners import make_planner
+from .prediction import Prediction
+
+__all__ = ["LiveLoopSettings", "live_loop", "contacts_on_grid", "PendingPredictions"]
+
+
+def _reachable(camera: PinholeCamera, arm: ArmConfig | None):
+    """allowed(prediction) for the loop: pixels the arm reaches in the predicted depth (None: no arm model)."""
+    if arm is None:
+        return None
+
+    def allowed(prediction: Prediction) -> np.ndarray:
+        h, w = np.shape(prediction.depth)
+        return reachability_mask(camera.scaled(w, h), prediction.depth, arm)
+
+    return allowed
+
+
+@dataclass(frozen=True)
+class LiveLoopSettings:
+    """The planner node's parameters that shape its loop (``exhaustive_points`` > 0: exhaustive mode)."""
+
+    strategy: str = "probemde"
+    iterations: int = 5
+    per_iteration: int = 5
+    retries: int = 0
+    epsilon_m2: float = 0.0
+    exhaustive_points: int = 0
+    exhaustive_batch: int = 25
+    arm: ArmConfig | None = None        # None: every pixel may be probed
+
+
+def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: PinholeCamera,
+              generator: np.random.Generator) -> tuple[ProbingLoop, list[str]]:
+    """The session's loop on the first prediction's grid, and notes for the log.
+
+    Planners choose only what ``settings.arm`` reaches in each predicted depth. In exhaustive mode the
+    grid of about ``exhaustive_points`` pixels is laid over what the arm reaches in ``prediction`` (the
+    whole image if fewer are reachable) and sent ``exhaustive_batch`` at a time.
+    """
+    shape = np.shape(prediction.depth)
+    cam = camera.scaled(shape[1], shape[0])
+    allowed = _reachable(cam, settings.arm)
+    if not settings.exhaustive_points:
+        planner = make_planner(settings.strategy)
+        return ProbingLoop(planner, shape, generator, iterations=settings.iterations,
+                           per_iteration=settings.per_iteration, retries=settings.retries,
+                           epsilon_m2=settings.epsilon_m2, allowed=allowed), []
+    notes = []
+    mask = allowed(prediction) if allowed is not None else None
+    if mask is None or mask.sum() < settings.exhaustive_points:
+        if mask is not None:
+            notes.append(f"only {int(mask.sum())} pixels reachable in the predicted depth; "
+                         "laying the grid over the whole image")
+        mask = np.ones(shape, dtype=bool)
+    grid = exhaustive_grid(mask, settings.exhaustive_points)
+    batch = settings.exhaustive_batch
+    notes.append(f"exhaustive probing: {len(grid)} grid points in batches of {batch}")
+    return ProbingLoop(GridPlanner(grid), shape, generator, iterations=math.ceil(len(grid) / batch),
+                       per_iteration=batch, budget=len(grid)), notes
+
+
+def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """(m, 3) (u, v, depth_m) on ``camera``'s grid of contact points (m, 3) in camera_optical, those inside the
+    image -- what the MDE server gives the ensemble."""
+    uv, z = camera.project(np.asarray(points_m, dtype=np.float64).reshape(-1, 3))
+    inside = camera.contains(uv)
+    return np.column_stack([uv[inside], z[inside]])
+
+
+class PendingPredictions:
+    """The MDE server's outputs (depth, variance, gradient images and its status) gathered per image stamp,
+    since they arrive on separate topics in any order."""
+
+    PARTS = ("depth", "variance", "gradient")
+
+    def __init__(self) -> None:
+        self.images: dict[int, dict[str, np.ndarray]] = {}
+        self.status: dict[int, ServerStatus] = {}
+
+    def add_image(self, stamp_ns: int, key: str, array: np.ndarray) -> None:
+        self.images.setdefault(stamp_ns, {})[key] = array
+
+    def add_status(self, status: ServerStatus) -> None:
+        self.status[status.image_stamp_ns] = status
+
+    def complete(self, stamp_ns: int) -> tuple[Prediction, ServerStatus] | None:
+        """The prediction of ``stamp_ns`` and its status once every part arrived, else None."""
+        parts, status = self.images.get(stamp_ns, {}), self.status.get(stamp_ns)
+        if status is None or any(k not in parts for k in self.PARTS):
+            return None
+        return Prediction(depth=parts["depth"], variance=parts["variance"], u_total=status.u_total,
+                          gradient=parts["gradient"]), status
+
+    def latest(self) -> int | None:
+        """The newest stamp with a status, if any."""
+        return max(self.status) if self.status else None
+
+    def forget(self, stamp_ns: int, older_too: bool = False) -> None:
+        for store in (self.images, self.status):
+            for s in [s for s in store if s == stamp_ns or (older_too and s < stamp_ns)]:
+                del store[s]

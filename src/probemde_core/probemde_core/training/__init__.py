@@ -1,0 +1,45 @@
+"""Training the MDE ensemble (paper, "Ensemble Training"): K members + the RGB-only baseline.
+
+Every model sees the same data: each training image with ``sets_per_image`` fixed sparse sets
+(one or more empty, the rest drawn with the three strategies of :mod:`probemde_core.sparse` at
+log-uniform densities); an epoch visits every (image, set) pair once in a shuffled order. Members
+differ only in their seed (initialisation and visiting order); the RGB-only model gets an empty S
+always. Adam, the paper's scale-invariant loss, and for each model the weights of the epoch with the
+lowest validation loss (fixed validation sparse sets) are kept.
+
+Output directory::
+
+    ensemble.json                      which files form the ensemble (+ validation metrics)
+    member_<k>.safetensors / .json     kept weights + config of member k
+    rgb_only.safetensors / .json       the "No Sparse Ground-Truth" model
+    training_log.json                  per-epoch train / val loss of every model
+    resume/<model>.json + .e<N>.safetensors   per-epoch state (model, Adam, best weights)
+
+After every epoch the state is written atomically (tensors first, then the JSON that points at
+them), so an interrupted run resumes from its last finished epoch with identical results.
+
+Distributed: under ``torchrun`` (WORLD_SIZE > 1) each global batch is split across ranks and the
+per-image losses are weighted so that DistributedDataParallel's gradient average equals the
+single-process batch mean (gloo on CPU, NCCL on GPU); rank 0 writes all files.
+
+Modules: :mod:`.profile` (settings), :mod:`.batches` (data, sparse sets, depth stretch),
+:mod:`.loop` (one model's epochs), :mod:`.distributed`, :mod:`.resume` (per-epoch state),
+:mod:`.baseline` (RGB-only model), :mod:`.report` (validation metrics), :mod:`.run` (orchestration).
+"""
+from __future__ import annotations
+
+from .baseline import RGB_ONLY, RGB_ONLY_SEED_OFFSET, rgb_only_splits
+from .batches import SparseBank, _Split, _to_split, load_training_data
+from .distributed import Dist, init_distributed
+from .loop import train_model
+from .profile import (PROFILES, TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings, load_profile,
+                      settings_from_profile)
+from .report import log_validation_metrics, validation_metrics
+from .resume import STATE_FORMAT
+from .run import train
+
+__all__ = [
+    "PROFILES", "RGB_ONLY", "RGB_ONLY_SEED_OFFSET", "STATE_FORMAT", "TRAIN_SETS_SEED_OFFSET", "VAL_SETS_SEED_OFFSET",
+    "Dist", "SparseBank", "TrainSettings", "init_distributed", "load_profile", "load_training_data",
+    "log_validation_metrics", "rgb_only_splits", "settings_from_profile", "train", "train_model", "validation_metrics",
+]

@@ -1,0 +1,125 @@
+"""The per-model training loop: Adam on the scale-invariant loss, keeping the best-validation weights."""
+from __future__ import annotations
+
+import math
+import time
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..checkpoint import save_checkpoint
+from ..errors import ProbeMDEError
+from ..losses import scale_invariant_loss_per_image
+from ..unet import DepthUNet
+from .baseline import RGB_ONLY
+from .batches import _batches, _Split
+from .distributed import Dist
+from .profile import TrainSettings
+from .resume import _load_optimizer, _load_state, _save_state
+
+
+def _evaluate(model: torch.nn.Module, split: _Split, ids: np.ndarray, batch: int, d: Dist, device: torch.device) -> float:
+    """Mean per-sample scale-invariant loss over ``ids`` (shared across ranks), fp32."""
+    model.eval()
+    total, count = 0.0, 0.0
+    mine = ids[d.rank::d.world]
+    with torch.no_grad():
+        for i in range(0, len(mine), batch):
+            rgb, s, gt = split.batch(mine[i:i + batch], device)
+            per = scale_invariant_loss_per_image(model(rgb, s), gt)
+            total += float(per.sum())
+            count += len(per)
+    total, count = d.all_sum([total, count])
+    model.train()
+    return total / max(count, 1.0)
+
+
+def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.ndarray, settings: TrainSettings,
+                stats: tuple, out: Path, d: Dist, device: torch.device, progress: Callable | None,
+                log: Callable[[str], None], base_info: dict) -> dict:
+    """Train one model (or resume it) and write its kept weights; returns its summary."""
+    run_key = {**settings.run_key(), "model": name, "model_seed": seed}
+    state = _load_state(out, name, run_key)
+    torch.manual_seed(seed)
+    model = DepthUNet(settings.widths, settings.sparse_channels, init_log_depth=stats[2],
+                      convs_per_stage=settings.convs_per_stage)
+    with torch.no_grad():
+        model.rgb_mean.copy_(torch.tensor(stats[0]).view(1, 3, 1, 1))
+        model.rgb_std.copy_(torch.tensor(stats[1]).view(1, 3, 1, 1))
+    model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
+    history: list[dict] = []
+    start, best_val, best_epoch = 0, math.inf, -1
+    best = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    if state is not None:
+        t = state["_tensors"]
+        model.load_state_dict({k[6:]: v for k, v in t.items() if k.startswith("model.")})
+        best = {k[5:]: v for k, v in t.items() if k.startswith("best.")}
+        _load_optimizer(opt, t, state["optimizer"])
+        start, best_val, best_epoch = int(state["epoch"]), float(state["best_val_loss"]), int(state["best_epoch"])
+        history = list(state["history"])
+        if start < settings.epochs:
+            log(f"{name}: resuming after epoch {start} (best val {best_val:.5f} at epoch {best_epoch})")
+    net = model
+    if d.active:
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16) if settings.precision == "bf16"
+                else nullcontext())
+    n_samples = len(train.bank)
+    for epoch in range(start, settings.epochs):
+        t0 = time.perf_counter()
+        order = np.random.default_rng([seed, epoch]).permutation(n_samples)
+        batches = _batches(order, settings.batch_size, d.world)
+        bar = progress(total=len(batches), desc=f"{name} epoch {epoch + 1}/{settings.epochs}", unit="batch") \
+            if (progress and d.is_main) else None
+        total, count = 0.0, 0
+        net.train()
+        for gb in batches:
+            mine = gb[d.rank::d.world]
+            rgb, s, gt = train.batch(mine, device)
+            with autocast:
+                out_log = net(rgb, s)
+            per = scale_invariant_loss_per_image(out_log, gt)
+            # DDP averages gradients over ranks: weight so the result is the global batch mean
+            loss = per.sum() * (d.world / len(gb))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(per.detach().sum())
+            count += len(per)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{total / count:.4f}")
+        if bar is not None:
+            bar.close()
+        total, count = d.all_sum([total, float(count)])
+        train_loss = total / max(count, 1.0)
+        val_loss = _evaluate(model, val, val_ids, max(settings.batch_size, 8), d, device)
+        if not math.isfinite(train_loss):
+            raise ProbeMDEError(f"{name}: training diverged (loss {train_loss}) in epoch {epoch + 1}")
+        improved = val_loss < best_val
+        if improved:
+            best_val, best_epoch = val_loss, epoch + 1
+            best = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        secs = time.perf_counter() - t0
+        history.append({"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss, "seconds": secs,
+                        "samples": int(count)})
+        log(f"{name} epoch {epoch + 1}/{settings.epochs}: train {train_loss:.5f}  val {val_loss:.5f}"
+            f"{'  (best)' if improved else ''}  {secs:.0f} s  {count / secs:.1f} samples/s")
+        if d.is_main:
+            _save_state(out, name, epoch + 1, model, opt, best,
+                        {"run_key": run_key, "best_val_loss": best_val, "best_epoch": best_epoch, "history": history})
+        d.barrier()
+    summary = {"model": name, "seed": seed, "best_val_loss": best_val, "best_epoch": best_epoch,
+               "epochs": len(history), "history": history,
+               "train_seconds": float(sum(h["seconds"] for h in history))}
+    if d.is_main:
+        final = DepthUNet(settings.widths, settings.sparse_channels, convs_per_stage=settings.convs_per_stage)
+        final.load_state_dict({k: v.cpu() for k, v in best.items()})
+        save_checkpoint(out / name, final, {**base_info, "model": name, "kind": "rgb_only" if name == RGB_ONLY else "member",
+                                            "seed": seed, "val_loss": best_val, "epoch": best_epoch})
+    d.barrier()
+    return summary

@@ -1,0 +1,86 @@
+"""Orchestration: train every member and the RGB-only model in order, then write the ensemble index and log."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from ..checkpoint import write_ensemble_index
+from ..dataset import manifest_hash
+from ..io_utils import ensure_writable_dir, write_json
+from ..sparse import depth_encoding
+from ..unet import DepthUNet, count_parameters
+from .baseline import RGB_ONLY, RGB_ONLY_SEED_OFFSET, rgb_only_splits
+from .batches import SparseBank, _split_stats, _to_split, load_training_data
+from .distributed import Dist, init_distributed
+from .loop import train_model
+from .profile import TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings
+from .report import log_validation_metrics, validation_metrics
+
+
+def train(data_dir: str | os.PathLike, out_dir: str | os.PathLike, settings: TrainSettings,
+          progress: Callable | None = None, log: Callable[[str], None] = print) -> dict:
+    """Train (or resume) the ensemble members and the RGB-only model; write the ensemble directory."""
+    d, device, created = init_distributed(settings.device)
+    try:
+        return _train(data_dir, out_dir, settings, d, device, progress, log)
+    finally:
+        if created:
+            dist.destroy_process_group()
+
+
+def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.device, progress, log) -> dict:
+    if settings.threads:
+        torch.set_num_threads(settings.threads)
+    say = log if d.is_main else (lambda _msg: None)
+    out = Path(out_dir)
+    if d.is_main:
+        ensure_writable_dir(out / "resume")
+    d.barrier()
+    train_arr, val_arr, manifest = load_training_data(data_dir, settings)
+    stats = _split_stats(train_arr)
+    say(f"data: {len(train_arr)} train / {len(val_arr)} val frames at {settings.resolution[0]}x{settings.resolution[1]}, "
+        f"{settings.sets_per_image} sparse sets per image; device {device}, {d.world} process(es)")
+    train_sets = SparseBank(train_arr.depth, settings.sets_per_image, settings.empty_sets, settings.density,
+                            settings.seed + TRAIN_SETS_SEED_OFFSET, stretch=settings.stretch)
+    val_sets = SparseBank(val_arr.depth, settings.val_sets_per_image, settings.empty_sets, settings.density,
+                          settings.seed + VAL_SETS_SEED_OFFSET)
+    val_ids = np.arange(len(val_sets))
+    enc = depth_encoding(settings.sparse_encoding)
+    train_split, val_split = _to_split(train_arr, train_sets, enc), _to_split(val_arr, val_sets, enc)
+    base_info = {"profile": settings.profile, "resolution": list(settings.resolution), "depth_encoding": enc,
+                 "data_manifest_hash": manifest_hash(manifest), "data_dir": str(data_dir),
+                 "train_frames": len(train_arr), "val_frames": len(val_arr), "settings": settings.run_key()}
+    models = [(f"member_{k}", settings.seed + k) for k in range(settings.members)]
+    if settings.rgb_only:
+        models.append((RGB_ONLY, settings.seed + RGB_ONLY_SEED_OFFSET))
+    summaries = []
+    for name, seed in models:
+        if name == RGB_ONLY:
+            tr, va, ids = rgb_only_splits(train_arr, val_arr, settings, enc)
+        else:
+            tr, va, ids = train_split, val_split, val_ids
+        summaries.append(train_model(name, seed, tr, va, ids, settings, stats, out, d, device, progress, say, base_info))
+    result = {"profile": settings.profile, "resolution": list(settings.resolution), "parameters_per_model":
+              count_parameters(DepthUNet(settings.widths, settings.sparse_channels,
+                                                   convs_per_stage=settings.convs_per_stage)),
+              "data_manifest_hash": base_info["data_manifest_hash"], "models": summaries,
+              "train_seconds": float(sum(s["train_seconds"] for s in summaries)), "world_size": d.world}
+    if d.is_main:
+        members = [s["model"] for s in summaries if s["model"] != RGB_ONLY]
+        info = {"profile": settings.profile, "resolution": list(settings.resolution),
+                "data_manifest_hash": base_info["data_manifest_hash"],
+                "seeds": {s["model"]: s["seed"] for s in summaries},
+                "val_loss": {s["model"]: s["best_val_loss"] for s in summaries}}
+        write_ensemble_index(out, members, RGB_ONLY if settings.rgb_only else None, info)
+        metrics = validation_metrics(out, data_dir, touches=(0, 25), limit=settings.max_frames)
+        result["val_metrics"] = metrics
+        log_validation_metrics(metrics, log)
+        write_ensemble_index(out, members, RGB_ONLY if settings.rgb_only else None, {**info, "val_metrics": metrics})
+        write_json(out / "training_log.json", result)
+    d.barrier()
+    return result

@@ -1,0 +1,155 @@
+"""Replay node: republishes a recorded bag's messages onto their original topics, as the raw CDR bytes
+recorded, with the recorded timing scaled by a rate and each topic's recorded QoS (`probemde replay`).
+
+rclpy is imported only once the bag has been checked, so a bad bag fails fast and without ROS.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from probemde_core.bag import BagError, PlaybackClock, QosProfile, bag_info, normalize_type_name, playback_qos, read_bag
+from probemde_core.bag.errors import BagTruncatedWarning
+from probemde_core.contract import REPLAY
+from probemde_core.errors import ProbeMDEError
+
+
+@dataclass
+class ReplayReport:
+    """What one replay published."""
+
+    bag: Path
+    topics: list[str]
+    counts: dict[str, int]         # messages published per topic
+    loops: int
+    wall_s: float
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+
+def _message_class(type_name: str):
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    except (ImportError, AttributeError):
+        raise ProbeMDEError(f"cannot replay {type_name}: its Python message package '{pkg}' is not installed") from None
+
+
+def _rclpy_qos(q: QosProfile):
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    kw = dict(history=HistoryPolicy[q.history.upper()], depth=q.depth,
+              reliability=ReliabilityPolicy[q.reliability.upper()],
+              durability=DurabilityPolicy[q.durability.upper()],
+              liveliness=LivelinessPolicy[q.liveliness.upper()],
+              avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
+    for name in ("deadline", "lifespan", "liveliness_lease_duration"):
+        ns = getattr(q, name + "_ns")
+        if ns is not None:
+            kw[name] = Duration(nanoseconds=ns)
+    return QoSProfile(**kw)
+
+
+def _sleep_until(t: float) -> None:
+    while True:
+        left = t - time.monotonic()
+        if left <= 0:
+            return
+        time.sleep(min(left, 0.1))
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr)
+
+
+def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
+               delay: float = 0.5, wait_for_subscribers: float = 0.0, log: Callable[[str], None] = _stderr,
+               progress: Callable[[int, str], Any] | None = None) -> ReplayReport:
+    """Publish every message of ``bag`` (of ``topics``; all by default) with its recorded timing divided by
+    ``rate``, again and again with ``loop`` until Ctrl-C (KeyboardInterrupt, re-raised after the node is shut down).
+
+    ``log`` gets the warnings (a truncated bag, an interrupted replay); ``progress(total, desc)`` makes a bar
+    with update(n) and close().
+    """
+    info = bag_info(bag)
+    if info.truncated:
+        log(f"warning: {info.note}")
+    if info.message_count == 0:
+        raise BagError(f"bag '{bag}' holds no messages")
+    chosen = info.select(topics)
+    classes = {t: _message_class(info.topics[t].type_name) for t in chosen}
+    total = sum(info.topics[t].message_count for t in chosen)
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
+
+    # Python's own Ctrl-C handling (KeyboardInterrupt), so the loop below stops where it is and
+    # the finally block shuts the node down; the CLI turns the interrupt into exit status 130.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    counts = {t: 0 for t in chosen}
+    loops = 0
+    start = time.monotonic()
+    try:
+        node = rclpy.create_node(REPLAY)
+        pubs = {t: node.create_publisher(classes[t], t, _rclpy_qos(playback_qos(info.topics[t].qos)))
+                for t in chosen}
+        deadline = time.monotonic() + wait_for_subscribers
+        while wait_for_subscribers and time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in pubs.values()):
+                break
+            time.sleep(0.05)
+        time.sleep(delay)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BagTruncatedWarning)   # already said once above
+            while True:
+                loops += 1
+                clock = None
+                bar = progress(total, f"replay x{rate:g}" + (f" loop {loops}" if loop else "")) if progress else None
+                for msg in read_bag(bag, topics=chosen, info=info):
+                    if clock is None:
+                        clock = PlaybackClock(rate, msg.log_time_ns, time.monotonic())
+                    _sleep_until(clock.due_s(msg.log_time_ns))
+                    pubs[msg.topic].publish(msg.data)         # raw CDR bytes: no (de)serialisation
+                    counts[msg.topic] += 1
+                    if bar is not None:
+                        bar.update(1)
+                if bar is not None:
+                    bar.close()
+                if not loop:
+                    break
+        for p in pubs.values():                               # let reliable readers receive the tail
+            p.wait_for_all_acked(Duration(seconds=2.0))
+    except KeyboardInterrupt:
+        log(f"stopped after {sum(counts.values())} messages")
+        raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return ReplayReport(bag=bag, topics=chosen, counts=counts, loops=loops, wall_s=time.monotonic() - start)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m probemde_nodes.nodes.replay BAG ...` is `probemde replay BAG ...`."""
+    from ..cli import main as cli_main
+    return cli_main(["replay", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

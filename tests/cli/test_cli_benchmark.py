@@ -1,0 +1,75 @@
+"""`probemde benchmark` from the command line on tiny test scenes with a small randomly initialised ensemble.
+
+The benchmark itself (no CLI) is tested in tests/core/test_benchmark.py."""
+import json
+
+import pytest
+
+from probemde_core.config import split_seed_ranges
+
+from helpers import tiny_ensemble
+
+RES = (32, 32)
+TEST_LO = split_seed_ranges()["test"][0]
+SEEDS = [TEST_LO, TEST_LO + 1]
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    return tiny_ensemble(tmp_path_factory.mktemp("ens"), RES)
+
+
+def _cli(argv):
+    from probemde_nodes.cli import main
+
+    return main(argv)
+
+
+def test_cli_end_to_end(weights, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 2}",
+               "--iterations", "2", "--per-iteration", "3", "--strategies", "no_sparse,random,probemde",
+               "--planner-option", "probemde.iterations=30", "--uncertainty", "log_depth",
+               "--json", str(out / "b.json"),
+               "--markdown", str(out / "b.md"), "--figure", str(out / "fig4.png"),
+               "--figure-seed", str(SEEDS[0] + 5), "--plots", str(out / "plots")])
+    assert rc == 0
+    doc = json.loads((out / "b.json").read_text())
+    assert list(doc["results"]) == ["no_sparse", "random", "probemde"]
+    assert [e["probes"] for e in doc["results"]["probemde"]] == [0, 3, 6]
+    assert doc["config"]["planner_config"]["probemde"] == {"iterations": 30}
+    assert doc["config"]["uncertainty"] == "log_depth"
+    assert "Table" not in capsys.readouterr().err
+    assert "RMSE (mm)" in (out / "b.md").read_text()
+    for f in ("fig4.png", "plots/metrics_vs_probes.png", "plots/planning_time.png"):
+        assert (out / f).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "0:2"], "outside the test range"),
+    (["--figure", "F.png", "--figure-seed", "3"], "outside the test range"),
+    (["--strategies", "random", "--planner-option", "probemde.step_size=0.1"], "not a benchmarked planner"),
+    (["--strategies", "random", "--figure", "F.png"], "--figure-strategy probemde is not among"),
+    (["--planner-option", "probemde.stepsize=0.1", "--iterations", "1"], "no option stepsize"),
+])
+def test_cli_user_errors(weights, tmp_path, capsys, argv, message):
+    argv = [a.replace("F.png", str(tmp_path / "f.png")) for a in argv]
+    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}"] + argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+
+
+def test_cli_missing_weights_and_rgb_only(tmp_path, capsys):
+    rc = _cli(["benchmark", "--weights", str(tmp_path / "nope"), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}"])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err
+    no_rgb = tiny_ensemble(tmp_path / "ens", RES, members=2, rgb_only=False)
+    rc = _cli(["benchmark", "--weights", str(no_rgb), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}"])
+    assert rc == 2 and "no RGB-only model" in capsys.readouterr().err
+
+
+def test_cli_bad_arguments_exit_2(capsys):
+    for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"], ["--uncertainty", "m2"]):
+        with pytest.raises(SystemExit) as exc:
+            _cli(["benchmark"] + argv)
+        assert exc.value.code == 2
+    assert "unknown strategy 'best'" in capsys.readouterr().err

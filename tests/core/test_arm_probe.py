@@ -1,0 +1,181 @@
+"""Probing simulated airways with the simulated arm: contact accuracy, safety, statuses, touch callable.
+
+`probemde probe` (the CLI) is tested in tests/cli/test_cli_probe.py."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.contact import detect_contact
+from probemde_core.arm.probe import STATUSES, ArmTouch, SimulatedArm, probe
+from probemde_core.arm.safety import path_length_from
+from probemde_core.arm.workspace import arm_workspace, reachability_mask
+from probemde_core.config import split_seed_ranges
+from probemde_core.errors import ProbeMDEError
+from probemde_core.render import render_frame
+from probemde_core.scene import AirwayScene
+
+RES = 40
+TEST_SEEDS = split_seed_ranges()["test"]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_arm_config()
+
+
+@pytest.fixture(scope="module")
+def world():
+    scene = AirwayScene.from_seed(TEST_SEEDS[0])
+    frame = render_frame(scene, RES, RES)
+    return scene, frame
+
+
+@pytest.fixture(scope="module")
+def mask(world, cfg):
+    scene, frame = world
+    return reachability_mask(frame.camera, frame.depth, cfg)
+
+
+def pick(mask_2d, n, seed=0):
+    v, u = np.nonzero(mask_2d)
+    idx = np.random.default_rng(seed).choice(len(u), size=n, replace=False)
+    return [(int(u[i]), int(v[i])) for i in idx]
+
+
+def test_reachability_mask_shape_and_edge_cases(world, mask, cfg):
+    scene, frame = world
+    assert mask.shape == (RES, RES) and mask.dtype == bool
+    assert 0.05 < mask.mean() < 0.95
+    depth = frame.depth.copy()
+    depth[:] = np.nan
+    assert not reachability_mask(frame.camera, depth, cfg).any()
+    depth[:] = cfg.probing.max_range_m * 2            # beyond the probing range
+    assert not reachability_mask(frame.camera, depth, cfg).any()
+    with pytest.raises(ValueError):
+        reachability_mask(frame.camera, frame.depth[:-1], cfg)
+
+
+def test_probing_reachable_pixels_gives_contact_with_small_error(world, mask, cfg):
+    scene, frame = world
+    arm = SimulatedArm(cfg, np.random.default_rng(1))
+    for u, v in pick(mask, 4):
+        r = probe(scene, frame.camera, (u, v), arm=arm)
+        assert r.status == "contact", r.reason
+        assert abs(r.error_m) < 0.0025                    # model error + indentation: ~1 mm
+        assert np.hypot(r.measured_uv[0] - u, r.measured_uv[1] - v) < 1.5
+        assert abs(r.depth_m - frame.depth[v, u]) < 0.004   # and near the pixel's rendered depth
+        assert 0 < r.max_penetration_m <= cfg.safety.max_penetration_m
+        assert r.duration_s > 0 and len(r.signal_pf) == len(r.tip_path_m) == len(r.time_s)
+        assert r.compute_s < 5.0
+
+
+def test_perfect_arm_measures_the_indented_surface(world, mask):
+    """Without model or encoder errors the only error left is the tissue indentation before detection."""
+    scene, frame = world
+    cfg = load_arm_config().replace(**{"model_error.curvature_rel_std": 0.0, "model_error.base_offset_std_m": 0.0,
+                                       "model_error.base_rotation_std_deg": 0.0, "encoder.rotation_std_rad": 0.0,
+                                       "encoder.translation_std_m": 0.0})
+    arm = SimulatedArm(cfg, np.random.default_rng(2))
+    for px in pick(mask, 3, seed=5):
+        r = probe(scene, frame.camera, px, arm=arm)
+        assert r.status == "contact"
+        assert np.allclose(r.sensed_point_m, r.true_contact_m, atol=1e-6)   # samples interpolate FK nodes
+        sd = scene.signed_distance(r.true_contact_m[None])[0]
+        lo, hi = cfg.sensor.indentation_m - 1e-4, cfg.sensor.indentation_m + 1e-4
+        assert lo < -sd < hi
+        assert 0 <= r.error_m < 0.002                    # indentation biases depths deep, never shallow
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(TEST_SEEDS[0], TEST_SEEDS[0] + 50), u=st.floats(0, 23), v=st.floats(0, 23),
+       arm_seed=st.integers(0, 10_000))
+def test_probe_never_breaks_the_penetration_or_joint_limits(seed, u, v, arm_seed):
+    cfg = load_arm_config()
+    scene = AirwayScene.from_seed(seed)
+    camera = scene.camera(24, 24)
+    arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
+    r = probe(scene, camera, (u, v), arm=arm)
+    assert r.status in STATUSES
+    assert r.max_penetration_m <= cfg.safety.max_penetration_m
+    if len(r.tip_path_m):
+        assert (-scene.signed_distance(r.tip_path_m)).max() <= cfg.safety.max_penetration_m
+        assert ((r.actuators >= arm.lower) & (r.actuators <= arm.upper)).all()
+    if r.status == "contact":
+        assert np.isfinite(r.depth_m) and np.isfinite(r.error_m)
+    else:
+        assert np.isnan(r.depth_m) and r.measured_uv is None and r.reason
+
+
+def test_pixel_with_tissue_nearer_than_the_arm_can_reach_is_unreachable(world, mask, cfg):
+    """Peripheral wall close to the lens: the arm cannot bend onto the ray before the tissue, so the tip
+    meets tissue on its approach; that touch is not of the requested ray and must not be reported as one."""
+    scene, frame = world
+    near = ~mask & np.isfinite(frame.depth) & (frame.depth < 0.006)
+    v, u = np.nonzero(near)
+    assert len(u)
+    r = probe(scene, frame.camera, (u[0], v[0]), arm=SimulatedArm(cfg, np.random.default_rng(0)))
+    assert r.status == "unreachable", r.reason
+    assert np.isnan(r.depth_m) and r.measured_uv is None and np.isnan(r.error_m)
+    assert r.gt_depth_m == pytest.approx(frame.depth[v[0], u[0]], abs=5e-4)
+    assert r.max_penetration_m <= cfg.safety.max_penetration_m
+
+
+def test_tissue_beyond_the_probing_range_gives_no_contact(world, mask):
+    scene, frame = world
+    cfg = load_arm_config().replace(**{"probing.max_range_m": 0.012})
+    deep = mask & (frame.depth > 0.02)                 # traceable rays whose tissue lies far beyond 12 mm
+    ws = arm_workspace(cfg)
+    t = np.arange(cfg.probing.min_depth_m, 0.012, cfg.probing.waypoint_spacing_m)
+    v, u = np.nonzero(deep)
+    ok = ws.ray_reachable(frame.camera.rays(np.stack([u, v], 1)), t)[:, -3:].all(axis=1)
+    assert ok.any()
+    r = probe(scene, frame.camera, (u[ok][0], v[ok][0]), arm=SimulatedArm(cfg, np.random.default_rng(0)))
+    assert r.status == "no_contact", r.reason
+    assert r.max_penetration_m == 0
+
+
+def test_flaky_sensor_triggers_the_safety_stop(world, mask):
+    """A sensor whose contact never confirms (debounce far longer than allowed) must be stopped by the monitor.
+
+    Such a config fails validation, so it is built around it: the monitor is the backstop if the sensor
+    misbehaves in ways the config did not foresee.
+    """
+    import dataclasses
+
+    cfg = load_arm_config()
+    bad = dataclasses.replace(cfg, sensor=dataclasses.replace(cfg.sensor, debounce_samples=10_000))
+    scene, frame = world
+    r = probe(scene, frame.camera, pick(mask, 1, seed=7)[0], arm=SimulatedArm(bad, np.random.default_rng(3)))
+    assert r.status == "safety_stop"
+    crossing = detect_contact(r.signal_pf, r.tare_pf, cfg.sensor).first_crossing
+    assert crossing >= 0
+    advanced = path_length_from(r.commanded_tip_m, crossing)[-1]
+    assert advanced <= cfg.safety.max_advance_after_crossing_m + 1e-4
+    assert r.max_penetration_m <= cfg.safety.max_penetration_m
+
+
+def test_pixel_outside_the_image_is_a_clear_error(world):
+    scene, frame = world
+    with pytest.raises(ProbeMDEError, match="outside"):
+        probe(scene, frame.camera, (RES + 3, 2))
+    with pytest.raises(ProbeMDEError, match="pixel"):
+        probe(scene, frame.camera, (1.0, 2.0, 3.0))
+
+
+def test_touch_callable_reports_measurements_and_failures(world, mask, cfg):
+    scene, frame = world
+    touch = ArmTouch(scene, frame.camera, cfg, np.random.default_rng(4))
+    good = pick(mask, 1, seed=9)[0]
+    out = touch(np.array([good]))
+    assert out.shape == (1, 3) and np.isfinite(out).all()
+    assert abs(out[0, 0] - good[0]) < 1.5 and abs(out[0, 2] - frame.depth[good[1], good[0]]) < 0.004
+    v, u = np.nonzero(~mask & np.isfinite(frame.depth))
+    chosen = np.linspace(0, len(u) - 1, 3).astype(int)
+    rows = touch(np.stack([u[chosen], v[chosen]], axis=1))
+    assert rows.shape == (3, 3) and np.isnan(rows).all(axis=1).any()   # pixels outside the mask fail: NaN rows
+    assert len(touch.results) == 1 + len(chosen)
+    for row, r in zip(rows, touch.results[1:]):
+        made_contact = r.status == "contact" and frame.camera.contains(np.array([r.measured_uv]))[0]
+        assert np.isfinite(row).all() == made_contact

@@ -1,0 +1,220 @@
+"""The simulated benchmark end to end on 2 tiny test scenes with a small randomly initialised ensemble.
+
+`probemde benchmark` (the CLI over the same ensemble) is tested in tests/cli/test_cli_benchmark.py."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from probemde_core import benchmark as bm
+from probemde_core.benchmark_report import markdown_report
+from probemde_core.config import split_seed_ranges
+from probemde_core.ensemble import Ensemble, load_rgb_only
+from probemde_core.errors import ProbeMDEError
+from probemde_core.metrics import METRIC_KEYS, depth_metrics
+from probemde_core.planners import PLANNER_NAMES
+from probemde_core.sparse import encode_depth, sparse_map
+from probemde_core.stats import mean_ci95, paired_comparison
+from probemde_core.world import GroundTruthWorld, ground_truth_touch
+
+from helpers import tiny_ensemble
+
+RES = (32, 32)
+TEST_LO = split_seed_ranges()["test"][0]
+SEEDS = [TEST_LO, TEST_LO + 1]
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    return tiny_ensemble(tmp_path_factory.mktemp("ens"), RES)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return {s: GroundTruthWorld().render(s, *RES) for s in SEEDS}
+
+
+class CachedWorld(GroundTruthWorld):
+    """Ground-truth touches on frames rendered once per module; ``touch`` swaps in another sensor."""
+
+    def __init__(self, frames, touch=None):
+        self.frames, self.touch = frames, touch
+        if touch is not None:
+            self.name = touch.__name__
+
+    def render(self, seed, width, height):
+        return self.frames[seed]
+
+    def toucher(self, frame, strategy):
+        if self.touch is None:
+            return super().toucher(frame, strategy)
+        return lambda pixels: self.touch(frame, pixels)
+
+
+class RecordingEnsemble(Ensemble):
+    """The real ensemble, also recording every sparse set it was given."""
+
+    calls: list
+
+    def predict_batch(self, rgbs, sparse_points, gradient=True):
+        self.calls.append([np.array(p, dtype=np.float64).reshape(-1, 3) for p in sparse_points])
+        return super().predict_batch(rgbs, sparse_points, gradient=gradient)
+
+
+@pytest.fixture(scope="module")
+def result(weights, frames):
+    ens = RecordingEnsemble.load(weights)
+    ens.calls = []
+    res = bm.run_benchmark(ens, SEEDS, iterations=3, per_iteration=4, rgb_only=load_rgb_only(weights),
+                           world=CachedWorld(frames), keep_arrays_for=[SEEDS[0]])
+    return res, ens
+
+
+def test_json_structure_and_probe_counts(result):
+    res, _ = result
+    doc = json.loads(json.dumps(res.to_json(), allow_nan=False))  # strict JSON
+    assert set(doc) >= {"config", "results", "paired", "timing"}
+    assert list(doc["results"]) == list(bm.STRATEGY_NAMES)
+    assert doc["config"]["seeds"] == [SEEDS[0], SEEDS[-1] + 1] and doc["config"]["split"] == "test"
+    assert doc["config"]["units"] == "metres"
+    assert len(doc["results"]["no_sparse"]) == 1 and doc["results"]["no_sparse"][0]["probes"] == 0
+    for name in PLANNER_NAMES:
+        entries = doc["results"][name]
+        assert [e["probes"] for e in entries] == [0, 4, 8, 12]
+        for e in entries:
+            assert set(e["mean"]) == set(METRIC_KEYS) == set(e["ci95"])
+            assert e["scenes"] == 2
+            assert 0 < e["mean"]["rmse"] < 1.0  # metres, not millimetres
+    # every strategy starts from the same 0-probe prediction
+    first = {doc["results"][n][0]["mean"]["abs_rel"] for n in PLANNER_NAMES}
+    assert len(first) == 1
+    assert set(doc["paired"]) == set(bm.STRATEGY_NAMES) - {"probemde"}
+    c = doc["paired"]["random"]["metrics"]["rmse"]
+    assert set(c) >= {"mean_difference", "ci95", "p_ttest", "p_wilcoxon", "reference_better"}
+    assert doc["paired"]["random"]["probes"] == 12
+    t = doc["timing"]["strategies"]["probemde"]
+    assert t["planning_per_iteration"]["count"] == 2 * 3 and t["planning_per_iteration"]["median_ms"] > 0
+    assert len(doc["per_scene"]["probemde"]["metrics"]) == 2
+
+
+def test_mean_and_ci_match_per_scene_metrics(result):
+    res, _ = result
+    doc = res.to_json()
+    vals = [run[-1]["abs_rel"] for run in doc["per_scene"]["greedy_gradient"]["metrics"]]
+    e = doc["results"]["greedy_gradient"][-1]
+    assert e["mean"]["abs_rel"] == pytest.approx(np.mean(vals))
+    half = 12.706204736 * np.std(vals, ddof=1) / math.sqrt(2)  # t(0.975, 1 dof)
+    assert e["ci95"]["abs_rel"] == pytest.approx(half, rel=1e-6)
+
+
+def test_touched_pixels_get_exactly_their_ground_truth(result, frames, weights):
+    res, ens = result
+    names = [n for n in bm.STRATEGY_NAMES if n != "no_sparse"]
+    for scene in res.scenes:
+        gt = frames[scene.seed].depth
+        for n in names:
+            run = scene.runs[n]
+            px = np.concatenate(run.pixels)
+            assert len(px) == 12 and len({tuple(p) for p in px.tolist()}) == 12
+            assert np.isfinite(gt[px[:, 1], px[:, 0]]).all()
+            np.testing.assert_array_equal(run.sparse_points[:, :2], px)
+            np.testing.assert_array_equal(run.sparse_points[:, 2], gt[px[:, 1], px[:, 0]].astype(np.float64))
+            # ... and that is what the network sees in S (encoded depth at those pixels, -1 elsewhere)
+            s = sparse_map(run.sparse_points, *RES, ens.encoding)
+            expected = encode_depth(gt[px[:, 1], px[:, 0]].astype(np.float64), ens.encoding).astype(np.float32)
+            np.testing.assert_array_equal(s[px[:, 1], px[:, 0]], expected)
+            assert (s == -1).sum() == RES[0] * RES[1] - 12
+    # per scene: one 0-probe prediction, then one batch per iteration with every strategy's growing set
+    assert len(ens.calls) == 2 * (1 + 3)
+    assert [len(p) for p in ens.calls[0]] == [0]
+    for it, call in enumerate(ens.calls[1:4], start=1):
+        assert [len(p) for p in call] == [4 * it] * len(names)
+        np.testing.assert_array_equal(call[names.index("probemde")], res.scenes[0].runs["probemde"].sparse_points[:4 * it])
+
+
+def test_metrics_are_of_the_kept_predictions(result, frames):
+    res, _ = result
+    scene = res.scenes[0]
+    run = scene.runs["probemde"]
+    assert len(run.predictions) == 4
+    for p, m in zip(run.predictions, run.metrics):
+        assert m == depth_metrics(p.depth, frames[scene.seed].depth)
+    assert res.scenes[1].runs["probemde"].predictions == []  # arrays only for the figure scene
+
+
+def test_markdown_and_figures(result, tmp_path):
+    from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_planning_time, plot_scene_figure
+
+    res, _ = result
+    doc = res.to_json()
+    md = markdown_report(doc)
+    assert "SqRel (mm)" in md and "RMSE (mm)" in md and "ProbeMDE (Ours) (12 probes)" in md
+    rmse_mm = doc["results"]["random"][-1]["mean"]["rmse"] * 1e3
+    assert f"{rmse_mm:.3f}" in md
+    for f, args in ((plot_metrics_vs_probes, (doc,)), (plot_planning_time, (doc,)),
+                    (plot_scene_figure, (res.scenes[0],))):
+        out = tmp_path / f"{f.__name__}.png"
+        f(*args, out)
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no kept predictions"):
+        plot_scene_figure(res.scenes[1], tmp_path / "x.png")
+
+
+def test_touch_callable_can_fail_and_move_points(weights, frames):
+    """An arm-like touch: every other probe fails, the others land one pixel right with a biased depth."""
+    ens = Ensemble.load(weights)
+
+    def flaky_touch(frame, pixels):
+        out = ground_truth_touch(frame, pixels)
+        out[::2, 2] = np.nan
+        out[1::2, 0] = np.minimum(out[1::2, 0] + 1, RES[0] - 1)
+        out[1::2, 2] *= 1.01
+        return out
+
+    res = bm.run_benchmark(ens, SEEDS[:1], iterations=2, per_iteration=4, strategies=["greedy_variance", "random"],
+                           world=CachedWorld(frames, flaky_touch))
+    run = res.scenes[0].runs["greedy_variance"]
+    assert run.probes == [0, 4, 8]
+    assert len(run.sparse_points) == 4
+    assert np.all(np.isfinite(run.sparse_points))
+    all_px = np.concatenate(run.pixels)
+    assert len({tuple(p) for p in all_px.tolist()}) == 8  # failed pixels are not chosen again
+    assert res.config["touch"] == "flaky_touch"
+
+
+def test_seed_checks_and_errors(weights, frames):
+    ens = Ensemble.load(weights)
+    val_lo = split_seed_ranges()["val"][0]
+    with pytest.raises(ProbeMDEError, match="outside the test range.*val scene"):
+        bm.run_benchmark(ens, [val_lo], iterations=1, per_iteration=1, strategies=["random"])
+    with pytest.raises(ProbeMDEError, match="outside the test range"):
+        bm.check_seeds([5])
+    bm.check_seeds([val_lo], split="val")
+    with pytest.raises(ProbeMDEError, match="unknown strategy 'best'"):
+        bm.run_benchmark(ens, SEEDS, strategies=["best"])
+    with pytest.raises(ProbeMDEError, match="needs the RGB-only model"):
+        bm.run_benchmark(ens, SEEDS, strategies=["no_sparse"])
+    with pytest.raises(ProbeMDEError, match="repeat"):
+        bm.run_benchmark(ens, [SEEDS[0], SEEDS[0]], strategies=["random"])
+    with pytest.raises(ProbeMDEError, match="no option"):
+        bm.run_benchmark(ens, SEEDS, strategies=["probemde"], planner_config={"probemde": {"stepsize": 1}})
+    with pytest.warns(UserWarning, match="not checked"):
+        r = bm.run_benchmark(ens, [val_lo], iterations=1, per_iteration=2, strategies=["random"], split=None,
+                             world=CachedWorld({val_lo: frames[SEEDS[0]]}))
+    assert r.config["split"] is None
+
+
+def test_mean_ci95_and_paired_statistics():
+    mean, half = mean_ci95([1.0, 2.0, 3.0, 4.0])
+    assert mean == 2.5 and half == pytest.approx(3.182446305 * np.std([1, 2, 3, 4], ddof=1) / 2)
+    assert mean_ci95([1.0])[1] is None
+    rng = np.random.default_rng(0)
+    base = rng.random(30)
+    ours = [dict.fromkeys(METRIC_KEYS, v - 0.1) for v in base]
+    theirs = [dict.fromkeys(METRIC_KEYS, v) for v in base + rng.normal(0, 0.01, 30)]
+    cmp = paired_comparison(ours, theirs)
+    assert cmp["rmse"]["mean_difference"] == pytest.approx(-0.1, abs=0.01)
+    assert cmp["rmse"]["p_ttest"] < 1e-6 and cmp["rmse"]["reference_better"] is True
+    assert cmp["delta1"]["reference_better"] is False  # a lower delta is worse
+

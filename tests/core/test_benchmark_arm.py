@@ -1,0 +1,30 @@
+"""`probemde benchmark --probe arm`: the simulated arm supplies touched depths; failures count in the budget."""
+import numpy as np
+
+from probemde_core import benchmark as bm
+from probemde_core.arm.world import ArmWorld
+from probemde_core.config import split_seed_ranges
+from probemde_core.ensemble import Ensemble
+
+from helpers import tiny_ensemble
+
+SEED = split_seed_ranges()["test"][0] + 3
+
+
+def test_arm_touches_reachable_pixels_with_measured_depths(tmp_path):
+    ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
+    arm = ArmWorld(seed=1)
+    planners = {"random": bm.make_planner("random")}
+    scene = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=5, world=arm, keep_arrays=True)
+    run = scene.runs["random"]
+    assert run.probes == [0, 5, 10], "every probe counts against the budget, failed or not"
+    frame = arm.render(SEED, 64, 64)
+    reachable = arm.allowed(frame)
+    px = np.concatenate(run.pixels)
+    assert reachable[px[:, 1], px[:, 0]].all(), "planners choose only pixels the arm can reach"
+    assert len(run.sparse_points) + sum(run.failed_touches) == 10
+    assert len(run.sparse_points) >= 7, "most reachable probes make contact"
+    gt = frame.depth[np.rint(run.sparse_points[:, 1]).astype(int), np.rint(run.sparse_points[:, 0]).astype(int)]
+    err = run.sparse_points[:, 2] - gt
+    assert np.nanmedian(np.abs(err)) < 3e-3, "measured depths are close to the truth"
+    assert not np.allclose(err, 0), "but they are measurements, not the ground truth itself"

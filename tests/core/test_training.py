@@ -1,0 +1,218 @@
+"""Training: members + RGB-only, best-validation weights, resume, errors, and torchrun/DDP equivalence.
+
+`probemde train` (the CLI) is tested in tests/cli/test_cli_train.py."""
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from probemde_core import dataset as ds
+from probemde_core.checkpoint import load_tensors
+from probemde_core.ensemble import Ensemble, load_rgb_only
+from probemde_core.errors import CheckpointError, DatasetError, ProbeMDEError
+from probemde_core.training import TrainSettings, settings_from_profile, train
+
+RES = 32
+DENSITY = {"random_points": [1, 20], "cluster_count": [1, 2], "cluster_points": [2, 6],
+           "cluster_sigma_frac": [0.05, 0.1], "pixel_probability": [0.005, 0.03]}
+
+
+def make_dataset(root: Path, n_train=8, n_val=3, res=RES, complete=True) -> Path:
+    """Synthetic RGB-D frames: a bright near wall and a dark far lumen, some invalid pixels."""
+    m = ds.new_manifest("synthetic-test", (res, res))
+    yy, xx = np.mgrid[0:res, 0:res]
+    for split, n, base in (("train", n_train, 0), ("val", n_val, 100)):
+        for i in range(n):
+            g = np.random.default_rng(base + i)
+            cx, cy = g.uniform(0.3, 0.7, 2) * res
+            r2 = ((xx - cx) ** 2 + (yy - cy) ** 2) / (0.3 * res) ** 2
+            depth = (0.01 + 0.08 * np.exp(-r2)).astype(np.float32)
+            depth[0, :3] = np.nan
+            shade = np.clip((0.012 / np.nan_to_num(depth, nan=0.09)) ** 2, 0, 1)
+            rgb = np.stack([shade, 0.6 * shade, 0.5 * shade], -1) + g.normal(0, 0.02, (res, res, 3))
+            rec = ds.FrameRecord((np.clip(rgb, 0, 1) * 255).astype(np.uint8), depth, np.array([20.0, 20.0, 15.5, 15.5]))
+            name = ds.frame_name(split, i)
+            ds.write_frame(root / name, rec)
+            m["splits"][split].append(name)
+    m["complete"] = complete
+    ds.write_manifest(root, m)
+    return root
+
+
+def tiny_settings(**kw) -> TrainSettings:
+    s = TrainSettings(profile="cpu", resolution=(RES, RES), widths=[4, 8, 8], epochs=2, batch_size=4, members=2,
+                      sets_per_image=3, empty_sets=1, val_sets_per_image=2, density=DENSITY, precision="fp32",
+                      seed=7, device="cpu")
+    return replace(s, **kw)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("data"))
+
+
+def _weights(out: Path, name: str) -> dict:
+    return load_tensors(out / f"{name}.safetensors")
+
+
+def _quiet(_msg):
+    pass
+
+
+def test_trains_members_and_rgb_only_keeping_best_validation_weights(data, tmp_path):
+    out = tmp_path / "ens"
+    result = train(data, out, tiny_settings(), log=_quiet)
+    names = [m["model"] for m in result["models"]]
+    assert names == ["member_0", "member_1", "rgb_only"]
+    for m in result["models"]:
+        vals = [h["val_loss"] for h in m["history"]]
+        assert len(vals) == 2 and all(np.isfinite(vals))
+        assert m["best_val_loss"] == min(vals) and m["history"][m["best_epoch"] - 1]["val_loss"] == min(vals)
+        cfg = json.loads((out / f"{m['model']}.json").read_text())
+        assert cfg["val_loss"] == m["best_val_loss"] and cfg["epoch"] == m["best_epoch"]
+        assert cfg["data_manifest_hash"] == ds.manifest_hash(ds.read_manifest(data))
+        assert cfg["resolution"] == [RES, RES] and cfg["depth_encoding"]["unobserved"] == -1.0
+    cfgs = [json.loads((out / f"member_{k}.json").read_text()) for k in (0, 1)]
+    assert [c["seed"] for c in cfgs] == [7, 8]
+    w0, w1 = _weights(out, "member_0"), _weights(out, "member_1")
+    assert not torch.equal(w0["enc1.weight"], w1["enc1.weight"])      # different initialisations
+    log = json.loads((out / "training_log.json").read_text())
+    assert [len(m["history"]) for m in log["models"]] == [2, 2, 2]
+    ens = Ensemble.load(out)
+    rgb = ds.read_frame(data / "val/000000.npz").rgb
+    p = ens.predict(rgb, [[5, 5, 0.05]])
+    assert p.depth.shape == (RES, RES) and p.u_total > 0
+    assert load_rgb_only(out).predict_depth(rgb).shape == (RES, RES)
+    # the same command again finds everything done and changes nothing
+    again = train(data, out, tiny_settings(), log=_quiet)
+    assert [m["epochs"] for m in again["models"]] == [2, 2, 2]
+    torch.testing.assert_close(_weights(out, "member_0"), w0, rtol=0, atol=0)
+
+
+class _Interrupt:
+    """A progress bar that raises KeyboardInterrupt after ``after`` batches (an interrupted run)."""
+
+    count = 0
+
+    def __init__(self, after):
+        self.after = after
+
+    def __call__(self, total=None, desc="", unit=""):
+        return self
+
+    def update(self, n):
+        _Interrupt.count += n
+        if _Interrupt.count >= self.after:
+            raise KeyboardInterrupt
+
+    def set_postfix(self, **kw):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_interrupted_run_resumes_to_identical_weights(data, tmp_path):
+    s = tiny_settings(members=1, rgb_only=False, epochs=3)
+    straight = tmp_path / "straight"
+    train(data, straight, s, log=_quiet)
+    resumed = tmp_path / "resumed"
+    batches_per_epoch = 8 * 3 // 4
+    _Interrupt.count = 0
+    with pytest.raises(KeyboardInterrupt):
+        train(data, resumed, s, progress=_Interrupt(batches_per_epoch + 2), log=_quiet)   # dies in epoch 2
+    state = json.loads((resumed / "resume" / "member_0.json").read_text())
+    assert state["epoch"] == 1 and not (resumed / "member_0.safetensors").exists()
+    msgs = []
+    train(data, resumed, s, log=msgs.append)
+    assert any("resuming after epoch 1" in m for m in msgs)
+    torch.testing.assert_close(_weights(resumed, "member_0"), _weights(straight, "member_0"), rtol=0, atol=0)
+    # only the newest state tensors are kept
+    assert len(list((resumed / "resume").glob("member_0.e*.safetensors"))) == 1
+
+
+def test_resume_with_other_settings_is_refused(data, tmp_path):
+    s = tiny_settings(members=1, rgb_only=False, epochs=1)
+    train(data, tmp_path, s, log=_quiet)
+    with pytest.raises(CheckpointError, match="other settings.*lr"):
+        train(data, tmp_path, replace(s, lr=1e-3, epochs=2), log=_quiet)
+
+
+def test_dataset_errors(data, tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        train(tmp_path / "nothing", tmp_path / "o", tiny_settings(), log=_quiet)
+    with pytest.raises(DatasetError, match="32x32 but 64x64"):
+        train(data, tmp_path / "o", tiny_settings(resolution=(64, 64)), log=_quiet)
+    partial = make_dataset(tmp_path / "partial", 2, 1, complete=False)
+    with pytest.raises(DatasetError, match="incomplete"):
+        train(partial, tmp_path / "o", tiny_settings(), log=_quiet)
+
+
+def test_profiles_load_and_overrides_apply():
+    cpu, paper = settings_from_profile("cpu"), settings_from_profile("paper", epochs=3)
+    assert paper.resolution == (512, 512) and paper.widths == [64, 128, 256] and paper.epochs == 3
+    assert cpu.lr == paper.lr == 3e-4 and cpu.members == paper.members == 3
+    assert cpu.sets_per_image == paper.sets_per_image == 10
+    with pytest.raises(ProbeMDEError, match="unknown profile"):
+        settings_from_profile("gpu")
+
+
+DDP_SCRIPT = """
+import sys, json
+from dataclasses import replace
+sys.path.insert(0, {tests!r})
+from test_training import tiny_settings
+from probemde_core.training import train
+train({data!r}, {out!r}, tiny_settings(members=1, rgb_only=False, batch_size=3), log=lambda m: None)
+"""
+
+
+def test_torchrun_two_processes_match_the_single_process_run(data, tmp_path):
+    single = tmp_path / "single"
+    # batch 3 over 2 ranks: shards of 2 and 1 images, so the loss weighting across ranks matters
+    train(data, single, tiny_settings(members=1, rgb_only=False, batch_size=3), log=_quiet)
+    script = tmp_path / "ddp_train.py"
+    script.write_text(DDP_SCRIPT.format(tests=str(Path(__file__).parent), data=str(data), out=str(tmp_path / "ddp")))
+    torchrun = Path(sys.executable).parent / "torchrun"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PROBEMDE_NO_PROGRESS": "1"}
+    proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", str(script)],
+                          capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    log = json.loads((tmp_path / "ddp" / "training_log.json").read_text())
+    assert log["world_size"] == 2
+    # each rank trained on its own shard: together they saw every sample once per epoch
+    assert [h["samples"] for h in log["models"][0]["history"]] == [8 * 3, 8 * 3]
+    ref = json.loads((single / "training_log.json").read_text())
+    np.testing.assert_allclose([h["train_loss"] for h in log["models"][0]["history"]],
+                               [h["train_loss"] for h in ref["models"][0]["history"]], rtol=1e-4)
+    a, b = _weights(tmp_path / "ddp", "member_0"), _weights(single, "member_0")
+    for k in b:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-3, atol=1e-5)
+
+
+def test_depth_stretch_scales_ground_truth_and_touches_together(data):
+    from probemde_core.training import SparseBank, _to_split, load_training_data
+    from probemde_core.sparse import depth_encoding
+    tr, _, _ = load_training_data(data, tiny_settings())
+    plain = _to_split(tr, SparseBank(tr.depth, 3, 1, DENSITY, 5), depth_encoding("linear"))
+    bank = SparseBank(tr.depth, 3, 1, DENSITY, 5, stretch={"probability": 1.0, "range": [2.0, 2.0]})
+    stretched = _to_split(tr, bank, depth_encoding("linear"))
+    ids = np.arange(len(bank))
+    _, s0, g0 = plain.batch(ids, torch.device("cpu"))
+    _, s1, g1 = stretched.batch(ids, torch.device("cpu"))
+    nonempty = torch.from_numpy(np.diff(bank.offsets) > 0)
+    torch.testing.assert_close(g1[nonempty], 2 * g0[nonempty], equal_nan=True)
+    torch.testing.assert_close(g1[~nonempty], g0[~nonempty], equal_nan=True)
+    touched = s0 > -1
+    assert touched.any() and torch.equal(touched, s1 > -1)
+    torch.testing.assert_close(s1[touched], 2 * s0[touched])
+    hb = SparseBank(tr.depth, 3, 1, DENSITY, 5, stretch={"probability": 0.5, "range": [0.5, 2.0]})
+    half = hb.factors
+    assert np.all(half[np.diff(hb.offsets) == 0] == 1.0)  # empty sets are never stretched
+    assert 0 < (half == 1.0).sum() < len(half) and half.min() >= 0.5 and half.max() <= 2.0

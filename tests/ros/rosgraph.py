@@ -1,0 +1,74 @@
+"""Helpers for tests over real DDS (tests/ros): an isolated ROS domain, node processes, and spinning until a
+condition. Helpers without ROS (e.g. ``tiny_ensemble``) are in tests/helpers.py."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+
+def isolate_domain() -> None:
+    """A ROS domain of this test process alone, discovered on localhost only (inherited by children)."""
+    os.environ["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def start_node(name: str, log_dir: Path, *params: str) -> subprocess.Popen:
+    """Start probemde_nodes.nodes.<name> with `-p key:=value` parameters; output goes to <log_dir>/<name>.log."""
+    cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
+    for p in params:
+        cmd += ["-p", p]
+    log = open(log_dir / f"{name}.log", "w")
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def stop(*procs: subprocess.Popen, timeout: float = 10.0) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+class Graph:
+    """A test-side rclpy context with one executor; nodes added to it are spun by ``wait_for``."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+
+    def node(self, name: str):
+        n = rclpy.create_node(name, context=self.context)
+        self.executor.add_node(n)
+        self.nodes.append(n)
+        return n
+
+    def wait_for(self, condition, timeout: float = 60.0, procs: tuple = ()) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            for p in procs:
+                assert p.poll() is None, f"a node exited early with code {p.returncode}"
+            self.executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def close(self) -> None:
+        for n in self.nodes:
+            n.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+

@@ -1,0 +1,139 @@
+"""`probemde replay` over real DDS: a plain rclpy subscriber, written as another stack would, receives a bag.
+
+Each test isolates itself with its own ROS_DOMAIN_ID and localhost-only discovery. The replay CLI's input
+errors (no DDS) are tested in tests/cli/test_cli_replay.py.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import zlib
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from probemde_core.bag import bag_info
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+from rclpy_bags import LATCHED, replay_bag
+
+
+def _domain(offset):
+    return (os.getpid() + offset) % 100 + 100
+
+
+@pytest.fixture
+def ros_env(monkeypatch, request):
+    """Unique domain per test, localhost discovery, for this process and the replay subprocess."""
+    domain = _domain(zlib.crc32(request.node.name.encode()) % 50)
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("PROBEMDE_NO_PROGRESS", "1")
+    return dict(os.environ)
+
+
+@pytest.fixture
+def bag(tmp_path):
+    return replay_bag(tmp_path)
+
+
+class Listener:
+    """A plain rclpy node in its own context, as another stack would subscribe."""
+
+    def __init__(self):
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("replay_listener", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.got = {"/probemde/depth": [], "/probemde/status": [], "/chatter": []}
+        self.times = []
+        self.node.create_subscription(Image, "/probemde/depth", self._depth, 10)
+        self.node.create_subscription(DiagnosticArray, "/probemde/status",
+                                      lambda m: self.got["/probemde/status"].append(m), LATCHED)
+        self.node.create_subscription(String, "/chatter", lambda m: self.got["/chatter"].append(m), 10)
+
+    def _depth(self, msg):
+        self.got["/probemde/depth"].append(msg)
+        self.times.append(time.monotonic())
+
+    def spin_until(self, done, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not done():
+            self.executor.spin_once(timeout_sec=0.05)
+        return done()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _replay(env, *args):
+    return subprocess.Popen([sys.executable, "-m", "probemde_nodes.cli", "replay", *map(str, args)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_replay_publishes_bag_with_recorded_timing_and_qos(ros_env, bag, tmp_path):
+    path, depth, status = bag
+    listener = Listener()
+    proc = None
+    try:
+        proc = _replay(ros_env, path, "--rate", "2", "--topics", "/probemde/depth", "/probemde/status",
+                       "--wait-for-subscribers", "15", "--delay", "0.3", "--json", tmp_path / "replay.json")
+        assert listener.spin_until(lambda: listener.got["/probemde/depth"], 25), proc.stderr.read() \
+            if proc.poll() is not None else "nothing received"
+        pubs = {t: listener.node.get_publishers_info_by_topic(t) for t in ("/probemde/depth", "/probemde/status")}
+        assert listener.spin_until(lambda: len(listener.got["/probemde/depth"]) == 5
+                                   and listener.got["/probemde/status"], 10)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        listener.close()
+    assert listener.got["/probemde/depth"] == depth                 # every field as published
+    for img in listener.got["/probemde/depth"]:
+        assert img.encoding == "32FC1" and img.header.frame_id == "camera_optical"
+    assert listener.got["/probemde/status"] == [status]
+    assert listener.got["/chatter"] == []                           # not selected
+    span = listener.times[-1] - listener.times[0]                   # 4 gaps of 0.2 s at rate 2
+    assert 0.25 < span < 0.9, span
+    info = bag_info(path)
+    (status_pub,) = pubs["/probemde/status"]                        # offered with the recorded QoS
+    assert status_pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert status_pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    (depth_pub,) = pubs["/probemde/depth"]
+    assert depth_pub.qos_profile.durability == DurabilityPolicy.VOLATILE
+    # the type hash our bag recorded is the one the live graph reports for the type
+    assert str(depth_pub.topic_type_hash) == info.topics["/probemde/depth"].type_hash
+    assert str(status_pub.topic_type_hash) == info.topics["/probemde/status"].type_hash
+    report = json.loads((tmp_path / "replay.json").read_text())
+    assert report["published"] == {"/probemde/depth": 5, "/probemde/status": 1}
+    assert "replayed 6 messages" in out
+
+
+def test_replay_loop_stops_cleanly_on_ctrl_c(ros_env, bag):
+    path, _, _ = bag
+    listener = Listener()
+    proc = None
+    try:
+        proc = _replay(ros_env, path, "--loop", "--rate", "4", "--topics", "/probemde/depth",
+                       "--wait-for-subscribers", "15", "--delay", "0")
+        assert listener.spin_until(lambda: len(listener.got["/probemde/depth"]) > 6, 25)   # into the 2nd loop
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        listener.close()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "interrupted" in err and "stopped after" in err
+

@@ -1,0 +1,84 @@
+"""The colcon workspace: it builds without a ROS install, `ros2 run` would find every node, one starts,
+and the launch file names only executables and parameter files that exist."""
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from std_msgs.msg import String
+
+from rosgraph import Graph, isolate_domain, stop
+from probemde_nodes.node_util import LATCHED_QOS
+
+ROOT = Path(__file__).resolve().parents[2]
+EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "session_recorder", "probemde")
+
+
+@pytest.fixture(scope="module")
+def install(tmp_path_factory):
+    base = tmp_path_factory.mktemp("colcon")
+    colcon = Path(sys.executable).with_name("colcon")
+    r = subprocess.run([str(colcon), "--log-base", str(base / "log"), "build", "--symlink-install",
+                        "--build-base", str(base / "build"), "--install-base", str(base / "install")],
+                       cwd=ROOT / "ros_ws", capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return base / "install"
+
+
+def prefix_of(install: Path, package: str) -> Path:
+    """What ament_index_python.get_package_prefix does for `ros2 run`, over the workspace's AMENT_PREFIX_PATH."""
+    from ament_index_python.packages import get_package_prefix
+
+    old = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join([str(install / package)] + ([old] if old else []))
+    try:
+        return Path(get_package_prefix(package))
+    finally:
+        if old is None:
+            del os.environ["AMENT_PREFIX_PATH"]
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = old
+
+
+def test_both_packages_build_as_ament_python(install):
+    for pkg in ("probemde_core", "probemde_nodes"):
+        assert (install / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg).is_file()
+        assert (install / pkg / "share" / pkg / "package.xml").is_file()
+
+
+def test_ros2_run_resolves_every_executable(install):
+    prefix = prefix_of(install, "probemde_nodes")
+    for exe in EXECUTABLES:
+        path = prefix / "lib" / "probemde_nodes" / exe
+        assert path.is_file() and os.access(path, os.X_OK), f"ros2 run probemde_nodes {exe} would fail"
+
+
+def test_an_installed_executable_starts_and_publishes(install, tmp_path):
+    isolate_domain()
+    exe = prefix_of(install, "probemde_nodes") / "lib" / "probemde_nodes" / "scene_publisher"
+    # as a ROS user runs it: source the workspace, then the executable `ros2 run` resolved
+    cmd = f"source '{install}/setup.bash' && exec '{exe}' --ros-args -p width:=16 -p height:=16 -p seed:=200004"
+    proc = subprocess.Popen(["bash", "-c", cmd], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    g = Graph()
+    try:
+        got = []
+        g.node("listener").create_subscription(String, "/sim/scene_description", got.append, LATCHED_QOS)
+        assert g.wait_for(lambda: got, 60, (proc,)), "the installed scene_publisher published nothing"
+        assert '"seed":200004' in got[0].data
+    finally:
+        g.close()
+        stop(proc)
+
+
+def test_launch_file_names_existing_executables_and_parameter_files():
+    launch = ROOT / "src" / "probemde_nodes" / "launch" / "probemde_session.launch.py"
+    tree = ast.parse(launch.read_text())
+    nodes = next(n for n in ast.walk(tree) if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES")
+    executables = [elt.elts[0].value for elt in nodes.value.elts]
+    setup = (ROOT / "src" / "probemde_nodes" / "setup.py").read_text()
+    for exe in executables:
+        assert f'"{exe} = probemde_nodes.nodes.{exe}:main"' in setup, f"{exe} is no console script"
+        assert (ROOT / "config" / f"{exe}.yaml").is_file(), f"config/{exe}.yaml is missing"
+        assert (ROOT / "src" / "probemde_nodes" / "probemde_nodes" / "nodes" / f"{exe}.py").is_file()
