@@ -1,7 +1,8 @@
 # SVGD probe planner (probemde_nodes probe_planner).
 probe_planner:
   ros__parameters:
-    strategy: probemde    # random | greedy_variance | stein_variance | greedy_gradient | probemde
+    strategy: probemde    # random | spaced_random | farthest_point | greedy_variance | stein_variance |
+                          # greedy_gradient | probemde | lookahead (beyond the paper)
     per_iteration: 5      # the paper: 5 probes per iteration ...
     iterations: 5         # ... for 5 iterations
     epsilon: 0.0          # stop once U_total <= epsilon [m^2]; 0 = budget only
@@ -10,3 +11,5 @@ probe_planner:
     arm_config: arm.yaml
     exhaustive: 0         # > 0: no planning; probe a grid of about N reachable points (paper, Physical Experiments)
     exhaustive_batch: 25  # exhaustive mode: targets sent per batch (each batch waits for its measurements)
+    weights: ""           # lookahead only: its ensemble ("" = the shipped default; the session passes the server's)
+    device: cpu

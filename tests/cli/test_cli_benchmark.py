@@ -40,8 +40,13 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     assert doc["config"]["planner_config"]["probemde"] == {"iterations": 30}
     assert doc["config"]["uncertainty"] == "log_depth"
     assert "Table" not in capsys.readouterr().err
-    assert "RMSE (mm)" in (out / "b.md").read_text()
-    for f in ("fig4.png", "plots/metrics_vs_probes.png", "plots/planning_time.png"):
+    md = (out / "b.md").read_text()
+    assert "RMSE (mm)" in md and "Uncertainty quality" in md and "delta method" in md
+    uq = doc["uncertainty"]
+    assert list(uq["strategies"]) == ["random", "probemde"] and "delta method" in uq["variance"]
+    assert [e["probes"] for e in uq["strategies"]["probemde"]["entries"]] == [0, 3, 6]
+    assert len(doc["per_scene"]["random"]["u_total"]) == 2 and "uncertainty" not in doc["per_scene"]["no_sparse"]
+    for f in ("fig4.png", "plots/metrics_vs_probes.png", "plots/planning_time.png", "plots/calibration.png"):
         assert (out / f).stat().st_size > 1000
 
 

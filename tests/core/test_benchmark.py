@@ -3,6 +3,7 @@
 `probemde benchmark` (the CLI over the same ensemble) is tested in tests/cli/test_cli_benchmark.py."""
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from probemde_core.metrics import METRIC_KEYS, depth_metrics
 from probemde_core.planners import PLANNER_NAMES
 from probemde_core.sparse import encode_depth, sparse_map
 from probemde_core.stats import mean_ci95, paired_comparison
+from probemde_core.uncertainty_quality import NOMINAL_LEVELS, UNCERTAINTY_KEYS, uncertainty_metrics
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
 
 from helpers import tiny_ensemble
@@ -58,7 +60,8 @@ class RecordingEnsemble(Ensemble):
     calls: list
 
     def predict_batch(self, rgbs, sparse_points, gradient=True):
-        self.calls.append([np.array(p, dtype=np.float64).reshape(-1, 3) for p in sparse_points])
+        if sys._getframe(1).f_globals["__name__"] != "probemde_core.lookahead":   # the planner's own look-ahead
+            self.calls.append([np.array(p, dtype=np.float64).reshape(-1, 3) for p in sparse_points])
         return super().predict_batch(rgbs, sparse_points, gradient=gradient)
 
 
@@ -143,8 +146,57 @@ def test_metrics_are_of_the_kept_predictions(result, frames):
     assert res.scenes[1].runs["probemde"].predictions == []  # arrays only for the figure scene
 
 
+def test_uncertainty_section_shape(result):
+    res, _ = result
+    doc = json.loads(json.dumps(res.to_json(), allow_nan=False))
+    uq = doc["uncertainty"]
+    assert uq["nominal_levels"] == list(NOMINAL_LEVELS) and uq["u_total_units"] == "m^2"
+    assert list(uq["strategies"]) == list(PLANNER_NAMES)          # no_sparse has no U
+    for name in PLANNER_NAMES:
+        s = uq["strategies"][name]
+        assert [e["probes"] for e in s["entries"]] == [0, 4, 8, 12]
+        for e in s["entries"]:
+            assert set(e["mean"]) == set(UNCERTAINTY_KEYS) | {"u_total"} == set(e["ci95"])
+            assert e["scenes"] == 2
+            assert e["calibration"]["nominal"] == list(NOMINAL_LEVELS)
+            assert len(e["calibration"]["observed_mean"]) == len(e["calibration"]["observed_ci95"]) == 11
+            assert all(0.0 <= o <= 1.0 for o in e["calibration"]["observed_mean"])
+            assert np.all(np.diff(e["calibration"]["observed_mean"]) >= 0)   # coverage grows with the level
+        assert 0.0 <= s["u_total_fell_share"] <= 1.0 and s["u_total_ratio_mean"] > 0
+        per = doc["per_scene"][name]
+        assert len(per["uncertainty"]) == len(per["u_total"]) == 2 and len(per["uncertainty"][0]) == 4
+        u = np.array(per["u_total"])                                # (scenes, probe counts)
+        assert s["u_total_fell_share"] == pytest.approx(np.mean(u[:, -1] < u[:, 0]))
+        assert s["u_total_ratio_mean"] == pytest.approx(np.mean(u[:, -1] / u[:, 0]))
+        assert s["entries"][-1]["mean"]["nll_gaussian"] == pytest.approx(
+            np.mean([run[-1]["nll_gaussian"] for run in per["uncertainty"]]))
+        assert s["entries"][2]["calibration"]["observed_mean"][9] == pytest.approx(
+            np.mean([run[2]["coverage"][9] for run in per["uncertainty"]]))
+    # every strategy starts from the same 0-probe prediction
+    assert len({json.dumps(uq["strategies"][n]["entries"][0]) for n in PLANNER_NAMES}) == 1
+
+
+def test_uncertainty_is_of_the_kept_predictions(result, frames):
+    res, _ = result
+    scene = res.scenes[0]
+    gt = frames[scene.seed].depth
+    doc = res.to_json()
+    for name in PLANNER_NAMES:
+        run = scene.runs[name]
+        assert len(run.uncertainty) == len(run.u_total) == len(run.metrics) == len(run.predictions) == 4
+        for i, p in enumerate(run.predictions):
+            again = uncertainty_metrics(p.depth, p.variance, gt)
+            assert run.uncertainty[i] == again
+            assert run.u_total[i] == p.u_total
+            kept = doc["per_scene"][name]["uncertainty"][0][i]
+            assert kept["coverage"] == [again["coverage"][lv] for lv in NOMINAL_LEVELS]
+            for k in UNCERTAINTY_KEYS:
+                assert kept[k] == (None if math.isnan(again[k]) else pytest.approx(again[k]))
+
+
 def test_markdown_and_figures(result, tmp_path):
-    from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_planning_time, plot_scene_figure
+    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_planning_time,
+                                                 plot_scene_figure)
 
     res, _ = result
     doc = res.to_json()
@@ -152,7 +204,12 @@ def test_markdown_and_figures(result, tmp_path):
     assert "SqRel (mm)" in md and "RMSE (mm)" in md and "ProbeMDE (Ours) (12 probes)" in md
     rmse_mm = doc["results"]["random"][-1]["mean"]["rmse"] * 1e3
     assert f"{rmse_mm:.3f}" in md
-    for f, args in ((plot_metrics_vs_probes, (doc,)), (plot_planning_time, (doc,)),
+    assert "Uncertainty quality" in md and "all strategies | 0 |" in md
+    final = doc["uncertainty"]["strategies"]["probemde"]
+    nll = final["entries"][-1]["mean"]["nll_gaussian"]
+    assert "| ProbeMDE (Ours) | 12 | " in md and f"{nll:.2f}" in md
+    assert f"| {100 * final['u_total_fell_share']:.0f} | {final['u_total_ratio_mean']:.3f}" in md
+    for f, args in ((plot_metrics_vs_probes, (doc,)), (plot_planning_time, (doc,)), (plot_calibration, (doc,)),
                     (plot_scene_figure, (res.scenes[0],))):
         out = tmp_path / f"{f.__name__}.png"
         f(*args, out)
@@ -218,3 +275,20 @@ def test_mean_ci95_and_paired_statistics():
     assert cmp["rmse"]["p_ttest"] < 1e-6 and cmp["rmse"]["reference_better"] is True
     assert cmp["delta1"]["reference_better"] is False  # a lower delta is worse
 
+
+
+def test_guided_planners_are_paired_with_every_uncertainty_free_design(result):
+    from probemde_core.results import UNCERTAINTY_FREE, UNCERTAINTY_GUIDED
+
+    res, _ = result
+    doc = res.to_json()
+    guided = [s for s in res.strategies if s in UNCERTAINTY_GUIDED]
+    free = [s for s in res.strategies if s in UNCERTAINTY_FREE]
+    assert set(free) == {"random", "spaced_random", "farthest_point"} and "probemde" in guided
+    versus = doc["paired_uncertainty_free"]
+    assert set(versus) == set(guided) and all(set(v) == set(free) for v in versus.values())
+    expected = paired_comparison([run[-1] for run in res.per_scene("probemde")],
+                                 [run[-1] for run in res.per_scene("spaced_random")])
+    assert versus["probemde"]["spaced_random"]["metrics"]["abs_rel"]["mean_difference"] == pytest.approx(
+        expected["abs_rel"]["mean_difference"])
+    assert "Uncertainty-guided planners against the uncertainty-free designs" in markdown_report(doc)

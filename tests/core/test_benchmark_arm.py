@@ -13,7 +13,7 @@ SEED = split_seed_ranges()["test"][0] + 3
 
 def test_arm_touches_reachable_pixels_with_measured_depths(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
-    arm = ArmWorld(seed=1)
+    arm = ArmWorld(seed=1, mask_from="ground_truth")
     planners = {"random": bm.make_planner("random")}
     scene = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=5, world=arm, keep_arrays=True)
     run = scene.runs["random"]
@@ -28,3 +28,21 @@ def test_arm_touches_reachable_pixels_with_measured_depths(tmp_path):
     err = run.sparse_points[:, 2] - gt
     assert np.nanmedian(np.abs(err)) < 3e-3, "measured depths are close to the truth"
     assert not np.allclose(err, 0), "but they are measurements, not the ground truth itself"
+
+
+def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_contacts(tmp_path):
+    ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
+    arm = ArmWorld(seed=1)                                   # reach judged in each predicted depth
+    planners = {"random": bm.make_planner("random")}
+    scene = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=arm, retries=2)
+    run = scene.runs["random"]
+    assert run.contacts[0] == 0 and run.contacts[-1] == len(run.sparse_points)
+    assert all(b >= a for a, b in zip(run.probes, run.probes[1:]))
+    for it in (1, 2):                                        # each iteration: 4 targets plus replacements
+        new_attempts = run.probes[it] - run.probes[it - 1]
+        new_contacts = run.contacts[it] - run.contacts[it - 1]
+        assert 4 <= new_attempts <= 4 * 3 and new_attempts - new_contacts == run.failed_touches[it - 1]
+        assert new_contacts == 4 or new_attempts > 4         # a short iteration had its failures re-planned
+    other = ArmWorld(seed=1)                                 # a fresh arm per strategy: same seed, same draws
+    again = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=other, retries=2)
+    np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)

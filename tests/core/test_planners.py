@@ -1,18 +1,37 @@
-"""The five probe planners: shared rules (free, distinct, deterministic), greedy correctness, SVGD behaviour."""
+"""The probe planners: shared rules (free, distinct, deterministic), greedy correctness, SVGD behaviour.
+The look-ahead planner predicts with an ensemble: the shared-rule tests bind a tiny one (tests/core/test_lookahead.py
+tests its scoring)."""
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 from probemde_core.planners import PLANNER_NAMES, free_pixels, make_planner, planner_options
 from probemde_core.prediction import Prediction
 
+from helpers import tiny_ensemble
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return Ensemble.load(tiny_ensemble(tmp_path_factory.mktemp("ens") / "tiny", rgb_only=False))
+
+
+def bound_planner(name, ensemble, **kw):
+    """make_planner(name, **kw), bound to ``ensemble`` when it predicts itself (lookahead)."""
+    p = make_planner(name, **kw)
+    return p.bind(ensemble) if hasattr(p, "bind") else p
+
 
 def prediction(variance, gradient):
+    """A hand-made prediction; the image and (no) touches are what a planner that predicts itself is given."""
     variance = np.asarray(variance, dtype=np.float64)
+    rgb = np.random.default_rng(variance.size).integers(0, 256, size=variance.shape + (3,), dtype=np.uint8)
     return Prediction(depth=np.full(variance.shape, 0.05), variance=variance,
-                      u_total=float(variance.mean()), gradient=np.asarray(gradient, dtype=np.float64))
+                      u_total=float(variance.mean()), gradient=np.asarray(gradient, dtype=np.float64),
+                      rgb=rgb, sparse_points=np.zeros((0, 3)))
 
 
 def blob(shape, u, v, sigma, amp=1.0):
@@ -41,15 +60,15 @@ def planning_problem(draw):
 @pytest.mark.parametrize("name", PLANNER_NAMES)
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problem=planning_problem(), mask_in_constructor=st.booleans())
-def test_rules_hold_for_every_planner(name, problem, mask_in_constructor):
+def test_rules_hold_for_every_planner(name, problem, mask_in_constructor, tiny):
     pred, measured, mask, n, seed, free = problem
     kw = dict(iterations=20) if name in ("stein_variance", "probemde") else {}
     if mask_in_constructor:
-        planner = make_planner(name, mask=mask, **kw)
-        pick = lambda g: planner.select(pred, measured, n, g)  # noqa: E731
+        p = bound_planner(name, tiny, mask=mask, **kw)
+        pick = lambda g: p.select(pred, measured, n, g)  # noqa: E731
     else:
-        planner = make_planner(name, **kw)
-        pick = lambda g: planner.select(pred, measured, n, g, mask=mask)  # noqa: E731
+        p = bound_planner(name, tiny, **kw)
+        pick = lambda g: p.select(pred, measured, n, g, mask=mask)  # noqa: E731
     px = pick(np.random.default_rng(seed))
     assert px.shape == (n, 2) and px.dtype == np.int64
     h, w = free.shape
@@ -59,14 +78,14 @@ def test_rules_hold_for_every_planner(name, problem, mask_in_constructor):
     np.testing.assert_array_equal(px, pick(np.random.default_rng(seed)))
 
 
-def test_constructor_and_select_masks_combine():
+def test_constructor_and_select_masks_combine(tiny):
     pred = prediction(np.ones((6, 6)), -np.ones((6, 6)))
     left = np.zeros((6, 6), bool)
     left[:, :3] = True
     top = np.zeros((6, 6), bool)
     top[:3] = True
     for name in PLANNER_NAMES:
-        px = make_planner(name, mask=left).select(pred, None, 9, np.random.default_rng(0), mask=top)
+        px = bound_planner(name, tiny, mask=left).select(pred, None, 9, np.random.default_rng(0), mask=top)
         assert {tuple(p) for p in px.tolist()} == {(u, v) for u in range(3) for v in range(3)}, name
 
 
@@ -249,15 +268,15 @@ def test_bad_svgd_options(kw):
         make_planner("probemde", **kw)
 
 
-def test_too_many_points_and_shape_mismatch():
+def test_too_many_points_and_shape_mismatch(tiny):
     pred = prediction(np.ones((4, 4)), np.zeros((4, 4)))
     measured = np.zeros((4, 4), bool)
     measured[:2] = True
     for name in PLANNER_NAMES:
         with pytest.raises(ProbeMDEError, match="only 8 pixels are free"):
-            make_planner(name).select(pred, measured, 9, np.random.default_rng(0))
+            bound_planner(name, tiny).select(pred, measured, 9, np.random.default_rng(0))
         with pytest.raises(ProbeMDEError, match="measured_mask has shape"):
-            make_planner(name).select(pred, np.zeros((3, 4), bool), 1, np.random.default_rng(0))
+            bound_planner(name, tiny).select(pred, np.zeros((3, 4), bool), 1, np.random.default_rng(0))
         with pytest.raises(ProbeMDEError, match="mask has shape"):
             make_planner(name, mask=np.ones((4, 5), bool)).select(pred, None, 1, np.random.default_rng(0))
         with pytest.raises(ProbeMDEError, match=">= 0"):

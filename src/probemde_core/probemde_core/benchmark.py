@@ -6,6 +6,7 @@ ensemble's resolution and the ensemble predicts with no touches. Each strategy t
 among the world's allowed pixels (valid ground-truth depth, and the arm's reach with ``--probe arm``);
 a probe's depth comes from the world's touch (default: ground truth at the pixel, as in the paper's
 simulation). Metrics (``metrics.depth_metrics``, over valid pixels) are taken after every iteration,
+with the quality of the ensemble's uncertainty (``uncertainty_quality.uncertainty_metrics``) and U_total,
 and the RGB-only model gives the single ``no_sparse`` entry. ``results.BenchmarkResult`` aggregates
 them (mean +/- 95 % CI, paired comparisons, timings).
 
@@ -29,6 +30,7 @@ from .metrics import depth_metrics
 from .planners import PLANNER_NAMES, make_planner
 from .results import NO_SPARSE, REFERENCE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
+from .uncertainty_quality import depth_variance_m2, uncertainty_metrics
 from .world import GroundTruthWorld, World
 
 #: Every strategy name the benchmark knows, in the paper's row order.
@@ -68,6 +70,12 @@ def _rng(generator_seed: int, scene_seed: int, strategy: str) -> np.random.Gener
     return np.random.default_rng([int(generator_seed), int(scene_seed), zlib.crc32(strategy.encode())])
 
 
+def _uncertainty(prediction: Any, gt: np.ndarray, uncertainty: str) -> dict:
+    """uncertainty_metrics of one prediction, U taken as a depth variance in m^2 whatever the ensemble's U is."""
+    return uncertainty_metrics(prediction.depth, depth_variance_m2(prediction.depth, prediction.variance, uncertainty),
+                               gt)
+
+
 def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: int, per_iteration: int,
               world: World | None = None, rgb_only: Any = None, generator_seed: int = 0,
               keep_arrays: bool = False, retries: int = 0) -> SceneResult:
@@ -81,11 +89,13 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
     gt = np.asarray(frame.depth, dtype=np.float64)
     if gt.shape != (h, w):
         raise ProbeMDEError(f"scene {seed} rendered as {gt.shape[1]}x{gt.shape[0]}, the ensemble needs {w}x{h}")
-    allowed = np.asarray(world.allowed(frame), dtype=bool)
+    allowed = world.allowed(frame)           # a mask, or one per prediction (e.g. the arm's reach in it)
     need = iterations * per_iteration
-    if allowed.sum() < need:
-        raise ProbeMDEError(f"scene {seed} has only {int(allowed.sum())} valid (and allowed) pixels, "
-                            f"{need} probes needed")
+    if not callable(allowed):
+        allowed = np.asarray(allowed, dtype=bool)
+        if allowed.sum() < need:
+            raise ProbeMDEError(f"scene {seed} has only {int(allowed.sum())} valid (and allowed) pixels, "
+                                f"{need} probes needed")
 
     result = SceneResult(seed=int(seed), runs={}, render_s=render_s)
     if keep_arrays:
@@ -101,13 +111,18 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
         return result
 
     names = list(planners)
+    for planner in (p for p in planners.values() if hasattr(p, "bind")):
+        planner.bind(ensemble)               # planners that predict (lookahead) plan with the measured ensemble
     t0 = time.perf_counter()
     first = ensemble.predict(rgb, np.zeros((0, 3)), gradient=iterations > 0)
     first_s = time.perf_counter() - t0
     m0 = depth_metrics(first.depth, gt)
+    space = getattr(ensemble, "uncertainty", "depth")
+    uq0 = _uncertainty(first, gt, space)
     current, loops, touchers = {}, {}, {}
     for n in names:
-        run = StrategyRun(metrics=[m0], probes=[0], ensemble_s=[first_s])
+        run = StrategyRun(metrics=[m0], probes=[0], contacts=[0], ensemble_s=[first_s], uncertainty=[uq0],
+                          u_total=[float(first.u_total)])
         if keep_arrays:
             run.predictions.append(first)
         result.runs[n] = run
@@ -135,6 +150,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.failed_touches.append(record.failures)
             run.pixels.append(record.pixels)
             run.probes.append(loop.attempts)
+            run.contacts.append(loop.contacts)
             run.sparse_points = loop.sparse_points
         t0 = time.perf_counter()
         preds = ensemble.predict_batch([rgb] * len(names), [loops[n].sparse_points for n in names],
@@ -143,6 +159,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
         for n, p in zip(names, preds):
             run = result.runs[n]
             run.metrics.append(depth_metrics(p.depth, gt))
+            run.uncertainty.append(_uncertainty(p, gt, space))
+            run.u_total.append(float(p.u_total))
             run.ensemble_s.append(share)
             if keep_arrays:
                 run.predictions.append(p)

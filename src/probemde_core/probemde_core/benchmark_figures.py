@@ -1,7 +1,9 @@
-"""Benchmark figures (matplotlib, Agg, no pyplot state): error vs probes, planning time, the paper's Fig. 4."""
+"""Benchmark figures (matplotlib, Agg, no pyplot state): error vs probes, planning time, calibration of U,
+the paper's Fig. 4."""
 from __future__ import annotations
 
 import os
+import zlib
 from typing import Any
 
 import numpy as np
@@ -11,7 +13,15 @@ from .benchmark_report import LABELS, MM_METRICS
 from .io_utils import atomic_write
 
 COLOURS = {"random": "#7f7f7f", "greedy_variance": "#1f77b4", "stein_variance": "#17becf",
-           "greedy_gradient": "#ff7f0e", "probemde": "#d62728", "no_sparse": "#2ca02c"}
+           "greedy_gradient": "#ff7f0e", "probemde": "#d62728", "no_sparse": "#2ca02c",
+           "spaced_random": "#8c564b", "farthest_point": "#bcbd22", "lookahead": "#9467bd"}
+#: Colours for strategies COLOURS does not name (new planners), picked by a hash of the name.
+SPARE_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#1a55ff", "#6b8e23")
+
+
+def colour(strategy: str) -> str:
+    """The strategy's colour in every figure: COLOURS's, else a spare one fixed by its name."""
+    return COLOURS.get(strategy) or SPARE_COLOURS[zlib.crc32(strategy.encode()) % len(SPARE_COLOURS)]
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> None:
@@ -29,12 +39,12 @@ def plot_metrics_vs_probes(doc: dict[str, Any], path: str | os.PathLike,
             mean = np.array([np.nan if e["mean"][key] is None else e["mean"][key] for e in entries]) * scale
             half = np.array([np.nan if e["ci95"][key] is None else e["ci95"][key] for e in entries]) * scale
             if s == "no_sparse":
-                ax.axhline(mean[0], color=COLOURS.get(s), ls="--", lw=1.2, label=LABELS.get(s, s))
+                ax.axhline(mean[0], color=colour(s), ls="--", lw=1.2, label=LABELS.get(s, s))
                 continue
             probes = [e["probes"] for e in entries]
-            ax.plot(probes, mean, "-o", ms=3, color=COLOURS.get(s), label=LABELS.get(s, s))
+            ax.plot(probes, mean, "-o", ms=3, color=colour(s), label=LABELS.get(s, s))
             if np.isfinite(half).any():
-                ax.fill_between(probes, mean - half, mean + half, color=COLOURS.get(s), alpha=0.15, lw=0)
+                ax.fill_between(probes, mean - half, mean + half, color=colour(s), alpha=0.15, lw=0)
         ax.set_xlabel("number of probes")
         ax.set_ylabel({"abs_rel": "AbsRel", "rmse": "RMSE (mm)", "sq_rel": "SqRel (mm)"}.get(key, key))
         ax.grid(alpha=0.3)
@@ -52,7 +62,7 @@ def plot_planning_time(doc: dict[str, Any], path: str | os.PathLike) -> None:
     fig = Figure(figsize=(6.5, 3.8))
     ax = fig.subplots()
     x = np.arange(len(names))
-    ax.bar(x, med, color=[COLOURS.get(s) for s in names], yerr=[np.zeros_like(med), p95 - med], capsize=3)
+    ax.bar(x, med, color=[colour(s) for s in names], yerr=[np.zeros_like(med), p95 - med], capsize=3)
     single = (doc["timing"].get("ensemble_single_prediction") or {}).get("median_ms")
     if single:
         ax.axhline(single, color="k", ls="--", lw=1, label=f"ensemble prediction + gradient ({single:.0f} ms)")
@@ -62,6 +72,53 @@ def plot_planning_time(doc: dict[str, Any], path: str | os.PathLike) -> None:
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_ylim(0.0, 2.0 * max([single or 0.0, float(p95.max(initial=0.0)), 1.0]))
     ax.grid(axis="y", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_calibration(doc: dict[str, Any], path: str | os.PathLike) -> None:
+    """Observed vs nominal coverage of the ensemble's std (0 and final probes per strategy; diagonal = calibrated).
+
+    Left: the calibration curves; right: observed minus nominal, where small differences between strategies show.
+    """
+    per = {s: v for s, v in ((doc.get("uncertainty") or {}).get("strategies") or {}).items() if v["entries"]}
+    fig = Figure(figsize=(11.0, 4.4))
+    ax, dx = fig.subplots(1, 2)
+    ax.plot([0, 1], [0, 1], color="k", lw=0.8, ls=":", label="calibrated (observed = nominal)")
+    dx.axhline(0.0, color="k", lw=0.8, ls=":")
+    firsts = [v["entries"][0] for v in per.values()]
+    shared = bool(firsts) and all(f == firsts[0] for f in firsts)
+
+    def curve(entry: dict, **style: Any) -> None:
+        cal = entry["calibration"]
+        nominal = np.asarray(cal["nominal"], dtype=np.float64)
+        observed = np.array([np.nan if o is None else o for o in cal["observed_mean"]], dtype=np.float64)
+        ax.plot(nominal, observed, **style)
+        style.pop("label", None)
+        dx.plot(nominal, observed - nominal, **style)
+
+    if shared:
+        curve(firsts[0], color="k", ls="--", marker="s", ms=3, lw=1.2, label="0 probes (all strategies)")
+    for s, v in per.items():
+        if not shared:
+            curve(v["entries"][0], color=colour(s), ls="--", marker="s", ms=3, lw=1.0, alpha=0.7,
+                  label=f"{LABELS.get(s, s)}, 0 probes")
+        last = v["entries"][-1]
+        curve(last, color=colour(s), ls="-", marker="o", ms=3, lw=1.4,
+              label=f"{LABELS.get(s, s)}, {last['probes']} probes")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("nominal coverage p (|error| ≤ z_p · std)")
+    ax.set_ylabel("observed share of pixels")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    dx.set_xlim(0, 1)
+    dx.set_xlabel("nominal coverage p")
+    dx.set_ylabel("observed − nominal (below 0: overconfident)")
+    dx.grid(alpha=0.3)
+    c = doc.get("config") or {}
+    fig.suptitle(f"Calibration of the ensemble std over {c.get('scenes')} {c.get('split') or ''} scenes "
+                 "(mean across scenes)", fontsize=10)
     _save(fig, path)
 
 

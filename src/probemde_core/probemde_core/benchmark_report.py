@@ -5,6 +5,7 @@ import math
 from typing import Any
 
 from .metrics import HIGHER_IS_BETTER, METRIC_KEYS
+from .uncertainty_quality import COVERAGE_68_NOMINAL, COVERAGE_95_NOMINAL
 
 HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel (mm)", "rmse": "RMSE (mm)", "log_rmse": "Log RMSE",
            "sc_inv": "ScInv", "delta1": "δ<1.25", "delta2": "δ<1.25²", "delta3": "δ<1.25³"}
@@ -12,7 +13,9 @@ HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel (mm)", "rmse": "RMSE (mm)", "lo
 MM_METRICS = {"sq_rel": 1e3, "rmse": 1e3}
 LOWER_IS_BETTER = {k: not HIGHER_IS_BETTER[k] for k in METRIC_KEYS}
 LABELS = {"no_sparse": "No Sparse Ground-Truth", "random": "Random Selection", "greedy_variance": "Greedy Variance",
-          "stein_variance": "Stein Variance", "greedy_gradient": "Greedy Gradient", "probemde": "ProbeMDE (Ours)"}
+          "stein_variance": "Stein Variance", "greedy_gradient": "Greedy Gradient", "probemde": "ProbeMDE (Ours)",
+          "spaced_random": "Spaced Random", "farthest_point": "Farthest Point",
+          "lookahead": "Look-ahead (beyond the paper)"}
 
 
 def _scale(key: str, value: float | None) -> float | None:
@@ -90,6 +93,30 @@ def paired_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def guided_vs_free_table(doc: dict[str, Any]) -> str:
+    """Each uncertainty-guided planner minus each uncertainty-free design: AbsRel and RMSE (mm) with paired p."""
+    paired = doc.get("paired_uncertainty_free") or {}
+    if not paired:
+        return ""
+    free = list(next(iter(paired.values())))
+    lines = ["| planner − design | " + " | ".join(f"AbsRel vs {LABELS.get(b, b)} | RMSE (mm) vs {LABELS.get(b, b)}"
+                                                  for b in free) + " |",
+             "|---|" + "---:|" * (2 * len(free))]
+    for g, per in paired.items():
+        cells = []
+        for b in free:
+            for k in ("abs_rel", "rmse"):
+                c = per[b]["metrics"][k]
+                rel = ""
+                base = ((doc.get("results") or {}).get(b) or [{}])[-1].get("mean", {}).get(k)
+                if base and c["mean_difference"] is not None:
+                    rel = f", {100 * c['mean_difference'] / base:+.1f} %"
+                cells.append(f"{_pm(_scale(k, c['mean_difference']), _scale(k, c['ci95']))} (p {_p(c['p_ttest'])}"
+                             f"{rel})")
+        lines.append(f"| {LABELS.get(g, g)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def timing_table(doc: dict[str, Any]) -> str:
     t = doc.get("timing") or {}
     per = t.get("strategies") or {}
@@ -102,8 +129,12 @@ def timing_table(doc: dict[str, Any]) -> str:
                      f"{_fmt(ens['median_ms'], 1)} | {_fmt(v['wall_s'], 1)} |")
     failed = doc.get("failed_touches") or {}
     if any(failed.values()):
-        lines.append("\nProbes that returned no depth (counted in the budget): " +
+        lines.append("\nProbes that returned no depth (counted as attempts): " +
                      ", ".join(f"{LABELS.get(k, k)} {v}" for k, v in failed.items()))
+        attempts, contacts = doc.get("attempts") or {}, doc.get("contacts") or {}
+        if attempts and contacts:
+            lines.append("\nAttempts / contacts per scene at the end (mean): " + ", ".join(
+                f"{LABELS.get(k, k)} {attempts[k][-1]:.1f} / {contacts[k][-1]:.1f}" for k in attempts if k in contacts))
     single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
     if single is not None:
         lines.append(f"\nOne unbatched ensemble prediction with its gradient (the 0-probe one): median "
@@ -112,8 +143,38 @@ def timing_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _uq_row(label: str, e: dict, fell: str, ratio: str) -> str:
+    m, c = e["mean"], e["ci95"]
+    cov = [_pm(None if m[k] is None else 100 * m[k], None if c[k] is None else 100 * c[k], 1)
+           for k in ("coverage_68", "coverage_95")]
+    return (f"| {label} | {e['probes']} | {_pm(m['spearman_std_abs_error'], c['spearman_std_abs_error'])} | "
+            f"{_pm(m['nll_gaussian'], c['nll_gaussian'], 2)} | {cov[0]} | {cov[1]} | {fell} | {ratio} |")
+
+
+def uncertainty_table(doc: dict[str, Any]) -> str:
+    """Uncertainty quality at 0 and final probes per strategy: Spearman, NLL, coverage, whether U_total fell."""
+    per = {s: v for s, v in (((doc.get("uncertainty") or {}).get("strategies")) or {}).items() if v["entries"]}
+    if not per:
+        return ""
+    lines = ["| Strategy | probes | Spearman ρ(std, abs. error) | NLL (nats) "
+             f"| within 1 std, % (nominal {100 * COVERAGE_68_NOMINAL:.1f}) "
+             f"| within 1.96 std, % (nominal {100 * COVERAGE_95_NOMINAL:.0f}) "
+             "| U_total fell, % of scenes | U_total final / 0 probes |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    firsts = [v["entries"][0] for v in per.values()]
+    shared = all(f == firsts[0] for f in firsts)           # the strategies share the 0-probe prediction
+    if shared:
+        lines.append(_uq_row("all strategies", firsts[0], "", ""))
+    for s, v in per.items():
+        if not shared:
+            lines.append(_uq_row(LABELS.get(s, s), v["entries"][0], "", ""))
+        lines.append(_uq_row(LABELS.get(s, s), v["entries"][-1], _fmt(100 * v["u_total_fell_share"], 0),
+                             _pm(v["u_total_ratio_mean"], v["u_total_ratio_ci95"])))
+    return "\n".join(lines)
+
+
 def markdown_report(doc: dict[str, Any]) -> str:
-    """The whole report: Table I, AbsRel / RMSE per probe count, the paired comparison, timings."""
+    """The whole report: Table I, AbsRel / RMSE per probe count, the paired comparison, uncertainty quality, timings."""
     c = doc["config"]
     seeds = c.get("seeds")
     seed_text = f"{seeds[0]}:{seeds[1]}" if isinstance(seeds, list) and len(seeds) == 2 else str(seeds)
@@ -133,5 +194,20 @@ def markdown_report(doc: dict[str, Any]) -> str:
         parts += ["", f"Paired comparison at {total} probes: per-scene ProbeMDE minus baseline (negative is better "
                   "for errors, positive for δ); ✓ = ProbeMDE better on average, p = paired t-test "
                   "(the JSON also has Wilcoxon).", "", paired]
+    versus = guided_vs_free_table(doc)
+    if versus:
+        parts += ["", f"Uncertainty-guided planners against the uncertainty-free designs at {total} probes: per-scene "
+                  "difference (negative = the guided planner is better), ± 95 % CI, paired t-test p, and the "
+                  "difference relative to the design's mean.", "", versus]
+    uq = uncertainty_table(doc)
+    if uq:
+        log = (doc.get("config") or {}).get("uncertainty") == "log_depth"
+        parts += ["", "Uncertainty quality: does the ensemble's std sqrt(U) track the actual error |depth − gt| "
+                  "over valid pixels? Spearman rank correlation (1 = U ranks the errors perfectly), mean Gaussian "
+                  "negative log-likelihood of gt under N(depth, U) (nats per pixel, metres; lower is better), and "
+                  "the share of pixels whose error lies within 1 and 1.96 std (a calibrated U matches the nominal "
+                  "share; below it, U is overconfident). Mean ± 95 % CI across scenes; the U_total columns compare "
+                  "the final iteration with 0 probes, per scene."
+                  + (" U here is depth² × the variance of ln depth (delta method)." if log else ""), "", uq]
     parts += ["", "Timing:", "", timing_table(doc), ""]
     return "\n".join(parts)

@@ -218,7 +218,9 @@ class Ensemble:
                                   variance=variance[b].detach().cpu().numpy().astype(np.float32),
                                   u_total=float(u_total[b].detach()),
                                   gradient=grad[b].detach().cpu().numpy().astype(np.float32),
-                                  members=members[:, b].detach().cpu().numpy().astype(np.float32)))
+                                  members=members[:, b].detach().cpu().numpy().astype(np.float32),
+                                  rgb=np.asarray(rgbs[b]),   # what it was given, for planners that predict again
+                                  sparse_points=np.asarray(sparse_points[b], dtype=np.float64).reshape(-1, 3)))
         return out
 
 

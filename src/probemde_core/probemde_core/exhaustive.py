@@ -339,6 +339,8 @@ def run_exhaustive(ensemble: Any, probe_set: ProbeSet, strategies: Sequence[str]
                             "points, e.g. probemde session --exhaustive 300, or use fewer iterations)")
     planner_config = dict(planner_config or {})
     planners = {n: make_planner(n, **planner_config.get(n, {})) for n in names}
+    for planner in (p for p in planners.values() if hasattr(p, "bind")):
+        planner.bind(ensemble)               # planners that predict (lookahead) plan with the replayed ensemble
     keep = set(keep_predictions)
     t_start = time.perf_counter()
     w, h = ensemble.resolution

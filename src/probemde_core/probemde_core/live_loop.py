@@ -1,9 +1,12 @@
 """The live session's ProbingLoop, as the planner node builds it: planners restricted to what the arm can
-reach in the *predicted* depth, exhaustive grids, and arm contacts mapped onto the prediction's grid."""
+reach in the *predicted* depth, exhaustive grids, arm contacts mapped onto the prediction's grid, and for
+planners that predict themselves (lookahead) the image and touches the MDE server gave its ensemble."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -11,12 +14,15 @@ from .arm import reachability_mask
 from .arm.config import ArmConfig
 from .camera import PinholeCamera
 from .contract import ServerStatus
+from .ensemble import scale_points
+from .errors import ProbeMDEError
 from .grid_planner import GridPlanner, exhaustive_grid
 from .loop import ProbingLoop
-from .planners import make_planner
+from .planners import make_planner, needs_ensemble as _planner_needs_ensemble
 from .prediction import Prediction
 
-__all__ = ["LiveLoopSettings", "live_loop", "contacts_on_grid", "PendingPredictions"]
+__all__ = ["LiveLoopSettings", "live_loop", "needs_ensemble", "with_inputs", "contacts_on_grid",
+           "PendingPredictions"]
 
 
 def _reachable(camera: PinholeCamera, arm: ArmConfig | None):
@@ -45,19 +51,30 @@ class LiveLoopSettings:
     arm: ArmConfig | None = None        # None: every pixel may be probed
 
 
+def needs_ensemble(settings: LiveLoopSettings) -> bool:
+    """Whether the session's planner predicts itself (lookahead): the node then loads an ensemble and keeps the
+    camera images, for :func:`with_inputs`."""
+    return not settings.exhaustive_points and _planner_needs_ensemble(settings.strategy)
+
+
 def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: PinholeCamera,
-              generator: np.random.Generator) -> tuple[ProbingLoop, list[str]]:
+              generator: np.random.Generator, ensemble: Any = None) -> tuple[ProbingLoop, list[str]]:
     """The session's loop on the first prediction's grid, and notes for the log.
 
-    Planners choose only what ``settings.arm`` reaches in each predicted depth. In exhaustive mode the
-    grid of about ``exhaustive_points`` pixels is laid over what the arm reaches in ``prediction`` (the
-    whole image if fewer are reachable) and sent ``exhaustive_batch`` at a time.
+    Planners choose only what ``settings.arm`` reaches in each predicted depth; one that predicts itself
+    (:func:`needs_ensemble`) plans with ``ensemble``. In exhaustive mode the grid of about
+    ``exhaustive_points`` pixels is laid over what the arm reaches in ``prediction`` (the whole image if
+    fewer are reachable) and sent ``exhaustive_batch`` at a time.
     """
     shape = np.shape(prediction.depth)
     cam = camera.scaled(shape[1], shape[0])
     allowed = _reachable(cam, settings.arm)
     if not settings.exhaustive_points:
         planner = make_planner(settings.strategy)
+        if hasattr(planner, "bind"):
+            if ensemble is None:
+                raise ProbeMDEError(f"strategy '{settings.strategy}' plans with an ensemble; none was loaded")
+            planner.bind(ensemble)
         return ProbingLoop(planner, shape, generator, iterations=settings.iterations,
                            per_iteration=settings.per_iteration, retries=settings.retries,
                            epsilon_m2=settings.epsilon_m2, allowed=allowed), []
@@ -75,6 +92,15 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
                        per_iteration=batch, budget=len(grid)), notes
 
 
+def with_inputs(prediction: Prediction, loop: ProbingLoop) -> Prediction:
+    """``prediction`` with the loop's contacts as the MDE server gives them to its ensemble: on the grid of the
+    camera image (``prediction.rgb``, from :class:`PendingPredictions`); unchanged without an image."""
+    if prediction.rgb is None:
+        return prediction
+    h, w = np.shape(prediction.rgb)[:2]
+    return dataclasses.replace(prediction, sparse_points=scale_points(loop.sparse_points, loop.image_size, (w, h)))
+
+
 def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
     """(m, 3) (u, v, depth_m) on ``camera``'s grid of contact points (m, 3) in camera_optical, those inside the
     image -- what the MDE server gives the ensemble."""
@@ -85,11 +111,13 @@ def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
 
 class PendingPredictions:
     """The MDE server's outputs (depth, variance, gradient images and its status) gathered per image stamp,
-    since they arrive on separate topics in any order."""
+    since they arrive on separate topics in any order; with ``rgb`` also the camera image of each stamp
+    (part 'rgb', for planners that predict themselves), which becomes ``Prediction.rgb``."""
 
     PARTS = ("depth", "variance", "gradient")
 
-    def __init__(self) -> None:
+    def __init__(self, rgb: bool = False) -> None:
+        self.parts = self.PARTS + (("rgb",) if rgb else ())
         self.images: dict[int, dict[str, np.ndarray]] = {}
         self.status: dict[int, ServerStatus] = {}
 
@@ -102,10 +130,10 @@ class PendingPredictions:
     def complete(self, stamp_ns: int) -> tuple[Prediction, ServerStatus] | None:
         """The prediction of ``stamp_ns`` and its status once every part arrived, else None."""
         parts, status = self.images.get(stamp_ns, {}), self.status.get(stamp_ns)
-        if status is None or any(k not in parts for k in self.PARTS):
+        if status is None or any(k not in parts for k in self.parts):
             return None
         return Prediction(depth=parts["depth"], variance=parts["variance"], u_total=status.u_total,
-                          gradient=parts["gradient"]), status
+                          gradient=parts["gradient"], rgb=parts.get("rgb")), status
 
     def latest(self) -> int | None:
         """The newest stamp with a status, if any."""

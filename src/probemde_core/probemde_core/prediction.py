@@ -14,7 +14,9 @@ class Prediction:
     variance  -- pixelwise population variance U over members, metres^2
     u_total   -- mean of U over all pixels (the paper's U_total), metres^2
     gradient  -- dU_total / dS, the gradient of u_total w.r.t. the sparse-depth input map
-    members   -- (K, H, W) per-member depths, metres (optional, for diagnostics)
+    members   -- (K, H, W) per-member depths, metres (optional: diagnostics, the lookahead planner)
+    rgb       -- the (H_i, W_i, 3) image the ensemble was given (optional: planners that predict again, lookahead)
+    sparse_points -- the (N, 3) (u, v, depth_m) points it was given, on the grid of ``rgb`` (optional, as rgb)
     """
 
     depth: np.ndarray
@@ -22,6 +24,8 @@ class Prediction:
     u_total: float
     gradient: np.ndarray
     members: np.ndarray | None = None
+    rgb: np.ndarray | None = None
+    sparse_points: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

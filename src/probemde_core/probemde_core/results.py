@@ -1,6 +1,6 @@
 """What a benchmark run produced: per-strategy runs per scene, and their aggregation into the documented
-JSON form (``results``, ``paired``, ``timing``); the Markdown and figures are drawn from that JSON by the
-report modules (benchmark_report, benchmark_figures)."""
+JSON form (``results``, ``paired``, ``timing``, ``uncertainty``); the Markdown and figures are drawn from
+that JSON by the report modules (benchmark_report, benchmark_figures)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -9,13 +9,17 @@ from typing import Any
 import numpy as np
 
 from .prediction import Prediction
-from .stats import json_clean, paired_comparison, summarise_runs, timing_summary
+from .stats import json_clean, mean_ci95, paired_comparison, summarise_runs, timing_summary
+from .uncertainty_quality import NOMINAL_LEVELS, aggregate_uncertainty
 
 NO_SPARSE = "no_sparse"
 #: The method whose paired differences against each baseline are reported.
 REFERENCE = "probemde"
+#: planners that decide from the ensemble's uncertainty, and the designs that look at none
+UNCERTAINTY_GUIDED = ("greedy_variance", "stein_variance", "greedy_gradient", "probemde", "lookahead")
+UNCERTAINTY_FREE = ("random", "spaced_random", "farthest_point")
 
-__all__ = ["NO_SPARSE", "REFERENCE", "StrategyRun", "SceneResult", "BenchmarkResult"]
+__all__ = ["NO_SPARSE", "REFERENCE", "UNCERTAINTY_GUIDED", "UNCERTAINTY_FREE", "StrategyRun", "SceneResult", "BenchmarkResult"]
 
 
 @dataclass
@@ -24,6 +28,7 @@ class StrategyRun:
 
     metrics: list[dict] = field(default_factory=list)          # after 0, k, 2k, ... probes
     probes: list[int] = field(default_factory=list)             # attempts so far, per entry of metrics
+    contacts: list[int] = field(default_factory=list)           # successful touches so far, per entry of metrics
     pixels: list[np.ndarray] = field(default_factory=list)      # targets per iteration (n, 2)
     sparse_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # what the ensemble got
     planning_s: list[float] = field(default_factory=list)
@@ -31,6 +36,8 @@ class StrategyRun:
     failed_touches: list[int] = field(default_factory=list)      # per iteration: probes that gave no depth
     ensemble_s: list[float] = field(default_factory=list)       # share of the batched predictions
     predictions: list[Prediction] = field(default_factory=list)  # only when kept (figures)
+    uncertainty: list[dict] = field(default_factory=list)      # uncertainty_metrics, per entry of metrics
+    u_total: list[float] = field(default_factory=list)          # Prediction.u_total (m^2), per entry of metrics
 
 
 @dataclass
@@ -62,9 +69,15 @@ class BenchmarkResult:
         return [s.runs[strategy].metrics for s in self.scenes]
 
     def probes(self, strategy: str) -> list[int]:
+        """Nominal probe count of each metrics entry: iteration x per_iteration (the attempts when no target
+        is re-planned; with retries, ``attempts()`` and ``contacts()`` give the means)."""
         if strategy == NO_SPARSE:
             return [0]
-        return self.scenes[0].runs[strategy].probes if self.scenes else []
+        if not self.scenes:
+            return []
+        k = self.config.get("per_iteration")
+        n = len(self.scenes[0].runs[strategy].metrics)
+        return [i * int(k) for i in range(n)] if k else self.scenes[0].runs[strategy].probes
 
     def results(self) -> dict[str, list[dict]]:
         return {s: summarise_runs(self.per_scene(s), self.probes(s)) for s in self.strategies}
@@ -77,6 +90,16 @@ class BenchmarkResult:
         return {s: {"probes": self.probes(REFERENCE)[-1], "metrics": paired_comparison(
                     ours, [run[-1] for run in self.per_scene(s)])}
                 for s in self.strategies if s != REFERENCE}
+
+    def paired_uncertainty_free(self) -> dict[str, dict[str, dict]]:
+        """Every uncertainty-guided planner vs every uncertainty-free design run, at the final probe count."""
+        guided = [s for s in self.strategies if s in UNCERTAINTY_GUIDED]
+        free = [s for s in self.strategies if s in UNCERTAINTY_FREE]
+        if not self.scenes:
+            return {}
+        final = {s: [run[-1] for run in self.per_scene(s)] for s in guided + free}
+        return {g: {b: {"probes": self.probes(g)[-1], "metrics": paired_comparison(final[g], final[b])}
+                    for b in free} for g in guided if free}
 
     def timing(self) -> dict:
         out: dict[str, Any] = {"wall_s": self.wall_s,
@@ -101,16 +124,63 @@ class BenchmarkResult:
         out["ensemble_single_prediction"] = timing_summary(firsts)
         return out
 
+    def attempts(self) -> dict[str, list[float]]:
+        """Per strategy, mean touches attempted across scenes at each entry of ``probes``."""
+        return {n: np.mean([s.runs[n].probes for s in self.scenes], axis=0).tolist() for n in self.strategies
+                if n != NO_SPARSE and self.scenes}
+
+    def contacts(self) -> dict[str, list[float]]:
+        """Per strategy, mean successful touches across scenes at each entry of ``probes``."""
+        return {n: np.mean([s.runs[n].contacts for s in self.scenes], axis=0).tolist() for n in self.strategies
+                if n != NO_SPARSE and self.scenes}
+
     def failed_touches(self) -> dict[str, int]:
         """Per strategy, probes that returned no depth (unreachable, no contact...): they count in the budget."""
         return {n: int(sum(sum(s.runs[n].failed_touches) for s in self.scenes)) for n in self.strategies
                 if n != NO_SPARSE}
 
+    def uncertainty(self) -> dict:
+        """Per planner strategy: uncertainty quality per probe count across scenes, and whether U_total fell.
+
+        ``u_total_fell_share``: share of scenes whose U_total after the final iteration is below its 0-probe
+        value; ``u_total_ratio_mean`` / ``_ci95``: final / initial U_total across scenes.
+        """
+        per: dict[str, Any] = {}
+        for name in self.strategies:
+            runs = [s.runs[name] for s in self.scenes] if name != NO_SPARSE else []
+            if not runs or any(len(r.uncertainty) != len(r.metrics) for r in runs):
+                continue                          # no_sparse has no U; a run without the measures is left out
+            entries = []
+            for i, n in enumerate(self.probes(name)):
+                e = aggregate_uncertainty([r.uncertainty[i] for r in runs])
+                e["mean"]["u_total"], e["ci95"]["u_total"] = mean_ci95([r.u_total[i] for r in runs])
+                entries.append({"probes": int(n), **e})
+            first = np.array([r.u_total[0] for r in runs], dtype=np.float64)
+            final = np.array([r.u_total[-1] for r in runs], dtype=np.float64)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio_mean, ratio_ci = mean_ci95(final / first)
+            per[name] = {"entries": entries, "u_total_fell_share": float(np.mean(final < first)),
+                         "u_total_ratio_mean": ratio_mean, "u_total_ratio_ci95": ratio_ci}
+        log = self.config.get("uncertainty") == "log_depth"
+        return {"nominal_levels": list(NOMINAL_LEVELS),
+                "variance": "depth^2 * U of ln depth (delta method), m^2" if log else "U, m^2",
+                "u_total_units": "unitless (variance of ln depth)" if log else "m^2", "strategies": per}
+
+    def per_scene_uncertainty(self, strategy: str) -> list[list[dict]]:
+        """Per scene, per probe count: uncertainty_metrics with ``coverage`` as a list over NOMINAL_LEVELS."""
+        return [[{**m, "coverage": [m["coverage"][p] for p in NOMINAL_LEVELS]} for m in s.runs[strategy].uncertainty]
+                for s in self.scenes]
+
     def to_json(self, include_per_scene: bool = True) -> dict:
-        """{"config", "results", "paired", "timing"[, "per_scene"]}; depths in metres."""
-        doc = {"config": self.config, "results": self.results(), "paired": self.paired(), "timing": self.timing(),
-               "failed_touches": self.failed_touches()}
+        """{"config", "results", "paired", "timing", "failed_touches", "uncertainty"[, "per_scene"]}; metres."""
+        doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
+               "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
+               "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(), "uncertainty": self.uncertainty()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}
                                 for s in self.strategies}
+            for s in self.strategies:
+                if s in doc["uncertainty"]["strategies"]:
+                    doc["per_scene"][s]["uncertainty"] = self.per_scene_uncertainty(s)
+                    doc["per_scene"][s]["u_total"] = [sc.runs[s].u_total for sc in self.scenes]
         return json_clean(doc)

@@ -120,7 +120,8 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         MDE_SERVER: {"weights": opts.weights} if opts.weights else {},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
-                        "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch)},
+                        "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
+                        **({"weights": opts.weights} if opts.weights else {})},   # lookahead predicts with them too
         ARM_DRIVER: {"seed": opts.seed},
     }
     for name, extra in opts.extra_params.items():

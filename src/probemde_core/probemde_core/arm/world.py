@@ -1,8 +1,10 @@
 """`probemde benchmark --probe arm`: the simulated arm as the benchmark's touch sensor.
 
-Planners choose among pixels the arm can reach; every strategy gets a fresh simulated arm (its own
-model errors and tube state), seeded by (generator seed, scene seed, strategy). Failed probes
-(unreachable, no contact, safety stop) give NaN rows and count against the strategy's budget.
+Planners choose among pixels the arm can reach in the *predicted* depth of each iteration, as a real
+system must (``mask_from='ground_truth'``: in the true depth, the earlier, optimistic setting); every
+strategy gets a fresh simulated arm (its own model errors and tube state), seeded by (generator seed,
+scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
+against the strategy's attempts, not its contacts.
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ProbeMDEError
+from ..loop import AllowedMask
 from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
@@ -24,9 +28,12 @@ class ArmWorld:
 
     name = "arm_touch"
 
-    def __init__(self, cfg: ArmConfig | None = None, seed: int = 0):
+    def __init__(self, cfg: ArmConfig | None = None, seed: int = 0, mask_from: str = "predicted"):
+        if mask_from not in ("predicted", "ground_truth"):
+            raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
         self.cfg = cfg if cfg is not None else load_arm_config()
         self.seed = int(seed)
+        self.mask_from = mask_from
         self._scenes: dict[int, tuple[Any, AirwayScene]] = {}     # id(frame) -> (frame, scene), one at a time
 
     def render(self, seed: int, width: int, height: int) -> Any:
@@ -35,8 +42,11 @@ class ArmWorld:
         self._scenes = {id(frame): (frame, scene)}
         return frame
 
-    def allowed(self, frame: Any) -> np.ndarray:
-        """Valid pixels whose ray the arm can trace to the surface (from the scene's true depth)."""
+    def allowed(self, frame: Any) -> AllowedMask:
+        """Pixels whose ray the arm can trace to the surface: per prediction, from its depth (default), or
+        valid pixels reachable in the scene's true depth."""
+        if self.mask_from == "predicted":
+            return lambda prediction: reachability_mask(frame.camera, prediction.depth, self.cfg)
         return valid_depth(frame) & reachability_mask(frame.camera, np.asarray(frame.depth, dtype=np.float64),
                                                       self.cfg)
 

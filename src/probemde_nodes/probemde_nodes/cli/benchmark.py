@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from probemde_core.errors import ProbeMDEError
+from probemde_core.planners import PLANNER_NAMES
 
 from .common import add_json_option, non_negative_int, positive_int, progress, seed_range
 
@@ -14,12 +15,13 @@ DESCRIPTION = """\
 Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
 ensemble's resolution, the ensemble predicts with no touches, then every strategy adds
 --per-iteration probes per iteration for --iterations iterations (touched depth = ground-truth
-depth at the chosen pixel); the eight metrics are taken after every iteration, plus the RGB-only
-'no_sparse' baseline. Prints Table I (mean +/- 95% CI; SqRel and RMSE in millimetres) and writes
-JSON (metres), Markdown and figures on request. Scenes must come from the test seed range of
+depth at the chosen pixel); the eight metrics and the quality of the ensemble's uncertainty
+(Spearman of std vs error, Gaussian NLL, coverage) are taken after every iteration, plus the
+RGB-only 'no_sparse' baseline. Prints Table I (mean +/- 95% CI; SqRel and RMSE in millimetres) and
+writes JSON (metres), Markdown and figures on request. Scenes must come from the test seed range of
 config/dataset.yaml (--split val benchmarks validation scenes, for choosing planner options)."""
 
-STRATEGIES = ("no_sparse", "random", "greedy_variance", "stein_variance", "greedy_gradient", "probemde")
+STRATEGIES = ("no_sparse",) + PLANNER_NAMES
 
 
 def _strategies(text: str) -> list[str]:
@@ -74,7 +76,8 @@ def register(subparsers) -> None:
                         "(relative; an experiment, see docs/BENCHMARKS.md)")
     add_json_option(p)
     p.add_argument("--markdown", metavar="PATH", type=Path, default=None,
-                   help="write the Markdown tables (Table I, per-probe AbsRel/RMSE, paired comparison, timing)")
+                   help="write the Markdown tables (Table I, per-probe AbsRel/RMSE, paired comparison, "
+                        "uncertainty quality, timing)")
     p.add_argument("--figure", metavar="PATH", type=Path, default=None,
                    help="write the paper's Fig. 4 (RGB, ground truth, variance and prediction at 0 and final "
                         "probes, probes marked) for one scene as a PNG")
@@ -83,17 +86,25 @@ def register(subparsers) -> None:
     p.add_argument("--figure-strategy", choices=STRATEGIES[1:], default="probemde",
                    help="strategy shown in --figure (default probemde)")
     p.add_argument("--plots", metavar="DIR", type=Path, default=None,
-                   help="write metrics_vs_probes.png and planning_time.png into DIR")
+                   help="write metrics_vs_probes.png, planning_time.png and calibration.png (observed vs "
+                        "nominal coverage of the ensemble std) into DIR")
     p.add_argument("--probe", choices=("gt", "arm"), default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
-                        "failed probes count against the budget)")
+                        "failed probes count as attempts, not contacts)")
+    p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default="predicted",
+                   help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
+                        "system must) or from the true depth (optimistic)")
+    p.add_argument("--retries", metavar="N", type=non_negative_int, default=0,
+                   help="re-plan failed targets from the same prediction up to N times per iteration (default 0, "
+                        "as in the paper); attempts and contacts are reported apart")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from probemde_core import benchmark as bm
-    from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_planning_time, plot_scene_figure
+    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_planning_time,
+                                                 plot_scene_figure)
     from probemde_core.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
     from probemde_core.ensemble import Ensemble, load_rgb_only
@@ -130,12 +141,13 @@ def run(args: argparse.Namespace) -> int:
     if args.probe == "arm":
         from probemde_core.arm.world import ArmWorld
 
-        world = ArmWorld(seed=args.generator_seed)
+        world = ArmWorld(seed=args.generator_seed, mask_from=args.arm_mask)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
-        extra_config={"probe": args.probe}, world=world)
+        extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask} if args.probe == "arm" else {})},
+        world=world, retries=args.retries)
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
@@ -146,13 +158,15 @@ def run(args: argparse.Namespace) -> int:
     if args.plots is not None:
         plot_metrics_vs_probes(doc, args.plots / "metrics_vs_probes.png")
         plot_planning_time(doc, args.plots / "planning_time.png")
+        plot_calibration(doc, args.plots / "calibration.png")
     if args.figure is not None:
         if figure_seed in seeds:
             scene = next(s for s in result.scenes if s.seed == figure_seed)
         else:
             planners = {n: bm.make_planner(n, **planner_config.get(n, {})) for n in [args.figure_strategy]}
             scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
-                                 generator_seed=args.generator_seed, keep_arrays=True, world=world)
+                                 generator_seed=args.generator_seed, keep_arrays=True, world=world,
+                                 retries=args.retries)
         plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
     written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
     if args.plots is not None:

@@ -78,7 +78,7 @@ class MDEServer(Node):
         return response
 
     def sparse_points(self, width: int, height: int) -> np.ndarray:
-        """Measured points as (u, v, depth_m) on the ensemble's pixel grid."""
+        """Measured points as (u, v, depth_m) on a width x height grid of the camera (that of the image given)."""
         pts = self.points[self.reset_offset:]
         cam = self.camera.scaled(width, height)
         uv, z = cam.project(pts)
@@ -101,8 +101,7 @@ class MDEServer(Node):
         key = (hashlib.blake2b(rgb.tobytes(), digest_size=8).digest(), len(self.points) - self.reset_offset,
                self.measurements_stamp)
         if key != self.last_key:
-            w, h = self.ensemble.resolution
-            sparse = self.sparse_points(w, h)
+            sparse = self.sparse_points(rgb.shape[1], rgb.shape[0])   # the ensemble maps them with the image
             t0 = time.perf_counter()
             self.last = (self.ensemble.predict(rgb, sparse), len(sparse), (time.perf_counter() - t0) * 1e3)
             self.last_key = key

@@ -5,6 +5,7 @@ camera_optical; the arm driver answers with a measurements cloud (all contacts s
 targets. Those contacts are recorded in the loop (failed targets may be replaced, ``retries``), and
 the next prediction computed from them starts the next iteration, until the budget or epsilon is met.
 With ``exhaustive: N`` (> 0) the loop sends a grid of about N reachable pixels instead of planning.
+A strategy that predicts itself (lookahead) loads the ensemble of ``weights`` and keeps the camera images.
 """
 from __future__ import annotations
 
@@ -18,8 +19,10 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from probemde_core.arm.config import load_arm_config
 from probemde_core.contract import (MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
                                     REASON_EXHAUSTIVE, TOPICS, PlannerStatus)
+from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.live_loop import LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop
+from probemde_core.live_loop import (LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop,
+                                     needs_ensemble, with_inputs)
 from probemde_core.messages import status_records
 from probemde_core.planners import PLANNER_NAMES
 
@@ -53,16 +56,21 @@ class ProbePlanner(Node):
         self.strategy = REASON_EXHAUSTIVE if exhaustive else strategy
         self.loop = None                         # made on the first prediction (its grid shape)
         self.camera = None
-        self.pending = PendingPredictions()
+        weights = declare(self, "weights", "", "ensemble weights directory of strategies that predict themselves "
+                          "(lookahead; '' = the shipped default); the session passes the MDE server's")
+        device = declare(self, "device", "cpu", "torch device of that ensemble, e.g. cpu or cuda:0")
+        self.ensemble = Ensemble.load(weights or None, device=device) if needs_ensemble(self.settings) else None
+        self.pending = PendingPredictions(rgb=self.ensemble is not None)
         self.targets_stamp = 0                   # stamp of the last targets sent; 0 before the first
         self.known_contacts = 0                  # contacts in the last measurements cloud
         self.planner_ms_total = 0.0
         self.target_pub = self.create_publisher(PointCloud2, TOPICS["targets"], topic_qos(TOPICS["targets"]))
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_info, topic_qos(TOPICS["depth_info"]))
-        for key in ("depth", "variance", "gradient"):
-            self.create_subscription(Image, TOPICS[key], lambda msg, k=key: self.on_image(k, msg),
-                                     topic_qos(TOPICS[key]))
+        parts = {"depth": "depth", "variance": "variance", "gradient": "gradient"}
+        for key, topic in (parts | ({"rgb": "image"} if self.ensemble is not None else {})).items():
+            self.create_subscription(Image, TOPICS[topic], lambda msg, k=key: self.on_image(k, msg),
+                                     topic_qos(TOPICS[topic]))
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
                                  topic_qos(TOPICS["measurements"]))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
@@ -83,7 +91,7 @@ class ProbePlanner(Node):
 
     def on_image(self, key: str, msg: Image) -> None:
         try:
-            array = image_to_numpy(msg, "32FC1")
+            array = image_to_numpy(msg, ("rgb8", "bgr8") if key == "rgb" else "32FC1")
         except ValueError as exc:
             self.get_logger().warning(f"ignoring {key}: {exc}")
             return
@@ -135,12 +143,12 @@ class ProbePlanner(Node):
         self.pending.forget(stamp, older_too=True)
         t0 = time.perf_counter()
         if self.loop is None:
-            self.loop, notes = live_loop(self.settings, prediction, self.camera, self.rng)
+            self.loop, notes = live_loop(self.settings, prediction, self.camera, self.rng, self.ensemble)
             for note in notes:
                 self.get_logger().info(note)
         values = {"probes": self.loop.attempts, "measurements": status.measurements, "prediction_stamp_ns": stamp,
                   "u_total": status.u_total, "grid_points": self.loop.budget if self.settings.exhaustive_points else None}
-        targets = self.loop.next_targets(prediction)
+        targets = self.loop.next_targets(with_inputs(prediction, self.loop))
         self.planner_ms_total += (time.perf_counter() - t0) * 1e3
         if targets is None:
             reason = REASON_EXHAUSTIVE if self.settings.exhaustive_points else self.loop.stop_reason

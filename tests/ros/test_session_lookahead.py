@@ -1,0 +1,42 @@
+"""`probemde session --strategy lookahead` over real DDS: the planner node loads the session's ensemble (the one
+the MDE server gets), keeps the camera images by stamp and plans with hallucinated touches. The planner itself
+is tested without ROS in tests/core/test_lookahead.py."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from probemde_core.bag import read_bag
+
+from helpers import tiny_ensemble
+from rosgraph import isolate_domain
+
+SEED = "200001"
+
+
+@pytest.fixture(autouse=True)
+def domain():
+    isolate_domain()
+
+
+@pytest.mark.slow
+def test_session_with_the_lookahead_planner(tmp_path):
+    weights = tiny_ensemble(tmp_path / "tiny", resolution=(32, 32))     # the camera streams 64 x 64
+    out = tmp_path / "session"
+    cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
+           "--weights", str(weights), "--strategy", "lookahead", "--iterations", "1", "--per-iteration", "3",
+           "--timeout", "300"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"},
+                          timeout=400)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = json.loads((out / "session.json").read_text())
+    assert doc["config"]["strategy"] == "lookahead" and doc["config"]["stopped_by"] == "budget"
+    entries = doc["results"]["lookahead"]
+    # (the 0-probe row is missing when the monitor joined after the camera's first frame; see test_exhaustive_session)
+    assert entries[-1]["probes"] == 3
+    targets = list(read_bag(out / "bag", "/probemde/probe_targets"))
+    assert len(targets) == 1, "one iteration of three targets"
+    log = (out / "logs" / "probe_planner.log").read_text()
+    assert "Traceback" not in log and "done after 3 probes" in log, log[-2000:]
