@@ -6,6 +6,7 @@ probe_planner:
     per_iteration: 5      # the paper: 5 probes per iteration ...
     iterations: 5         # ... for 5 iterations
     epsilon: 0.0          # stop once U_total <= epsilon [m^2]; 0 = budget only
+    retries: 0            # re-plan targets that gave no contact, up to N times per iteration (0: the paper)
     seed: 0
     reachable_only: true  # choose only pixels the arm can reach (predicted depth + config/arm.yaml workspace)
     arm_config: arm.yaml
