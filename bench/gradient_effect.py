@@ -1,7 +1,8 @@
 """Does the paper's gradient predict what a touch does to U_total? On validation scenes only (never test
 scenes), with the shipped ensemble and no touches yet: for spaced candidate pixels, the actual change of
 U_total after a hallucinated touch at the predicted depth (one batched forward pass) against the first-order
-prediction from dU_total/dS taken at S = -1, g(c) * (S_touch(c) - (-1)).
+prediction from dU_total/dS taken at S = -1, g(c) * (S_touch(c) - (-1)), and from the gradient taken at a
+hallucinated S (every valid pixel touched at its predicted depth), the linearisation at the other end.
 
     python -m bench.gradient_effect [--seeds 100000:100024] [--candidates 32]
 
@@ -45,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = validation_seeds(__doc__, rest)
     ens, world = Ensemble.load(), GroundTruthWorld()
     w, h = ens.resolution
-    sign_ok, lowered, rho_grad, rho_var = [], [], [], []
+    sign_ok, lowered, rho_grad, rho_var, sign_h, rho_h = [], [], [], [], [], []
     for seed in seeds:
         frame = world.render(seed, w, h)
         pred = ens.predict(frame.rgb, np.zeros((0, 3)))
@@ -54,7 +55,13 @@ def main(argv: list[str] | None = None) -> int:
         touches = [np.array([[u, v, z]]) for (u, v), z in zip(px.astype(np.float64), d)]
         after = ens.predict_batch([frame.rgb] * len(px), touches, gradient=False)
         actual = np.array([p.u_total for p in after]) - pred.u_total
-        predicted = pred.gradient[px[:, 1], px[:, 0]] * (encode_depth(d, ens.encoding) + 1.0)
+        step = encode_depth(d, ens.encoding) + 1.0
+        predicted = pred.gradient[px[:, 1], px[:, 0]] * step
+        vv, uu = np.nonzero(valid_depth(frame))
+        full = np.column_stack([uu, vv, pred.depth[vv, uu]]).astype(np.float64)
+        predicted_h = ens.predict(frame.rgb, full).gradient[px[:, 1], px[:, 0]] * step
+        sign_h.append(np.mean(np.sign(predicted_h) == np.sign(actual)))
+        rho_h.append(stats.spearmanr(predicted_h, actual).statistic)
         sign_ok.append(np.mean(np.sign(predicted) == np.sign(actual)))
         lowered.append(np.mean(actual < 0))
         rho_grad.append(stats.spearmanr(predicted, actual).statistic)
@@ -62,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(seeds)} validation scenes, {known.candidates} candidates each, no touches yet, shipped ensemble")
     for name, vals in (("predicted sign right", sign_ok), ("touch lowers U_total", lowered),
                        ("Spearman(first-order dU, actual dU)", rho_grad),
+                       ("hallucinated S: predicted sign right", sign_h),
+                       ("hallucinated S: Spearman(first-order, actual)", rho_h),
                        ("Spearman(-variance at pixel, actual dU)", rho_var)):
         m, ci = mean_ci95(vals)
         print(f"{name:42s} {m:.3f} ± {ci:.3f}")
