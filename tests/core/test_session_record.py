@@ -1,7 +1,8 @@
 """The session record: planner status paired with the prediction and ground truth of the stamp it names."""
 import numpy as np
 
-from probemde_core.session_record import PLANNER_STATUS, SessionAssembler, scene_result
+from probemde_core.contract import PlannerStatus
+from probemde_core.session_record import SessionAssembler, scene_result
 
 
 def test_figure_gets_a_camera_image_that_arrived_after_the_snapshot():
@@ -9,7 +10,9 @@ def test_figure_gets_a_camera_image_that_arrived_after_the_snapshot():
     depth = np.full((4, 4), 0.02, np.float32)
     for kind in ("depth", "variance", "gradient", "ground_truth"):
         asm.add_image(kind, 100, depth)
-    snaps = asm.add_status(PLANNER_STATUS, "done", {"prediction_stamp_ns": "100", "probes": "0"})
+    snaps = asm.add_record(PlannerStatus(phase="done", strategy="probemde", iteration=0, planner_ms_total=0.0,
+                                         budget=0, probes=0, measurements=0, prediction_stamp_ns=100,
+                                         u_total=float("nan"), reason="budget"))
     assert len(snaps) == 1 and snaps[0].rgb is None and snaps[0].metrics is not None
     assert scene_result(asm).rgb is None
     rgb = np.zeros((4, 4, 3), np.uint8)

@@ -11,6 +11,24 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 
+def rescale_uv(uv: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """(N, 2) pixel coordinates (u, v) of an image of ``from_size`` (W, H) on a ``to_size`` grid of the same view
+    (pixel centres aligned, as ``PinholeCamera.scaled``); a copy, unchanged when the sizes agree."""
+    uv = np.array(uv, dtype=np.float64).reshape(-1, 2)
+    if tuple(from_size) != tuple(to_size) and len(uv):
+        uv[:, 0] = (uv[:, 0] + 0.5) * to_size[0] / from_size[0] - 0.5
+        uv[:, 1] = (uv[:, 1] + 0.5) * to_size[1] / from_size[1] - 0.5
+    return uv
+
+
+def nearest_pixel(uv: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the pixels nearest to continuous (u, v), clipped into a width x height image."""
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, width - 1)
+    rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, height - 1)
+    return rows, cols
+
+
 @dataclass(frozen=True)
 class PinholeCamera:
     """Intrinsics of an undistorted pinhole camera; focal lengths and principal point in pixels."""

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch.func import functional_call, stack_module_state, vmap
 
+from .camera import rescale_uv
 from .checkpoint import load_checkpoint, read_ensemble_index
 from .errors import CheckpointError
 from .prediction import Prediction
@@ -77,9 +78,7 @@ def prepare_rgb(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
 def scale_points(points_uvd: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
     """Map (u, v, depth_m) points from an image of ``from_size`` (W, H) to ``to_size`` pixel coordinates."""
     pts = np.asarray(points_uvd, dtype=np.float64).reshape(-1, 3).copy()
-    if from_size != to_size and len(pts):
-        pts[:, 0] = (pts[:, 0] + 0.5) * to_size[0] / from_size[0] - 0.5
-        pts[:, 1] = (pts[:, 1] + 0.5) * to_size[1] / from_size[1] - 0.5
+    pts[:, :2] = rescale_uv(pts[:, :2], from_size, to_size)
     return pts
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .bag import BagError, bag_info, decode_cdr, read_bag
-from .camera import PinholeCamera
+from .camera import PinholeCamera, nearest_pixel, rescale_uv
 from .contract import SCENE_PUBLISHER, TOPIC_TYPES, TOPICS
 from .errors import ProbeMDEError
 from .loop import ProbingLoop
@@ -67,10 +67,7 @@ class ProbeSet:
 
     def uv_on_grid(self, width: int, height: int) -> np.ndarray:
         """Contact pixels mapped to a (width x height) grid (pixel-centre convention of PinholeCamera.scaled)."""
-        uv = np.asarray(self.uv, dtype=np.float64).reshape(-1, 2).copy()
-        uv[:, 0] = (uv[:, 0] + 0.5) * width / self.camera.width - 0.5
-        uv[:, 1] = (uv[:, 1] + 0.5) * height / self.camera.height - 0.5
-        return uv
+        return rescale_uv(self.uv, (self.camera.width, self.camera.height), (width, height))
 
     def sparse_points(self, index: np.ndarray) -> np.ndarray:
         """(n, 3) (u, v, depth_m) of the given probes on the camera image's grid (what Ensemble.predict takes)."""
@@ -177,19 +174,11 @@ def snap_to_probes(queries_uv: np.ndarray, probes_uv: np.ndarray, used: np.ndarr
     return out
 
 
-def pixel_index(uv: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) of the pixels nearest to continuous (u, v), clipped into the image."""
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, width - 1)
-    rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, height - 1)
-    return rows, cols
-
-
 def held_out_metrics(pred_depth: np.ndarray, probes_uv: np.ndarray, depth_m: np.ndarray,
                      held_out: np.ndarray) -> dict[str, float]:
     """The eight metrics of ``pred_depth`` (H, W) at the held-out probes' pixels against their measured depths."""
     h, w = np.shape(pred_depth)
-    rows, cols = pixel_index(probes_uv, w, h)
+    rows, cols = nearest_pixel(probes_uv, w, h)
     pred = np.asarray(pred_depth, dtype=np.float64)[rows, cols]
     return depth_metrics(pred, np.asarray(depth_m, dtype=np.float64), mask=np.asarray(held_out, dtype=bool))
 

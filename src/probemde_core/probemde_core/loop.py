@@ -25,6 +25,7 @@ from typing import Callable, Union
 
 import numpy as np
 
+from .camera import nearest_pixel, rescale_uv
 from .errors import ProbeMDEError
 from .planners import Planner
 from .prediction import Prediction
@@ -189,12 +190,5 @@ class ProbingLoop:
 
     def grid_pixels(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, cols) on the prediction's grid of continuous (u, v) on the image grid, clipped inside."""
-        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         h, w = self.grid_shape
-        if self.image_size != (w, h):
-            uv = uv.copy()
-            uv[:, 0] = (uv[:, 0] + 0.5) * w / self.image_size[0] - 0.5
-            uv[:, 1] = (uv[:, 1] + 0.5) * h / self.image_size[1] - 0.5
-        cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
-        rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
-        return rows, cols
+        return nearest_pixel(rescale_uv(uv, self.image_size, (w, h)), w, h)

@@ -15,6 +15,21 @@ METRIC_KEYS = ("abs_rel", "sq_rel", "rmse", "log_rmse", "sc_inv", "delta1", "del
 HIGHER_IS_BETTER = {k: k.startswith("delta") for k in METRIC_KEYS}
 
 
+def valid_ground_truth(gt: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) pixels that are evaluated: finite, positive ground truth, and ``mask`` where given; ProbeMDEError
+    if the mask does not fit or no pixel is left."""
+    gt = np.asarray(gt, dtype=np.float64)
+    valid = np.isfinite(gt) & (gt > 0)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != gt.shape:
+            raise ProbeMDEError(f"mask shape {mask.shape} does not match ground truth {gt.shape}")
+        valid &= mask
+    if not valid.any():
+        raise ProbeMDEError("no valid ground-truth pixel to evaluate (all NaN, non-positive or masked)")
+    return valid
+
+
 def depth_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float]:
     """Metrics of predicted depth ``pred`` against ground truth ``gt`` (same shape, metres).
 
@@ -25,14 +40,7 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = No
     gt = np.asarray(gt, dtype=np.float64)
     if pred.shape != gt.shape:
         raise ProbeMDEError(f"prediction shape {pred.shape} does not match ground truth {gt.shape}")
-    valid = np.isfinite(gt) & (gt > 0)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != gt.shape:
-            raise ProbeMDEError(f"mask shape {mask.shape} does not match ground truth {gt.shape}")
-        valid &= mask
-    if not valid.any():
-        raise ProbeMDEError("no valid ground-truth pixel to evaluate (all NaN, non-positive or masked)")
+    valid = valid_ground_truth(gt, mask)
     d, p = gt[valid], pred[valid]
     if not (np.isfinite(p).all() and (p > 0).all()):
         raise ProbeMDEError("prediction has non-finite or non-positive depths at valid pixels")

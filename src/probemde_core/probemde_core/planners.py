@@ -313,7 +313,7 @@ class SteinPlanner(_BasePlanner):
         support = free
         if self.exclusion_radius > 0 and measured is not None and measured.any():
             radius_px = self.exclusion_radius * (max(free.shape) - 1)
-            support = free & (cv2.distanceTransform((~measured).astype(np.uint8), cv2.DIST_L2, 5) > radius_px)
+            support = free & (_distance_px(measured) > radius_px)
         return DensityField(score, support, self.smoothing_sigma, self.floor, self.power)
 
     def _select(self, prediction, free, n, generator, measured):
@@ -339,42 +339,31 @@ class SteinPlanner(_BasePlanner):
         return _snap_to_free(uv, free, priority)
 
 
-def _build(name: str):
-    if name == "random":
-        return RandomPlanner
-    if name == "spaced_random":
-        return SpacedRandomPlanner
-    if name == "farthest_point":
-        return FarthestPointPlanner
-    if name == "lookahead":
-        return LookaheadPlanner
-    if name == "greedy_variance":
-        return lambda **kw: GreedyPlanner("variance", **kw)
-    if name == "greedy_gradient":
-        return lambda **kw: GreedyPlanner("gradient_magnitude", **kw)
-    if name == "stein_variance":
-        return lambda **kw: SteinPlanner("variance", **kw)
-    return lambda **kw: SteinPlanner("negative_gradient", **kw)
+#: name -> (class, the arguments that make it that planner); one entry per PLANNER_NAMES
+_REGISTRY: dict[str, tuple[type, dict]] = {
+    "random": (RandomPlanner, {}), "spaced_random": (SpacedRandomPlanner, {}),
+    "farthest_point": (FarthestPointPlanner, {}), "greedy_variance": (GreedyPlanner, {"score": "variance"}),
+    "stein_variance": (SteinPlanner, {"target": "variance"}),
+    "greedy_gradient": (GreedyPlanner, {"score": "gradient_magnitude"}),
+    "probemde": (SteinPlanner, {"target": "negative_gradient"}), "lookahead": (LookaheadPlanner, {}),
+}
+
+
+def _entry(name: str) -> tuple[type, dict]:
+    if name not in _REGISTRY:
+        raise ProbeMDEError(f"unknown planner '{name}' (expected one of {', '.join(PLANNER_NAMES)})")
+    return _REGISTRY[name]
 
 
 def planner_options(name: str) -> list[str]:
     """The keyword options ``make_planner(name, ...)`` accepts."""
-    if name not in PLANNER_NAMES:
-        raise ProbeMDEError(f"unknown planner '{name}' (expected one of {', '.join(PLANNER_NAMES)})")
-    params = inspect.signature(_class_of(name).__init__).parameters
-    return [p for p in params if p not in ("self", "score", "target")]
-
-
-def _class_of(name: str) -> type:
-    return {"random": RandomPlanner, "spaced_random": SpacedRandomPlanner, "farthest_point": FarthestPointPlanner,
-            "lookahead": LookaheadPlanner}.get(name, GreedyPlanner if name.startswith("greedy") else SteinPlanner)
+    cls, fixed = _entry(name)
+    return [p for p in inspect.signature(cls.__init__).parameters if p != "self" and p not in fixed]
 
 
 def needs_ensemble(name: str) -> bool:
     """Whether planner ``name`` predicts with an ensemble of its own (``bind`` one before it selects)."""
-    if name not in PLANNER_NAMES:
-        raise ProbeMDEError(f"unknown planner '{name}' (expected one of {', '.join(PLANNER_NAMES)})")
-    return hasattr(_class_of(name), "bind")
+    return hasattr(_entry(name)[0], "bind")
 
 
 def make_planner(name: str, **config) -> Planner:
@@ -384,4 +373,5 @@ def make_planner(name: str, **config) -> Planner:
     if unknown:
         raise ProbeMDEError(f"planner '{name}' has no option {', '.join(unknown)} "
                             f"(options: {', '.join(allowed)})")
-    return _build(name)(**config)
+    cls, fixed = _entry(name)
+    return cls(**fixed, **config)

@@ -11,16 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from .contract import (KEY_MEASUREMENTS, KEY_PREDICTION_STAMP_NS, KEY_PROBES, KEY_REASON, KEY_SEED, KEY_STRATEGY,
-                       KEY_U_TOTAL, PHASE_DONE, PROBE_PLANNER, SCENE_PUBLISHER, PlannerStatus, ScenePublisherStatus,
-                       StatusRecord, status_name)
+from .contract import PHASE_DONE, PlannerStatus, ScenePublisherStatus, StatusRecord
 from .metrics import METRIC_KEYS, depth_metrics
 from .prediction import Prediction
 from .results import SceneResult, StrategyRun
 from .stats import summarise_runs
 
-PLANNER_STATUS = status_name(PROBE_PLANNER)
-SCENE_STATUS = status_name(SCENE_PUBLISHER)
 MAX_BUFFERED = 64          # images kept per kind while waiting for the status that names them
 
 
@@ -68,16 +64,6 @@ class SessionAssembler:
         return self._add_iteration(record.strategy, record.prediction_stamp_ns, record.probes,
                                    0 if record.measurements is None else record.measurements, record.phase,
                                    float("nan") if record.u_total is None else record.u_total, record.reason or "")
-
-    def add_status(self, name: str, phase: str, values: dict[str, str]) -> list[IterationSnapshot]:
-        """Raw status key-values, read leniently (only what pairing needs; ValueError if those are ill-typed)."""
-        if name == SCENE_STATUS and KEY_SEED in values:
-            self.seed = int(values[KEY_SEED])
-        if name != PLANNER_STATUS or KEY_PREDICTION_STAMP_NS not in values:
-            return []
-        return self._add_iteration(values.get(KEY_STRATEGY, self.strategy), int(values[KEY_PREDICTION_STAMP_NS]),
-                                   int(values[KEY_PROBES]), int(values.get(KEY_MEASUREMENTS, 0)), phase,
-                                   float(values.get(KEY_U_TOTAL, "nan")), values.get(KEY_REASON, ""))
 
     def _add_iteration(self, strategy: str, stamp: int, probes: int, measurements: int, phase: str, u_total: float,
                        reason: str) -> list[IterationSnapshot]:

@@ -14,6 +14,7 @@ import numpy as np
 from scipy import stats
 
 from .errors import ProbeMDEError
+from .metrics import valid_ground_truth
 from .stats import mean_ci95
 
 #: Nominal central coverage levels p of the calibration curve.
@@ -55,14 +56,7 @@ def uncertainty_metrics(depth_m: np.ndarray, variance_m2: np.ndarray, gt_m: np.n
     gt = np.asarray(gt_m, dtype=np.float64)
     if depth.shape != gt.shape or var.shape != gt.shape:
         raise ProbeMDEError(f"depth {depth.shape}, variance {var.shape} and ground truth {gt.shape} differ in shape")
-    valid = np.isfinite(gt) & (gt > 0)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != gt.shape:
-            raise ProbeMDEError(f"mask shape {mask.shape} does not match ground truth {gt.shape}")
-        valid &= mask
-    if not valid.any():
-        raise ProbeMDEError("no valid ground-truth pixel to evaluate (all NaN, non-positive or masked)")
+    valid = valid_ground_truth(gt, mask)
     d, v, g = depth[valid], var[valid], gt[valid]
     if not (np.isfinite(d).all() and np.isfinite(v).all() and (v >= 0).all()):
         raise ProbeMDEError("prediction has non-finite depths or non-finite / negative variances at valid pixels")

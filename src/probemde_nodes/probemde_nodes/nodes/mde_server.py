@@ -18,6 +18,7 @@ from std_srvs.srv import Trigger
 
 from probemde_core.contract import MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
+from probemde_core.live_loop import contacts_on_grid
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
@@ -80,12 +81,10 @@ class MDEServer(Node):
     def sparse_points(self, width: int, height: int) -> np.ndarray:
         """Measured points as (u, v, depth_m) on a width x height grid of the camera (that of the image given)."""
         pts = self.points[self.reset_offset:]
-        cam = self.camera.scaled(width, height)
-        uv, z = cam.project(pts)
-        inside = cam.contains(uv)
-        if not inside.all():
-            self.get_logger().warning(f"{int((~inside).sum())} measurement(s) project outside the image")
-        return np.column_stack([uv[inside], z[inside]])
+        sparse = contacts_on_grid(pts, self.camera.scaled(width, height))
+        if len(sparse) < len(pts):
+            self.get_logger().warning(f"{len(pts) - len(sparse)} measurement(s) project outside the image")
+        return sparse
 
     def on_image(self, msg: Image) -> None:
         if self.camera is None:
