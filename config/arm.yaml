@@ -1,14 +1,18 @@
 # Simulated Virtuoso-style concentric-tube arm with a capacitance touch probe (paper, "Experimental Setup").
 #
-# One arm of the Virtuoso Endoscopy System (Virtuoso Surgical, Nashville TN): nitinol concentric tubes
-# deployed through a working channel of a rigid endoscope for central-airway-obstruction (CAO) work, with a
+# The right-hand arm of the Virtuoso Endoscopy System (Virtuoso Surgical, Nashville TN), which has two: nitinol
+# concentric tubes deployed through a working channel of a rigid endoscope for central-airway-obstruction (CAO) work, with a
 # capacitance touch-sensing probe wire at the tip (Kumar et al., Hamlyn 2025). Values are approximate and
 # representative, taken from the concentric-tube literature (Webster & Jones 2010 constant-curvature review;
 # Dupont et al. 2010 / Rucker et al. 2010 tube mechanics; Swaney et al. and Gafford et al. on the Virtuoso
 # transbronchial / CAO arms; the Virtuoso VES user manual for speeds) rather than measured on a device.
 # SI units throughout: metres, radians, seconds. The URDF urdf/virtuoso_arm.urdf is generated from this file
-# (python -m probemde_core.arm) and a test checks the two agree.
+# (python -m probemde_core.arm) and a test checks the two agree. config/arm_left.yaml extends this file with
+# the left-hand arm (its mirror image across the camera's y-z plane).
 
+name: right                        # which arm this is (ProbeResult.arm, logs, --arms)
+link_prefix: ""                    # put before every link / joint name of this arm (the right arm: none, so its
+                                   # frames are the public arm_base ... probe_tip and /arm/joint_states names)
 urdf: virtuoso_arm.urdf            # file name inside urdf/ at the repository root
 
 endoscope:

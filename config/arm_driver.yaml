@@ -1,6 +1,6 @@
-# Simulated Virtuoso concentric-tube arm driver (probemde_nodes arm_driver).
+# Simulated Virtuoso concentric-tube arm driver (probemde_nodes arm_driver): both arms of the system.
 arm_driver:
   ros__parameters:
-    arm_config: arm.yaml  # dimensions, limits, sensor and safety parameters (config/arm.yaml)
+    arm_configs: [arm.yaml, arm_left.yaml]  # one file per arm: dimensions, limits, sensor and safety parameters
     seed: 0
     trace_samples: 20     # joint-state / capacitance samples published per probe

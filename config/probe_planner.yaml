@@ -8,8 +8,8 @@ probe_planner:
     epsilon: 0.0          # stop once U_total <= epsilon [m^2]; 0 = budget only
     retries: 0            # re-plan targets that gave no contact, up to N times per iteration (0: the paper)
     seed: 0
-    reachable_only: true  # choose only pixels the arm can reach (predicted depth + config/arm.yaml workspace)
-    arm_config: arm.yaml
+    reachable_only: true  # choose only pixels an arm can reach (predicted depth + the arms' workspaces)
+    arm_configs: [arm.yaml, arm_left.yaml]  # the arms (config/arm.yaml: right, config/arm_left.yaml: left)
     exhaustive: 0         # > 0: no planning; probe a grid of about N reachable points (paper, Physical Experiments)
     exhaustive_batch: 25  # exhaustive mode: targets sent per batch (each batch waits for its measurements)
     weights: ""           # lookahead only: its ensemble ("" = the shipped default; the session passes the server's)

@@ -20,18 +20,21 @@ from probemde_core.sparse import DEPTH_ENCODING
 from probemde_core.unet import DepthUNet
 
 
-def tiny_ensemble(path: Path, resolution=(32, 32), members: int = 3, rgb_only: bool = True) -> Path:
-    """A small randomly initialised ensemble (+ RGB-only model unless ``rgb_only=False``) saved as real checkpoints."""
+def tiny_ensemble(path: Path, resolution=(32, 32), members: int = 3, rgb_only: bool = True,
+                  heteroscedastic: bool = False, index: dict | None = None) -> Path:
+    """A small randomly initialised ensemble (+ RGB-only model unless ``rgb_only=False``) saved as real checkpoints;
+    ``heteroscedastic`` members carry a log-variance head, ``index`` adds entries to ensemble.json."""
     path.mkdir(parents=True, exist_ok=True)
     stems = []
     for i in range(members + int(rgb_only)):
         torch.manual_seed(i)
-        model = DepthUNet((4, 8, 8), sparse_channels=4, init_log_depth=math.log(0.04))
+        model = DepthUNet((4, 8, 8), sparse_channels=4, init_log_depth=math.log(0.04),
+                          log_variance_head=heteroscedastic and i < members)
         stem = f"member{i}" if i < members else "rgb_only"
         save_checkpoint(path / stem, model, {"resolution": list(resolution), "depth_encoding": DEPTH_ENCODING,
                                              "seed": i})
         stems.append(stem)
-    write_ensemble_index(path, stems[:members], stems[members] if rgb_only else None, {})
+    write_ensemble_index(path, stems[:members], stems[members] if rgb_only else None, dict(index or {}))
     return path
 
 

@@ -8,6 +8,8 @@ model:
   sparse_channels: 16
   convs_per_stage: 1
   sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
+  heteroscedastic: true           # beyond the paper: each member also predicts the variance of ln depth
+                                  # (Gaussian NLL on the detached mean); U = mean aleatoric + ensemble variance
 training:
   members: 3
   epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)
@@ -15,6 +17,7 @@ training:
   lr: 3.0e-4
   precision: bf16                 # AMX bf16 autocast (head and S lift stay float32)
   seed: 0
+  calibrate_variance: true        # fit one scale of U on the val split after training (probemde_core.calibration)
   sparse_sets_per_image: 10
   empty_sets: 1
   val_sparse_sets_per_image: 4

@@ -78,3 +78,17 @@ def test_cli_bad_arguments_exit_2(capsys):
             _cli(["benchmark"] + argv)
         assert exc.value.code == 2
     assert "unknown strategy 'best'" in capsys.readouterr().err
+
+
+def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights, tmp_path):
+    out = tmp_path / "arm"
+    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "1",
+               "--per-iteration", "3", "--strategies", "random", "--probe", "arm", "--arm-order", "given",
+               "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+    assert rc == 0
+    doc = json.loads((out / "b.json").read_text())
+    assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0]
+    assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
+    seconds = doc["probing_seconds"]["random"]["mean"]
+    assert seconds[0] == 0.0 and seconds[1] > 1.0          # every probe takes simulated seconds
+    assert "Probing cost" in (out / "b.md").read_text()

@@ -1,5 +1,8 @@
-"""Concentric-tube arm kinematics: URDF, actuator -> joint mapping, FK, Jacobian, IK, workspace, config."""
+"""Concentric-tube arm kinematics: URDF, actuator -> joint mapping, FK, Jacobian, IK, workspace, config; the
+left arm as the right arm's mirror image, and config files that extend another."""
 import math
+import shutil
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -7,10 +10,12 @@ import pytorch_kinematics as pk
 import torch
 
 from probemde_core.arm import arcs
-from probemde_core.arm.config import arm_config_from_dict, load_arm_config, to_dict
+from probemde_core.arm.config import (DEFAULT_ARMS, arm_config_from_dict, load_arm_config, load_arm_configs,
+                                      to_dict)
 from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
-from probemde_core.arm.urdf import generate_urdf, joint_names, urdf_path
-from probemde_core.arm.workspace import arm_workspace
+from probemde_core.arm.urdf import generate_urdf, joint_names, main as urdf_main, urdf_path
+from probemde_core.arm.workspace import arm_workspace, wrap_angle
+from probemde_core.config import config_dir
 from probemde_core.errors import ProbeMDEError
 
 
@@ -29,9 +34,107 @@ def random_actuators(kin, n, seed=0):
     return rng.uniform(kin.lower.numpy(), kin.upper.numpy(), size=(n, 4))
 
 
-def test_committed_urdf_is_generated_from_config(cfg):
-    assert urdf_path(cfg).read_text() == generate_urdf(cfg), \
-        "urdf/virtuoso_arm.urdf is stale: run python -m probemde_core.arm"
+@pytest.mark.parametrize("name", DEFAULT_ARMS)
+def test_committed_urdf_is_generated_from_config(name):
+    arm = load_arm_config(name)
+    assert urdf_path(arm).read_text() == generate_urdf(arm), \
+        f"urdf/{arm.urdf} is stale: run python -m probemde_core.arm"
+
+
+def test_urdf_check_command_covers_every_arm(capsys):
+    assert urdf_main(["--check"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"{load_arm_config(n).urdf} is up to date" in out for n in DEFAULT_ARMS)
+
+
+def _urdf_names(arm):
+    root = ET.fromstring(urdf_path(arm).read_text())
+    return [e.get("name") for e in root if e.tag in ("link", "joint")]
+
+
+def test_left_urdf_prefixes_every_arm_link_and_joint_and_shares_the_camera():
+    right, left = load_arm_configs()
+    assert (right.name, right.link_prefix, left.name, left.link_prefix) == ("right", "", "left", "left_")
+    shared = {"endoscope_tip", "camera_optical", "camera_optical_joint"}
+    r, l = _urdf_names(right), _urdf_names(left)
+    assert shared <= set(r) and shared <= set(l)
+    assert [n if n in shared else "left_" + n for n in r] == l
+    assert {"arm_base", "probe_tip"} <= set(r) and {"left_arm_base", "left_probe_tip"} <= set(l)
+    assert joint_names(left) == ["left_" + n for n in joint_names(right)]
+    assert arm_kinematics(left).backbone_names[:2] == ["left_arm_base", "left_channel_exit"]
+
+
+def test_left_arm_is_the_mirror_image_of_the_right():
+    """Mirroring across the camera's y-z plane (x -> -x) maps each tube rotation theta to pi - theta."""
+    right, left = load_arm_configs()
+    kr, kl = arm_kinematics(right), arm_kinematics(left)
+    a = random_actuators(kr, 200, seed=7)
+    mirrored = a.copy()
+    mirrored[:, [0, 2]] = wrap_angle(np.pi - a[:, [0, 2]])
+    assert kl.within_limits(mirrored).all()
+    tip_r, tip_l = kr.forward(a).numpy(), kl.forward(mirrored).numpy()
+    np.testing.assert_allclose(tip_l, tip_r * [-1.0, 1.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(tip_l, arcs.tip_position(left, mirrored), atol=1e-8)
+    # the same actuator values do not mirror (the map matters), and the two arms sit 7 mm apart
+    assert np.abs(kl.forward(a).numpy() - tip_r * [-1.0, 1.0, 1.0]).max() > 0.005
+    base_l = kl.frames(np.zeros((1, 4)))[kl.chain.frame_to_idx["left_arm_base"], 0, :3, 3].numpy()
+    np.testing.assert_allclose(base_l, [-0.0035, 0.0005, 0.0], atol=1e-12)
+    # the channel tilts away from the optical axis on each side
+    assert arcs.base_transform(right)[0, 2] > 0 > arcs.base_transform(left)[0, 2]
+
+
+def test_left_config_is_the_right_one_with_only_the_mirrored_values_changed():
+    right, left = load_arm_configs()
+    d = to_dict(right)
+    d.update(name="left", link_prefix="left_", urdf="virtuoso_arm_left.urdf")
+    d["endoscope"] = {"arm_base_xyz_m": [-0.0035, 0.0005, 0.0], "clearance_tilt_deg": -5.0}
+    assert to_dict(left) == d
+
+
+@pytest.fixture
+def config_copy(tmp_path):
+    shutil.copy(config_dir() / "arm.yaml", tmp_path / "arm.yaml")
+    return tmp_path
+
+
+def _write(folder, name, text):
+    (folder / name).write_text(text)
+
+
+def test_extends_applies_dotted_overrides_through_a_chain(config_copy):
+    _write(config_copy, "b.yaml", "extends: arm.yaml\noverrides:\n  name: b\n  link_prefix: b_\n  urdf: b.urdf\n"
+                                  "  outer.curvature_per_m: 35.0\n  sensor: {noise_std_pf: 0.02}\n")
+    _write(config_copy, "c.yaml", "extends: b.yaml\noverrides:\n  tubes.inner.segments: 4\n  name: c\n")
+    c = load_arm_config("c.yaml", config_copy)
+    assert (c.name, c.link_prefix, c.urdf, c.outer.curvature_per_m, c.inner.segments, c.sensor.noise_std_pf) == \
+        ("c", "b_", "b.urdf", 35.0, 4, 0.02)
+    assert c.probing == load_arm_config().probing                     # the rest comes from arm.yaml
+
+
+@pytest.mark.parametrize("files, match", [
+    ({"x.yaml": "extends: nowhere.yaml\n"}, "extends 'nowhere.yaml', which does not exist"),
+    ({"x.yaml": "extends: y.yaml\n", "y.yaml": "extends: x.yaml\n"}, "cycle x.yaml -> y.yaml -> x.yaml"),
+    ({"x.yaml": "extends: arm.yaml\noverrides:\n  sensor.bogus_pf: 1\n"}, "override 'sensor.bogus_pf' names no key"),
+    ({"x.yaml": "extends: arm.yaml\noverrides:\n  bogus.x: 1\n"}, "'bogus' does not exist"),
+    ({"x.yaml": "extends: arm.yaml\nname: x\n"}, "holds only 'extends' and 'overrides'; unknown key"),
+    ({"x.yaml": "extends: arm.yaml\noverrides: [1, 2]\n"}, "'overrides' must be a mapping"),
+    ({"x.yaml": "extends: arm.yaml\noverrides:\n  sensor: 3\n"}, "replaces a section"),
+    ({"x.yaml": "extends: arm.yaml\noverrides:\n  outer.segments: many\n"}, "tubes.outer.segments' has the wrong"),
+    ({"x.yaml": "extends: arm.yaml\noverrides:\n  link_prefix: 'left'\n"}, "link_prefix must be"),
+])
+def test_extends_errors_name_the_problem(config_copy, files, match):
+    for name, text in files.items():
+        _write(config_copy, name, text)
+    with pytest.raises(ProbeMDEError, match=match.replace("(", r"\(").replace("[", r"\[")):
+        load_arm_config("x.yaml", config_copy)
+
+
+def test_arms_of_one_system_need_their_own_names(config_copy):
+    _write(config_copy, "twin.yaml", "extends: arm.yaml\noverrides:\n  urdf: twin.urdf\n  link_prefix: twin_\n")
+    with pytest.raises(ProbeMDEError, match="share the name 'right'"):
+        load_arm_configs(["arm.yaml", "twin.yaml"], config_copy)
+    with pytest.raises(ProbeMDEError, match="at least one"):
+        load_arm_configs([])
 
 
 def test_urdf_loads_in_pytorch_kinematics(cfg):

@@ -1,4 +1,5 @@
-"""Probing simulated airways with the simulated arm: contact accuracy, safety, statuses, touch callable.
+"""Probing simulated airways with the simulated arms: contact accuracy, safety (both arms), statuses, the
+union of the arms' reach, which arm a target goes to, touch callable.
 
 `probemde probe` (the CLI) is tested in tests/cli/test_cli_probe.py."""
 import numpy as np
@@ -6,11 +7,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import detect_contact
 from probemde_core.arm.probe import STATUSES, ArmTouch, SimulatedArm, probe
 from probemde_core.arm.safety import path_length_from
-from probemde_core.arm.workspace import arm_workspace, reachability_mask
+from probemde_core.arm.workspace import arm_workspace, assign_arms, reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
 from probemde_core.render import render_frame
@@ -88,16 +89,17 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
         assert 0 <= r.error_m < 0.002                    # indentation biases depths deep, never shallow
 
 
+@pytest.mark.parametrize("arm_file", DEFAULT_ARMS)
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(TEST_SEEDS[0], TEST_SEEDS[0] + 50), u=st.floats(0, 23), v=st.floats(0, 23),
        arm_seed=st.integers(0, 10_000))
-def test_probe_never_breaks_the_penetration_or_joint_limits(seed, u, v, arm_seed):
-    cfg = load_arm_config()
+def test_probe_never_breaks_the_penetration_or_joint_limits(arm_file, seed, u, v, arm_seed):
+    cfg = load_arm_config(arm_file)
     scene = AirwayScene.from_seed(seed)
     camera = scene.camera(24, 24)
     arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
     r = probe(scene, camera, (u, v), arm=arm)
-    assert r.status in STATUSES
+    assert r.status in STATUSES and r.arm == cfg.name
     assert r.max_penetration_m <= cfg.safety.max_penetration_m
     if len(r.tip_path_m):
         assert (-scene.signed_distance(r.tip_path_m)).max() <= cfg.safety.max_penetration_m
@@ -179,3 +181,72 @@ def test_touch_callable_reports_measurements_and_failures(world, mask, cfg):
     for row, r in zip(rows, touch.results[1:]):
         made_contact = r.status == "contact" and frame.camera.contains(np.array([r.measured_uv]))[0]
         assert np.isfinite(row).all() == made_contact
+
+
+@pytest.fixture(scope="module")
+def arm_masks(world):
+    scene, frame = world
+    return [reachability_mask(frame.camera, frame.depth, c) for c in load_arm_configs()]
+
+
+def test_two_arms_reach_more_of_the_image_than_one(world, mask, arm_masks):
+    scene, frame = world
+    right, left = arm_masks
+    np.testing.assert_array_equal(right, mask)                    # the right arm alone: as before
+    both = reachability_mask(frame.camera, frame.depth, load_arm_configs())
+    np.testing.assert_array_equal(both, right | left)
+    np.testing.assert_array_equal(reachability_mask(frame.camera, frame.depth), both)   # default: every arm
+    assert both.sum() > right.sum() and both.sum() > left.sum()
+    assert (left & ~right).any() and (right & ~left).any()
+    # mirror image: the left arm reaches the left side of the image (u < cx) more than the right arm does
+    cols = np.arange(RES)[None, :] < frame.camera.cx
+    assert (left & cols).sum() > (right & cols).sum() and (right & ~cols).sum() > (left & ~cols).sum()
+
+
+def test_each_pixel_is_assigned_to_an_arm_that_reaches_it(world, arm_masks):
+    scene, frame = world
+    right, left = arm_masks
+    cfgs = load_arm_configs()
+    for only, arm in ((right & ~left, 0), (left & ~right, 1)):
+        v, u = np.nonzero(only)
+        px = np.stack([u, v], 1)
+        np.testing.assert_array_equal(assign_arms(frame.camera, px, cfgs, frame.depth[v, u]), arm)
+        assert (assign_arms(frame.camera, px, cfgs) == arm).mean() > 0.9     # from the ray alone, nearly always
+    v, u = np.nonzero(right | left)
+    k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, frame.depth[v, u])
+    assert np.stack([right[v, u], left[v, u]])[k, np.arange(len(u))].all()
+    # a ray no arm reaches (far outside this image's field of view) goes to the first arm, to fail there
+    np.testing.assert_array_equal(assign_arms(frame.camera, np.array([[-2000.0, 20.0], [2000.0, 20.0]]), cfgs), 0)
+
+
+def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_masks):
+    scene, frame = world
+    right, left = arm_masks
+    only_left = pick(left & ~right, 1, seed=3)[0]
+    only_right = pick(right & ~left, 1, seed=3)[0]
+    touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(5))          # default: both arms
+    assert [a.cfg.name for a in touch.arms] == ["right", "left"]
+    rows = touch(np.array([only_left, only_right]))
+    assert np.isfinite(rows).all(), [r.reason for r in touch.results]
+    by_pixel = {tuple(int(x) for x in r.pixel): r for r in touch.results}
+    assert by_pixel[only_left].arm == "left" and by_pixel[only_right].arm == "right"
+    assert by_pixel[only_left].to_json()["arm"] == "left"
+    assert abs(rows[0, 2] - frame.depth[only_left[1], only_left[0]]) < 0.004
+    assert touch.simulated_s == pytest.approx(sum(r.duration_s for r in touch.results))
+    # the left arm alone fails on the right-only pixel; its probe is reported as unreachable, not as a contact
+    alone = ArmTouch(scene, frame.camera, load_arm_config("arm_left.yaml"), np.random.default_rng(5))
+    assert np.isnan(alone(np.array([only_right]))).all() and alone.results[0].arm == "left"
+
+
+def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
+    scene, frame = world
+    right, left = arm_masks
+    px = np.array(pick(left & ~right, 3, seed=1) + pick(right & ~left, 3, seed=1))[[0, 3, 1, 4, 2, 5]]
+    travel = ArmTouch(scene, frame.camera, rng=np.random.default_rng(0))
+    assigned = travel.assign(px)
+    np.testing.assert_array_equal(assigned, [1, 0, 1, 0, 1, 0])
+    order = travel.visiting_order(px)
+    assert sorted(order.tolist()) == list(range(6))
+    assert (assigned[order[:3]] == 0).all() and (assigned[order[3:]] == 1).all()    # the right arm first, then left
+    given = ArmTouch(scene, frame.camera, order="given", rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(given.visiting_order(px), np.arange(6))

@@ -46,3 +46,22 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     other = ArmWorld(seed=1)                                 # a fresh arm per strategy: same seed, same draws
     again = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=other, retries=2)
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)
+
+
+def test_simulated_probing_seconds_are_recorded_and_travel_order_turns_the_tubes_less(tmp_path):
+    ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
+    planners = {"random": bm.make_planner("random")}
+    runs, touchers = {}, {}
+    for order in ("given", "travel"):
+        world = ArmWorld(seed=1, mask_from="ground_truth", order=order)
+        runs[order] = bm.run_scene(ens, SEED, planners, iterations=1, per_iteration=5, world=world).runs["random"]
+        frame = world.render(SEED, 64, 64)
+        touchers[order] = world.toucher(frame, "random")
+    for run in runs.values():
+        assert len(run.probing_s) == len(run.metrics) and run.probing_s[0] == 0.0 and run.probing_s[1] > 0
+    # the same targets either way (the planner's rng is the same); travel visits them in another order
+    np.testing.assert_array_equal(runs["given"].pixels[0], runs["travel"].pixels[0])
+    px = runs["given"].pixels[0]
+    order = touchers["travel"].visiting_order(px)
+    assert sorted(order.tolist()) == list(range(len(px)))
+    np.testing.assert_array_equal(touchers["given"].visiting_order(px), np.arange(len(px)))

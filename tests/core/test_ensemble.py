@@ -1,4 +1,6 @@
 """Ensemble inference: mean, population variance U, U_total and its autograd gradient w.r.t. S."""
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -160,3 +162,57 @@ def test_missing_default_and_mismatched_members_raise_clear_errors(tmp_path, mon
     save_checkpoint(d / "member_2", _members(1)[0], {"resolution": [32, 32], "depth_encoding": DEPTH_ENCODING})
     with pytest.raises(CheckpointError, match="member_2.json.*resolution"):
         Ensemble.load(d)
+
+
+def test_heteroscedastic_members_add_their_variance_and_the_index_scale_multiplies_u(tmp_path, scene):
+    members = []
+    for i in range(3):
+        torch.manual_seed(20 + i)
+        members.append(DepthUNet((4, 8, 8), init_log_depth=-3.0 + 0.2 * i, log_variance_head=True))
+    path = _write(tmp_path, members)
+    raw = Ensemble.load(path, precision="fp32")
+    assert raw.heteroscedastic and raw.variance_scale == 1.0
+    p = raw.predict(*scene)
+    members64 = p.members.astype(np.float64)
+    np.testing.assert_allclose(p.epistemic_variance, np.var(members64, axis=0), rtol=1e-3, atol=1e-12)
+    rgb, s = (torch.from_numpy(a) for a in raw.inputs(*scene))
+    with torch.no_grad():
+        log_var = torch.stack([m(rgb.permute(2, 0, 1)[None], s[None, None], with_log_variance=True)[1][0, 0]
+                               for m in members]).double().numpy()
+    np.testing.assert_allclose(p.aleatoric_variance, np.mean(np.exp(log_var) * members64 ** 2, axis=0), rtol=1e-4)
+    np.testing.assert_allclose(p.variance, p.epistemic_variance + p.aleatoric_variance, rtol=1e-5)
+    assert p.u_total == pytest.approx(float(p.variance.astype(np.float64).mean()), rel=1e-5)
+    assert np.abs(p.gradient).max() > 0
+    for mode in ("grouped", "vmap"):                   # every way of running the members gives the same U
+        q = Ensemble.load(path, precision="fp32", batched=mode).predict(*scene)
+        np.testing.assert_allclose(q.aleatoric_variance, p.aleatoric_variance, rtol=1e-4, atol=1e-12)
+        np.testing.assert_allclose(q.variance, p.variance, rtol=1e-4, atol=1e-12)
+    index = json.loads((path / "ensemble.json").read_text())
+    (path / "ensemble.json").write_text(json.dumps({**index, "variance_scale": 2.5}))
+    scaled = Ensemble.load(path, precision="fp32").predict(*scene)
+    np.testing.assert_allclose(scaled.variance, 2.5 * p.variance, rtol=1e-5)
+    np.testing.assert_allclose(scaled.depth, p.depth, rtol=1e-6)
+    assert Ensemble.load(path, precision="fp32", variance_scale=1.0).predict(*scene).u_total == pytest.approx(p.u_total)
+    (path / "ensemble.json").write_text(json.dumps({**index, "variance_scale": {"touches": [0, 2], "scale": [3, 1]}}))
+    table = Ensemble.load(path, precision="fp32")
+    no_touch = table.predict(scene[0], np.zeros((0, 3)))
+    raw_no_touch = raw.predict(scene[0], np.zeros((0, 3)))
+    np.testing.assert_allclose(no_touch.variance, 3 * raw_no_touch.variance, rtol=1e-5)   # 0 touches: x3
+    np.testing.assert_allclose(table.predict(*scene).variance, p.variance, rtol=1e-5)      # 3 touches: x1
+    (path / "ensemble.json").write_text(json.dumps({**index, "variance_scale": -1}))
+    with pytest.raises(CheckpointError, match="variance_scale"):
+        Ensemble.load(path)
+
+
+def test_paper_ensemble_has_no_aleatoric_part(tmp_path, scene):
+    p = Ensemble.load(_write(tmp_path, _members()), precision="fp32").predict(*scene)
+    assert not p.aleatoric_variance.any()
+    np.testing.assert_array_equal(p.variance, p.epistemic_variance)
+
+
+def test_shipped_ensembles_load_by_name():
+    paper = Ensemble.load("cpu_si")
+    assert paper.size == 3 and not paper.heteroscedastic and paper.variance_scale == 1.0
+    assert load_rgb_only("cpu_si").resolution == paper.resolution
+    with pytest.raises(CheckpointError, match="does not exist"):
+        Ensemble.load("cpu_nothing")

@@ -1,8 +1,11 @@
-"""The paper's scale-invariant loss."""
+"""The paper's scale-invariant loss, and the Gaussian NLL of heteroscedastic members."""
+import math
+
 import numpy as np
+import pytest
 import torch
 
-from probemde_core.losses import scale_invariant_loss, scale_invariant_loss_per_image
+from probemde_core.losses import gaussian_nll_per_image, scale_invariant_loss, scale_invariant_loss_per_image
 
 
 def _reference(pred_log, gt):
@@ -46,3 +49,17 @@ def test_invalid_pixels_give_finite_loss_and_gradient():
     assert pred.grad[0, 0, 0, 0] == 0 and pred.grad[0, 0, 1, 1] != 0
     # an image with no valid pixel contributes 0
     assert float(scale_invariant_loss_per_image(pred.detach(), torch.full_like(gt, float("nan")))[0]) == 0.0
+
+
+def test_gaussian_nll_is_smallest_at_the_squared_error_and_ignores_invalid_pixels():
+    pred = torch.zeros(1, 1, 2, 2)
+    gt = torch.full((1, 1, 2, 2), math.exp(0.3))          # ln-depth error 0.3 everywhere
+    gt[0, 0, 0, 0] = float("nan")
+    log_vars = torch.linspace(-6, 2, 801)
+    nll = torch.stack([gaussian_nll_per_image(pred, torch.full_like(pred, float(lv)), gt)[0] for lv in log_vars])
+    best = float(log_vars[int(torch.argmin(nll))])
+    assert best == pytest.approx(math.log(0.09), abs=0.01)
+    assert torch.isfinite(nll).all()
+    # the written formula, over the three valid pixels
+    lv = torch.full_like(pred, -1.0)
+    assert float(gaussian_nll_per_image(pred, lv, gt)[0]) == pytest.approx(0.5 * (-1.0 + 0.09 * math.e), rel=1e-5)

@@ -216,3 +216,85 @@ def test_depth_stretch_scales_ground_truth_and_touches_together(data):
     half = hb.factors
     assert np.all(half[np.diff(hb.offsets) == 0] == 1.0)  # empty sets are never stretched
     assert 0 < (half == 1.0).sum() < len(half) and half.min() >= 0.5 and half.max() <= 2.0
+
+
+def test_heteroscedastic_members_learn_a_variance_head_and_a_calibrated_scale(data, tmp_path):
+    out = tmp_path / "het"
+    noise = {"bias_m": 0.0002, "std_m": 0.0005, "slip_probability": 0.05, "slip_std_m": 0.003}   # noisy touches too
+    train(data, out, tiny_settings(heteroscedastic=True, calibrate=True, touch_noise=noise), log=_quiet)
+    members = [json.loads((out / f"member_{k}.json").read_text()) for k in (0, 1)]
+    assert all(c["architecture"]["log_variance_head"] for c in members)
+    assert "log_variance_head" not in json.loads((out / "rgb_only.json").read_text())["architecture"]
+    index = json.loads((out / "ensemble.json").read_text())
+    table = index["variance_scale"]
+    assert table["touches"] == [0, 5, 10, 15, 20, 25] and all(v > 0 for v in table["scale"])
+    assert "touch noise" in index["variance_scale_fitted_on"]
+    for n in ("0", "25"):
+        unc = index["val_metrics"]["uncertainty"][n]
+        assert 0 <= unc["coverage_68"] <= unc["coverage_95"] <= 1
+    ens = Ensemble.load(out)
+    assert ens.heteroscedastic and ens.variance_scale == table
+    p = ens.predict(ds.read_frame(data / "val/000000.npz").rgb, [[5, 5, 0.05]])
+    assert np.all(p.aleatoric_variance > 0)
+    np.testing.assert_allclose(p.variance, p.epistemic_variance + p.aleatoric_variance, rtol=1e-5)
+    # heads on a trained ensemble: its members' weights and depths stay exactly as they were
+    paper = tmp_path / "paper"
+    train(data, paper, tiny_settings(epochs=1), log=_quiet)
+    heads = tmp_path / "heads"
+    train(data, heads, tiny_settings(epochs=1, heteroscedastic=True, calibrate=True, heads_on=str(paper)), log=_quiet)
+    before, after = _weights(paper, "member_0"), _weights(heads, "member_0")
+    assert set(after) - set(before) == {"log_variance_hidden.weight", "log_variance_hidden.bias",
+                                        "log_variance.weight", "log_variance.bias"}
+    for k, v in before.items():
+        torch.testing.assert_close(after[k], v, rtol=0, atol=0)
+    rgb = ds.read_frame(data / "val/000000.npz").rgb
+    d0 = Ensemble.load(paper, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth
+    d1 = Ensemble.load(heads, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth
+    np.testing.assert_array_equal(d0, d1)
+    assert (heads / "rgb_only.json").is_file()
+    with pytest.raises(ProbeMDEError, match="no heteroscedastic"):
+        settings_from_profile("cpu_si", heads_on=str(paper))
+
+
+def test_paper_profile_and_cpu_si_keep_the_scale_invariant_ensemble():
+    for name in ("paper", "cpu_si"):
+        s = settings_from_profile(name)
+        assert not s.heteroscedastic and not s.calibrate and s.members == 3
+    cpu = settings_from_profile("cpu")
+    assert cpu.heteroscedastic and cpu.calibrate
+    assert settings_from_profile("cpu_si").resolution == cpu.resolution
+
+
+def test_touch_noise_corrupts_the_touched_depths_as_the_model_says_and_bad_configs_are_refused(data, tmp_path,
+                                                                                                monkeypatch):
+    from probemde_core.training import SparseBank, _to_split, load_training_data
+    from probemde_core.training.profile import load_touch_noise
+    from probemde_core.sparse import depth_encoding
+    tr, _, _ = load_training_data(data, tiny_settings())
+    model = {"bias_m": 0.0003, "std_m": 0.0005, "slip_probability": 0.0, "slip_std_m": 0.0}
+    enc = depth_encoding("linear")
+    clean = _to_split(tr, SparseBank(tr.depth, 10, 1, DENSITY, 5), enc)
+    noisy = _to_split(tr, SparseBank(tr.depth, 10, 1, DENSITY, 5, touch_noise=model), enc)
+    ids = np.arange(len(clean.bank))
+    _, s0, g0 = clean.batch(ids, torch.device("cpu"))
+    _, s1, g1 = noisy.batch(ids, torch.device("cpu"))
+    torch.testing.assert_close(g1, g0, equal_nan=True)                   # the ground truth stays exact
+    touched = s0 > -1
+    assert torch.equal(touched, s1 > -1) and int(touched.sum()) > 200
+    err = ((s1 - s0)[touched] * float(enc["scale_m"])).double().numpy()      # linear S = depth / scale_m
+    assert abs(err.mean() - 0.0003) < 0.0001 and abs(err.std() - 0.0005) < 0.0001
+    cfg = tmp_path / "config"
+    (cfg / "profiles").mkdir(parents=True)
+    monkeypatch.setenv("PROBEMDE_CONFIG_DIR", str(cfg))
+    from probemde_core.config import config_dir
+    config_dir.cache_clear()
+    try:
+        (cfg / "noise.yaml").write_text("bias_m: 0.0\nstd_m: -1\nslip_probability: 0\nslip_std_m: 0\n")
+        with pytest.raises(ProbeMDEError, match="spreads must be >= 0"):
+            load_touch_noise("noise.yaml")
+        (cfg / "noise.yaml").write_text("bias_m: 0.0\nstd_m: 0.001\n")
+        with pytest.raises(ProbeMDEError, match="must hold exactly"):
+            load_touch_noise("noise.yaml")
+    finally:
+        config_dir.cache_clear()
+    assert load_touch_noise(None) == {}

@@ -97,3 +97,26 @@ def test_two_convs_per_stage_round_trip_and_grouped_equivalence():
     with torch.no_grad():
         torch.testing.assert_close(GroupedUNet(members)(x, s), torch.stack([m(x, s) for m in members]),
                                    rtol=1e-5, atol=1e-5)
+
+
+def test_log_variance_head_is_optional_recorded_and_grouped_alike():
+    plain = DepthUNet((4, 8, 8))
+    with pytest.raises(ValueError, match="no log-variance head"):
+        plain(torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 16, 16), with_log_variance=True)
+    assert "log_variance_head" not in plain.architecture()
+    members = []
+    for k in range(2):
+        torch.manual_seed(k)
+        members.append(DepthUNet((4, 8, 8), log_variance_head=True))
+    assert build_unet(members[0].architecture()).has_log_variance
+    x, s = torch.rand(2, 3, 16, 16), -torch.ones(2, 1, 16, 16)
+    s[:, :, 4, 4] = 5.0
+    log_depth, log_var = members[0](x, s, with_log_variance=True)
+    assert log_depth.shape == log_var.shape == (2, 1, 16, 16)
+    torch.testing.assert_close(log_depth, members[0](x, s))            # the depth path is the paper's network
+    assert float(log_var.mean()) == pytest.approx(-4.0, abs=0.5)         # initialised near INIT_LOG_VARIANCE
+    g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
+    for k, m in enumerate(members):
+        d, v = m(x, s, with_log_variance=True)
+        torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)

@@ -130,6 +130,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
         loops[n] = ProbingLoop(planners[n], (h, w), _rng(generator_seed, seed, n), iterations=iterations,
                                per_iteration=per_iteration, retries=retries, allowed=allowed)
         touchers[n] = world.toucher(frame, n)
+        if hasattr(touchers[n], "simulated_s"):        # a sensor that simulates its probing time (the arm)
+            run.probing_s.append(float(touchers[n].simulated_s))
 
     for it in range(1, iterations + 1):
         for n in names:
@@ -146,6 +148,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 touch_s += time.perf_counter() - t0
                 targets = loop.record(touched)
             run.touch_s.append(touch_s)
+            if hasattr(touchers[n], "simulated_s"):
+                run.probing_s.append(float(touchers[n].simulated_s))
             record = loop.history[-1]
             run.failed_touches.append(record.failures)
             run.pixels.append(record.pixels)

@@ -143,6 +143,26 @@ def timing_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def probing_cost_table(doc: dict[str, Any]) -> str:
+    """For a sensor that simulates its time (the arm): attempts, contacts, simulated seconds and the AbsRel gained
+    per simulated minute of probing, per strategy at the end of the session."""
+    seconds = doc.get("probing_seconds") or {}
+    attempts, contacts, results = doc.get("attempts") or {}, doc.get("contacts") or {}, doc.get("results") or {}
+    if not seconds:
+        return ""
+    lines = ["| Strategy | attempts | contacts | simulated probing s | AbsRel 0 → end | AbsRel gained per minute |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for k, v in seconds.items():
+        runs = results.get(k) or []
+        if not runs or k not in attempts:
+            continue
+        a0, a1, sec = runs[0]["mean"]["abs_rel"], runs[-1]["mean"]["abs_rel"], v["mean"][-1]
+        rate = _fmt(60.0 * (a0 - a1) / sec, 4) if sec else "–"
+        lines.append(f"| {LABELS.get(k, k)} | {attempts[k][-1]:.1f} | {contacts[k][-1]:.1f} | "
+                     f"{_pm(sec, v['ci95'][-1], 1)} | {a0:.3f} → {a1:.3f} | {rate} |")
+    return "\n".join(lines)
+
+
 def _uq_row(label: str, e: dict, fell: str, ratio: str) -> str:
     m, c = e["mean"], e["ci95"]
     cov = [_pm(None if m[k] is None else 100 * m[k], None if c[k] is None else 100 * c[k], 1)
@@ -209,5 +229,10 @@ def markdown_report(doc: dict[str, Any]) -> str:
                   "share; below it, U is overconfident). Mean ± 95 % CI across scenes; the U_total columns compare "
                   "the final iteration with 0 probes, per scene."
                   + (" U here is depth² × the variance of ln depth (delta method)." if log else ""), "", uq]
+    cost = probing_cost_table(doc)
+    if cost:
+        parts += ["", "Probing cost: attempts and successful contacts per scene, the simulated seconds the arm "
+                  "spent (tracing, approach, retraction and tube rotation, failed probes included; mean ± 95 % CI), "
+                  "and the AbsRel reduction per simulated minute.", "", cost]
     parts += ["", "Timing:", "", timing_table(doc), ""]
     return "\n".join(parts)

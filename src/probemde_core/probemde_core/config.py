@@ -32,9 +32,9 @@ def config_dir() -> Path:
     )
 
 
-def load_yaml(name: str) -> dict[str, Any]:
-    """Read config/<name> (e.g. 'dataset.yaml', 'profiles/cpu.yaml') as a dict."""
-    path = config_dir() / name
+def load_yaml(name: str, directory: Path | None = None) -> dict[str, Any]:
+    """Read config/<name> (e.g. 'dataset.yaml', 'profiles/cpu.yaml') as a dict; ``directory`` replaces config/."""
+    path = (config_dir() if directory is None else Path(directory)) / name
     try:
         with open(path, encoding="utf-8") as fh:
             data = yaml.safe_load(fh)

@@ -22,9 +22,10 @@ import numpy as np
 import torch
 from torch.func import functional_call, stack_module_state, vmap
 
+from .calibration import check_scale, scale_for_touches
 from .camera import rescale_uv
 from .checkpoint import load_checkpoint, read_ensemble_index
-from .errors import CheckpointError
+from .errors import CheckpointError, ProbeMDEError
 from .prediction import Prediction
 from .sparse import sparse_map
 from .unet import DepthUNet, GroupedUNet
@@ -51,9 +52,19 @@ def default_weights_dir() -> Path:
     return Path(env) if env else DEFAULT_WEIGHTS_DIR
 
 
-def _resolve_dir(path: str | os.PathLike | None) -> Path:
+#: Ensembles shipped in the package, loadable by name: the default, and the paper's recipe (K = 3, scale-invariant
+#: loss, U = the members' spread) at the cpu profile's size, for the reproduction of Table I (docs/MODEL_CARD.md).
+SHIPPED_ENSEMBLES = ("default", "cpu_si")
+
+
+def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:
+    """The directory of an ensemble given as a path, a SHIPPED_ENSEMBLES name or None (the default; CheckpointError
+    if none is installed)."""
     if path is not None:
-        return Path(path)
+        p = Path(path)
+        if str(path) in SHIPPED_ENSEMBLES and not p.exists():
+            return DEFAULT_WEIGHTS_DIR.parent / str(path)
+        return p
     d = default_weights_dir()
     if not (d / "ensemble.json").is_file():
         raise CheckpointError(
@@ -99,10 +110,11 @@ class _Runner:
             self.buffers = {k: v.detach() for k, v in buffers.items()}
             base = copy.deepcopy(self.models[0]).to("meta")
 
-            def one(p, b, rgb, s):
-                return functional_call(base, (p, b), (rgb, s))
+            def one(p, b, rgb, s, with_log_variance=False):
+                return functional_call(base, (p, b), (rgb, s), {"with_log_variance": with_log_variance})
 
             self._vmapped = vmap(one, in_dims=(0, 0, None, None))
+            self._vmapped_var = vmap(lambda p, b, rgb, s: one(p, b, rgb, s, True), in_dims=(0, 0, None, None))
 
     def to(self, device: torch.device) -> "_Runner":
         for m in self.models:
@@ -114,15 +126,25 @@ class _Runner:
             self.buffers = {k: v.to(device) for k, v in self.buffers.items()}
         return self
 
-    def __call__(self, rgb: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """(B,3,H,W), (B,1,H,W) -> (K, B, H, W) log-depth, float32."""
+    def __call__(self, rgb: torch.Tensor, s: torch.Tensor, with_log_variance: bool = False):
+        """(B,3,H,W), (B,1,H,W) -> (K, B, H, W) log-depth, float32 (and the members' log variance of ln depth)."""
         if self.mode == "grouped":
-            out = self.grouped(rgb, s)
+            out = self.grouped(rgb, s, with_log_variance)
         elif self.mode == "vmap":
-            out = self._vmapped(self.params, self.buffers, rgb, s)
+            out = (self._vmapped_var if with_log_variance else self._vmapped)(self.params, self.buffers, rgb, s)
+        elif with_log_variance:
+            pairs = [m(rgb, s, with_log_variance=True) for m in self.models]
+            out = (torch.stack([p[0] for p in pairs]), torch.stack([p[1] for p in pairs]))
         else:
             out = torch.stack([m(rgb, s) for m in self.models])
-        return out[:, :, 0] if out.dtype == torch.float64 else out[:, :, 0].float()
+        if with_log_variance:
+            return tuple(_squeeze(o) for o in out)
+        return _squeeze(out)
+
+
+def _squeeze(out: torch.Tensor) -> torch.Tensor:
+    """(K, B, 1, H, W) -> (K, B, H, W), float32 unless float64."""
+    return out[:, :, 0] if out.dtype == torch.float64 else out[:, :, 0].float()
 
 
 #: what U is the variance of: 'depth' (the paper's U, m^2) or 'log_depth' (ln depth, unitless: a relative
@@ -131,10 +153,17 @@ UNCERTAINTIES = ("depth", "log_depth")
 
 
 class Ensemble:
-    """K depth networks trained alike from different seeds; their spread is the paper's uncertainty U."""
+    """K depth networks trained alike from different seeds; their spread is the paper's uncertainty U.
+
+    Heteroscedastic members (a log-variance head, beyond the paper) add their own predicted variance: U is then
+    the deep-ensemble total, mean aleatoric + ensemble (epistemic) variance. ``variance_scale`` (from
+    ``ensemble.json``, fitted on validation scenes by ``probemde train``, per number of touches; 1 if absent)
+    multiplies U (calibration.scale_for_touches).
+    """
 
     def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
-                 precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth"):
+                 precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
+                 variance_scale: float | dict | None = None):
         if not members:
             raise ValueError("an ensemble needs at least one member")
         if uncertainty not in UNCERTAINTIES:
@@ -146,6 +175,12 @@ class Ensemble:
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got '{self.precision}'")
         self.members = [m.eval().requires_grad_(False) for m in members]
+        self.heteroscedastic = all(getattr(m, "has_log_variance", False) for m in self.members)
+        scale = self.config.get("variance_scale", 1.0) if variance_scale is None else variance_scale
+        try:
+            self.variance_scale = check_scale(scale, "Ensemble")
+        except ProbeMDEError as exc:
+            raise ValueError(str(exc)) from None
         self._runner = _Runner(self.members, DEFAULT_BATCHED if batched is None else batched).to(self.device)
         w, h = self.config["resolution"]
         self._resolution = (int(w), int(h))
@@ -153,9 +188,13 @@ class Ensemble:
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-             precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth") -> "Ensemble":
-        """Load an ensemble directory (``None`` = the shipped default); CheckpointError if absent or broken."""
-        d = _resolve_dir(path)
+             precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
+             variance_scale: float | dict | None = None) -> "Ensemble":
+        """Load an ensemble directory (``None`` = the shipped default, or a name in SHIPPED_ENSEMBLES); CheckpointError
+        if absent or broken.
+
+        ``variance_scale``: override the index's fitted scale of U (1.0 = the raw variance)."""
+        d = resolve_ensemble_dir(path)
         idx = read_ensemble_index(d)
         members, configs = [], []
         for i, stem in enumerate(idx["members"]):
@@ -163,8 +202,13 @@ class Ensemble:
             model, cfg = load_checkpoint(d / stem, expect=expect)
             members.append(model)
             configs.append(cfg)
-        return cls(members, {**configs[0], "directory": str(d), "member_configs": configs},
-                   device=device, precision=precision, batched=batched, uncertainty=uncertainty)
+        try:
+            scale = check_scale(idx.get("variance_scale", 1.0), f"ensemble index '{d / 'ensemble.json'}'")
+        except ProbeMDEError as exc:
+            raise CheckpointError(str(exc)) from None
+        return cls(members, {**configs[0], "directory": str(d), "member_configs": configs, "variance_scale": scale},
+                   device=device, precision=precision, batched=batched, uncertainty=uncertainty,
+                   variance_scale=variance_scale)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -191,6 +235,23 @@ class Ensemble:
             log_depth = self._runner(rgb, s)
         return torch.exp(log_depth)
 
+    def variances(self, rgb: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Member depths (K, B, H, W) in metres, epistemic and aleatoric variance (B, H, W), both unscaled.
+
+        Epistemic: the population variance of the members (the paper's U); aleatoric: the mean of the members'
+        predicted variance (zero without log-variance heads). Units: m^2, or unitless for ``log_depth``."""
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            out = self._runner(rgb, s, with_log_variance=self.heteroscedastic)
+        log_depth, log_var = out if self.heteroscedastic else (out, None)
+        members = torch.exp(log_depth)
+        spread_of = members if self.uncertainty == "depth" else log_depth
+        epistemic = spread_of.var(dim=0, unbiased=False)
+        if log_var is None:
+            return members, epistemic, torch.zeros_like(epistemic)
+        # a member's variance of ln depth as a depth variance (delta method: var d = d^2 var ln d)
+        member_var = torch.exp(log_var) * (members * members if self.uncertainty == "depth" else 1.0)
+        return members, epistemic, member_var.mean(dim=0)
+
     def predict(self, rgb: np.ndarray, sparse_points: np.ndarray | Sequence = (), gradient: bool = True) -> Prediction:
         """Mean depth, variance U, U_total and dU_total/dS for one image and its touched points (u, v, depth_m)."""
         return self.predict_batch([rgb], [sparse_points], gradient=gradient)[0]
@@ -205,9 +266,12 @@ class Ensemble:
         s_t = torch.from_numpy(np.stack([p[1] for p in pairs]))[:, None].to(self.device, dtype)
         with torch.enable_grad() if gradient else torch.no_grad():
             s_t.requires_grad_(gradient)
-            members = self.forward(rgb_t, s_t)                      # (K, B, H, W)
-            spread_of = members if self.uncertainty == "depth" else members.log()
-            variance = spread_of.var(dim=0, unbiased=False)        # population variance, m^2 (or unitless)
+            members, epistemic, aleatoric = self.variances(rgb_t, s_t)    # (K, B, H, W), (B, H, W) x 2
+            touched = [int((p[1] != self.encoding["unobserved"]).sum()) for p in pairs]   # what the networks see
+            scale = torch.from_numpy(scale_for_touches(self.variance_scale, touched))
+            scale = scale.to(self.device, epistemic.dtype)[:, None, None]
+            epistemic, aleatoric = epistemic * scale, aleatoric * scale
+            variance = epistemic + aleatoric                        # m^2 (or unitless)
             u_total = variance.mean(dim=(1, 2))                     # (B,)
             grad = torch.autograd.grad(u_total.sum(), s_t)[0][:, 0] if gradient else torch.zeros_like(variance)
         mean = members.mean(dim=0)
@@ -218,6 +282,8 @@ class Ensemble:
                                   u_total=float(u_total[b].detach()),
                                   gradient=grad[b].detach().cpu().numpy().astype(np.float32),
                                   members=members[:, b].detach().cpu().numpy().astype(np.float32),
+                                  epistemic_variance=epistemic[b].detach().cpu().numpy().astype(np.float32),
+                                  aleatoric_variance=aleatoric[b].detach().cpu().numpy().astype(np.float32),
                                   rgb=np.asarray(rgbs[b]),   # what it was given, for planners that predict again
                                   sparse_points=np.asarray(sparse_points[b], dtype=np.float64).reshape(-1, 3)))
         return out
@@ -257,7 +323,7 @@ class RGBOnlyModel:
 def load_rgb_only(path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
                   precision: str | None = None) -> RGBOnlyModel:
     """Load the RGB-only baseline of an ensemble directory (``None`` = the shipped default)."""
-    d = _resolve_dir(path)
+    d = resolve_ensemble_dir(path)
     idx = read_ensemble_index(d)
     if not idx.get("rgb_only"):
         raise CheckpointError(f"ensemble '{d}' has no RGB-only model (trained with --no-rgb-only?)")

@@ -25,8 +25,8 @@ __all__ = ["LiveLoopSettings", "live_loop", "needs_ensemble", "with_inputs", "co
            "PendingPredictions"]
 
 
-def _reachable(camera: PinholeCamera, arm: ArmConfig | None):
-    """allowed(prediction) for the loop: pixels the arm reaches in the predicted depth (None: no arm model)."""
+def _reachable(camera: PinholeCamera, arm: ArmConfig | tuple[ArmConfig, ...] | None):
+    """allowed(prediction) for the loop: pixels an arm reaches in the predicted depth (None: no arm model)."""
     if arm is None:
         return None
 
@@ -48,7 +48,7 @@ class LiveLoopSettings:
     epsilon_m2: float = 0.0
     exhaustive_points: int = 0
     exhaustive_batch: int = 25
-    arm: ArmConfig | None = None        # None: every pixel may be probed
+    arm: ArmConfig | tuple[ArmConfig, ...] | None = None   # one arm or several (union); None: every pixel
 
 
 def needs_ensemble(settings: LiveLoopSettings) -> bool:
@@ -61,9 +61,9 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
               generator: np.random.Generator, ensemble: Any = None) -> tuple[ProbingLoop, list[str]]:
     """The session's loop on the first prediction's grid, and notes for the log.
 
-    Planners choose only what ``settings.arm`` reaches in each predicted depth; one that predicts itself
-    (:func:`needs_ensemble`) plans with ``ensemble``. In exhaustive mode the grid of about
-    ``exhaustive_points`` pixels is laid over what the arm reaches in ``prediction`` (the whole image if
+    Planners choose only what ``settings.arm`` (one arm, or any of several) reaches in each predicted depth; one
+    that predicts itself (:func:`needs_ensemble`) plans with ``ensemble``. In exhaustive mode the grid of about
+    ``exhaustive_points`` pixels is laid over what the arms reach in ``prediction`` (the whole image if
     fewer are reachable) and sent ``exhaustive_batch`` at a time.
     """
     shape = np.shape(prediction.depth)

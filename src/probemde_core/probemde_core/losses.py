@@ -27,3 +27,22 @@ def scale_invariant_loss(pred_log_depth: torch.Tensor, gt_depth_m: torch.Tensor,
                          valid: torch.Tensor | None = None) -> torch.Tensor:
     """The paper's scale-invariant loss, computed per image and averaged over the batch (scalar)."""
     return scale_invariant_loss_per_image(pred_log_depth, gt_depth_m, valid).mean()
+
+
+def gaussian_nll_per_image(pred_log_depth: torch.Tensor, log_variance: torch.Tensor, gt_depth_m: torch.Tensor,
+                           valid: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-image Gaussian NLL (B,) of ln gt under N(pred, exp(log_variance)), mean over valid pixels, constant dropped.
+
+    Heteroscedastic members (beyond the paper) learn their variance head with it; the caller detaches
+    ``pred_log_depth`` so that the mean is still trained by the paper's loss alone.
+    """
+    pred = pred_log_depth.float().reshape(pred_log_depth.shape[0], -1)
+    log_var = log_variance.float().reshape(pred.shape)
+    gt = gt_depth_m.float().reshape(pred.shape)
+    mask = torch.isfinite(gt) & (gt > 0)
+    if valid is not None:
+        mask = mask & valid.reshape(mask.shape).bool()
+    safe_gt = torch.where(mask, gt, torch.ones_like(gt))
+    e = torch.log(safe_gt) - pred
+    nll = torch.where(mask, 0.5 * (log_var + e * e * torch.exp(-log_var)), torch.zeros_like(pred))
+    return nll.sum(dim=1) / mask.sum(dim=1).clamp(min=1).to(nll.dtype)

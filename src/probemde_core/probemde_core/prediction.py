@@ -11,12 +11,15 @@ class Prediction:
     """Dense outputs at the ensemble's resolution (H, W).
 
     depth     -- ensemble mean depth, metres
-    variance  -- pixelwise population variance U over members, metres^2
+    variance  -- pixelwise variance U, metres^2: the population variance over members (the paper's U), plus the
+                 members' mean predicted (aleatoric) variance for a heteroscedastic ensemble, times its variance_scale
     u_total   -- mean of U over all pixels (the paper's U_total), metres^2
     gradient  -- dU_total / dS, the gradient of u_total w.r.t. the sparse-depth input map
     members   -- (K, H, W) per-member depths, metres (optional: diagnostics, the lookahead planner)
     rgb       -- the (H_i, W_i, 3) image the ensemble was given (optional: planners that predict again, lookahead)
     sparse_points -- the (N, 3) (u, v, depth_m) points it was given, on the grid of ``rgb`` (optional, as rgb)
+    epistemic_variance -- (H, W) the members' spread part of U, metres^2 (optional; U itself for the paper's ensemble)
+    aleatoric_variance -- (H, W) the members' predicted-variance part of U, metres^2 (optional; zero without heads)
     """
 
     depth: np.ndarray
@@ -26,6 +29,8 @@ class Prediction:
     members: np.ndarray | None = None
     rgb: np.ndarray | None = None
     sparse_points: np.ndarray | None = None
+    epistemic_variance: np.ndarray | None = None
+    aleatoric_variance: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

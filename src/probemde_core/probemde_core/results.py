@@ -33,6 +33,8 @@ class StrategyRun:
     sparse_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # what the ensemble got
     planning_s: list[float] = field(default_factory=list)
     touch_s: list[float] = field(default_factory=list)
+    probing_s: list[float] = field(default_factory=list)        # simulated seconds of probing so far, per entry
+                                                                # of metrics (only for a sensor that simulates time)
     failed_touches: list[int] = field(default_factory=list)      # per iteration: probes that gave no depth
     ensemble_s: list[float] = field(default_factory=list)       # share of the batched predictions
     predictions: list[Prediction] = field(default_factory=list)  # only when kept (figures)
@@ -134,6 +136,18 @@ class BenchmarkResult:
         return {n: np.mean([s.runs[n].contacts for s in self.scenes], axis=0).tolist() for n in self.strategies
                 if n != NO_SPARSE and self.scenes}
 
+    def probing_seconds(self) -> dict[str, dict]:
+        """Per strategy whose sensor simulates time (the arm): mean and 95 % CI across scenes of the simulated
+        probing seconds so far, at each entry of ``probes``."""
+        out = {}
+        for n in self.strategies:
+            runs = [s.runs[n] for s in self.scenes] if n != NO_SPARSE else []
+            if not runs or any(len(r.probing_s) != len(r.metrics) for r in runs):
+                continue
+            stats = [mean_ci95([r.probing_s[i] for r in runs]) for i in range(len(runs[0].probing_s))]
+            out[n] = {"mean": [m for m, _ in stats], "ci95": [c for _, c in stats]}
+        return out
+
     def failed_touches(self) -> dict[str, int]:
         """Per strategy, probes that returned no depth (unreachable, no contact...): they count in the budget."""
         return {n: int(sum(sum(s.runs[n].failed_touches) for s in self.scenes)) for n in self.strategies
@@ -172,10 +186,12 @@ class BenchmarkResult:
                 for s in self.scenes]
 
     def to_json(self, include_per_scene: bool = True) -> dict:
-        """{"config", "results", "paired", "timing", "failed_touches", "uncertainty"[, "per_scene"]}; metres."""
+        """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "probing_seconds",
+        "uncertainty"[, "per_scene"]}; metres, seconds."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
-               "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(), "uncertainty": self.uncertainty()}
+               "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
+               "probing_seconds": self.probing_seconds(), "uncertainty": self.uncertainty()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}
                                 for s in self.strategies}

@@ -27,8 +27,8 @@ COVERAGE_68_NOMINAL = math.erf(1.0 / math.sqrt(2.0))
 COVERAGE_95_NOMINAL = 0.95
 #: The scalar metrics of uncertainty_metrics (the calibration curve is apart, under "coverage").
 UNCERTAINTY_KEYS = ("spearman_std_abs_error", "nll_gaussian", "coverage_68", "coverage_95")
-#: z_p of each nominal level: |N(0, 1)| <= z_p with probability p.
-_Z = stats.norm.ppf(0.5 + 0.5 * np.asarray(NOMINAL_LEVELS))
+#: z_p of each nominal level (NOMINAL_Z): |N(0, 1)| <= z_p with probability p.
+NOMINAL_Z = stats.norm.ppf(0.5 + 0.5 * np.asarray(NOMINAL_LEVELS))
 _Z_68, _Z_95 = 1.0, float(stats.norm.ppf(0.975))
 
 __all__ = ["NOMINAL_LEVELS", "VARIANCE_FLOOR_M2", "COVERAGE_68_NOMINAL", "COVERAGE_95_NOMINAL", "UNCERTAINTY_KEYS",
@@ -68,7 +68,7 @@ def uncertainty_metrics(depth_m: np.ndarray, variance_m2: np.ndarray, gt_m: np.n
         rho = float(stats.spearmanr(std, err).statistic)
     v_floor = np.maximum(v, VARIANCE_FLOOR_M2)
     nll = float(np.mean(0.5 * np.log(2.0 * np.pi * v_floor) + 0.5 * err ** 2 / v_floor))
-    inside = err[None, :] <= _Z[:, None] * std[None, :]            # (levels, pixels)
+    inside = err[None, :] <= NOMINAL_Z[:, None] * std[None, :]            # (levels, pixels)
     observed = inside.mean(axis=1)
     return {"spearman_std_abs_error": rho, "nll_gaussian": nll,
             "coverage": {p: float(o) for p, o in zip(NOMINAL_LEVELS, observed)},

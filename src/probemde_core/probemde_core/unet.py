@@ -4,6 +4,9 @@
     encoder: 3 x (conv 3x3, ReLU, max-pool 2)  -> H/8 x W/8 with widths[-1] channels (256 at `paper`)
     decoder: 3 x (transposed conv 2x2 stride 2, concat skip, conv 3x3 + ReLU)   -> H x W
     head:    concat lifted S again, final conv 3x3 -> log depth
+    (optional, beyond the paper) a variance head, conv 3x3 + ReLU + conv 3x3 on the same features, detached
+    -> log variance of ln depth (heteroscedastic members, as in deep ensembles); detached, so the depth path
+    trains exactly as the paper's network and a trained paper ensemble can get heads without changing its depth
 
 Widths come from the profile (``widths``: channels of the three encoder stages). Inputs: ``rgb``
 float in [0, 1] (B, 3, H, W) and ``sparse`` (B, 1, H, W) encoded as in :mod:`probemde_core.sparse`.
@@ -17,6 +20,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+#: Range the log-variance head's output is clamped to: ln-depth std from 0.03 % to 740 %.
+LOG_VARIANCE_RANGE = (-16.0, 4.0)
+#: Initial log variance of the optional head: std of ln depth ~0.14 (about the untrained error).
+INIT_LOG_VARIANCE = -4.0
+
 #: Per-channel RGB statistics used to normalise the image inside the model (buffers, overwritten
 #: by the training data's statistics when a model is trained).
 DEFAULT_RGB_MEAN = (0.5, 0.5, 0.5)
@@ -27,8 +35,9 @@ class DepthUNet(nn.Module):
     """Sparse-conditioned U-Net predicting log-depth in log metres."""
 
     def __init__(self, widths: Sequence[int] = (64, 128, 256), sparse_channels: int = 16,
-                 init_log_depth: float = 0.0, convs_per_stage: int = 1) -> None:
+                 init_log_depth: float = 0.0, convs_per_stage: int = 1, log_variance_head: bool = False) -> None:
         super().__init__()
+        self.has_log_variance = bool(log_variance_head)
         if int(convs_per_stage) < 1:
             raise ValueError(f"convs_per_stage must be >= 1, got {convs_per_stage}")
         self.convs_per_stage = int(convs_per_stage)
@@ -55,8 +64,14 @@ class DepthUNet(nn.Module):
         for name, width in (("enc1", w1), ("enc2", w2), ("enc3", w3), ("dec3", w2), ("dec2", w1), ("dec1", w1)):
             for j in range(2, self.convs_per_stage + 1):
                 setattr(self, f"{name}_{j}", nn.Conv2d(width, width, 3, padding=1))
+        if self.has_log_variance:        # created last: the depth path's initialisation is the paper network's
+            self.log_variance_hidden = nn.Conv2d(w1 + c, w1, 3, padding=1)
+            self.log_variance = nn.Conv2d(w1, 1, 3, padding=1)
         with torch.no_grad():
             self.head.bias.fill_(float(init_log_depth))
+            if self.has_log_variance:
+                self.log_variance.weight.mul_(0.1)
+                self.log_variance.bias.fill_(INIT_LOG_VARIANCE)
 
     def _stage(self, name: str, x: torch.Tensor) -> torch.Tensor:
         x = F.relu(getattr(self, name)(x))
@@ -75,7 +90,8 @@ class DepthUNet(nn.Module):
         with torch.autocast(device_type=sparse.device.type, enabled=False):
             return self.lift(_full(sparse))
 
-    def _body(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+    def _body(self, rgb: torch.Tensor, sparse: torch.Tensor,
+              with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         _check_size(rgb, sparse)
         x = self._normalise(rgb)
         s = self._lift(sparse)
@@ -89,11 +105,25 @@ class DepthUNet(nn.Module):
         h = self._cat(d1, s)
         # the 1-channel head always runs in float32: bf16 log-depth would quantise depth by ~1.6 %
         with torch.autocast(device_type=h.device.type, enabled=False):
-            return self.head(_full(h))
+            h = _full(h)
+            if not with_log_variance:
+                return self.head(h)
+            if not self.has_log_variance:
+                raise ValueError("this network has no log-variance head (trained without heteroscedastic: true)")
+            hidden = F.relu(self.log_variance_hidden(h.detach()))
+            return self.head(h), self.log_variance(hidden).clamp(*LOG_VARIANCE_RANGE)
 
-    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) rgb in [0, 1] and (B, 1, H, W) S -> (B, 1, H, W) log-depth (log metres)."""
-        return self._body(rgb, sparse)
+    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor,
+                with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """(B, 3, H, W) rgb in [0, 1] and (B, 1, H, W) S -> (B, 1, H, W) log-depth (log metres).
+
+        ``with_log_variance``: also the (B, 1, H, W) predicted variance of ln depth, as its log.
+        """
+        return self._body(rgb, sparse, with_log_variance)
+
+    def variance_head_parameters(self) -> list[str]:
+        """Names of the parameters of the variance head (empty without one)."""
+        return [n for n, _ in self.named_parameters() if n.startswith("log_variance")]
 
     def conv_names(self) -> list[str]:
         """Names of every (non-transposed) conv layer."""
@@ -101,8 +131,11 @@ class DepthUNet(nn.Module):
 
     def architecture(self) -> dict:
         """What a checkpoint records to rebuild this network."""
-        return {"name": "DepthUNet", "widths": list(self.widths), "sparse_channels": self.sparse_channels,
+        arch = {"name": "DepthUNet", "widths": list(self.widths), "sparse_channels": self.sparse_channels,
                 "convs_per_stage": self.convs_per_stage}
+        if self.has_log_variance:
+            arch["log_variance_head"] = True
+        return arch
 
 
 def _full(x: torch.Tensor) -> torch.Tensor:
@@ -124,7 +157,8 @@ def build_unet(architecture: dict) -> DepthUNet:
     if architecture.get("name") != "DepthUNet":
         raise ValueError(f"unknown architecture '{architecture.get('name')}'")
     return DepthUNet(architecture["widths"], architecture.get("sparse_channels", 16),
-                     convs_per_stage=architecture.get("convs_per_stage", 1))
+                     convs_per_stage=architecture.get("convs_per_stage", 1),
+                     log_variance_head=bool(architecture.get("log_variance_head", False)))
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -152,6 +186,7 @@ class GroupedUNet(DepthUNet):
         self.widths = members[0].widths
         self.sparse_channels = members[0].sparse_channels
         self.convs_per_stage = members[0].convs_per_stage
+        self.has_log_variance = members[0].has_log_variance
         self.register_buffer("rgb_mean", torch.cat([m.rgb_mean.reshape(1, 1, 3, 1, 1) for m in members], 1))
         self.register_buffer("rgb_std", torch.cat([m.rgb_std.reshape(1, 1, 3, 1, 1) for m in members], 1))
         for name in members[0].conv_names() + list(self._TRANSPOSED):
@@ -179,9 +214,13 @@ class GroupedUNet(DepthUNet):
         with torch.autocast(device_type=sparse.device.type, enabled=False):
             return self.lift(_full(sparse).expand(n, self.k, h, w))
 
-    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) rgb [0, 1] and (B, 1, H, W) S -> (K, B, 1, H, W) log-depth of every member."""
-        return self._body(rgb, sparse).permute(1, 0, 2, 3)[:, :, None]
+    def forward(self, rgb: torch.Tensor, sparse: torch.Tensor,
+                with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """(B, 3, H, W) rgb [0, 1] and (B, 1, H, W) S -> (K, B, 1, H, W) log-depth of every member (+ log variance)."""
+        out = self._body(rgb, sparse, with_log_variance)
+        if with_log_variance:
+            return tuple(o.permute(1, 0, 2, 3)[:, :, None] for o in out)
+        return out.permute(1, 0, 2, 3)[:, :, None]
 
     def architecture(self) -> dict:
         raise TypeError("a GroupedUNet is an inference view of several members; save the members instead")

@@ -1,21 +1,26 @@
-"""Simulated Virtuoso concentric-tube arm with a capacitance touch probe (paper, "Experimental Setup").
+"""Simulated Virtuoso concentric-tube arms (right and left of the optic) with a capacitance touch probe (paper,
+"Experimental Setup").
 
-- ``config``: ArmConfig from config/arm.yaml (dimensions, limits, speeds, sensor, safety), validated.
-- ``urdf``: writes urdf/virtuoso_arm.urdf (camera_optical -> arm_base -> tubes -> probe_tip).
+- ``config``: ArmConfig from config/arm.yaml (right arm) and config/arm_left.yaml (left: extends arm.yaml with
+  mirrored overrides); dimensions, limits, speeds, sensor, safety, validated; ``load_arm_configs()`` for both.
+- ``urdf``: writes urdf/virtuoso_arm.urdf and urdf/virtuoso_arm_left.urdf (camera_optical -> [left_]arm_base ->
+  tubes -> [left_]probe_tip).
 - ``kinematics``: pytorch-kinematics chain, actuator -> joint mapping, actuator Jacobian, DLS IK.
-- ``workspace``: reachable set, IK seeds, ``reachability_mask(camera, depth_m)`` for planners.
+- ``workspace``: reachable set, IK seeds, ``reachability_mask(camera, depth_m, cfg or cfgs)`` for planners (the
+  union over arms), ``assign_arms`` (which arm a target goes to).
 - ``contact``: capacitance signal and threshold + debounce detection.
 - ``safety``: penetration stop and joint-limit checks.
-- ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult, and ``ArmTouch``, the arm as a touch sensor.
+- ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult, and ``ArmTouch``, the arms as a touch sensor.
 - ``world``: ``ArmWorld``, the benchmark's world whose touches are arm probes.
 """
-from .config import ArmConfig, load_arm_config
+from .config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
 from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
 from .kinematics import ArmKinematics, IKResult, actuators_to_joints, arm_kinematics
 from .probe import STATUSES, ArmTouch, ProbeResult, SimulatedArm, ground_truth_depth, probe
-from .workspace import Workspace, arm_workspace, reachability_mask
+from .workspace import Workspace, arm_workspace, assign_arms, reachability_mask
 
-__all__ = ["ArmConfig", "load_arm_config", "CapacitanceSensor", "contact_signal_pf", "detect_contact",
+__all__ = ["ArmConfig", "DEFAULT_ARMS", "load_arm_config", "load_arm_configs", "assign_arms",
+           "CapacitanceSensor", "contact_signal_pf", "detect_contact",
            "ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics", "STATUSES", "ArmTouch",
            "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe", "Workspace",
            "arm_workspace", "reachability_mask"]

@@ -1,11 +1,17 @@
-"""The arm's parameters (config/arm.yaml) as typed, validated dataclasses, SI units throughout."""
+"""The arms' parameters (config/arm.yaml, config/arm_left.yaml) as typed, validated dataclasses, SI units throughout.
+
+A config file either holds every section (config/arm.yaml) or names another it ``extends`` plus dotted-key
+``overrides`` (config/arm_left.yaml: the mirror image of the right-hand arm), so two arms do not duplicate values.
+"""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Sequence
 
-from ..config import load_yaml
+from ..config import config_dir, load_yaml
 from ..errors import ProbeMDEError
 
 
@@ -105,7 +111,11 @@ class ReachabilityConfig:
 
 @dataclass(frozen=True)
 class ArmConfig:
-    """Everything that defines the simulated arm; hashable, so kinematics can be cached per config."""
+    """Everything that defines one simulated arm; hashable, so kinematics can be cached per config.
+
+    ``name`` identifies the arm ('right', 'left'); ``link_prefix`` is put before every link and joint name of the
+    arm in its URDF and JointState ('' for the right arm, whose names are the public ``arm_base``, ``probe_tip``).
+    """
 
     urdf: str
     endoscope: EndoscopeConfig
@@ -120,6 +130,8 @@ class ArmConfig:
     probing: ProbingConfig
     ik: IKConfig
     reachability: ReachabilityConfig
+    name: str = "right"
+    link_prefix: str = ""
     source: str = field(default="config/arm.yaml", compare=False)
 
     @property
@@ -133,6 +145,14 @@ class ArmConfig:
     def replace(self, **sections: Any) -> "ArmConfig":
         """A copy with whole sections or dotted fields replaced, e.g. replace(**{'sensor.noise_std_pf': 0.1})."""
         return arm_config_from_dict(_merge(to_dict(self), sections), source=self.source + " (modified)")
+
+
+#: top-level string keys of an arm config besides its sections
+TOP_LEVEL_KEYS = ("urdf", "name", "link_prefix")
+#: the arms of the Virtuoso system, one on each side of the optic: the right-hand arm first
+DEFAULT_ARMS = ("arm.yaml", "arm_left.yaml")
+#: the CLI's --arms choices -> config files
+ARM_SELECTIONS = {"right": ("arm.yaml",), "left": ("arm_left.yaml",), "both": DEFAULT_ARMS}
 
 
 def _build(cls, data: Any, where: str):
@@ -178,21 +198,108 @@ def arm_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> ArmCon
         "sensor": SensorConfig, "encoder": EncoderConfig, "model_error": ModelErrorConfig,
         "safety": SafetyConfig, "probing": ProbingConfig, "ik": IKConfig, "reachability": ReachabilityConfig,
     }
-    unknown = sorted(set(d) - set(sections) - {"urdf"})
+    unknown = sorted(set(d) - set(sections) - set(TOP_LEVEL_KEYS))
     if unknown:
-        raise ProbeMDEError(f"arm config: unknown section(s) {', '.join(unknown)}")
-    if "urdf" not in d:
-        raise ProbeMDEError("arm config: 'urdf' is missing")
+        hint = " ('extends' is only read from a file: load_arm_config)" if "extends" in unknown else ""
+        raise ProbeMDEError(f"arm config ({source}): unknown section(s) {', '.join(unknown)}{hint}")
+    for key in TOP_LEVEL_KEYS:
+        if key not in d:
+            raise ProbeMDEError(f"arm config ({source}): '{key}' is missing")
+        if not isinstance(d[key], str):
+            raise ProbeMDEError(f"arm config ({source}): '{key}' must be a string, got {d[key]!r}")
     built = {k: _build(cls, d.get(k), k) for k, cls in sections.items()}
-    cfg = ArmConfig(urdf=str(d["urdf"]), outer=_build(TubeConfig, tubes["outer"], "tubes.outer"),
+    cfg = ArmConfig(urdf=d["urdf"], name=d["name"], link_prefix=d["link_prefix"],
+                    outer=_build(TubeConfig, tubes["outer"], "tubes.outer"),
                     inner=_build(TubeConfig, tubes["inner"], "tubes.inner"), source=source, **built)
     validate(cfg)
     return cfg
 
 
-def load_arm_config(name: str = "arm.yaml") -> ArmConfig:
-    """Read and validate config/<name>."""
-    return arm_config_from_dict(load_yaml(name), source=f"config/{name}")
+def load_arm_config(name: str = "arm.yaml", directory: Path | None = None) -> ArmConfig:
+    """Read and validate config/<name> (or ``directory``/<name>), resolving ``extends`` / ``overrides``."""
+    source = f"config/{name}" if directory is None else str(Path(directory) / name)
+    return arm_config_from_dict(resolve_arm_yaml(name, directory), source=source)
+
+
+def load_arm_configs(names: Sequence[str] = DEFAULT_ARMS, directory: Path | None = None) -> tuple[ArmConfig, ...]:
+    """The configs of several arms of one system, checked to have distinct names, link prefixes and URDF files."""
+    if isinstance(names, str):
+        names = (names,)
+    if not names:
+        raise ProbeMDEError("at least one arm config is needed")
+    cfgs = tuple(load_arm_config(n, directory) for n in names)
+    for what in ("name", "link_prefix", "urdf"):
+        values = [getattr(c, what) for c in cfgs]
+        dup = sorted({v for v in values if values.count(v) > 1})
+        if dup:
+            raise ProbeMDEError(f"arm configs {', '.join(names)} share the {what} {dup[0]!r}: each arm needs its own")
+    return cfgs
+
+
+def arm_selection(choice: str) -> tuple[str, ...]:
+    """Config files of an arm selection 'right', 'left' or 'both' (the CLI's --arms)."""
+    try:
+        return ARM_SELECTIONS[choice]
+    except KeyError:
+        raise ProbeMDEError(f"arms must be one of {', '.join(ARM_SELECTIONS)}, got '{choice}'") from None
+
+
+def resolve_arm_yaml(name: str, directory: Path | None = None, _chain: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The full YAML layout of config/<name>: a file with ``extends: BASE`` is BASE's layout with its
+    ``overrides`` (dotted keys such as ``endoscope.clearance_tilt_deg``, or ``outer.curvature_per_m`` for a tube)
+    applied; every overridden key must exist in the base. Chains of extends are followed; cycles are an error."""
+    if name in _chain:
+        raise ProbeMDEError(f"arm config: 'extends' cycle {' -> '.join((*_chain, name))}")
+    folder = config_dir() if directory is None else Path(directory)
+    data = load_yaml(name, folder)
+    if "extends" not in data:
+        return data
+    where = str(folder / name) if directory is not None else f"config/{name}"
+    extra = sorted(set(data) - {"extends", "overrides"})
+    if extra:
+        raise ProbeMDEError(f"arm config ({where}): a config that extends another holds only 'extends' and "
+                            f"'overrides'; unknown key(s) {', '.join(extra)}")
+    base_name = data["extends"]
+    if not isinstance(base_name, str) or not base_name:
+        raise ProbeMDEError(f"arm config ({where}): 'extends' must name a file in config/, got {base_name!r}")
+    if not (folder / base_name).is_file():
+        raise ProbeMDEError(f"arm config ({where}) extends '{base_name}', which does not exist in {folder}")
+    base = resolve_arm_yaml(base_name, directory, (*_chain, name))
+    overrides = data.get("overrides") or {}
+    if not isinstance(overrides, dict):
+        raise ProbeMDEError(f"arm config ({where}): 'overrides' must be a mapping of dotted keys to values")
+    return _apply_overrides(base, overrides, where)
+
+
+def _apply_overrides(base: dict[str, Any], overrides: dict[str, Any], where: str) -> dict[str, Any]:
+    """A copy of ``base`` with each dotted key replaced; an unknown key is a ProbeMDEError naming it."""
+    out = _deep_copy(base)
+    for key, value in overrides.items():
+        if not isinstance(key, str) or not key:
+            raise ProbeMDEError(f"arm config ({where}): override keys are dotted names, got {key!r}")
+        parts = key.split(".")
+        if parts[0] in ("outer", "inner"):
+            parts = ["tubes", *parts]
+        node: Any = out
+        for i, p in enumerate(parts):
+            if not isinstance(node, dict) or p not in node:
+                raise ProbeMDEError(f"arm config ({where}): override '{key}' names no key of the base config "
+                                    f"('{'.'.join(parts[:i + 1])}' does not exist)")
+            if i < len(parts) - 1:
+                node = node[p]
+        if isinstance(node[parts[-1]], dict):
+            if not isinstance(value, dict):
+                raise ProbeMDEError(f"arm config ({where}): override '{key}' replaces a section; give its "
+                                    "fields as dotted keys instead")
+            nested = {f"{key}.{k}": v for k, v in value.items()}
+            out = _apply_overrides(out, nested, where)
+        else:
+            node[parts[-1]] = value
+    return out
+
+
+def _deep_copy(d: Any) -> Any:
+    return {k: _deep_copy(v) for k, v in d.items()} if isinstance(d, dict) else d
 
 
 def to_dict(cfg: ArmConfig) -> dict[str, Any]:
@@ -255,6 +362,12 @@ def validate(cfg: ArmConfig) -> None:
         if not ok:
             raise ProbeMDEError(f"arm config ({cfg.source}): {msg}")
 
+    need(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", cfg.name) is not None,
+         f"name must be an identifier such as 'right' or 'left', got {cfg.name!r}")
+    need(re.fullmatch(r"([A-Za-z][A-Za-z0-9_]*_)?", cfg.link_prefix) is not None,
+         f"link_prefix must be '' or an identifier ending in '_' such as 'left_', got {cfg.link_prefix!r}")
+    need(cfg.urdf.endswith(".urdf") and "/" not in cfg.urdf,
+         f"urdf must be a file name ending in .urdf, got {cfg.urdf!r}")
     for name, t in (("outer", cfg.outer), ("inner", cfg.inner)):
         lo, hi = t.extension_limits_m
         need(t.curvature_per_m >= 0, f"tubes.{name}.curvature_per_m must be >= 0")

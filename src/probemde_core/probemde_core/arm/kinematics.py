@@ -17,7 +17,7 @@ import torch
 from ..errors import ProbeMDEError
 from .arcs import N_ACTUATORS
 from .config import ArmConfig, TubeConfig
-from .urdf import BASE_LINK, CAMERA_LINK, TIP_LINK, generate_urdf, joint_names, urdf_path
+from .urdf import CAMERA_LINK, base_link, generate_urdf, joint_names, tip_link, urdf_path
 
 DTYPE = torch.float64
 
@@ -79,7 +79,7 @@ class IKResult:
 
 
 class ArmKinematics:
-    """The arm's URDF chain (camera_optical -> probe_tip) with actuator-space FK, Jacobian and IK."""
+    """One arm's URDF chain (camera_optical -> [prefix]probe_tip) with actuator-space FK, Jacobian and IK."""
 
     def __init__(self, cfg: ArmConfig):
         self.cfg = cfg
@@ -91,7 +91,8 @@ class ArmKinematics:
         if data.decode("utf-8", "replace") != generate_urdf(cfg):
             raise ProbeMDEError(f"arm URDF '{path}' does not match {cfg.source}; regenerate it with "
                                 "python -m probemde_core.arm")
-        chain = pk.build_serial_chain_from_urdf(data, end_link_name=TIP_LINK, root_link_name=CAMERA_LINK)
+        tip, base, p = tip_link(cfg), base_link(cfg), cfg.link_prefix
+        chain = pk.build_serial_chain_from_urdf(data, end_link_name=tip, root_link_name=CAMERA_LINK)
         self.chain = chain.to(dtype=DTYPE)
         names = self.chain.get_joint_parameter_names()
         ours = joint_names(cfg)
@@ -99,11 +100,11 @@ class ArmKinematics:
             raise ProbeMDEError(f"arm URDF '{path}' does not match {cfg.source} (different joints); "
                                 "regenerate it with python -m probemde_core.arm")
         self._perm = torch.tensor([ours.index(n) for n in names])
-        self._tip = self.chain.frame_to_idx[TIP_LINK]
+        self._tip = self.chain.frame_to_idx[tip]
         frame_names = [self.chain.idx_to_frame[i] for i in range(len(self.chain.idx_to_frame))]
-        #: link names of the backbone points, channel exit to probe tip
+        #: link names of the backbone points, channel exit to probe tip (with the arm's link prefix)
         self.backbone_names = [n for n in frame_names
-                               if n == BASE_LINK or n == "channel_exit" or n.endswith("_link") or n.endswith("_tip")]
+                               if n == base or n == f"{p}channel_exit" or n.endswith("_link") or n.endswith("_tip")]
         self._backbone = [self.chain.frame_to_idx[n] for n in self.backbone_names]
         o, i = cfg.outer, cfg.inner
         self.lower = torch.tensor([o.rotation_limits_rad[0], o.extension_limits_m[0],
@@ -211,7 +212,7 @@ class ArmKinematics:
         return IKResult(sol, ok, e_best)
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=8)
 def arm_kinematics(cfg: ArmConfig) -> ArmKinematics:
     """The kinematics of ``cfg``, built once per process (chain building is the slow part)."""
     return ArmKinematics(cfg)

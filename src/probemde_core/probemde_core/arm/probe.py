@@ -24,7 +24,8 @@ from .config import ArmConfig, load_arm_config
 from .contact import CapacitanceSensor, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, penetration_m, within_joint_limits
-from .workspace import Workspace, arm_workspace, wrap_angle
+from .ordering import ORDERS, start_rotations, travel_order
+from .workspace import ArmConfigs, Workspace, arm_workspace, as_configs, assign_arms, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 CHUNK_WAYPOINTS = 16        # waypoints solved per IK batch (8 mm at 0.5 mm spacing)
@@ -39,11 +40,13 @@ BRANCH_SEPARATION_S = 0.5   # solutions closer than this (s of motor motion) are
 
 @dataclass
 class ProbeResult:
-    """Outcome of one probe. Positions in camera_optical metres; ``gt_*`` fields are simulation truth."""
+    """Outcome of one probe. Positions in camera_optical metres; ``gt_*`` fields are simulation truth; ``arm`` is
+    the name of the arm that probed (ArmConfig.name)."""
 
     pixel: tuple[float, float]
     status: str
     reason: str = ""
+    arm: str = ""
     measured_uv: tuple[float, float] | None = None
     depth_m: float = math.nan
     sensed_point_m: np.ndarray | None = None
@@ -68,7 +71,7 @@ class ProbeResult:
     def to_json(self) -> dict[str, Any]:
         """The per-probe record of ``probemde probe --json`` (docs/ARCHITECTURE.md); null where undefined."""
         f = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
-        return {"pixel": [float(self.pixel[0]), float(self.pixel[1])], "status": self.status,
+        return {"pixel": [float(self.pixel[0]), float(self.pixel[1])], "arm": self.arm, "status": self.status,
                 "depth_m": f(self.depth_m), "gt_depth_m": f(self.gt_depth_m), "error_m": f(self.error_m),
                 "duration_s": float(self.duration_s), "max_penetration_m": float(self.max_penetration_m)}
 
@@ -298,9 +301,9 @@ class _ProbeRun:
         self.cfg = arm.cfg
         self.wall0_s = wall0_s
         self.ray = camera.rays(uv[None])[0]
-        self.result = ProbeResult(pixel=(float(uv[0]), float(uv[1])), status="unreachable", ray_m=self.ray)
-        p = self.cfg.probing
-        self.t_grid_m = np.arange(p.min_depth_m, p.max_range_m + 0.5 * p.waypoint_spacing_m, p.waypoint_spacing_m)
+        self.result = ProbeResult(pixel=(float(uv[0]), float(uv[1])), status="unreachable", arm=self.cfg.name,
+                                  ray_m=self.ray)
+        self.t_grid_m = ray_samples_m(self.cfg)
         self.last = -1                              # last ray waypoint inside the workspace
         self.home = arm.home()
         self.trace: _Trace | None = None
@@ -551,28 +554,72 @@ class _ProbeRun:
 
 
 class ArmTouch:
-    """The simulated arm as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
+    """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
     on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
 
-    Built from (scene, camera, arm config, rng): one simulated arm probes every requested pixel in turn
-    (tube rotations carry over, as on the real robot). A row holds the re-projected measured pixel and
-    depth on contact, NaN on any failure (unreachable, no contact, safety stop, or a sensed point that
-    re-projects outside the image); every ProbeResult is kept in ``results``.
+    Built from (scene, camera, arm config(s), rng): ``cfg`` is one ArmConfig, a sequence (one SimulatedArm each,
+    with its own model errors and tube state, drawn from ``rng`` in order), or None for every arm of the system
+    (config.DEFAULT_ARMS: right and left). Each pixel goes to an arm that reaches its ray
+    (workspace.assign_arms). The arms probe one after another, never at once, so ``simulated_s`` is the sum of
+    every probe's duration. A row holds the re-projected measured pixel and depth on contact, NaN on any failure
+    (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
+    ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
+    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
+    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked.
     """
 
-    def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfig | None = None,
-                 rng: np.random.Generator | None = None):
-        self.scene, self.camera = scene, camera
+    def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
+                 rng: np.random.Generator | None = None, order: str = "travel"):
+        if order not in ORDERS:
+            raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
+        self.scene, self.camera, self.order = scene, camera, order
         self.rng = rng if rng is not None else np.random.default_rng()
-        self.arm = SimulatedArm(cfg, self.rng)
+        self.cfgs = as_configs(cfg)
+        self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
         self.results: list[ProbeResult] = []
+
+    @property
+    def arm(self) -> SimulatedArm:
+        """The first arm (the only one when built from one config)."""
+        return self.arms[0]
+
+    @property
+    def simulated_s(self) -> float:
+        """Simulated seconds of probing so far (every probe's duration, failed ones included; arms in turn)."""
+        return float(sum(r.duration_s for r in self.results))
+
+    def assign(self, pixels: np.ndarray) -> np.ndarray:
+        """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms)."""
+        return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs)
+
+    def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
+        """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        if self.order == "given" or len(px) < 2:
+            return np.arange(len(px))
+        assigned = self.assign(px) if assigned is None else assigned
+        order = []
+        for k, arm in enumerate(self.arms):
+            mine = np.nonzero(assigned == k)[0]
+            if len(mine) > 1:
+                cand = start_rotations(arm.ws, self.camera, px[mine], arm.cfg)
+                mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
+            order.extend(mine.tolist())
+        return np.asarray(order, dtype=np.int64)
+
+    def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
+        """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
+        k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
+        res = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
+        self.results.append(res)
+        return res
 
     def __call__(self, pixels: np.ndarray) -> np.ndarray:
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         out = np.full((len(px), 3), np.nan)
-        for i, pixel in enumerate(px):
-            res = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
-            self.results.append(res)
+        assigned = self.assign(px)
+        for i in self.visiting_order(px, assigned):
+            res = self.probe_pixel(px[i], int(assigned[i]))
             if res.status == "contact" and res.measured_uv is not None and \
                     self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
                 out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)

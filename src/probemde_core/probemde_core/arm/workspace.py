@@ -1,5 +1,5 @@
-"""The arm's reachable workspace as a (rho, z) table in the channel-exit frame, IK seeds from it, and the
-per-pixel reachability mask planners can use.
+"""Each arm's reachable workspace as a (rho, z) table in its channel-exit frame, IK seeds from it, the per-pixel
+reachability mask planners can use (one arm, or the union of several), and which arm a target is sent to.
 
 Turning both tubes together by phi only rotates the tip about the channel axis (and the rotation limits
 cover a full turn), so the workspace is a solid of revolution: a 2-D boolean grid over (rho, z), filled
@@ -8,14 +8,16 @@ from a dense closed-form sweep of (outer extension, relative rotation, inner ext
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Sequence, Union
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from ..camera import PinholeCamera
+from ..errors import ProbeMDEError
 from . import arcs
-from .config import ArmConfig
+from .config import ArmConfig, load_arm_configs
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -130,45 +132,126 @@ class Workspace:
         return first, last
 
 
-@lru_cache(maxsize=4)
+def ray_samples_m(cfg: ArmConfig) -> np.ndarray:
+    """Parameters t (m) of the waypoints t * ray a probe traces, from probing.min_depth_m to max_range_m."""
+    p = cfg.probing
+    return np.arange(p.min_depth_m, p.max_range_m + 0.5 * p.waypoint_spacing_m, p.waypoint_spacing_m)
+
+
+@lru_cache(maxsize=8)
 def arm_workspace(cfg: ArmConfig) -> Workspace:
     """The workspace of ``cfg``, built once per process (about a second)."""
     return Workspace(cfg)
 
 
-def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig | None = None) -> np.ndarray:
-    """Boolean (H, W): pixels whose ray the arm can trace from its first reachable point to the surface.
+#: one arm's config, or several arms' (the union of what they reach)
+ArmConfigs = Union[ArmConfig, Sequence[ArmConfig]]
 
-    ``depth_m`` (H, W) is the depth along z where the ray meets tissue: ground truth, or a prediction when a
-    planner must decide before touching. The ray must be continuously reachable from its first reachable
-    point (beyond probing.min_depth_m, at least depth_margin_m short of the surface, so the approach ends in
-    free space) to depth_margin_m past the surface, and the surface must lie within probing.max_range_m.
-    NaN / non-positive depths are unreachable.
-    """
+
+def as_configs(cfg: ArmConfigs | None) -> tuple[ArmConfig, ...]:
+    """A tuple of arm configs from one config, a sequence of them, or None (every arm: config.DEFAULT_ARMS)."""
     if cfg is None:
-        from .config import load_arm_config
-        cfg = load_arm_config()
+        return load_arm_configs()
+    if isinstance(cfg, ArmConfig):
+        return (cfg,)
+    cfgs = tuple(cfg)
+    if not cfgs or not all(isinstance(c, ArmConfig) for c in cfgs):
+        raise ProbeMDEError("expected an ArmConfig or a non-empty sequence of ArmConfigs")
+    return cfgs
+
+
+def _mask_ray_t(cfg: ArmConfig) -> np.ndarray:
+    """Ray parameters t (m) the reach checks sample, probing.min_depth_m to beyond max_range_m, ray_step_m apart."""
+    r = cfg.reachability
+    return np.arange(cfg.probing.min_depth_m, cfg.probing.max_range_m + r.depth_margin_m + r.ray_step_m, r.ray_step_m)
+
+
+def first_runs_m(cfg: ArmConfig, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end t (m) of the first reachable run of each ray t * direction (N, 3); NaN where none.
+
+    That run is the stretch a probe traces (probe.py follows the first run only)."""
+    dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    t = _mask_ray_t(cfg)
+    start, end = np.full(len(dirs), np.nan), np.full(len(dirs), np.nan)
     ws = arm_workspace(cfg)
+    for chunk in np.array_split(np.arange(len(dirs)), max(1, len(dirs) * len(t) // 2_000_000 + 1)):
+        if len(chunk) == 0:
+            continue
+        ok = ws.ray_reachable(dirs[chunk], t)                                    # (n, T)
+        has = ok.any(axis=1)
+        first = np.argmax(ok, axis=1)
+        # first unreachable index after the run starts
+        idx = np.arange(len(t))[None, :]
+        after = np.where(~ok & (idx > first[:, None]), idx, len(t)).min(axis=1)
+        start[chunk] = np.where(has, t[first], np.nan)
+        end[chunk] = np.where(has, t[np.maximum(after - 1, 0)], np.nan)
+    return start, end
+
+
+def _covers(cfg: ArmConfig, start: np.ndarray, end: np.ndarray, t_surface: np.ndarray) -> np.ndarray:
+    """Whether runs [start, end] (m along the ray) reach surfaces at range t_surface with the depth margin."""
+    margin = cfg.reachability.depth_margin_m
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(t_surface) & (t_surface > 0) & (t_surface <= cfg.probing.max_range_m)
+                & (start + margin <= t_surface) & (end >= t_surface + margin))
+
+
+def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfigs | None = None) -> np.ndarray:
+    """Boolean (H, W): pixels whose ray an arm can trace from its first reachable point to the surface.
+
+    ``cfg``: one arm, or several (the union: a pixel counts if any arm reaches it); None = every arm of the
+    system (config.DEFAULT_ARMS). ``depth_m`` (H, W) is the depth along z where the ray meets tissue: ground
+    truth, or a prediction when a planner must decide before touching. The ray must be continuously reachable
+    from its first reachable point (beyond probing.min_depth_m, at least depth_margin_m short of the surface, so
+    the approach ends in free space) to depth_margin_m past the surface, and the surface must lie within
+    probing.max_range_m. NaN / non-positive depths are unreachable.
+    """
+    cfgs = as_configs(cfg)
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
     v, u = np.mgrid[0:camera.height, 0:camera.width]
     dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
-    r = cfg.reachability
     t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
-    t = np.arange(cfg.probing.min_depth_m, cfg.probing.max_range_m + r.depth_margin_m + r.ray_step_m, r.ray_step_m)
     out = np.zeros(len(dirs), dtype=bool)
-    valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= cfg.probing.max_range_m)
-    for chunk in np.array_split(np.nonzero(valid)[0], max(1, int(valid.sum()) * len(t) // 2_000_000 + 1)):
-        if len(chunk) == 0:
-            continue
-        ok = ws.ray_reachable(dirs[chunk], t)                                    # (n, T)
-        first = np.where(ok.any(axis=1), np.argmax(ok, axis=1), len(t))
-        # first unreachable index after the run starts
-        idx = np.arange(len(t))[None, :]
-        after = np.where(~ok & (idx > first[:, None]), idx, len(t)).min(axis=1)
-        t_first = t[np.minimum(first, len(t) - 1)]
-        t_end = t[np.minimum(after, len(t)) - 1]
-        ts = t_s[chunk]
-        out[chunk] = (first < len(t)) & (t_first + r.depth_margin_m <= ts) & (t_end >= ts + r.depth_margin_m)
+    for c in cfgs:
+        valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= c.probing.max_range_m) & ~out
+        idx = np.nonzero(valid)[0]
+        if len(idx):
+            start, end = first_runs_m(c, dirs[idx])
+            out[idx] = _covers(c, start, end, t_s[idx])
     return out.reshape(camera.height, camera.width)
+
+
+def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | None = None,
+                depth_m: np.ndarray | None = None) -> np.ndarray:
+    """Index into ``cfgs`` (None: every arm) of the arm each pixel (n, 2) is sent to: one that reaches its ray.
+
+    Each arm traces the first reachable run of the ray. Without a depth: of the arms that reach the ray, the
+    one whose run starts nearest the lens (ties: the one reaching deepest) -- on validation scenes that arm's
+    run covers the surface for >99% of the pixels some arm reaches, so no depth is needed. With ``depth_m``
+    (n,) (z of the surface, m; e.g. the predicted depth), of the arms whose run covers it as in
+    reachability_mask, the one with the widest margin on both sides. A ray no arm reaches goes to the first
+    arm, where it fails as unreachable and counts as an attempt.
+    """
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    cfgs = as_configs(cfgs)
+    if len(cfgs) == 1 or not len(px):
+        return np.zeros(len(px), dtype=np.int64)
+    dirs = camera.rays(px)
+    runs = [first_runs_m(c, dirs) for c in cfgs]
+    start = np.stack([s for s, _ in runs])                                        # (arms, n), NaN: no run
+    end = np.stack([e for _, e in runs])
+    reach = np.isfinite(start)
+    # shallowest start first, then deepest end (lexicographic through a large weight on the start)
+    score = np.where(reach, -start * 1e3 + end, -np.inf)
+    if depth_m is not None:
+        depth = np.asarray(depth_m, dtype=np.float64).reshape(-1)
+        if depth.shape != (len(px),):
+            raise ValueError(f"{len(px)} pixels but {depth.size} depths")
+        t_s = depth / dirs[:, 2]
+        covers = np.stack([_covers(c, s, e, t_s) for c, (s, e) in zip(cfgs, runs)])
+        margin = np.where(covers, np.minimum(t_s[None] - start, end - t_s[None]), -np.inf)
+        score = np.where(covers.any(axis=0)[None], margin, score)
+    choice = np.argmax(score, axis=0)
+    return np.where(reach.any(axis=0), choice, 0).astype(np.int64)

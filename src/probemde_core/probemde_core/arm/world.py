@@ -1,10 +1,11 @@
-"""`probemde benchmark --probe arm`: the simulated arm as the benchmark's touch sensor.
+"""`probemde benchmark --probe arm`: the simulated arms as the benchmark's touch sensor.
 
-Planners choose among pixels the arm can reach in the *predicted* depth of each iteration, as a real
-system must (``mask_from='ground_truth'``: in the true depth, the earlier, optimistic setting); every
-strategy gets a fresh simulated arm (its own model errors and tube state), seeded by (generator seed,
+Planners choose among pixels an arm can reach in the *predicted* depth of each iteration, as a real
+system must (``mask_from='ground_truth'``: in the true depth, the earlier, optimistic setting); with both
+arms (the default) that is the union of what each reaches, and each target goes to an arm that reaches it.
+Every strategy gets fresh simulated arms (their own model errors and tube state), seeded by (generator seed,
 scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
-against the strategy's attempts, not its contacts.
+against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering).
 """
 from __future__ import annotations
 
@@ -18,20 +19,27 @@ from ..loop import AllowedMask
 from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
-from .config import ArmConfig, load_arm_config
+from .ordering import ORDERS
 from .probe import ArmTouch
-from .workspace import reachability_mask
+from .workspace import ArmConfigs, as_configs, reachability_mask
 
 
 class ArmWorld:
-    """World (see probemde_core.world) whose touches are probes of the simulated concentric-tube arm."""
+    """World (see probemde_core.world) whose touches are probes of the simulated concentric-tube arms.
+
+    ``cfg``: one ArmConfig, a sequence of them, or None for every arm of the system (right and left).
+    """
 
     name = "arm_touch"
 
-    def __init__(self, cfg: ArmConfig | None = None, seed: int = 0, mask_from: str = "predicted"):
+    def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
+                 order: str = "travel"):
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
-        self.cfg = cfg if cfg is not None else load_arm_config()
+        if order not in ORDERS:
+            raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
+        self.order = order
+        self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from
         self._scenes: dict[int, tuple[Any, AirwayScene]] = {}     # id(frame) -> (frame, scene), one at a time
@@ -43,14 +51,14 @@ class ArmWorld:
         return frame
 
     def allowed(self, frame: Any) -> AllowedMask:
-        """Pixels whose ray the arm can trace to the surface: per prediction, from its depth (default), or
+        """Pixels whose ray an arm can trace to the surface: per prediction, from its depth (default), or
         valid pixels reachable in the scene's true depth."""
         if self.mask_from == "predicted":
-            return lambda prediction: reachability_mask(frame.camera, prediction.depth, self.cfg)
+            return lambda prediction: reachability_mask(frame.camera, prediction.depth, self.cfgs)
         return valid_depth(frame) & reachability_mask(frame.camera, np.asarray(frame.depth, dtype=np.float64),
-                                                      self.cfg)
+                                                      self.cfgs)
 
     def toucher(self, frame: Any, strategy: str) -> Toucher:
         scene = self._scenes[id(frame)][1]
         rng = np.random.default_rng([self.seed, int(scene.params["seed"]), zlib.crc32(strategy.encode())])
-        return ArmTouch(scene, frame.camera, self.cfg, rng)
+        return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order)

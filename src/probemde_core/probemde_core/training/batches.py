@@ -1,4 +1,4 @@
-"""Training data: loaded splits, fixed sparse sets with depth stretch, and per-epoch batches."""
+"""Training data: loaded splits, fixed sparse sets with depth stretch and touch noise, and per-epoch batches."""
 from __future__ import annotations
 
 import os
@@ -17,7 +17,7 @@ class SparseBank:
     """Fixed sparse sets of every image, stored as flat pixel indices (no per-set maps in memory)."""
 
     def __init__(self, depth: np.ndarray, n_sets: int, n_empty: int, density: dict, seed: int, empty_only: bool = False,
-                 stretch: dict | None = None):
+                 stretch: dict | None = None, touch_noise: dict | None = None):
         self.n_sets = n_sets
         n = len(depth) * n_sets
         # depth stretch (the paper's remedy on real data): scale a sample's whole depth map - ground
@@ -38,6 +38,7 @@ class SparseBank:
             lengths.extend(len(x) for x in sets)
         self.indices = torch.from_numpy(np.concatenate(chunks).astype(np.int64) if chunks else np.zeros(0, np.int64))
         self.offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        self.noise_m = touch_noise_m(len(self.indices), touch_noise, np.random.default_rng([seed, 0x70C4]))
         # without a touch a stretch is only label noise: empty sets keep their true scale
         self.factors[np.asarray(lengths) == 0] = 1.0
 
@@ -50,8 +51,23 @@ class SparseBank:
         for b, sid in enumerate(samples):
             idx = self.indices[self.offsets[sid]:self.offsets[sid + 1]]
             if len(idx):
-                s[b, idx] = encode_depth(depth_rows[b, idx], encoding)
+                touched = depth_rows[b, idx] + self.noise_m[self.offsets[sid]:self.offsets[sid + 1]]
+                s[b, idx] = encode_depth(touched.clamp(min=MIN_TOUCH_DEPTH_M), encoding)
         return s
+
+
+#: A noisy touched depth is never written nearer than this (the encoding needs a positive depth).
+MIN_TOUCH_DEPTH_M = 1e-4
+
+
+def touch_noise_m(n: int, model: dict | None, rng: np.random.Generator) -> torch.Tensor:
+    """(n,) float32 depth errors (m) of n touches under a touch-noise model (bench.touch_noise's fit; zeros if none):
+    bias + N(0, std^2), or with slip_probability a slip, bias + N(0, slip_std^2)."""
+    if not model:
+        return torch.zeros(n)
+    slip = rng.random(n) < float(model.get("slip_probability", 0.0))
+    spread = np.where(slip, float(model.get("slip_std_m", 0.0)), float(model["std_m"]))
+    return torch.from_numpy((float(model["bias_m"]) + rng.normal(0.0, 1.0, n) * spread).astype(np.float32))
 
 
 @dataclass
@@ -69,6 +85,10 @@ class _Split:
         depth = self.depth[img] * torch.from_numpy(self.bank.factors[samples])[:, None]
         s = self.bank.maps(samples, depth, self.encoding).view(-1, 1, h, w)
         return rgb.to(device), s.to(device), depth.view(-1, 1, h, w).to(device)
+
+    def true_scale(self, samples: np.ndarray) -> np.ndarray:
+        """1.0 for samples shown at their true depth scale, 0.0 for depth-stretched ones (float32)."""
+        return (self.bank.factors[samples] == 1.0).astype(np.float32)
 
 
 def _to_split(arrays: SplitArrays, bank: SparseBank, encoding: dict) -> _Split:

@@ -1,4 +1,5 @@
-"""The per-model training loop: Adam on the scale-invariant loss, keeping the best-validation weights."""
+"""The per-model training loop: Adam on the scale-invariant loss (+ the variance head's NLL), best-validation weights
+kept."""
 from __future__ import annotations
 
 import math
@@ -10,9 +11,10 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..checkpoint import save_checkpoint
+from ..checkpoint import load_checkpoint, save_checkpoint
+from ..ensemble import resolve_ensemble_dir
 from ..errors import ProbeMDEError
-from ..losses import scale_invariant_loss_per_image
+from ..losses import gaussian_nll_per_image, scale_invariant_loss_per_image
 from ..unet import DepthUNet
 from .baseline import RGB_ONLY
 from .batches import _batches, _Split
@@ -21,20 +23,54 @@ from .profile import TrainSettings
 from .resume import _load_optimizer, _load_state, _save_state
 
 
-def _evaluate(model: torch.nn.Module, split: _Split, ids: np.ndarray, batch: int, d: Dist, device: torch.device) -> float:
-    """Mean per-sample scale-invariant loss over ``ids`` (shared across ranks), fp32."""
+def _forward(net: torch.nn.Module, rgb: torch.Tensor, s: torch.Tensor, heteroscedastic: bool):
+    """The network's log depth, or (log depth, log variance) for a heteroscedastic member."""
+    return net(rgb, s, with_log_variance=True) if heteroscedastic else net(rgb, s)
+
+
+def _loss(outputs, gt: torch.Tensor, nll_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-sample loss: the paper's scale-invariant loss, plus for a heteroscedastic member's (log depth, log
+    variance) the Gaussian NLL of the variance head around the detached mean (weighted per sample, default 1)."""
+    if isinstance(outputs, torch.Tensor):
+        return scale_invariant_loss_per_image(outputs, gt)
+    log_depth, log_variance = outputs
+    nll = gaussian_nll_per_image(log_depth.detach(), log_variance, gt)
+    if nll_weight is not None:
+        nll = nll * nll_weight.to(nll.device)
+    return scale_invariant_loss_per_image(log_depth, gt) + nll
+
+
+def _evaluate(model: torch.nn.Module, split: _Split, ids: np.ndarray, batch: int, d: Dist, device: torch.device,
+              heteroscedastic: bool) -> float:
+    """Mean per-sample training loss over ``ids`` (shared across ranks), fp32."""
     model.eval()
     total, count = 0.0, 0.0
     mine = ids[d.rank::d.world]
     with torch.no_grad():
         for i in range(0, len(mine), batch):
             rgb, s, gt = split.batch(mine[i:i + batch], device)
-            per = scale_invariant_loss_per_image(model(rgb, s), gt)
+            per = _loss(_forward(model, rgb, s, heteroscedastic), gt)
             total += float(per.sum())
             count += len(per)
     total, count = d.all_sum([total, count])
     model.train()
     return total / max(count, 1.0)
+
+
+def _freeze_onto(model: DepthUNet, source: Path, settings: TrainSettings) -> None:
+    """Load a trained member's weights into ``model`` and freeze them: only its variance head is left to train."""
+    trained, cfg = load_checkpoint(source)
+    if cfg.get("resolution") != list(settings.resolution) or trained.widths != model.widths \
+            or trained.convs_per_stage != model.convs_per_stage or trained.sparse_channels != model.sparse_channels:
+        raise ProbeMDEError(f"--heads-on: '{source}.json' ({cfg.get('architecture')}, {cfg.get('resolution')}) is not "
+                            f"the profile's network at {settings.resolution[0]}x{settings.resolution[1]}")
+    head = set(model.variance_head_parameters())
+    missing, unexpected = model.load_state_dict(trained.state_dict(), strict=False)
+    if unexpected or set(missing) != head:
+        raise ProbeMDEError(f"--heads-on: '{source}' does not fit (missing {sorted(set(missing) - head)}, "
+                            f"unexpected {sorted(unexpected)})")
+    for n, p in model.named_parameters():
+        p.requires_grad_(n in head)
 
 
 def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.ndarray, settings: TrainSettings,
@@ -44,13 +80,16 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     run_key = {**settings.run_key(), "model": name, "model_seed": seed}
     state = _load_state(out, name, run_key)
     torch.manual_seed(seed)
+    heteroscedastic = settings.heteroscedastic and name != RGB_ONLY
     model = DepthUNet(settings.widths, settings.sparse_channels, init_log_depth=stats[2],
-                      convs_per_stage=settings.convs_per_stage)
+                      convs_per_stage=settings.convs_per_stage, log_variance_head=heteroscedastic)
     with torch.no_grad():
         model.rgb_mean.copy_(torch.tensor(stats[0]).view(1, 3, 1, 1))
         model.rgb_std.copy_(torch.tensor(stats[1]).view(1, 3, 1, 1))
+    if settings.heads_on and heteroscedastic:
+        _freeze_onto(model, resolve_ensemble_dir(settings.heads_on) / name, settings)
     model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=settings.lr)
     history: list[dict] = []
     start, best_val, best_epoch = 0, math.inf, -1
     best = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -81,8 +120,9 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
             mine = gb[d.rank::d.world]
             rgb, s, gt = train.batch(mine, device)
             with autocast:
-                out_log = net(rgb, s)
-            per = scale_invariant_loss_per_image(out_log, gt)
+                outputs = _forward(net, rgb, s, heteroscedastic)
+            # the variance head learns the error at the true scale only: a depth stretch is absent at test time
+            per = _loss(outputs, gt, torch.from_numpy(train.true_scale(mine)) if heteroscedastic else None)
             # DDP averages gradients over ranks: weight so the result is the global batch mean
             loss = per.sum() * (d.world / len(gb))
             opt.zero_grad(set_to_none=True)
@@ -97,7 +137,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
             bar.close()
         total, count = d.all_sum([total, float(count)])
         train_loss = total / max(count, 1.0)
-        val_loss = _evaluate(model, val, val_ids, max(settings.batch_size, 8), d, device)
+        val_loss = _evaluate(model, val, val_ids, max(settings.batch_size, 8), d, device, heteroscedastic)
         if not math.isfinite(train_loss):
             raise ProbeMDEError(f"{name}: training diverged (loss {train_loss}) in epoch {epoch + 1}")
         improved = val_loss < best_val
@@ -117,7 +157,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
                "epochs": len(history), "history": history,
                "train_seconds": float(sum(h["seconds"] for h in history))}
     if d.is_main:
-        final = DepthUNet(settings.widths, settings.sparse_channels, convs_per_stage=settings.convs_per_stage)
+        final = DepthUNet(settings.widths, settings.sparse_channels, convs_per_stage=settings.convs_per_stage,
+                          log_variance_head=heteroscedastic)
         final.load_state_dict({k: v.cpu() for k, v in best.items()})
         save_checkpoint(out / name, final, {**base_info, "model": name, "kind": "rgb_only" if name == RGB_ONLY else "member",
                                             "seed": seed, "val_loss": best_val, "epoch": best_epoch})

@@ -7,7 +7,7 @@ from typing import Any
 from ..config import load_yaml
 from ..errors import ProbeMDEError
 
-PROFILES = ("cpu", "paper")
+PROFILES = ("cpu", "cpu_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
 TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET = 2000, 3000
 
@@ -21,6 +21,10 @@ class TrainSettings:
     widths: list[int]
     sparse_channels: int = 16
     convs_per_stage: int = 1
+    heteroscedastic: bool = False     # members also predict a log variance (Gaussian NLL), beyond the paper
+    calibrate: bool = False           # fit a variance scale of U on the val split after training (beyond the paper)
+    heads_on: str | None = None       # train only variance heads on this ensemble's (frozen) members (a
+                                      # directory or a shipped name, ensemble.SHIPPED_ENSEMBLES)
     epochs: int = 50
     batch_size: int = 8
     lr: float = 3e-4
@@ -31,6 +35,7 @@ class TrainSettings:
     val_sets_per_image: int = 4
     density: dict = field(default_factory=dict)
     stretch: dict = field(default_factory=dict)      # depth stretch augmentation: probability, range
+    touch_noise: dict = field(default_factory=dict)  # touch-noise model (bench.touch_noise); empty = exact touches
     precision: str = "fp32"           # training autocast: fp32 or bf16
     sparse_encoding: str = "linear"   # how depths are written into S (see probemde_core.sparse)
     seed: int = 0
@@ -41,7 +46,7 @@ class TrainSettings:
     def run_key(self) -> dict:
         """What must match to resume a model's state (epochs, device and member count may change)."""
         d = asdict(self)
-        for k in ("epochs", "device", "members", "rgb_only", "threads"):
+        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate"):
             d.pop(k)
         d["resolution"] = list(self.resolution)
         return d
@@ -54,6 +59,26 @@ def load_profile(name: str) -> dict:
     return load_yaml(f"profiles/{name}.yaml")
 
 
+TOUCH_NOISE_KEYS = ("bias_m", "std_m", "slip_probability", "slip_std_m")
+
+
+def load_touch_noise(name: str | None) -> dict:
+    """config/<name> as a touch-noise model (bias_m, std_m, slip_probability, slip_std_m); {} for None."""
+    if not name:
+        return {}
+    model = load_yaml(str(name))
+    missing = [k for k in TOUCH_NOISE_KEYS if k not in model]
+    if missing or set(model) - set(TOUCH_NOISE_KEYS):
+        raise ProbeMDEError(f"touch-noise config '{name}' must hold exactly {', '.join(TOUCH_NOISE_KEYS)}")
+    try:
+        out = {k: float(model[k]) for k in TOUCH_NOISE_KEYS}
+    except (TypeError, ValueError):
+        raise ProbeMDEError(f"touch-noise config '{name}': every value must be a number") from None
+    if out["std_m"] < 0 or out["slip_std_m"] < 0 or not 0 <= out["slip_probability"] <= 1:
+        raise ProbeMDEError(f"touch-noise config '{name}': spreads must be >= 0 and slip_probability in [0, 1]")
+    return out
+
+
 def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
     """TrainSettings of a profile, with every non-None override applied."""
     p = load_profile(name)
@@ -62,11 +87,13 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
     s = TrainSettings(
         profile=name, resolution=(int(res[0]), int(res[1])), widths=[int(w) for w in p["model"]["widths"]],
         sparse_channels=int(p["model"].get("sparse_channels", 16)),
-        convs_per_stage=int(p["model"].get("convs_per_stage", 1)), epochs=int(t["epochs"]),
+        convs_per_stage=int(p["model"].get("convs_per_stage", 1)),
+        heteroscedastic=bool(p["model"].get("heteroscedastic", False)),
+        calibrate=bool(t.get("calibrate_variance", False)), epochs=int(t["epochs"]),
         batch_size=int(t["batch_size"]), lr=float(t["lr"]), members=int(t["members"]),
         sets_per_image=int(t["sparse_sets_per_image"]), empty_sets=int(t.get("empty_sets", 1)),
         val_sets_per_image=int(t.get("val_sparse_sets_per_image", 4)), density=dict(t["sparse_density"]),
-        stretch=dict(t.get("depth_stretch", {}) or {}),
+        stretch=dict(t.get("depth_stretch", {}) or {}), touch_noise=load_touch_noise(t.get("touch_noise")),
         precision=str(t.get("precision", "fp32")), seed=int(t.get("seed", 0)),
         sparse_encoding=str(p["model"].get("sparse_encoding", "linear")))
     s = replace(s, **{k: v for k, v in overrides.items() if v is not None})
@@ -74,6 +101,8 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         raise ProbeMDEError(f"resolution {s.resolution[0]}x{s.resolution[1]} must be a multiple of 8 (3 poolings)")
     if s.sparse_encoding not in ("linear", "log"):
         raise ProbeMDEError(f"sparse depth encoding must be linear or log, got '{s.sparse_encoding}'")
+    if s.heads_on and not s.heteroscedastic:
+        raise ProbeMDEError(f"--heads-on trains variance heads, but profile '{name}' has no heteroscedastic: true")
     if s.precision not in ("fp32", "bf16"):
         raise ProbeMDEError(f"training precision must be fp32 or bf16, got '{s.precision}'")
     return s

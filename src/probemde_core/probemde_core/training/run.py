@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 from typing import Callable
 
@@ -9,8 +10,10 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from ..checkpoint import write_ensemble_index
+from ..checkpoint import load_checkpoint, read_ensemble_index, write_ensemble_index
+from ..errors import ProbeMDEError
 from ..dataset import manifest_hash
+from ..ensemble import resolve_ensemble_dir
 from ..io_utils import ensure_writable_dir, write_json
 from ..sparse import depth_encoding
 from ..unet import DepthUNet, count_parameters
@@ -19,7 +22,7 @@ from .batches import SparseBank, _split_stats, _to_split, load_training_data
 from .distributed import Dist, init_distributed
 from .loop import train_model
 from .profile import TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings
-from .report import log_validation_metrics, validation_metrics
+from .report import CALIBRATION_TOUCHES, fit_calibration, log_validation_metrics, validation_metrics
 
 
 def train(data_dir: str | os.PathLike, out_dir: str | os.PathLike, settings: TrainSettings,
@@ -31,6 +34,20 @@ def train(data_dir: str | os.PathLike, out_dir: str | os.PathLike, settings: Tra
     finally:
         if created:
             dist.destroy_process_group()
+
+
+def _copy_rgb_only(source: Path, out: Path, d: Dist) -> str:
+    """Copy the RGB-only model of the ensemble whose members get variance heads (rank 0); returns its stem."""
+    index = read_ensemble_index(source)
+    if not index.get("rgb_only"):
+        raise ProbeMDEError(f"--heads-on: '{source}' has no RGB-only model to copy "
+                            "(pass --no-rgb-only to train the heads without one)")
+    if d.is_main:
+        load_checkpoint(source / index["rgb_only"])                       # checked before it is copied
+        for ext in (".json", ".safetensors"):
+            shutil.copyfile(source / (index["rgb_only"] + ext), out / (index["rgb_only"] + ext))
+    d.barrier()
+    return str(index["rgb_only"])
 
 
 def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.device, progress, log) -> dict:
@@ -46,9 +63,11 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
     say(f"data: {len(train_arr)} train / {len(val_arr)} val frames at {settings.resolution[0]}x{settings.resolution[1]}, "
         f"{settings.sets_per_image} sparse sets per image; device {device}, {d.world} process(es)")
     train_sets = SparseBank(train_arr.depth, settings.sets_per_image, settings.empty_sets, settings.density,
-                            settings.seed + TRAIN_SETS_SEED_OFFSET, stretch=settings.stretch)
+                            settings.seed + TRAIN_SETS_SEED_OFFSET, stretch=settings.stretch,
+                            touch_noise=settings.touch_noise)
+    # validation touches are noisy like the training ones: the kept epoch is the best for the touches it will get
     val_sets = SparseBank(val_arr.depth, settings.val_sets_per_image, settings.empty_sets, settings.density,
-                          settings.seed + VAL_SETS_SEED_OFFSET)
+                          settings.seed + VAL_SETS_SEED_OFFSET, touch_noise=settings.touch_noise)
     val_ids = np.arange(len(val_sets))
     enc = depth_encoding(settings.sparse_encoding)
     train_split, val_split = _to_split(train_arr, train_sets, enc), _to_split(val_arr, val_sets, enc)
@@ -56,7 +75,11 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
                  "data_manifest_hash": manifest_hash(manifest), "data_dir": str(data_dir),
                  "train_frames": len(train_arr), "val_frames": len(val_arr), "settings": settings.run_key()}
     models = [(f"member_{k}", settings.seed + k) for k in range(settings.members)]
-    if settings.rgb_only:
+    rgb_only = RGB_ONLY if settings.rgb_only else None
+    if settings.rgb_only and settings.heads_on:
+        # heads go on members only: the source's RGB-only model is kept as it is
+        rgb_only = _copy_rgb_only(resolve_ensemble_dir(settings.heads_on), out, d)
+    elif settings.rgb_only:
         models.append((RGB_ONLY, settings.seed + RGB_ONLY_SEED_OFFSET))
     summaries = []
     for name, seed in models:
@@ -67,7 +90,8 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
         summaries.append(train_model(name, seed, tr, va, ids, settings, stats, out, d, device, progress, say, base_info))
     result = {"profile": settings.profile, "resolution": list(settings.resolution), "parameters_per_model":
               count_parameters(DepthUNet(settings.widths, settings.sparse_channels,
-                                                   convs_per_stage=settings.convs_per_stage)),
+                                         convs_per_stage=settings.convs_per_stage,
+                                         log_variance_head=settings.heteroscedastic)),
               "data_manifest_hash": base_info["data_manifest_hash"], "models": summaries,
               "train_seconds": float(sum(s["train_seconds"] for s in summaries)), "world_size": d.world}
     if d.is_main:
@@ -76,11 +100,23 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
                 "data_manifest_hash": base_info["data_manifest_hash"],
                 "seeds": {s["model"]: s["seed"] for s in summaries},
                 "val_loss": {s["model"]: s["best_val_loss"] for s in summaries}}
-        write_ensemble_index(out, members, RGB_ONLY if settings.rgb_only else None, info)
+        write_ensemble_index(out, members, rgb_only, info)
+        if settings.heads_on:
+            info["heads_on"] = str(settings.heads_on)
+        if settings.calibrate:
+            info["variance_scale"] = fit_calibration(out, data_dir, limit=settings.max_frames,
+                                                     touch_noise=settings.touch_noise)
+            info["variance_scale_fitted_on"] = ("val split, random touches " + ", ".join(map(str, CALIBRATION_TOUCHES))
+                                                + (", with the training touch noise" if settings.touch_noise else
+                                                   ", exact ground-truth depths"))
+            table = info["variance_scale"]
+            log("variance scale fitted on the val split, per touch count: " + ", ".join(
+                f"{int(n)}: x{v:.3f}" for n, v in zip(table["touches"], table["scale"])))
+            write_ensemble_index(out, members, rgb_only, info)
         metrics = validation_metrics(out, data_dir, touches=(0, 25), limit=settings.max_frames)
         result["val_metrics"] = metrics
         log_validation_metrics(metrics, log)
-        write_ensemble_index(out, members, RGB_ONLY if settings.rgb_only else None, {**info, "val_metrics": metrics})
+        write_ensemble_index(out, members, rgb_only, {**info, "val_metrics": metrics})
         write_json(out / "training_log.json", result)
     d.barrier()
     return result

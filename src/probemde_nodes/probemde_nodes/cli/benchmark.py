@@ -52,7 +52,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
-                   help="ensemble directory written by `probemde train` (default: the shipped default ensemble)")
+                   help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' or "
+                        "'cpu_si' (the paper's recipe: K=3, scale-invariant loss; docs/MODEL_CARD.md) "
+                        "(default: the shipped default ensemble)")
     p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,
                    help="half-open range of scene seeds (default: the first 50 seeds of the split's range)")
     p.add_argument("--split", choices=("test", "val"), default="test",
@@ -95,6 +97,12 @@ def register(subparsers) -> None:
     p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default="predicted",
                    help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
                         "system must) or from the true depth (optimistic)")
+    p.add_argument("--arm-order", choices=("travel", "given"), default="travel",
+                   help="with --probe arm: probe each batch in the order that turns the tubes least (default) or "
+                        "in the planner's order; the simulated probing seconds are reported")
+    p.add_argument("--arms", choices=("right", "left", "both"), default="both",
+                   help="with --probe arm: which arm(s) of the Virtuoso system probe (default both: a pixel is "
+                        "reachable if either arm reaches it, and goes to an arm that does)")
     p.add_argument("--retries", metavar="N", type=non_negative_int, default=0,
                    help="re-plan failed targets from the same prediction up to N times per iteration (default 0, "
                         "as in the paper); attempts and contacts are reported apart")
@@ -139,14 +147,17 @@ def run(args: argparse.Namespace) -> int:
     keep = [figure_seed] if figure_seed in seeds else []
     world = None                      # the default: ground-truth touches
     if args.probe == "arm":
+        from probemde_core.arm.config import arm_selection, load_arm_configs
         from probemde_core.arm.world import ArmWorld
 
-        world = ArmWorld(seed=args.generator_seed, mask_from=args.arm_mask)
+        world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
+                         mask_from=args.arm_mask, order=args.arm_order)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
-        extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask} if args.probe == "arm" else {})},
+        extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
+                                               "arms": args.arms} if args.probe == "arm" else {})},
         world=world, retries=args.retries)
     doc = result.to_json()
     report = markdown_report(doc)

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from probemde_core.arm.config import load_arm_config
-from probemde_core.arm.probe import SimulatedArm, probe
+from probemde_core.arm.config import ARM_SELECTIONS, arm_selection, load_arm_configs
+from probemde_core.arm.probe import ArmTouch
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 from probemde_core.scene import AirwayScene
@@ -29,16 +29,21 @@ def pixel(text: str) -> tuple[float, float]:
 def register(sub) -> None:
     p = sub.add_parser(
         "probe", help="touch pixels with the simulated concentric-tube arm",
-        description="Probe pixels of a simulated airway scene with the simulated Virtuoso concentric-tube arm "
-                    "(config/arm.yaml, urdf/virtuoso_arm.urdf): each pixel's camera ray is traced with the tip "
-                    "until the capacitance sensor feels tissue; the sensed point is re-projected to (u, v, "
-                    "depth) and compared with the ground truth at that pixel. Probes run in order on one arm.")
+        description="Probe pixels of a simulated airway scene with the simulated Virtuoso concentric-tube arms "
+                    "(right: config/arm.yaml, urdf/virtuoso_arm.urdf; left: config/arm_left.yaml, "
+                    "urdf/virtuoso_arm_left.urdf): each pixel goes to an arm that reaches its ray, whose tip traces "
+                    "the ray until the capacitance sensor feels tissue; the sensed point is re-projected to (u, v, "
+                    "depth) and compared with the ground truth at that pixel. Probes run in the order given, one "
+                    "at a time.")
     p.add_argument("--seed", type=non_negative_int, required=True, help="scene seed")
     p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
     p.add_argument("--pixels", type=pixel, nargs="+", required=True, metavar="U,V",
                    help="pixels to probe as column,row of the --resolution image, e.g. 64,80 70.5,40")
     p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
                    help="image size the pixels refer to, e.g. 128 or 160x128 (default: 128)")
+    p.add_argument("--arms", choices=tuple(ARM_SELECTIONS), default="both",
+                   help="which arm(s) may probe: right, left, or both (default: both; each pixel goes to an arm "
+                        "that reaches it)")
     p.add_argument("--arm-seed", type=non_negative_int, default=0,
                    help="seed of the arm's model errors and sensor/encoder noise (default: 0)")
     add_json_option(p)
@@ -53,15 +58,15 @@ def run(args: argparse.Namespace) -> int:
     if outside:
         raise ProbeMDEError(f"pixel(s) {' '.join(outside)} outside the {width}x{height} image "
                             f"(u in [0, {width - 1}], v in [0, {height - 1}])")
-    cfg = load_arm_config()
-    rng = np.random.default_rng([args.arm_seed, 0xA24])
-    arm = SimulatedArm(cfg, rng)
-    results = [probe(scene, camera, px, arm=arm, rng=rng)
-               for px in progress(args.pixels, desc="probing", unit="probe")]
+    touch = ArmTouch(scene, camera, load_arm_configs(arm_selection(args.arms)),
+                     np.random.default_rng([args.arm_seed, 0xA24]), order="given")
+    results = [touch.probe_pixel(px) for px in progress(args.pixels, desc="probing", unit="probe")]
+    several = len(touch.arms) > 1
     for r in results:
         mm = lambda x: "    -   " if not math.isfinite(x) else f"{x * 1e3:8.2f}"  # noqa: E731
         where = "" if r.measured_uv is None else f" at ({r.measured_uv[0]:.1f}, {r.measured_uv[1]:.1f})"
-        print(f"pixel ({r.pixel[0]:g}, {r.pixel[1]:g}): {r.status:<11} depth {mm(r.depth_m)} mm{where}  "
+        arm = f"{r.arm:<5} arm: " if several else ""
+        print(f"pixel ({r.pixel[0]:g}, {r.pixel[1]:g}): {arm}{r.status:<11} depth {mm(r.depth_m)} mm{where}  "
               f"gt {mm(r.gt_depth_m)} mm  error {mm(r.error_m)} mm  {r.duration_s:5.1f} s"
               + (f"  ({r.reason})" if r.reason else ""))
     counts = {s: sum(r.status == s for r in results) for s in ("contact", "unreachable", "no_contact", "safety_stop")}

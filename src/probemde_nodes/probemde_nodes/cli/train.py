@@ -6,6 +6,7 @@ from pathlib import Path
 
 from probemde_core.io_utils import write_json
 from probemde_core.training import PROFILES, settings_from_profile, train
+from probemde_core.training.profile import load_touch_noise
 
 from .common import add_json_option, positive_int, progress
 
@@ -40,6 +41,14 @@ def register(sub) -> None:
     p.add_argument("--threads", type=positive_int, default=None, metavar="N",
                    help="CPU threads for torch (default: torch's choice)")
     p.add_argument("--no-rgb-only", action="store_true", help="skip the RGB-only baseline model")
+    p.add_argument("--heads-on", metavar="DIR", default=None,
+                   help="keep the members of this ensemble (a directory, or a shipped name such as cpu_si) frozen "
+                        "and train only their variance heads (profiles with heteroscedastic: true); its RGB-only "
+                        "model is copied")
+    p.add_argument("--touch-noise", metavar="YAML", default=None,
+                   help="touch-noise model in config/ added to the training touches, e.g. touch_noise.yaml "
+                        "(measured from the arm by python -m bench.touch_noise); 'none' trains on exact touches "
+                        "(default: the profile's)")
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -48,7 +57,10 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_profile(
         args.profile, epochs=args.epochs, members=args.members, batch_size=args.batch_size,
         max_frames=args.max_frames, seed=args.seed, precision=args.precision, device=args.device,
-        threads=args.threads, rgb_only=False if args.no_rgb_only else None)
+        threads=args.threads, rgb_only=False if args.no_rgb_only else None,
+        touch_noise=None if args.touch_noise is None else load_touch_noise(
+            None if args.touch_noise == "none" else args.touch_noise),
+        heads_on=args.heads_on)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0

@@ -1,5 +1,6 @@
-"""Concentric-tube arm driver (simulated Virtuoso arm): probes each target ray until capacitance
-contact and publishes joint states, the capacitance signal, markers and all measurements so far.
+"""Concentric-tube arm driver (simulated Virtuoso arms, right and left by default): sends each target ray to an
+arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: its prefixed
+joint names, its base frame), the capacitance signal, markers and all measurements so far.
 
 A lab's own arm driver replaces this node by answering /probemde/probe_targets with a
 /probemde/measurements cloud (x, y, z in camera_optical, u, v) stamped like the targets it answers.
@@ -17,8 +18,10 @@ from sensor_msgs.msg import CameraInfo, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
 from probemde_core.arm.probe import SimulatedArm, probe
+from probemde_core.arm.urdf import base_link
+from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
@@ -32,12 +35,16 @@ ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inne
 class ArmDriver(Node):
     def __init__(self) -> None:
         super().__init__(ARM_DRIVER)
-        config = declare(self, "arm_config", "arm.yaml", "arm parameter file in config/")
+        configs = declare(self, "arm_configs", list(DEFAULT_ARMS), "arm parameter files in config/, one per arm "
+                          "(default: the right and the left arm)")
+        legacy = declare(self, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it "
+                         "replaces arm_configs)")
         seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
                                      (1, 10000))
         self.rng = np.random.default_rng(seed)
-        self.arm = SimulatedArm(load_arm_config(config), self.rng)
+        self.cfgs = load_arm_configs([legacy] if legacy else list(configs))
+        self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
         self.camera = None
         self.points = np.zeros((0, 5))         # x, y, z, u, v of every contact so far
@@ -54,6 +61,7 @@ class ArmDriver(Node):
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
                                  topic_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
+        self.get_logger().info(f"arms: {', '.join(f'{c.name} ({c.source})' for c in self.cfgs)}")
         self.publish_status(PHASE_WAITING)
 
     def publish_status(self, phase: str) -> None:
@@ -102,12 +110,13 @@ class ArmDriver(Node):
             self.get_logger().warning(f"rejecting {int((~ok).sum())} target(s) outside the image")
         self.publish_status(PHASE_PROBING)
         markers = MarkerArray()
-        for pixel in uv[ok]:
-            result = probe(self.scene, self.camera, pixel, arm=self.arm, rng=self.rng)
+        # in the planner's order, each target on an arm that reaches its ray; the arms take turns
+        for pixel, k in zip(uv[ok], assign_arms(self.camera, uv[ok], self.cfgs)):
+            result = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
             self.statuses[result.status] += 1
             self.simulated_s += result.duration_s
             self.compute_s += result.compute_s
-            self.publish_trace(result)
+            self.publish_trace(result, self.cfgs[k])
             if result.status == "contact" and result.measured_uv is not None:
                 p = result.sensed_point_m
                 self.points = np.vstack([self.points, [p[0], p[1], p[2], *result.measured_uv]])
@@ -116,11 +125,13 @@ class ArmDriver(Node):
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
         self.publish_status(PHASE_IDLE)
 
-    def publish_trace(self, result) -> None:
+    def publish_trace(self, result, cfg) -> None:
+        """Joint states (the arm's prefixed actuator names, in its base frame) and capacitance along one probe."""
         n = len(result.time_s)
+        names = [cfg.link_prefix + a for a in ACTUATOR_NAMES]
         for i in np.unique(np.linspace(0, n - 1, min(n, self.trace_samples)).astype(int)) if n else []:
             stamp = self.get_clock().now().to_msg()
-            self.joint_pub.publish(JointState(header=header(stamp, "arm_base"), name=ACTUATOR_NAMES,
+            self.joint_pub.publish(JointState(header=header(stamp, base_link(cfg)), name=names,
                                               position=[float(a) for a in result.actuators[i]]))
             self.cap_pub.publish(Float64(data=float(result.signal_pf[i])))
 

@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
 from probemde_core.contract import (MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
                                     REASON_EXHAUSTIVE, TOPICS, PlannerStatus)
 from probemde_core.ensemble import Ensemble
@@ -49,9 +49,11 @@ class ProbePlanner(Node):
                              "planning (0 = off, the normal loop)", (0, 1_000_000))
         batch = declare(self, "exhaustive_batch", 25, "targets per batch in exhaustive mode", (1, 10000))
         reachable_only = declare(self, "reachable_only", True,
-                                 "only choose pixels the simulated arm can reach (arm config below)")
-        arm = load_arm_config(declare(self, "arm_config", "arm.yaml", "arm parameter file in config/")) \
-            if reachable_only else None
+                                 "only choose pixels one of the simulated arms can reach (arm configs below)")
+        configs = declare(self, "arm_configs", list(DEFAULT_ARMS), "arm parameter files in config/, one per arm; "
+                          "a pixel is allowed if any of them reaches it")
+        legacy = declare(self, "arm_config", "", "one arm's parameter file (older form; if set, replaces arm_configs)")
+        arm = load_arm_configs([legacy] if legacy else list(configs)) if reachable_only else None
         self.settings = LiveLoopSettings(strategy, iterations, per_iteration, retries, epsilon, exhaustive, batch, arm)
         self.strategy = REASON_EXHAUSTIVE if exhaustive else strategy
         self.loop = None                         # made on the first prediction (its grid shape)
