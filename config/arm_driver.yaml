@@ -2,5 +2,6 @@
 arm_driver:
   ros__parameters:
     arm_configs: [arm.yaml, arm_left.yaml]  # one file per arm: dimensions, limits, sensor and safety parameters
+    probe_order: travel   # each arm's targets in least-rotation order (as the benchmark); 'given': the planner's
     seed: 0
     trace_samples: 20     # joint-state / capacitance samples published per probe

@@ -553,6 +553,21 @@ class _ProbeRun:
         res.gt_depth_m = ground_truth_depth(self.scene, self.camera, uv_m[0]) if np.isfinite(uv_m).all() else math.nan
 
 
+def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray,
+                assigned: np.ndarray) -> np.ndarray:
+    """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
+    targets in the order that turns its tubes least from where they are (arm.ordering)."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    order: list[int] = []
+    for k, arm in enumerate(arms):
+        mine = np.nonzero(np.asarray(assigned) == k)[0]
+        if len(mine) > 1:
+            cand = start_rotations(arm.ws, camera, px[mine], arm.cfg)
+            mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
+        order.extend(mine.tolist())
+    return np.asarray(order, dtype=np.int64)
+
+
 class ArmTouch:
     """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
     on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
@@ -597,15 +612,7 @@ class ArmTouch:
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if self.order == "given" or len(px) < 2:
             return np.arange(len(px))
-        assigned = self.assign(px) if assigned is None else assigned
-        order = []
-        for k, arm in enumerate(self.arms):
-            mine = np.nonzero(assigned == k)[0]
-            if len(mine) > 1:
-                cand = start_rotations(arm.ws, self.camera, px[mine], arm.cfg)
-                mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
-            order.extend(mine.tolist())
-        return np.asarray(order, dtype=np.int64)
+        return batch_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned)
 
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""

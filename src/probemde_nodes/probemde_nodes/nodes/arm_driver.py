@@ -19,7 +19,8 @@ from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
-from probemde_core.arm.probe import SimulatedArm, probe
+from probemde_core.arm.ordering import ORDERS
+from probemde_core.arm.probe import SimulatedArm, batch_order, probe
 from probemde_core.arm.urdf import base_link
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
@@ -43,6 +44,10 @@ class ArmDriver(Node):
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
                                      (1, 10000))
         self.rng = np.random.default_rng(seed)
+        self.order = declare(self, "probe_order", "travel", "how a batch of targets is probed: 'travel' (each arm's "
+                             "targets in least-rotation order, as the benchmark) or 'given' (the planner's order)")
+        if self.order not in ORDERS:
+            raise ProbeMDEError(f"parameter probe_order must be one of {', '.join(ORDERS)}, got '{self.order}'")
         self.cfgs = load_arm_configs([legacy] if legacy else list(configs))
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
@@ -110,8 +115,12 @@ class ArmDriver(Node):
             self.get_logger().warning(f"rejecting {int((~ok).sum())} target(s) outside the image")
         self.publish_status(PHASE_PROBING)
         markers = MarkerArray()
-        # in the planner's order, each target on an arm that reaches its ray; the arms take turns
-        for pixel, k in zip(uv[ok], assign_arms(self.camera, uv[ok], self.cfgs)):
+        # each target on an arm that reaches its ray, in travel order (or the planner's); the arms take turns
+        pixels = uv[ok]
+        assigned = assign_arms(self.camera, pixels, self.cfgs)
+        order = batch_order(self.arms, self.camera, pixels, assigned) if self.order == "travel" and len(pixels) > 1 \
+            else np.arange(len(pixels))
+        for pixel, k in zip(pixels[order], assigned[order]):
             result = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
             self.statuses[result.status] += 1
             self.simulated_s += result.duration_s
