@@ -6,7 +6,9 @@ rclpy is imported only once the bag has been checked, so a bad bag fails fast an
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -72,6 +74,13 @@ def _sleep_until(t: float) -> None:
         time.sleep(min(left, 0.1))
 
 
+def _catch_sigint():
+    """Make SIGINT raise KeyboardInterrupt in this (main) thread; the previous handler, or None off the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _stderr(text: str) -> None:
     print(text, file=sys.stderr)
 
@@ -99,7 +108,10 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
     from rclpy.signals import SignalHandlerOptions
 
     # Python's own Ctrl-C handling (KeyboardInterrupt), so the loop below stops where it is and
-    # the finally block shuts the node down; the CLI turns the interrupt into exit status 130.
+    # the finally block shuts the node down; the CLI turns the interrupt into exit status 130. Installed
+    # explicitly, as rclpy does for nodes: a process started with SIGINT ignored (a background job of a
+    # non-interactive shell) would otherwise never stop on Ctrl-C or on `ros2 launch`'s SIGINT.
+    previous = _catch_sigint()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     counts = {t: 0 for t in chosen}
@@ -142,6 +154,8 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return ReplayReport(bag=bag, topics=chosen, counts=counts, loops=loops, wall_s=time.monotonic() - start)
 
 
