@@ -114,7 +114,7 @@ def test_log_variance_head_is_optional_recorded_and_grouped_alike():
     log_depth, log_var = members[0](x, s, with_log_variance=True)
     assert log_depth.shape == log_var.shape == (2, 1, 16, 16)
     torch.testing.assert_close(log_depth, members[0](x, s))            # the depth path is the paper's network
-    assert float(log_var.mean()) == pytest.approx(-4.0, abs=0.5)         # initialised near INIT_LOG_VARIANCE
+    assert float(log_var.detach().mean()) == pytest.approx(-4.0, abs=0.5)   # initialised near INIT_LOG_VARIANCE
     g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
     for k, m in enumerate(members):
         d, v = m(x, s, with_log_variance=True)
