@@ -214,5 +214,7 @@ def test_shipped_ensembles_load_by_name():
     paper = Ensemble.load("cpu_si")
     assert paper.size == 3 and not paper.heteroscedastic and paper.variance_scale == 1.0
     assert load_rgb_only("cpu_si").resolution == paper.resolution
+    noisy = Ensemble.load("noise_aware")
+    assert noisy.heteroscedastic and isinstance(noisy.variance_scale, dict) and noisy.resolution == paper.resolution
     with pytest.raises(CheckpointError, match="does not exist"):
         Ensemble.load("cpu_nothing")

@@ -52,9 +52,10 @@ def default_weights_dir() -> Path:
     return Path(env) if env else DEFAULT_WEIGHTS_DIR
 
 
-#: Ensembles shipped in the package, loadable by name: the default, and the paper's recipe (K = 3, scale-invariant
-#: loss, U = the members' spread) at the cpu profile's size, for the reproduction of Table I (docs/MODEL_CARD.md).
-SHIPPED_ENSEMBLES = ("default", "cpu_si")
+#: Ensembles shipped in the package, loadable by name: the default; the paper's recipe (K = 3, scale-invariant
+#: loss, U = the members' spread) at the cpu profile's size, for the reproduction of Table I; and noise_aware, the
+#: cpu profile trained on touches with the arm's measured noise (validation only so far; docs/MODEL_CARD.md).
+SHIPPED_ENSEMBLES = ("default", "cpu_si", "noise_aware")
 
 
 def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:

@@ -53,7 +53,8 @@ def register(subparsers) -> None:
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
                    help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' or "
-                        "'cpu_si' (the paper's recipe: K=3, scale-invariant loss; docs/MODEL_CARD.md) "
+                        "'cpu_si' (the paper's recipe: K=3, scale-invariant loss) or 'noise_aware' (trained on arm-like "
+                        "noisy touches; docs/MODEL_CARD.md) "
                         "(default: the shipped default ensemble)")
     p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,
                    help="half-open range of scene seeds (default: the first 50 seeds of the split's range)")
