@@ -59,7 +59,7 @@ def test_simulated_probing_seconds_are_recorded_and_travel_order_turns_the_tubes
         touchers[order] = world.toucher(frame, "random")
     for run in runs.values():
         assert len(run.probing_s) == len(run.metrics) and run.probing_s[0] == 0.0 and run.probing_s[1] > 0
-    # the same targets either way (the planner's rng is the same); travel visits them in another order
+    # the same targets either way (the planner's rng is the same); each order is a permutation of them
     np.testing.assert_array_equal(runs["given"].pixels[0], runs["travel"].pixels[0])
     px = runs["given"].pixels[0]
     order = touchers["travel"].visiting_order(px)
