@@ -10,3 +10,7 @@ split_fractions:
   train: 0.8
   val: 0.1
   test: 0.1
+# Scenes of `make demo` and of the README's example sessions, in this fixed order: the first ten of the test
+# range (a block spent long ago, docs/BENCHMARKS.md, so showing them costs no held-out data). `probemde session`
+# runs the first unless told otherwise; no scene here was chosen for how it looks.
+demo_seeds: [200000, 200001, 200002, 200003, 200004, 200005, 200006, 200007, 200008, 200009]

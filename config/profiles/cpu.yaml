@@ -10,6 +10,8 @@ model:
   sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
   heteroscedastic: true           # beyond the paper: each member also predicts the variance of ln depth
                                   # (Gaussian NLL on the detached mean); U = mean aleatoric + ensemble variance
+  variance_head: context          # that head also sees the coarser decoder stages and where the touches are
+                                  # (unet.DepthUNet; 'local': the last features only, the first shipped form)
 training:
   members: 3
   epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)

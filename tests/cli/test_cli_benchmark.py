@@ -56,6 +56,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     (["--strategies", "random", "--planner-option", "probemde.step_size=0.1"], "not a benchmarked planner"),
     (["--strategies", "random", "--figure", "F.png"], "--figure-strategy probemde is not among"),
     (["--planner-option", "probemde.stepsize=0.1", "--iterations", "1"], "no option stepsize"),
+    (["--strategies", "random", "--min-gain", "1e-9"], "--min-gain needs probing times"),
 ])
 def test_cli_user_errors(weights, tmp_path, capsys, argv, message):
     argv = [a.replace("F.png", str(tmp_path / "f.png")) for a in argv]
@@ -82,13 +83,17 @@ def test_cli_bad_arguments_exit_2(capsys):
 
 def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights, tmp_path):
     out = tmp_path / "arm"
-    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "1",
+    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random", "--probe", "arm", "--arm-order", "given",
-               "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+               "--min-gain", "1.0", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
-    assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0]
+    # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration
+    assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0, 3.0]
     assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
     seconds = doc["probing_seconds"]["random"]["mean"]
-    assert seconds[0] == 0.0 and seconds[1] > 1.0          # every probe takes simulated seconds
-    assert "Probing cost" in (out / "b.md").read_text()
+    assert seconds[0] == 0.0 and seconds[1] > 1.0 and seconds[2] == seconds[1]   # probes take simulated seconds
+    md = (out / "b.md").read_text()
+    assert "Probing cost" in md and doc["config"]["min_gain_m2_per_s"] == 1.0
+    assert doc["stops"] == {"random": {"scenes": 1, "mean_iterations": 1.0, "reasons": ["gain"]}}
+    assert "Stopped before the budget: Random Selection on 1 scene(s)" in md

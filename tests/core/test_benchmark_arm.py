@@ -1,10 +1,12 @@
 """`probemde benchmark --probe arm`: the simulated arm supplies touched depths; failures count in the budget."""
 import numpy as np
+import pytest
 
 from probemde_core import benchmark as bm
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble
+from probemde_core.errors import ProbeMDEError
 
 from helpers import tiny_ensemble
 
@@ -65,3 +67,19 @@ def test_simulated_probing_seconds_are_recorded_and_travel_order_turns_the_tubes
     order = touchers["travel"].visiting_order(px)
     assert sorted(order.tolist()) == list(range(len(px)))
     np.testing.assert_array_equal(touchers["given"].visiting_order(px), np.arange(len(px)))
+
+
+def test_gain_stop_ends_a_strategy_early_and_repeats_its_last_entry(tmp_path):
+    ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
+    planners = {"random": bm.make_planner("random")}
+    world = ArmWorld(seed=1, mask_from="ground_truth")
+    # no fall of U_total per second is this large: the strategy stops after its first iteration
+    scene = bm.run_scene(ens, SEED, planners, iterations=3, per_iteration=3, world=world, min_gain_m2_per_s=1.0)
+    run = scene.runs["random"]
+    assert run.stop_reason == "gain" and run.stopped_at == 1
+    assert len(run.metrics) == len(run.probing_s) == len(run.u_total) == 4, "every entry of the budget is there"
+    assert run.probes[1:] == [3, 3, 3] and run.metrics[1] == run.metrics[3]
+    assert run.probing_s[1] > 0 and run.probing_s[1:] == [run.probing_s[1]] * 3, "no probing after the stop"
+    assert len(run.planning_s) == 1, "a skipped iteration plans nothing"
+    with pytest.raises(ProbeMDEError, match="probing times"):
+        bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=3, min_gain_m2_per_s=1.0)   # exact touches

@@ -126,6 +126,35 @@ def test_epsilon_stops_before_planning():
     assert loop.iteration == 1
 
 
+def test_gain_stop_ends_the_loop_when_u_total_falls_too_slowly_per_second_of_probing():
+    loop = make_loop(iterations=5, per_iteration=2, min_gain_m2_per_s=1e-7)
+    assert loop.next_targets(prediction(u_total=10e-6), probing_s=0.0) is not None
+    loop.record(touch_all(loop.history[-1].pixels))
+    # fell 4e-6 m^2 in 20 s: 2e-7 m^2/s, above the threshold: go on
+    assert loop.next_targets(prediction(u_total=6e-6), probing_s=20.0) is not None
+    loop.record(touch_all(loop.history[-1].pixels))
+    # fell 1e-6 in 20 s more: 5e-8 m^2/s, below: stop before planning a third iteration
+    assert loop.next_targets(prediction(u_total=5e-6), probing_s=40.0) is None and loop.stop_reason == "gain"
+    assert loop.iteration == 2 and loop.gain_m2_per_s == pytest.approx([2e-7, 5e-8])
+
+
+def test_gain_stop_is_off_by_default_and_rejects_a_negative_threshold():
+    loop = make_loop(iterations=2, per_iteration=2)
+    loop.next_targets(prediction(u_total=1e-6), probing_s=0.0)
+    loop.record(touch_all(loop.history[-1].pixels))
+    assert loop.next_targets(prediction(u_total=2e-6), probing_s=10.0) is not None     # U_total rose: no stop
+    assert loop.gain_m2_per_s == pytest.approx([-1e-7])
+    timed = make_loop(iterations=5, per_iteration=2, min_gain_m2_per_s=1.0)    # any gain is too low
+    for probing_s in (0.0, None, 5.0):          # an unknown time (no arm status yet) or one that did not grow
+        assert timed.next_targets(prediction(u_total=1e-6), probing_s=probing_s) is not None   # never stops it
+        timed.record(touch_all(timed.history[-1].pixels))
+    assert timed.next_targets(prediction(u_total=1e-6), probing_s=5.0) is not None
+    timed.record(touch_all(timed.history[-1].pixels))
+    assert timed.next_targets(prediction(u_total=1e-6), probing_s=9.0) is None and timed.stop_reason == "gain"
+    with pytest.raises(ProbeMDEError, match="minimum gain"):
+        make_loop(min_gain_m2_per_s=-1.0)
+
+
 def test_contacts_on_another_image_grid_mark_the_prediction_grid():
     loop = ProbingLoop(make_planner("random"), (8, 8), np.random.default_rng(0), iterations=1, per_iteration=1,
                        image_size=(32, 32))
@@ -179,6 +208,8 @@ def test_contacts_on_grid_projects_points_inside_the_image():
     cam = PinholeCamera(16, 12, 12.0, 12.0, 7.5, 5.5)
     pts = np.array([[0.0, 0.0, 0.05], [1.0, 0.0, 0.05]])      # the second projects far outside
     np.testing.assert_allclose(contacts_on_grid(pts, cam), [[7.5, 5.5, 0.05]])
+    absurd = np.array([[0.0, 0.0, 1e30], [0.0, 0.0, 2.0]])      # a broken driver's points (issue 13): dropped
+    assert contacts_on_grid(absurd, cam).shape == (0, 3)
 
 
 def test_pending_predictions_complete_when_every_part_arrived_in_any_order():

@@ -50,6 +50,13 @@ def test_json_round_trip_rebuilds_the_identical_world():
     (lambda d: d.update(version=99), "version"),
     (lambda d: d.update(camera_pose=[[1, 2], [3, 4]]), "camera_pose"),
     (lambda d: d.update(tumours=[[1.0, 2.0]]), "tumour"),
+    # wrong types that once killed the arm driver or its next probe (issue 13)
+    (lambda d: d.update(branch_length_mm="abc"), "'branch_length_mm'='abc' must be a finite number"),
+    (lambda d: d.update(radius_wave="abc"), "'radius_wave'='abc' must be a list of 3 finite numbers"),
+    (lambda d: d.update(taper=float("nan")), "'taper'=nan must be a finite number"),
+    (lambda d: d.update(mucosa_rgb=[0.5, 0.5, "x"]), "'mucosa_rgb'"),
+    (lambda d: d.update(seed=True), "'seed'=True must be a non-negative integer"),
+    (lambda d: d.update(tumours=[["x"] * 15]), "tumour"),
 ])
 def test_corrupt_scene_dict_is_rejected_with_a_clear_error(mutate, message):
     d = AirwayScene.from_seed(1).to_dict()

@@ -254,6 +254,15 @@ def test_heteroscedastic_members_learn_a_variance_head_and_a_calibrated_scale(da
     assert (heads / "rgb_only.json").is_file()
     with pytest.raises(ProbeMDEError, match="no heteroscedastic"):
         settings_from_profile("cpu_si", heads_on=str(paper))
+    # the context form of the head, on the same frozen members: recorded, and the depths still untouched
+    ctx = tmp_path / "ctx"
+    train(data, ctx, tiny_settings(epochs=1, heteroscedastic=True, variance_head="context", heads_on=str(paper)),
+          log=_quiet)
+    assert json.loads((ctx / "member_0.json").read_text())["architecture"]["log_variance_context"]
+    assert {"log_variance_hidden2.weight", "log_variance_hidden2.bias"} <= set(_weights(ctx, "member_0"))
+    np.testing.assert_array_equal(Ensemble.load(ctx, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth, d0)
+    with pytest.raises(ProbeMDEError, match="variance head must be one of local, context"):
+        settings_from_profile("cpu", variance_head="wide")
 
 
 def test_paper_profile_and_cpu_si_keep_the_scale_invariant_ensemble():

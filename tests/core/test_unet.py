@@ -120,3 +120,30 @@ def test_log_variance_head_is_optional_recorded_and_grouped_alike():
         d, v = m(x, s, with_log_variance=True)
         torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)
+
+
+def test_context_variance_head_sees_where_the_touches_are_and_is_grouped_alike():
+    members = []
+    for k in range(2):
+        torch.manual_seed(k)
+        members.append(DepthUNet((4, 8, 8), log_variance_head=True, log_variance_context=True))
+    arch = members[0].architecture()
+    assert arch["log_variance_context"] and build_unet(arch).log_variance_context
+    assert not DepthUNet((4, 8, 8), log_variance_context=True).log_variance_context   # only with a head
+    x, s = torch.rand(2, 3, 32, 32), -torch.ones(2, 1, 32, 32)
+    s[:, :, 4, 4] = 5.0
+    near = members[0]._touch_near(s)
+    assert near.shape == (2, 3, 32, 32)
+    # within 1 px (32/32), 3 px (32/12) and 6 px (32/5) of the touch, nowhere else
+    assert [int(near[0, i].sum()) for i in range(3)] == [9, 49, 121]
+    log_depth, log_var = members[0](x, s, with_log_variance=True)
+    torch.testing.assert_close(log_depth, members[0](x, s))            # the depth path is still the paper's
+    far = s.clone()
+    far[:, :, 4, 4], far[:, :, 28, 28] = -1.0, 5.0
+    moved = members[0](x, far, with_log_variance=True)[1]
+    assert not torch.allclose(moved[..., :10, :10], log_var[..., :10, :10]), "the head sees where the touch is"
+    g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
+    for k, m in enumerate(members):
+        d, v = m(x, s, with_log_variance=True)
+        torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)

@@ -53,6 +53,13 @@ def test_camera_info_round_trip():
     info.k = [0.0] * 9
     with pytest.raises(ValueError, match="focal"):
         cv.camera_from_info(info)
+    good = list(cv.camera_info(cam, HDR).k)
+    for i, bad in ((0, float("nan")), (4, float("inf")), (2, float("nan"))):   # fx, fy, cx (issue 13)
+        k = list(good)
+        k[i] = bad
+        info.k = k
+        with pytest.raises(ValueError, match="focal length / principal point"):
+            cv.camera_from_info(info)
 
 
 def test_point_cloud_round_trip_any_field_order():

@@ -176,3 +176,55 @@ def test_ctrl_c_finalises_the_bag(tmp_path):
     assert "Traceback" not in err, err
     assert "interrupted" in err
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 2
+
+
+def node_children(parent: int) -> list[int]:
+    """The pids of the graph's node processes a session started (its children running probemde_nodes.nodes)."""
+    out = subprocess.run(["pgrep", "-P", str(parent), "-f", "probemde_nodes.nodes"], capture_output=True,
+                         text=True).stdout.split()
+    return [int(p) for p in out]
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped by whoever adopted it, counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def wait_until(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.1)
+    return condition()
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_path):
+    proc = session(tmp_path)
+    wait_for_rows(proc, 2)
+    children = node_children(proc.pid)
+    assert len(children) == 5, children
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err                     # 128 + SIGTERM, as a shell reports it
+    assert "Traceback" not in err and "interrupted by SIGTERM" in err, err
+    doc = json.loads((tmp_path / "session.json").read_text())
+    assert doc["config"]["stopped_by"] == "SIGTERM" and len(doc["results"]["probemde"]) >= 2
+    assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 2
+    assert not [p for p in children if alive(p)], "every node stopped with the session"
+
+
+@pytest.mark.slow
+def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path):
+    proc = session(tmp_path)
+    wait_for_rows(proc, 1)
+    children = node_children(proc.pid)
+    assert len(children) == 5, children
+    proc.kill()                                            # SIGKILL: the session cannot stop anything itself
+    proc.communicate(timeout=60)
+    assert wait_until(lambda: not [p for p in children if alive(p)], 60), "nodes outlived a killed session"
+    assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1   # the recorder finalised it on its way out

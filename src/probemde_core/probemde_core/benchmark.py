@@ -78,8 +78,13 @@ def _uncertainty(prediction: Any, gt: np.ndarray, uncertainty: str) -> dict:
 
 def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: int, per_iteration: int,
               world: World | None = None, rgb_only: Any = None, generator_seed: int = 0,
-              keep_arrays: bool = False, retries: int = 0) -> SceneResult:
-    """Run every planner on scene ``seed`` for ``iterations`` x ``per_iteration`` probes; metrics after each."""
+              keep_arrays: bool = False, retries: int = 0, min_gain_m2_per_s: float = 0.0) -> SceneResult:
+    """Run every planner on scene ``seed`` for ``iterations`` x ``per_iteration`` probes; metrics after each.
+
+    With ``min_gain_m2_per_s`` > 0 (needs a sensor that simulates its probing time, the arm) a strategy may
+    stop early (``ProbingLoop``'s gain stop): its last entry is then repeated for the iterations it skipped,
+    with no probes and no probing time added, so every strategy reports the whole budget's entries.
+    """
     world = world if world is not None else GroundTruthWorld()
     w, h = ensemble.resolution
     t0 = time.perf_counter()
@@ -128,19 +133,32 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
         result.runs[n] = run
         current[n] = first
         loops[n] = ProbingLoop(planners[n], (h, w), _rng(generator_seed, seed, n), iterations=iterations,
-                               per_iteration=per_iteration, retries=retries, allowed=allowed)
+                               per_iteration=per_iteration, retries=retries, allowed=allowed,
+                               min_gain_m2_per_s=min_gain_m2_per_s)
         touchers[n] = world.toucher(frame, n)
         if hasattr(touchers[n], "simulated_s"):        # a sensor that simulates its probing time (the arm)
             run.probing_s.append(float(touchers[n].simulated_s))
+        elif min_gain_m2_per_s > 0:
+            raise ProbeMDEError("the gain stop needs probing times: touch with the simulated arm (--probe arm)")
 
     for it in range(1, iterations + 1):
+        probing = []
         for n in names:
             run, loop = result.runs[n], loops[n]
+            if loop.done:
+                _repeat_last(run)
+                continue
             t0 = time.perf_counter()
-            targets = loop.next_targets(current[n])
-            run.planning_s.append(time.perf_counter() - t0)
+            targets = loop.next_targets(current[n], getattr(touchers[n], "simulated_s", None))
+            plan_s = time.perf_counter() - t0
+            if targets is None and loop.stop_reason in ("gain", "epsilon"):
+                run.stop_reason, run.stopped_at = loop.stop_reason, it - 1
+                _repeat_last(run)
+                continue
             if targets is None:
                 raise ProbeMDEError(f"{n} stopped after {loop.attempts} probes on scene {seed} ({loop.stop_reason})")
+            run.planning_s.append(plan_s)
+            probing.append(n)
             touch_s = 0.0
             while targets is not None:
                 t0 = time.perf_counter()
@@ -156,11 +174,13 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.probes.append(loop.attempts)
             run.contacts.append(loop.contacts)
             run.sparse_points = loop.sparse_points
+        if not probing:
+            continue
         t0 = time.perf_counter()
-        preds = ensemble.predict_batch([rgb] * len(names), [loops[n].sparse_points for n in names],
+        preds = ensemble.predict_batch([rgb] * len(probing), [loops[n].sparse_points for n in probing],
                                        gradient=it < iterations)
-        share = (time.perf_counter() - t0) / len(names)
-        for n, p in zip(names, preds):
+        share = (time.perf_counter() - t0) / len(probing)
+        for n, p in zip(probing, preds):
             run = result.runs[n]
             run.metrics.append(depth_metrics(p.depth, gt))
             run.uncertainty.append(_uncertainty(p, gt, space))
@@ -172,12 +192,23 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
     return result
 
 
+def _repeat_last(run: StrategyRun) -> None:
+    """An iteration a stopped strategy skips: its last entry again, with nothing probed and no time spent
+    (the timings, per iteration run, get no entry)."""
+    run.failed_touches.append(0)
+    run.pixels.append(np.zeros((0, 2), dtype=np.int64))
+    for series in (run.metrics, run.probes, run.contacts, run.uncertainty, run.u_total, run.probing_s,
+                   run.predictions):
+        if series:
+            series.append(series[-1])
+
+
 def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_iteration: int = 5,
                   strategies: Sequence[str] = STRATEGY_NAMES, rgb_only: Any = None,
                   planner_config: dict[str, dict] | None = None, world: World | None = None,
                   split: str | None = "test", generator_seed: int = 0, keep_arrays_for: Iterable[int] = (),
                   progress: Callable[[Iterable], Iterable] | None = None, extra_config: dict | None = None,
-                  retries: int = 0) -> BenchmarkResult:
+                  retries: int = 0, min_gain_m2_per_s: float = 0.0) -> BenchmarkResult:
     """Run the benchmark over ``seeds`` (all in ``split``'s range unless split is None, which warns).
 
     ``planner_config`` maps a strategy to its ``make_planner`` options. ``rgb_only`` is the
@@ -215,12 +246,14 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
               "ensemble": getattr(ensemble, "config", {}).get("directory"),
               "ensemble_members": getattr(ensemble, "size", None),
               "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
-              **({"retries": int(retries)} if retries else {}), **(extra_config or {})}
+              **({"retries": int(retries)} if retries else {}),
+              **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}
     scenes = []
     t_all = time.perf_counter()
     it: Iterable[int] = progress(seeds) if progress is not None else seeds
     for seed in it:
         scenes.append(run_scene(ensemble, seed, planners, iterations, per_iteration, world=world,
                                 rgb_only=rgb_only if NO_SPARSE in names else None,
-                                generator_seed=generator_seed, keep_arrays=seed in keep, retries=retries))
+                                generator_seed=generator_seed, keep_arrays=seed in keep, retries=retries,
+                                min_gain_m2_per_s=min_gain_m2_per_s))
     return BenchmarkResult(config=config, strategies=names, scenes=scenes, wall_s=time.perf_counter() - t_all)

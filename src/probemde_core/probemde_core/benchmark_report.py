@@ -160,6 +160,11 @@ def probing_cost_table(doc: dict[str, Any]) -> str:
         rate = _fmt(60.0 * (a0 - a1) / sec, 4) if sec else "–"
         lines.append(f"| {LABELS.get(k, k)} | {attempts[k][-1]:.1f} | {contacts[k][-1]:.1f} | "
                      f"{_pm(sec, v['ci95'][-1], 1)} | {a0:.3f} → {a1:.3f} | {rate} |")
+    stops = doc.get("stops") or {}
+    if stops:
+        lines += ["", "Stopped before the budget: " + "; ".join(
+            f"{LABELS.get(k, k)} on {v['scenes']} scene(s), after {v['mean_iterations']:.1f} iterations on average "
+            f"({', '.join(v['reasons'])})" for k, v in stops.items()) + "."]
     return "\n".join(lines)
 
 

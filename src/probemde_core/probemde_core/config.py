@@ -57,6 +57,14 @@ def split_seed_ranges() -> dict[str, tuple[int, int]]:
     return ranges
 
 
+def demo_seeds() -> tuple[int, ...]:
+    """The fixed, documented list of scenes the demo and the README's example sessions use, first one first."""
+    seeds = tuple(int(s) for s in load_yaml("dataset.yaml").get("demo_seeds") or ())
+    if not seeds:
+        raise ProbeMDEError("config/dataset.yaml: demo_seeds is missing or empty")
+    return seeds
+
+
 def split_of_seed(seed: int) -> str | None:
     """The split whose seed range holds ``seed`` (None if none does)."""
     for name, (lo, hi) in split_seed_ranges().items():

@@ -91,6 +91,9 @@ PHASE_DONE = "done"                # planner: the session's probing is over (see
 
 #: why the planner reported done
 REASON_BUDGET, REASON_EPSILON, REASON_EXHAUSTIVE = "budget", "epsilon", "exhaustive"
+#: Farthest a measured contact may lie in front of the camera [m]: no endoscopic touch is a metre away, so a point
+#: beyond this is a broken driver's, and subscribers drop it with a warning.
+MAX_MEASUREMENT_DEPTH_M = 1.0
 
 KEY_SEED = "seed"
 KEY_VIEW = "view"

@@ -54,8 +54,12 @@ def default_weights_dir() -> Path:
 
 #: Ensembles shipped in the package, loadable by name: the default; the paper's recipe (K = 3, scale-invariant
 #: loss, U = the members' spread) at the cpu profile's size, for the reproduction of Table I; and noise_aware, the
-#: cpu profile trained on touches with the arm's measured noise (validation only so far; docs/MODEL_CARD.md).
+#: cpu profile trained on touches with the arm's measured noise (docs/MODEL_CARD.md).
 SHIPPED_ENSEMBLES = ("default", "cpu_si", "noise_aware")
+#: The shipped ensemble for touches an arm measures (the session, `probemde benchmark --probe arm`): trained on
+#: touches with the simulated arm's measured noise, it beats the default there (docs/BENCHMARKS.md); the default
+#: stays the one for exact touches.
+ARM_TOUCH_WEIGHTS = "noise_aware"
 
 
 def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:

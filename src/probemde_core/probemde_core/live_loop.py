@@ -13,7 +13,7 @@ import numpy as np
 from .arm import reachability_mask
 from .arm.config import ArmConfig
 from .camera import PinholeCamera
-from .contract import ServerStatus
+from .contract import MAX_MEASUREMENT_DEPTH_M, ServerStatus
 from .ensemble import scale_points
 from .errors import ProbeMDEError
 from .grid_planner import GridPlanner, exhaustive_grid
@@ -49,6 +49,7 @@ class LiveLoopSettings:
     exhaustive_points: int = 0
     exhaustive_batch: int = 25
     arm: ArmConfig | tuple[ArmConfig, ...] | None = None   # one arm or several (union); None: every pixel
+    min_gain_m2_per_s: float = 0.0      # the gain stop (ProbingLoop); 0 = off
 
 
 def needs_ensemble(settings: LiveLoopSettings) -> bool:
@@ -77,7 +78,8 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
             planner.bind(ensemble)
         return ProbingLoop(planner, shape, generator, iterations=settings.iterations,
                            per_iteration=settings.per_iteration, retries=settings.retries,
-                           epsilon_m2=settings.epsilon_m2, allowed=allowed), []
+                           epsilon_m2=settings.epsilon_m2, allowed=allowed,
+                           min_gain_m2_per_s=settings.min_gain_m2_per_s), []
     notes = []
     mask = allowed(prediction) if allowed is not None else None
     if mask is None or mask.sum() < settings.exhaustive_points:
@@ -103,9 +105,9 @@ def with_inputs(prediction: Prediction, loop: ProbingLoop) -> Prediction:
 
 def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
     """(m, 3) (u, v, depth_m) on ``camera``'s grid of contact points (m, 3) in camera_optical, those inside the
-    image -- what the MDE server gives the ensemble."""
+    image and at most MAX_MEASUREMENT_DEPTH_M deep -- what the MDE server gives the ensemble."""
     uv, z = camera.project(np.asarray(points_m, dtype=np.float64).reshape(-1, 3))
-    inside = camera.contains(uv)
+    inside = camera.contains(uv) & (z <= MAX_MEASUREMENT_DEPTH_M)
     return np.column_stack([uv[inside], z[inside]])
 
 

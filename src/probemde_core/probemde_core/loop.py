@@ -16,7 +16,10 @@ It holds no model and no sensor: the caller predicts and touches (docs/ARCHITECT
   counted apart; ``budget`` caps the attempts (default: all that the iterations and retries allow),
   and a batch shrinks rather than pass it;
 * **stop**: before planning an iteration the loop stops when ``iterations`` iterations are done
-  (``budget``), the attempt budget is spent (``budget``), or U_total <= ``epsilon`` (``epsilon``).
+  (``budget``), the attempt budget is spent (``budget``), U_total <= ``epsilon`` (``epsilon``), or, with
+  ``min_gain_m2_per_s`` > 0 (the epsilon-stop on cost), when the last iteration's fall of U_total per second
+  of probing is below it (``gain``): the gain the next batch is predicted to bring is the last one's, an
+  optimistic forecast since gains shrink as touches accumulate, so the rule stops late rather than early.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ from .prediction import Prediction
 __all__ = ["ProbingLoop", "IterationRecord", "AllowedMask", "STOP_REASONS"]
 
 #: why a loop stopped
-STOP_REASONS = ("budget", "epsilon", "exhausted")
+STOP_REASONS = ("budget", "epsilon", "gain", "exhausted")
 #: allowed pixels: a fixed (H, W) mask, one computed from each prediction, or None (every pixel)
 AllowedMask = Union[np.ndarray, Callable[[Prediction], Union[np.ndarray, None]], None]
 
@@ -72,7 +75,8 @@ class ProbingLoop:
 
     def __init__(self, planner: Planner, grid_shape: tuple[int, int], generator: np.random.Generator, *,
                  iterations: int = 5, per_iteration: int = 5, budget: int | None = None, retries: int = 0,
-                 epsilon_m2: float = 0.0, allowed: AllowedMask = None, image_size: tuple[int, int] | None = None):
+                 epsilon_m2: float = 0.0, allowed: AllowedMask = None, image_size: tuple[int, int] | None = None,
+                 min_gain_m2_per_s: float = 0.0):
         h, w = (int(x) for x in grid_shape)
         if h <= 0 or w <= 0:
             raise ProbeMDEError(f"grid shape must be positive, got {grid_shape}")
@@ -81,12 +85,17 @@ class ProbingLoop:
                                 f"{per_iteration} and {retries}")
         if not epsilon_m2 >= 0:
             raise ProbeMDEError(f"epsilon must be >= 0 m^2, got {epsilon_m2}")
+        if not min_gain_m2_per_s >= 0:
+            raise ProbeMDEError(f"the minimum gain must be >= 0 m^2/s, got {min_gain_m2_per_s}")
         self.planner, self.generator = planner, generator
         self.grid_shape = (h, w)
         self.image_size = (w, h) if image_size is None else (int(image_size[0]), int(image_size[1]))
         self.iterations, self.per_iteration, self.retries = int(iterations), int(per_iteration), int(retries)
         self.budget = self.iterations * self.per_iteration * (1 + self.retries) if budget is None else int(budget)
         self.epsilon_m2 = float(epsilon_m2)
+        self.min_gain_m2_per_s = float(min_gain_m2_per_s)
+        self.gain_m2_per_s: list[float] = []      # per finished iteration with a known time: fall of U_total / s
+        self._started: tuple[float, float | None] | None = None   # U_total and probing seconds at the last start
         self._allowed = allowed
         self.probed = np.zeros((h, w), dtype=bool)
         self.sparse_points = np.zeros((0, 3))
@@ -123,8 +132,12 @@ class ProbingLoop:
 
     # ------------------------------------------------------------------ driving
 
-    def next_targets(self, prediction: Prediction) -> np.ndarray | None:
-        """Start an iteration on ``prediction``: (n, 2) int64 target pixels, or None when the loop stops."""
+    def next_targets(self, prediction: Prediction, probing_s: float | None = None) -> np.ndarray | None:
+        """Start an iteration on ``prediction``: (n, 2) int64 target pixels, or None when the loop stops.
+
+        ``probing_s``: the touch sensor's probing time so far [s] (cumulative); the gain stop needs it and
+        skips an iteration whose time is unknown or did not grow.
+        """
         if self._outstanding is not None:
             raise ProbeMDEError("the last targets' contacts were not recorded yet")
         if self.done:
@@ -137,6 +150,9 @@ class ProbingLoop:
         if float(prediction.u_total) <= self.epsilon_m2:
             self.stop_reason = "epsilon"
             return None
+        if self._gain_too_low(float(prediction.u_total), probing_s):
+            self.stop_reason = "gain"
+            return None
         allowed = self._allowed(prediction) if callable(self._allowed) else self._allowed
         self._prediction = prediction
         self._mask = None if allowed is None else np.asarray(allowed, dtype=bool)
@@ -147,6 +163,15 @@ class ProbingLoop:
             self.history.pop()
             self.stop_reason = "exhausted"
         return targets
+
+    def _gain_too_low(self, u_total: float, probing_s: float | None) -> bool:
+        """Record the last iteration's gain per second; True when the gain stop applies to it."""
+        last, self._started = self._started, (u_total, None if probing_s is None else float(probing_s))
+        if last is None or last[1] is None or probing_s is None or not probing_s > last[1]:
+            return False
+        gain = (last[0] - u_total) / (float(probing_s) - last[1])
+        self.gain_m2_per_s.append(gain)
+        return self.min_gain_m2_per_s > 0 and gain < self.min_gain_m2_per_s
 
     def record(self, contacts: np.ndarray) -> np.ndarray | None:
         """Record the contacts (m, 3) (u, v, depth_m) of the targets sent; replacement targets or None.

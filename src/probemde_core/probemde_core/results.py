@@ -40,6 +40,8 @@ class StrategyRun:
     predictions: list[Prediction] = field(default_factory=list)  # only when kept (figures)
     uncertainty: list[dict] = field(default_factory=list)      # uncertainty_metrics, per entry of metrics
     u_total: list[float] = field(default_factory=list)          # Prediction.u_total (m^2), per entry of metrics
+    stop_reason: str | None = None      # 'gain' or 'epsilon' when the loop stopped before the budget
+    stopped_at: int | None = None       # iterations done when it stopped (later entries repeat the last)
 
 
 @dataclass
@@ -148,6 +150,17 @@ class BenchmarkResult:
             out[n] = {"mean": [m for m, _ in stats], "ci95": [c for _, c in stats]}
         return out
 
+    def stops(self) -> dict[str, dict]:
+        """Per strategy that stopped before the budget on some scene (the gain or epsilon stop): how many scenes,
+        and the mean iterations done there."""
+        out = {}
+        for n in self.strategies:
+            runs = [s.runs[n] for s in self.scenes if n != NO_SPARSE and s.runs[n].stop_reason is not None]
+            if runs:
+                out[n] = {"scenes": len(runs), "mean_iterations": float(np.mean([r.stopped_at for r in runs])),
+                          "reasons": sorted({r.stop_reason for r in runs})}
+        return out
+
     def failed_touches(self) -> dict[str, int]:
         """Per strategy, probes that returned no depth (unreachable, no contact...): they count in the budget."""
         return {n: int(sum(sum(s.runs[n].failed_touches) for s in self.scenes)) for n in self.strategies
@@ -187,11 +200,11 @@ class BenchmarkResult:
 
     def to_json(self, include_per_scene: bool = True) -> dict:
         """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "probing_seconds",
-        "uncertainty"[, "per_scene"]}; metres, seconds."""
+        "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
-               "probing_seconds": self.probing_seconds(), "uncertainty": self.uncertainty()}
+               "probing_seconds": self.probing_seconds(), "uncertainty": self.uncertainty(), "stops": self.stops()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}
                                 for s in self.strategies}

@@ -44,6 +44,19 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
                      [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
+#: Fields of a scene description that are one finite number, and those that are a list of n of them (the
+#: others -- ranges, bend, tumours, camera pose -- are checked on their own).
+_SCALARS = ("taper", "ring_sharpness", "posterior_angle", "carina_angle", "carina_spread", "branch_radius",
+            "branch_length_mm", "texture_contrast", "vessel_density", "specular", "shininess", "vignetting",
+            "sensor_noise")
+_VECTORS = {"radius_wave": 3, "mucosa_rgb": 3, "tumour_rgb": 3}
+
+
+def _is_number(v: Any) -> bool:
+    """A finite int or float (JSON's numbers; a bool is not one)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 class AirwayScene:
     """A deterministic procedural airway with an endoscope camera inside it."""
 
@@ -159,13 +172,26 @@ class AirwayScene:
             raise SceneError(f"scene description lacks {', '.join(missing)}")
         for key, (lo, hi) in cls._RANGES.items():
             v = d[key]
-            if not isinstance(v, (int, float)) or not lo <= v <= hi:
+            if not _is_number(v) or not lo <= v <= hi:
                 raise SceneError(f"scene field '{key}'={v!r} is outside [{lo}, {hi}]")
+        for key in ("seed", "view", "noise_seed"):
+            if not isinstance(d[key], int) or isinstance(d[key], bool) or d[key] < 0:
+                raise SceneError(f"scene field '{key}'={d[key]!r} must be a non-negative integer")
+        for key in _SCALARS:
+            if not _is_number(d[key]):
+                raise SceneError(f"scene field '{key}'={d[key]!r} must be a finite number")
+        for key, n in _VECTORS.items():
+            v = d[key]
+            if not isinstance(v, list) or len(v) != n or not all(_is_number(x) for x in v):
+                raise SceneError(f"scene field '{key}'={v!r} must be a list of {n} finite numbers")
         try:
             if np.asarray(d["bend"], float).shape != (3, 2):
                 raise ValueError("bend must be 3x2")
-            if not isinstance(d["tumours"], list) or any(np.asarray(t, float).shape != (15,) for t in d["tumours"]):
-                raise ValueError("each tumour needs 15 numbers")
+            if not isinstance(d["tumours"], list) or any(
+                    not isinstance(t, list) or len(t) != 15 or not all(_is_number(x) for x in t) for t in d["tumours"]):
+                raise ValueError("each tumour needs 15 finite numbers")
+            if not np.isfinite(np.asarray(d["bend"], float)).all():
+                raise ValueError("bend must be finite")
             pose = np.asarray(d["camera_pose"], float)
             if pose.shape != (4, 4) or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6):
                 raise ValueError("camera_pose must be a 4x4 rigid transform")

@@ -6,7 +6,10 @@
     head:    concat lifted S again, final conv 3x3 -> log depth
     (optional, beyond the paper) a variance head, conv 3x3 + ReLU + conv 3x3 on the same features, detached
     -> log variance of ln depth (heteroscedastic members, as in deep ensembles); detached, so the depth path
-    trains exactly as the paper's network and a trained paper ensemble can get heads without changing its depth
+    trains exactly as the paper's network and a trained paper ensemble can get heads without changing its depth.
+    Its ``context`` form also sees the coarser decoder stages (upsampled) and where the touches are (is one
+    within 1/32, 1/12, 1/5 of the image width), through one more, dilated, conv: a wider view of what makes
+    an error large
 
 Widths come from the profile (``widths``: channels of the three encoder stages). Inputs: ``rgb``
 float in [0, 1] (B, 3, H, W) and ``sparse`` (B, 1, H, W) encoded as in :mod:`probemde_core.sparse`.
@@ -25,6 +28,9 @@ LOG_VARIANCE_RANGE = (-16.0, 4.0)
 #: Initial log variance of the optional head: std of ln depth ~0.14 (about the untrained error).
 INIT_LOG_VARIANCE = -4.0
 
+#: Radii, as fractions of the image width, at which the context variance head is told whether a touch is near.
+TOUCH_RADII_FRAC = (1 / 32, 1 / 12, 1 / 5)
+
 #: Per-channel RGB statistics used to normalise the image inside the model (buffers, overwritten
 #: by the training data's statistics when a model is trained).
 DEFAULT_RGB_MEAN = (0.5, 0.5, 0.5)
@@ -35,9 +41,11 @@ class DepthUNet(nn.Module):
     """Sparse-conditioned U-Net predicting log-depth in log metres."""
 
     def __init__(self, widths: Sequence[int] = (64, 128, 256), sparse_channels: int = 16,
-                 init_log_depth: float = 0.0, convs_per_stage: int = 1, log_variance_head: bool = False) -> None:
+                 init_log_depth: float = 0.0, convs_per_stage: int = 1, log_variance_head: bool = False,
+                 log_variance_context: bool = False) -> None:
         super().__init__()
         self.has_log_variance = bool(log_variance_head)
+        self.log_variance_context = bool(log_variance_context) and self.has_log_variance
         if int(convs_per_stage) < 1:
             raise ValueError(f"convs_per_stage must be >= 1, got {convs_per_stage}")
         self.convs_per_stage = int(convs_per_stage)
@@ -65,7 +73,10 @@ class DepthUNet(nn.Module):
             for j in range(2, self.convs_per_stage + 1):
                 setattr(self, f"{name}_{j}", nn.Conv2d(width, width, 3, padding=1))
         if self.has_log_variance:        # created last: the depth path's initialisation is the paper network's
-            self.log_variance_hidden = nn.Conv2d(w1 + c, w1, 3, padding=1)
+            extra = w1 + w2 + len(TOUCH_RADII_FRAC) if self.log_variance_context else 0
+            self.log_variance_hidden = nn.Conv2d(w1 + c + extra, w1, 3, padding=1)
+            if self.log_variance_context:
+                self.log_variance_hidden2 = nn.Conv2d(w1, w1, 3, padding=2, dilation=2)
             self.log_variance = nn.Conv2d(w1, 1, 3, padding=1)
         with torch.no_grad():
             self.head.bias.fill_(float(init_log_depth))
@@ -110,8 +121,21 @@ class DepthUNet(nn.Module):
                 return self.head(h)
             if not self.has_log_variance:
                 raise ValueError("this network has no log-variance head (trained without heteroscedastic: true)")
-            hidden = F.relu(self.log_variance_hidden(h.detach()))
+            v = h.detach()
+            if self.log_variance_context:
+                up = [F.interpolate(_full(x.detach()), size=v.shape[-2:], mode="bilinear", align_corners=False)
+                      for x in (d2, d3)]
+                v = self._cat(self._cat(self._cat(v, up[0]), up[1]), self._touch_near(sparse))
+            hidden = F.relu(self.log_variance_hidden(v))
+            if self.log_variance_context:
+                hidden = F.relu(self.log_variance_hidden2(hidden))
             return self.head(h), self.log_variance(hidden).clamp(*LOG_VARIANCE_RANGE)
+
+    def _touch_near(self, sparse: torch.Tensor) -> torch.Tensor:
+        """(B, len(TOUCH_RADII_FRAC), H, W): 1 where a touch lies within each radius (square), else 0."""
+        touched = (_full(sparse) >= 0).to(torch.float32)
+        radii_px = [max(1, round(f * sparse.shape[-1])) for f in TOUCH_RADII_FRAC]
+        return torch.cat([F.max_pool2d(touched, 2 * r + 1, stride=1, padding=r) for r in radii_px], 1)
 
     def forward(self, rgb: torch.Tensor, sparse: torch.Tensor,
                 with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
@@ -135,6 +159,8 @@ class DepthUNet(nn.Module):
                 "convs_per_stage": self.convs_per_stage}
         if self.has_log_variance:
             arch["log_variance_head"] = True
+        if self.log_variance_context:
+            arch["log_variance_context"] = True
         return arch
 
 
@@ -158,7 +184,8 @@ def build_unet(architecture: dict) -> DepthUNet:
         raise ValueError(f"unknown architecture '{architecture.get('name')}'")
     return DepthUNet(architecture["widths"], architecture.get("sparse_channels", 16),
                      convs_per_stage=architecture.get("convs_per_stage", 1),
-                     log_variance_head=bool(architecture.get("log_variance_head", False)))
+                     log_variance_head=bool(architecture.get("log_variance_head", False)),
+                     log_variance_context=bool(architecture.get("log_variance_context", False)))
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -187,13 +214,15 @@ class GroupedUNet(DepthUNet):
         self.sparse_channels = members[0].sparse_channels
         self.convs_per_stage = members[0].convs_per_stage
         self.has_log_variance = members[0].has_log_variance
+        self.log_variance_context = members[0].log_variance_context
         self.register_buffer("rgb_mean", torch.cat([m.rgb_mean.reshape(1, 1, 3, 1, 1) for m in members], 1))
         self.register_buffer("rgb_std", torch.cat([m.rgb_std.reshape(1, 1, 3, 1, 1) for m in members], 1))
         for name in members[0].conv_names() + list(self._TRANSPOSED):
             ref = getattr(members[0], name)
             cls = nn.ConvTranspose2d if name in self._TRANSPOSED else nn.Conv2d
             layer = cls(ref.in_channels * self.k, ref.out_channels * self.k, ref.kernel_size,
-                        stride=ref.stride, padding=ref.padding, groups=self.k, dtype=ref.weight.dtype)
+                        stride=ref.stride, padding=ref.padding, dilation=ref.dilation, groups=self.k,
+                        dtype=ref.weight.dtype)
             with torch.no_grad():
                 layer.weight.copy_(torch.cat([getattr(m, name).weight for m in members], 0))
                 layer.bias.copy_(torch.cat([getattr(m, name).bias for m in members], 0))
@@ -213,6 +242,10 @@ class GroupedUNet(DepthUNet):
         n, _, h, w = sparse.shape
         with torch.autocast(device_type=sparse.device.type, enabled=False):
             return self.lift(_full(sparse).expand(n, self.k, h, w))
+
+    def _touch_near(self, sparse: torch.Tensor) -> torch.Tensor:
+        near = super()._touch_near(sparse)
+        return near.repeat(1, self.k, 1, 1)          # the same map for every member's channel block
 
     def forward(self, rgb: torch.Tensor, sparse: torch.Tensor,
                 with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:

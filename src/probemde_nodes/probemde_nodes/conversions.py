@@ -45,10 +45,15 @@ def camera_info(camera: PinholeCamera, hdr: Header) -> CameraInfo:
 
 
 def camera_from_info(msg: CameraInfo) -> PinholeCamera:
-    k = list(msg.k)
-    if msg.width == 0 or msg.height == 0 or k[0] <= 0 or k[4] <= 0:
-        raise ValueError("camera info has no valid size or focal length")
-    return PinholeCamera(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
+    """The pinhole camera of a CameraInfo; ValueError naming the problem for a size, focal length or principal
+    point that no camera has (zero, negative, NaN or infinite)."""
+    k = [float(x) for x in msg.k]
+    if msg.width == 0 or msg.height == 0:
+        raise ValueError(f"camera info has no valid size ({msg.width}x{msg.height})")
+    fx, fy, cx, cy = k[0], k[4], k[2], k[5]
+    if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
+        raise ValueError(f"camera info has no valid focal length / principal point (fx {fx}, fy {fy}, cx {cx}, cy {cy})")
+    return PinholeCamera(int(msg.width), int(msg.height), fx, fy, cx, cy)
 
 
 def numpy_to_cloud(columns: dict[str, np.ndarray], hdr: Header) -> PointCloud2:

@@ -2,6 +2,9 @@
 with ranges, and main(). Topic names and types live in probemde_core.contract (re-exported here)."""
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 import sys
 from typing import Any, Callable
 
@@ -77,8 +80,26 @@ def declare(node: Node, name: str, default: Any, description: str,
     return node.declare_parameter(name, default, desc).value
 
 
+#: Environment variable with the pid of the session that started a node: the node then stops when it dies.
+PARENT_PID_ENV = "PROBEMDE_PARENT_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def stop_with_parent() -> bool:
+    """If started by a session ($PROBEMDE_PARENT_PID), ask Linux to send this process SIGINT -- its orderly stop,
+    which finalises a bag -- when that parent dies, even by SIGKILL. False if the parent is already gone."""
+    parent = os.environ.get(PARENT_PID_ENV, "")
+    if not parent.isdigit():
+        return True
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
+    return os.getppid() == int(parent)      # checked after the request: the parent may have died before it
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node until Ctrl-C or an external shutdown, then shut down cleanly (ros2/examples style)."""
+    if not stop_with_parent():
+        return 1
     rclpy.init(args=args)
     node = None
     try:
@@ -90,6 +111,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f"[{getattr(node, 'get_name', lambda: 'probemde')()}] fatal: {exc}", file=sys.stderr)
         return 1
     finally:
+        # a second Ctrl-C (rclpy's handler and Python's both see one SIGINT; or a user pressing twice) must not
+        # cut the shutdown short: the recorder finalises its bag in destroy_node
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -12,6 +12,8 @@ from pathlib import Path
 from probemde_core.config import config_dir
 from probemde_core.contract import NODES
 
+from .node_util import PARENT_PID_ENV
+
 
 @dataclass
 class NodeProcess:
@@ -43,7 +45,7 @@ def node_command(name: str, params: dict) -> list[str]:
 def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
     log_path = log_dir / f"{name}.log"
     log = open(log_path, "w")
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid())}   # it stops when we die
     popen = subprocess.Popen(node_command(name, params), stdout=log, stderr=subprocess.STDOUT, env=env,
                              start_new_session=True)   # Ctrl-C reaches us; we stop children in order
     log.close()

@@ -23,6 +23,8 @@ from sensor_msgs.msg import Image, PointCloud2
 from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER, SESSION_MONITOR,
                                      SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus, StatusError,
                                      encode_status)
+from probemde_core.arm.config import arm_selection
+from probemde_core.ensemble import ARM_TOUCH_WEIGHTS
 from probemde_core.errors import ProbeMDEError
 from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
@@ -36,6 +38,30 @@ from .processes import NodeProcess, start_node, stop_nodes
 
 class SessionError(ProbeMDEError):
     """The session could not complete (a node died, or it timed out)."""
+
+
+#: Signals that stop a session the way Ctrl-C does (timeout, systemd and docker send SIGTERM; a closed terminal
+#: SIGHUP): the nodes are stopped in order, the bag is finalised, and the results so far are kept.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class SessionInterrupted(KeyboardInterrupt):
+    """A stop signal ended the session early; ``monitor`` and ``timing`` hold what was recorded until then."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+        self.monitor: SessionMonitor | None = None
+        self.timing: dict = {}
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's convention: 128 + the signal number (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP)."""
+        return 128 + self.signum
 
 
 class SessionMonitor(Node):
@@ -101,7 +127,7 @@ class SessionOptions:
     iterations: int = 5
     per_iteration: int = 5
     epsilon: float = 0.0
-    weights: str = ""
+    weights: str = ARM_TOUCH_WEIGHTS    # '' = the nodes' own default (the shipped 'default')
     bag: Path = Path("out/session/bag")
     log_dir: Path = Path("out/session/logs")
     sim_camera: bool = True
@@ -110,10 +136,14 @@ class SessionOptions:
     exhaustive: int = 0                 # > 0: probe a grid of about N reachable points, no planning loop
     exhaustive_batch: int = 25
     timeout_s: float = 600.0
+    arms: str = "both"                  # right | left | both: the arms that probe, and whose reach is planned for
+    min_gain: float = 0.0               # the planner's gain stop [m^2/s]; 0 = off
+    retries: int = 0
     extra_params: dict = field(default_factory=dict)
 
 
 def node_params(opts: SessionOptions) -> dict[str, dict]:
+    arms = list(arm_selection(opts.arms))
     p = {
         SESSION_RECORDER: {"bag": str(opts.bag)},
         SCENE_PUBLISHER: {"seed": opts.seed},
@@ -121,8 +151,9 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
+                        "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
                         **({"weights": opts.weights} if opts.weights else {})},   # lookahead predicts with them too
-        ARM_DRIVER: {"seed": opts.seed},
+        ARM_DRIVER: {"seed": opts.seed, "arm_configs": arms},
     }
     for name, extra in opts.extra_params.items():
         p.setdefault(name, {}).update(extra)
@@ -162,7 +193,12 @@ def check_running(procs: list[NodeProcess], deadline: float, opts: SessionOption
 
 def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot], None],
                 log: Callable[[str], None] = print) -> tuple[SessionMonitor, dict]:
-    """Run the graph until the planner reports done; return the monitor (its record) and timing."""
+    """Run the graph until the planner reports done; return the monitor (its record) and timing.
+
+    A stop signal (STOP_SIGNALS) raises SessionInterrupted carrying the monitor and timing so far, after the
+    nodes were stopped; under ``keep_alive`` it is the normal end. A node that dies while the graph is kept alive
+    is reported in ``timing['node_died']`` (the results are complete by then).
+    """
     if opts.bag.exists():
         raise ProbeMDEError(f"bag '{opts.bag}' already exists; choose another --bag or remove it")
     opts.log_dir.mkdir(parents=True, exist_ok=True)
@@ -173,12 +209,18 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     # half-built tasks whose __del__ prints a traceback
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     interrupted = threading.Event()
-    previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.set())
+    received: list[int] = []
+
+    def on_signal(signum: int, frame) -> None:
+        received.append(signum)
+        interrupted.set()
+
+    previous_handlers = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
 
     def spin(timeout_s: float) -> None:
         rclpy.spin_once(monitor, timeout_sec=timeout_s)
         if interrupted.is_set():
-            raise KeyboardInterrupt
+            raise SessionInterrupted(received[0])
 
     monitor = SessionMonitor(on_snapshot, expect_ground_truth=opts.sim_camera)
     procs: list[NodeProcess] = []
@@ -214,11 +256,19 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
             try:
                 while all(p.popen.poll() is None for p in procs):
                     spin(0.2)
-            except KeyboardInterrupt:             # the normal end of --keep-alive: results are complete
+                dead = next(p for p in procs if p.popen.poll() is not None)
+                timing["node_died"] = (f"node '{dead.name}' exited with code {dead.popen.returncode} while the graph "
+                                       f"was kept alive: {dead.last_lines()} (log: {dead.log_path})")
+            except SessionInterrupted:            # the normal end of --keep-alive: results are complete
                 pass
+    except SessionInterrupted as exc:
+        exc.monitor = monitor
+        exc.timing = {"session_s": time.perf_counter() - t_start, **monitor.compute}
+        raise
     finally:
         stop_nodes(procs)
         monitor.destroy_node()
         rclpy.try_shutdown()
-        signal.signal(signal.SIGINT, previous_handler)
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
     return monitor, timing

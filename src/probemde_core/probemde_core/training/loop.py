@@ -82,7 +82,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     torch.manual_seed(seed)
     heteroscedastic = settings.heteroscedastic and name != RGB_ONLY
     model = DepthUNet(settings.widths, settings.sparse_channels, init_log_depth=stats[2],
-                      convs_per_stage=settings.convs_per_stage, log_variance_head=heteroscedastic)
+                      **settings.unet_options(heteroscedastic))
     with torch.no_grad():
         model.rgb_mean.copy_(torch.tensor(stats[0]).view(1, 3, 1, 1))
         model.rgb_std.copy_(torch.tensor(stats[1]).view(1, 3, 1, 1))
@@ -157,8 +157,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
                "epochs": len(history), "history": history,
                "train_seconds": float(sum(h["seconds"] for h in history))}
     if d.is_main:
-        final = DepthUNet(settings.widths, settings.sparse_channels, convs_per_stage=settings.convs_per_stage,
-                          log_variance_head=heteroscedastic)
+        final = DepthUNet(settings.widths, settings.sparse_channels, **settings.unet_options(heteroscedastic))
         final.load_state_dict({k: v.cpu() for k, v in best.items()})
         save_checkpoint(out / name, final, {**base_info, "model": name, "kind": "rgb_only" if name == RGB_ONLY else "member",
                                             "seed": seed, "val_loss": best_val, "epoch": best_epoch})

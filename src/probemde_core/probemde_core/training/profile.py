@@ -12,6 +12,10 @@ PROFILES = ("cpu", "cpu_si", "paper")
 TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET = 2000, 3000
 
 
+#: Forms of the variance head (unet.DepthUNet): on the last features only, or with coarser context and touches.
+VARIANCE_HEADS = ("local", "context")
+
+
 @dataclass
 class TrainSettings:
     """Everything that defines a training run (a profile plus command-line overrides)."""
@@ -22,6 +26,7 @@ class TrainSettings:
     sparse_channels: int = 16
     convs_per_stage: int = 1
     heteroscedastic: bool = False     # members also predict a log variance (Gaussian NLL), beyond the paper
+    variance_head: str = "local"      # its head: 'local' (last features) or 'context' (unet.DepthUNet)
     calibrate: bool = False           # fit a variance scale of U on the val split after training (beyond the paper)
     heads_on: str | None = None       # train only variance heads on this ensemble's (frozen) members (a
                                       # directory or a shipped name, ensemble.SHIPPED_ENSEMBLES)
@@ -50,6 +55,11 @@ class TrainSettings:
             d.pop(k)
         d["resolution"] = list(self.resolution)
         return d
+
+    def unet_options(self, heteroscedastic: bool) -> dict:
+        """DepthUNet keyword arguments of a member (``heteroscedastic``) or of the RGB-only model."""
+        return {"convs_per_stage": self.convs_per_stage, "log_variance_head": heteroscedastic,
+                "log_variance_context": heteroscedastic and self.variance_head == "context"}
 
 
 def load_profile(name: str) -> dict:
@@ -89,6 +99,7 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         sparse_channels=int(p["model"].get("sparse_channels", 16)),
         convs_per_stage=int(p["model"].get("convs_per_stage", 1)),
         heteroscedastic=bool(p["model"].get("heteroscedastic", False)),
+        variance_head=str(p["model"].get("variance_head", "local")),
         calibrate=bool(t.get("calibrate_variance", False)), epochs=int(t["epochs"]),
         batch_size=int(t["batch_size"]), lr=float(t["lr"]), members=int(t["members"]),
         sets_per_image=int(t["sparse_sets_per_image"]), empty_sets=int(t.get("empty_sets", 1)),
@@ -101,6 +112,8 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         raise ProbeMDEError(f"resolution {s.resolution[0]}x{s.resolution[1]} must be a multiple of 8 (3 poolings)")
     if s.sparse_encoding not in ("linear", "log"):
         raise ProbeMDEError(f"sparse depth encoding must be linear or log, got '{s.sparse_encoding}'")
+    if s.variance_head not in VARIANCE_HEADS:
+        raise ProbeMDEError(f"variance head must be one of {', '.join(VARIANCE_HEADS)}, got '{s.variance_head}'")
     if s.heads_on and not s.heteroscedastic:
         raise ProbeMDEError(f"--heads-on trains variance heads, but profile '{name}' has no heteroscedastic: true")
     if s.precision not in ("fp32", "bf16"):

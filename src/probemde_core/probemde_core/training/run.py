@@ -90,8 +90,7 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
         summaries.append(train_model(name, seed, tr, va, ids, settings, stats, out, d, device, progress, say, base_info))
     result = {"profile": settings.profile, "resolution": list(settings.resolution), "parameters_per_model":
               count_parameters(DepthUNet(settings.widths, settings.sparse_channels,
-                                         convs_per_stage=settings.convs_per_stage,
-                                         log_variance_head=settings.heteroscedastic)),
+                                         **settings.unet_options(settings.heteroscedastic))),
               "data_manifest_hash": base_info["data_manifest_hash"], "models": summaries,
               "train_seconds": float(sum(s["train_seconds"] for s in summaries)), "world_size": d.world}
     if d.is_main:

@@ -9,7 +9,7 @@ from pathlib import Path
 from probemde_core.errors import ProbeMDEError
 from probemde_core.planners import PLANNER_NAMES
 
-from .common import add_json_option, non_negative_int, positive_int, progress, seed_range
+from .common import add_json_option, non_negative_float, non_negative_int, positive_int, progress, seed_range
 
 DESCRIPTION = """\
 Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
@@ -55,7 +55,7 @@ def register(subparsers) -> None:
                    help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' or "
                         "'cpu_si' (the paper's recipe: K=3, scale-invariant loss) or 'noise_aware' (trained on arm-like "
                         "noisy touches; docs/MODEL_CARD.md) "
-                        "(default: the shipped default ensemble)")
+                        "(default: 'default' with --probe gt, 'noise_aware' with --probe arm)")
     p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,
                    help="half-open range of scene seeds (default: the first 50 seeds of the split's range)")
     p.add_argument("--split", choices=("test", "val"), default="test",
@@ -107,6 +107,10 @@ def register(subparsers) -> None:
     p.add_argument("--retries", metavar="N", type=non_negative_int, default=0,
                    help="re-plan failed targets from the same prediction up to N times per iteration (default 0, "
                         "as in the paper); attempts and contacts are reported apart")
+    p.add_argument("--min-gain", metavar="M2_PER_S", type=non_negative_float, default=0.0,
+                   help="with --probe arm: a strategy stops once its last iteration's fall of U_total per simulated "
+                        "second of probing is below this many m^2/s; its later entries repeat its last (default 0, "
+                        "off: every strategy spends the whole budget)")
     p.set_defaults(func=run)
 
 
@@ -116,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
                                                  plot_scene_figure)
     from probemde_core.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
-    from probemde_core.ensemble import Ensemble, load_rgb_only
+    from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
 
     if args.seeds is None:
@@ -139,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
             ensure_writable_dir(path.parent if str(path.parent) else ".")
     if args.plots is not None:
         ensure_writable_dir(args.plots)
+    if args.min_gain and args.probe != "arm":
+        raise ProbeMDEError("--min-gain needs probing times: use it with --probe arm")
+    if args.weights is None and args.probe == "arm":
+        args.weights = ARM_TOUCH_WEIGHTS
 
     ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision,
                              uncertainty=args.uncertainty)
@@ -159,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
         extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arms": args.arms} if args.probe == "arm" else {})},
-        world=world, retries=args.retries)
+        world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain)
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
@@ -178,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
             planners = {n: bm.make_planner(n, **planner_config.get(n, {})) for n in [args.figure_strategy]}
             scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
                                  generator_seed=args.generator_seed, keep_arrays=True, world=world,
-                                 retries=args.retries)
+                                 retries=args.retries, min_gain_m2_per_s=args.min_gain)
         plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
     written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
     if args.plots is not None:

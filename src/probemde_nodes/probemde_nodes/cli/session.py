@@ -11,7 +11,7 @@ from probemde_core.io_utils import write_json
 from probemde_core.planners import PLANNER_NAMES
 from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
-from .common import non_negative_int, positive_float, positive_int
+from .common import non_negative_float, non_negative_int, positive_float, positive_int
 
 
 def register(sub) -> None:
@@ -22,13 +22,24 @@ def register(sub) -> None:
                     "the eight metrics after every iteration, record every topic to an MCAP bag and draw the "
                     "paper's Fig. 4. ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the "
                     "environment. Ctrl-C stops every node and finalises the bag.")
-    p.add_argument("--seed", type=non_negative_int, default=200000, help="scene seed (default: 200000, a test scene)")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="scene seed (default: the first of demo_seeds in config/dataset.yaml, 200000, a test scene)")
     p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
     p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
     p.add_argument("--epsilon", type=float, default=0.0,
                    help="stop early once U_total <= EPSILON m^2 (default: 0, run the whole budget)")
-    p.add_argument("--weights", default="", help="ensemble weights directory (default: the shipped model)")
+    p.add_argument("--min-gain", type=non_negative_float, default=0.0, metavar="M2_PER_S",
+                   help="stop early once the last iteration's fall of U_total per second of probing (the arm's "
+                        "simulated seconds) is below this many m^2/s (default: 0, off)")
+    p.add_argument("--retries", type=non_negative_int, default=0,
+                   help="re-plan targets that gave no contact up to N times per iteration (default: 0)")
+    p.add_argument("--arms", choices=("right", "left", "both"), default="both",
+                   help="which arm(s) of the Virtuoso system probe and which reach the planner plans for "
+                        "(default: both)")
+    p.add_argument("--weights", default=None,
+                   help="ensemble weights directory or shipped name (default: noise_aware, the shipped ensemble for "
+                        "arm touches, trained on arm-like noisy touches; 'default' is the one for exact touches)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
@@ -50,8 +61,15 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_nodes.session import SessionOptions, run_session   # rclpy only when a session runs
+    from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
+    from probemde_core.config import demo_seeds
+    from probemde_core.ensemble import ARM_TOUCH_WEIGHTS
+
+    if args.seed is None:
+        args.seed = demo_seeds()[0]
+    if args.weights is None:
+        args.weights = ARM_TOUCH_WEIGHTS
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
@@ -59,23 +77,32 @@ def run(args: argparse.Namespace) -> int:
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
-                          exhaustive_batch=args.exhaustive_batch)
+                          exhaustive_batch=args.exhaustive_batch, arms=args.arms, min_gain=args.min_gain,
+                          retries=args.retries)
     if args.exhaustive:
         print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")
     else:
         print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} "
-              f"probes; bag {bag}")
+              f"probes, arms {args.arms}, ensemble {args.weights}; bag {bag}")
     print(TABLE_HEADER)
     t0 = time.perf_counter()
-    monitor, timing = run_session(opts, lambda snap: print(metrics_line(snap), flush=True))
+    interrupted = None
+    try:
+        monitor, timing = run_session(opts, lambda snap: print(metrics_line(snap), flush=True))
+    except SessionInterrupted as exc:      # the graph is stopped and the bag finalised: keep what there is
+        interrupted, monitor, timing = exc, exc.monitor, exc.timing
+        if monitor is None:                # stopped before the graph existed: nothing was recorded
+            raise
     assembler = monitor.assembler
     config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
-              "timing": timing, "wall_s": time.perf_counter() - t0, "stopped_by": assembler.done_reason}
+              "arms": args.arms, "retries": args.retries, "min_gain_m2_per_s": args.min_gain,
+              "timing": timing, "wall_s": time.perf_counter() - t0,
+              "stopped_by": interrupted.signal_name if interrupted else assembler.done_reason}
     if args.exhaustive:
         config.update(exhaustive_summary(args, monitor.arm_status, assembler))
-        for key in ("strategy", "iterations", "per_iteration", "epsilon"):
+        for key in ("strategy", "iterations", "per_iteration", "epsilon", "retries", "min_gain_m2_per_s"):
             config.pop(key)
     doc = {**results_doc(assembler, config), "bag": str(bag)}
     json_path = args.json or out / "session.json"
@@ -93,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"exhaustive: {e['targets']} grid points probed, {e['contacts']} made contact; evaluate with "
               f"`probemde eval {bag} --protocol exhaustive`")
     print(f"results: {json_path}\nbag: {bag}\nsession wall time {config['wall_s']:.1f} s")
+    if interrupted is not None:
+        print(f"probemde session: interrupted by {interrupted.signal_name} after {len(assembler.snapshots)} "
+              f"prediction(s); the results so far are in {json_path}", file=sys.stderr)
+        return interrupted.exit_code
+    if "node_died" in timing:
+        print(f"probemde session: error: {timing['node_died']}", file=sys.stderr)
+        return 1
     return 0
 
 

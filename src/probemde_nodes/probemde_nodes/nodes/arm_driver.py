@@ -131,8 +131,8 @@ class ArmDriver(Node):
                 self.points = np.vstack([self.points, [p[0], p[1], p[2], *result.measured_uv]])
             markers.markers.append(self.path_marker(result, len(markers.markers)))
         self.marker_pub.publish(markers)
+        self.publish_status(PHASE_IDLE)            # first: the planner reads the probing seconds before it replans
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
-        self.publish_status(PHASE_IDLE)
 
     def publish_trace(self, result, cfg) -> None:
         """Joint states (the arm's prefixed actuator names, in its base frame) and capacitance along one probe."""

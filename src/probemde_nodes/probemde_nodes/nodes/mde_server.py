@@ -16,7 +16,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 
-from probemde_core.contract import MDE_SERVER, TOPICS, ServerStatus
+from probemde_core.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
 from probemde_core.live_loop import contacts_on_grid
 
@@ -66,9 +66,10 @@ class MDEServer(Node):
         pts = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
         if len(pts) < self.reset_offset:          # the arm started a new set
             self.reset_offset = 0
-        good = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
+        good = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0) & (pts[:, 2] <= MAX_MEASUREMENT_DEPTH_M)
         if not good.all():
-            self.get_logger().warning(f"dropping {int((~good).sum())} measurement(s) with non-finite or z <= 0")
+            self.get_logger().warning(f"dropping {int((~good).sum())} measurement(s) with non-finite values, z <= 0 "
+                                      f"or z > {MAX_MEASUREMENT_DEPTH_M:g} m")
         self.points = pts[good]
         self.measurements_stamp = stamp_ns(msg.header.stamp)
 

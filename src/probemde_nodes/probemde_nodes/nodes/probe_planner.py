@@ -3,7 +3,9 @@
 Targets go out as a PointCloud2 of (u, v) on the depth image grid and unit rays (x, y, z) in
 camera_optical; the arm driver answers with a measurements cloud (all contacts so far) stamped like the
 targets. Those contacts are recorded in the loop (failed targets may be replaced, ``retries``), and
-the next prediction computed from them starts the next iteration, until the budget or epsilon is met.
+the next prediction computed from them starts the next iteration, until the budget or epsilon is met, or the
+fall of U_total per second of probing drops below ``min_gain`` (seconds from the arm driver's status, which it
+publishes before the measurements it answers with).
 With ``exhaustive: N`` (> 0) the loop sends a grid of about N reachable pixels instead of planning.
 A strategy that predicts itself (lookahead) loads the ensemble of ``weights`` and keeps the camera images.
 """
@@ -17,7 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
-from probemde_core.contract import (MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
+from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
                                     REASON_EXHAUSTIVE, TOPICS, PlannerStatus)
 from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
@@ -42,6 +44,8 @@ class ProbePlanner(Node):
                              (0, 1000))
         epsilon = declare(self, "epsilon", 0.0, "stop once U_total <= epsilon [m^2] (0 = use the budget only)",
                           (0.0, 1.0))
+        min_gain = declare(self, "min_gain", 0.0, "stop once the last iteration's fall of U_total per second of "
+                           "probing (the arm driver's status) is below this [m^2/s] (0 = off)", (0.0, 1.0))
         retries = declare(self, "retries", 0, "re-plans per iteration for targets that gave no contact", (0, 100))
         self.rng = np.random.default_rng(declare(self, "seed", 0, "seed of the planner's random generator",
                                                  (0, 2**31 - 1)))
@@ -54,7 +58,9 @@ class ProbePlanner(Node):
                           "a pixel is allowed if any of them reaches it")
         legacy = declare(self, "arm_config", "", "one arm's parameter file (older form; if set, replaces arm_configs)")
         arm = load_arm_configs([legacy] if legacy else list(configs)) if reachable_only else None
-        self.settings = LiveLoopSettings(strategy, iterations, per_iteration, retries, epsilon, exhaustive, batch, arm)
+        self.settings = LiveLoopSettings(strategy, iterations, per_iteration, retries, epsilon, exhaustive, batch, arm,
+                                         min_gain)
+        self.arm_probing_s: float | None = None  # the arm driver's probing seconds so far (its status), if it sends one
         self.strategy = REASON_EXHAUSTIVE if exhaustive else strategy
         self.loop = None                         # made on the first prediction (its grid shape)
         self.camera = None
@@ -108,6 +114,8 @@ class ProbePlanner(Node):
             if record.node == MDE_SERVER:
                 self.pending.add_status(record)
                 self.try_plan(record.image_stamp_ns)
+            elif record.node == ARM_DRIVER:
+                self.arm_probing_s = record.simulated_s
 
     def on_measurements(self, msg: PointCloud2) -> None:
         """Record the contacts that answer our last targets; send replacements or wait for the next prediction."""
@@ -150,7 +158,7 @@ class ProbePlanner(Node):
                 self.get_logger().info(note)
         values = {"probes": self.loop.attempts, "measurements": status.measurements, "prediction_stamp_ns": stamp,
                   "u_total": status.u_total, "grid_points": self.loop.budget if self.settings.exhaustive_points else None}
-        targets = self.loop.next_targets(with_inputs(prediction, self.loop))
+        targets = self.loop.next_targets(with_inputs(prediction, self.loop), self.arm_probing_s)
         self.planner_ms_total += (time.perf_counter() - t0) * 1e3
         if targets is None:
             reason = REASON_EXHAUSTIVE if self.settings.exhaustive_points else self.loop.stop_reason
