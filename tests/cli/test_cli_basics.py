@@ -63,6 +63,13 @@ def test_generate_cli_then_resume_is_quick(tmp_path):
     (("generate", "--out", "x", "--scenes", "-3"), "positive integer"),
     (("scene", "--out", "x", "--resolution", "0x5"), "resolution"),
     (("scene", "--out", "x", "--bogus"), "unrecognized arguments"),
+    # ranges checked before any work (issue 13): these once gave tracebacks, partial datasets or minutes of work
+    (("scene", "--out", "x", "--fov", "180"), "field of view between 1 and 179"),
+    (("generate", "--out", "x", "--scenes", "3", "--fov", "nan"), "field of view"),
+    (("scene", "--out", "x", "--seed", str(2**70)), "a seed from 0 to 2147483647"),
+    (("scene", "--out", "x", "--resolution", "100000"), "larger than 4096"),
+    (("session", "--min-gain", "inf"), "non-negative number"),
+    (("import", "--rgb", "r", "--depth", "d", "--out", "x", "--intrinsics", "nan,1,2,3"), "finite with fx, fy > 0"),
 ])
 def test_bad_arguments_are_one_line_errors(args, needle):
     assert_one_line_error(run(*args), needle)

@@ -55,6 +55,15 @@ def test_corrupt_or_swapped_weights_are_caught(saved):
         load_checkpoint(stem)
 
 
+def test_non_finite_weights_are_refused_at_load(tmp_path):
+    m = DepthUNet((4, 8, 8))
+    with torch.no_grad():
+        m.enc2.weight[0, 0, 0, 0] = float("nan")          # a diverged run (issue 13: the session waited 600 s)
+    save_checkpoint(tmp_path / "member_0", m, CFG)
+    with pytest.raises(CheckpointError, match="non-finite values \\(tensor 'enc2.weight'\\)"):
+        load_checkpoint(tmp_path / "member_0")
+
+
 def test_truncated_weights_with_matching_hash_report_corrupt_file(saved):
     stem, _ = saved
     w = stem.with_suffix(".safetensors")

@@ -167,6 +167,14 @@ def test_import_errors(tmp_path):
     cv2.imwrite(str(bad), np.zeros((4, 4), np.uint8))
     with pytest.raises(DatasetError, match="16-bit"):
         read_depth_file(bad)
+    # a depth map without one valid pixel is refused, not trained on (issue 13)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rgb2, depth2, _ = _write_pairs(empty, n=2)
+    for p in depth2.glob("*.npy"):
+        np.save(p, np.full((16, 20), np.nan, np.float32))
+    with pytest.raises(DatasetError, match="f01.npy' has no valid depth"):
+        import_rgbd(rgb2, depth2, tmp_path / "o2", fov_deg=80)
 
 
 def test_manifest_hash_changes_with_content(generated, tmp_path):

@@ -88,3 +88,14 @@ def test_malformed_clouds_are_rejected():
 def test_status_round_trip():
     msg = cv.status_array(Time(sec=1), "probe_planner", "probing", {"iteration": 2, "u_total": "1e-6"})
     assert cv.status_values(msg) == [("probemde/probe_planner", "probing", {"iteration": "2", "u_total": "1e-6"})]
+
+
+def test_node_parameters_reach_the_command_line_as_typed_yaml():
+    from probemde_nodes.processes import node_command, param_text
+
+    # a bag path like '123' or 'true' must stay a string (issue 13), quotes inside doubled as YAML wants
+    assert param_text("123") == "'123'" and param_text("it's") == "'it''s'"
+    assert param_text(["arm.yaml", "arm_left.yaml"]) == "['arm.yaml', 'arm_left.yaml']"
+    assert param_text(True) == "true" and param_text(3) == "3" and param_text(1e-8) == "1e-08"
+    cmd = node_command("session_recorder", {"bag": "123"})
+    assert cmd[-2:] == ["-p", "bag:='123'"]

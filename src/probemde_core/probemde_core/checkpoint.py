@@ -112,6 +112,10 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
         raise CheckpointError(f"weights file '{weights}' does not match its config (SHA-256 differs): "
                               "corrupt, or from another training run")
     tensors = load_tensors(weights)
+    bad = next((name for name, t in tensors.items() if t.is_floating_point() and not bool(t.isfinite().all())), None)
+    if bad is not None:       # a diverged training run: every prediction would be NaN
+        raise CheckpointError(f"weights file '{weights}' holds non-finite values (tensor '{bad}'): a diverged or "
+                              "corrupted training run")
     try:
         model = build_unet(cfg["architecture"])
     except (ValueError, KeyError, TypeError) as exc:

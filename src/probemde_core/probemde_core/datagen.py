@@ -220,6 +220,8 @@ def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: s
         if bgr is None:
             raise DatasetError(f"cannot read image '{rgb_path}'")
         depth = read_depth_file(depth_path, png_scale_m)
+        if not (np.isfinite(depth) & (depth > 0)).any():        # nothing to train on, or a unit mistake
+            raise DatasetError(f"'{depth_path.name}' has no valid depth (every pixel NaN, infinite or <= 0)")
         if bgr.shape[:2] != (src_h, src_w) or depth.shape != (src_h, src_w):
             raise DatasetError(f"'{rgb_path.name}' / '{depth_path.name}' are not both {src_w}x{src_h} like the first pair")
         if (width, height) != (src_w, src_h):

@@ -38,8 +38,20 @@ def node_command(name: str, params: dict) -> list[str]:
     if params_file.is_file():
         cmd += ["--params-file", str(params_file)]
     for key, value in params.items():
-        cmd += ["-p", f"{key}:={value}"]
+        cmd += ["-p", f"{key}:={param_text(value)}"]
     return cmd
+
+
+def param_text(value) -> str:
+    """A parameter value as `-p key:=VALUE` text, which ROS reads as YAML: strings single-quoted (so a path like
+    '123' or 'true' stays a string), lists element by element, numbers and booleans as they are."""
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(param_text(v) for v in value) + "]"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
 
 
 def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:

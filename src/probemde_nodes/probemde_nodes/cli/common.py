@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 
@@ -28,11 +29,27 @@ def non_negative_int(text: str) -> int:
 
 
 def positive_float(text: str) -> float:
-    return _number(text, float, lambda v: v > 0, "a positive number")
+    return _number(text, float, lambda v: math.isfinite(v) and v > 0, "a positive number")
 
 
 def non_negative_float(text: str) -> float:
-    return _number(text, float, lambda v: v >= 0, "a non-negative number")
+    return _number(text, float, lambda v: math.isfinite(v) and v >= 0, "a non-negative number")
+
+
+#: Largest scene seed (the nodes' seed parameters are 32-bit: 0 .. 2^31 - 1).
+MAX_SEED = 2**31 - 1
+#: Largest image side the renderer is asked for (sphere tracing cost grows with the pixel count).
+MAX_RESOLUTION = 4096
+
+
+def seed(text: str) -> int:
+    return _number(text, int, lambda v: 0 <= v <= MAX_SEED, f"a seed from 0 to {MAX_SEED}")
+
+
+def field_of_view(text: str) -> float:
+    """A horizontal field of view in degrees, strictly between 1 and 179 (what a pinhole camera can have)."""
+    return _number(text, float, lambda v: math.isfinite(v) and 1.0 < v < 179.0,
+                   "a field of view between 1 and 179 degrees")
 
 
 def resolution(text: str) -> tuple[int, int]:
@@ -44,6 +61,8 @@ def resolution(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected a resolution like 128 or 160x128, got '{text}'") from None
     if len(parts) > 2 or w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive resolution like 128 or 160x128, got '{text}'")
+    if max(w, h) > MAX_RESOLUTION:
+        raise argparse.ArgumentTypeError(f"resolution {w}x{h} is larger than {MAX_RESOLUTION} pixels a side")
     return w, h
 
 

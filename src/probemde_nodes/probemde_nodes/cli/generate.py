@@ -9,7 +9,7 @@ from probemde_core.datagen import generate_dataset
 from probemde_core.io_utils import write_json
 from probemde_core.scene import DEFAULT_FOV_DEG
 
-from .common import add_json_option, non_negative_int, positive_float, positive_int, progress, resolution
+from .common import add_json_option, field_of_view, positive_int, progress, resolution, seed
 
 
 def register(sub) -> None:
@@ -21,11 +21,11 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset directory (empty or resumable)")
     p.add_argument("--scenes", type=positive_int, required=True, metavar="N", help="number of airway scenes")
     p.add_argument("--views", type=positive_int, default=4, metavar="M", help="camera views per scene (default: 4)")
-    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
+    p.add_argument("--seed", type=seed, default=0, metavar="S",
                    help="offset into each split's seed range (default: 0)")
     p.add_argument("--resolution", type=resolution, default=(64, 64), metavar="WxH",
                    help="frame size, e.g. 64 or 160x128 (default: 64, the cpu profile; the paper profile is 512)")
-    p.add_argument("--fov", type=positive_float, default=DEFAULT_FOV_DEG,
+    p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
     add_json_option(p)
     p.set_defaults(func=run)

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from probemde_core.datagen import import_rgbd
 from probemde_core.io_utils import write_json
 
-from .common import add_json_option, positive_float, progress, resolution
+from .common import add_json_option, field_of_view, positive_float, progress, resolution
 
 
 def _intrinsics(text: str) -> list[float]:
@@ -17,6 +18,8 @@ def _intrinsics(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected fx,fy,cx,cy, got '{text}'") from None
     if len(values) != 4:
         raise argparse.ArgumentTypeError(f"expected four numbers fx,fy,cx,cy, got '{text}'")
+    if not all(math.isfinite(v) for v in values) or values[0] <= 0 or values[1] <= 0:
+        raise argparse.ArgumentTypeError(f"intrinsics must be finite with fx, fy > 0, got '{text}'")
     return values
 
 
@@ -32,7 +35,7 @@ def register(sub) -> None:
     cam = p.add_mutually_exclusive_group(required=True)
     cam.add_argument("--intrinsics", type=_intrinsics, metavar="FX,FY,CX,CY",
                      help="pinhole intrinsics of the source images, in pixels")
-    cam.add_argument("--fov", type=positive_float, metavar="DEG", help="horizontal field of view instead")
+    cam.add_argument("--fov", type=field_of_view, metavar="DEG", help="horizontal field of view instead")
     p.add_argument("--resolution", type=resolution, default=None, metavar="WxH",
                    help="resize frames to this size (default: keep the source size)")
     p.add_argument("--png-depth-scale", type=positive_float, default=1e-3, metavar="M",

@@ -12,7 +12,7 @@ from probemde_core.render import render_frame
 from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
 from probemde_core.viz import colorize_depth, save_png, scene_preview
 
-from .common import add_json_option, non_negative_int, positive_float, positive_int, progress, resolution
+from .common import add_json_option, field_of_view, non_negative_int, positive_int, progress, resolution, seed
 
 
 def register(sub) -> None:
@@ -22,12 +22,12 @@ def register(sub) -> None:
                     "endoscope sees them. For each scene DIR/<seed>_<view>/ gets rgb.png, depth.npy (float32 "
                     "metres, NaN invalid), depth_mm.png (16-bit millimetres, 0 invalid), depth_color.png and "
                     "scene.json; DIR/preview.png shows all of them.")
-    p.add_argument("--seed", type=non_negative_int, default=200000, help="scene seed (default: 200000)")
+    p.add_argument("--seed", type=seed, default=200000, help="scene seed (default: 200000)")
     p.add_argument("--count", type=positive_int, default=1, help="render seeds SEED .. SEED+COUNT-1 (default: 1)")
     p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
     p.add_argument("--resolution", type=resolution, default=(256, 256), metavar="WxH",
                    help="image size, e.g. 256 or 320x256 (default: 256)")
-    p.add_argument("--fov", type=positive_float, default=DEFAULT_FOV_DEG,
+    p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
     p.add_argument("--from-json", type=Path, metavar="FILE", default=None,
                    help="render the scene described by FILE (a scene.json) instead of --seed")

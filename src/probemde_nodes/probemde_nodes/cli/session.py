@@ -11,7 +11,7 @@ from probemde_core.io_utils import write_json
 from probemde_core.planners import PLANNER_NAMES
 from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
-from .common import non_negative_float, non_negative_int, positive_float, positive_int
+from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
 
 
 def register(sub) -> None:
@@ -22,7 +22,7 @@ def register(sub) -> None:
                     "the eight metrics after every iteration, record every topic to an MCAP bag and draw the "
                     "paper's Fig. 4. ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the "
                     "environment. Ctrl-C stops every node and finalises the bag.")
-    p.add_argument("--seed", type=non_negative_int, default=None,
+    p.add_argument("--seed", type=seed, default=None,
                    help="scene seed (default: the first of demo_seeds in config/dataset.yaml, 200000, a test scene)")
     p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
