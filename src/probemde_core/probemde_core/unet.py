@@ -135,7 +135,9 @@ class DepthUNet(nn.Module):
         """(B, len(TOUCH_RADII_FRAC), H, W): 1 where a touch lies within each radius (square), else 0."""
         touched = (_full(sparse) >= 0).to(torch.float32)
         radii_px = [max(1, round(f * sparse.shape[-1])) for f in TOUCH_RADII_FRAC]
-        return torch.cat([F.max_pool2d(touched, 2 * r + 1, stride=1, padding=r) for r in radii_px], 1)
+        # a square max filter is a row filter then a column filter: the same map at O(r) instead of O(r^2)
+        return torch.cat([F.max_pool2d(F.max_pool2d(touched, (1, 2 * r + 1), stride=1, padding=(0, r)),
+                                       (2 * r + 1, 1), stride=1, padding=(r, 0)) for r in radii_px], 1)
 
     def forward(self, rgb: torch.Tensor, sparse: torch.Tensor,
                 with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
