@@ -21,13 +21,14 @@ def register(sub) -> None:
                     "SVGD probe planner, arm driver, session recorder), run the probing loop on one scene, print "
                     "the eight metrics after every iteration, record every topic to an MCAP bag and draw the "
                     "paper's Fig. 4. ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the "
-                    "environment. Ctrl-C stops every node and finalises the bag.")
+                    "environment. Ctrl-C, SIGTERM and SIGHUP stop every node, finalise the bag and write the "
+                    "results so far (exit code 128 + the signal).")
     p.add_argument("--seed", type=seed, default=None,
                    help="scene seed (default: the first of demo_seeds in config/dataset.yaml, 200000, a test scene)")
     p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
     p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
-    p.add_argument("--epsilon", type=float, default=0.0,
+    p.add_argument("--epsilon", type=non_negative_float, default=0.0,
                    help="stop early once U_total <= EPSILON m^2 (default: 0, run the whole budget)")
     p.add_argument("--min-gain", type=non_negative_float, default=0.0, metavar="M2_PER_S",
                    help="stop early once the last iteration's fall of U_total per second of probing (the arm's "
