@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.ensemble import Ensemble, load_rgb_only, scale_points
+from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only, scale_points
 from probemde_core.errors import CheckpointError
 from probemde_core.prediction import Prediction
 from probemde_core.sparse import DEPTH_ENCODING, sparse_map
@@ -158,6 +158,9 @@ def test_missing_default_and_mismatched_members_raise_clear_errors(tmp_path, mon
     d = _write(tmp_path / "ok", _members()) if (tmp_path / "ok").mkdir() is None else None
     monkeypatch.setenv("PROBEMDE_WEIGHTS", str(d))
     assert Ensemble.load().size == 3
+    assert arm_touch_weights() == str(d)              # the user's choice wins for arm touches too
+    monkeypatch.delenv("PROBEMDE_WEIGHTS")
+    assert arm_touch_weights() == ARM_TOUCH_WEIGHTS == "noise_aware"
     # a member of another resolution does not belong to this ensemble
     save_checkpoint(d / "member_2", _members(1)[0], {"resolution": [32, 32], "depth_encoding": DEPTH_ENCODING})
     with pytest.raises(CheckpointError, match="member_2.json.*resolution"):

@@ -62,6 +62,12 @@ SHIPPED_ENSEMBLES = ("default", "cpu_si", "noise_aware")
 ARM_TOUCH_WEIGHTS = "noise_aware"
 
 
+def arm_touch_weights() -> str:
+    """The ensemble for arm touches when none is named: $PROBEMDE_WEIGHTS if set (the user's choice wins), else
+    ARM_TOUCH_WEIGHTS."""
+    return os.environ.get(WEIGHTS_ENV) or ARM_TOUCH_WEIGHTS
+
+
 def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:
     """The directory of an ensemble given as a path, a SHIPPED_ENSEMBLES name or None (the default; CheckpointError
     if none is installed)."""

@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
                                                  plot_scene_figure)
     from probemde_core.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
-    from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, load_rgb_only
+    from probemde_core.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
 
     if args.seeds is None:
@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     if args.min_gain and args.probe != "arm":
         raise ProbeMDEError("--min-gain needs probing times: use it with --probe arm")
     if args.weights is None and args.probe == "arm":
-        args.weights = ARM_TOUCH_WEIGHTS
+        args.weights = arm_touch_weights()
 
     ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision,
                              uncertainty=args.uncertainty)

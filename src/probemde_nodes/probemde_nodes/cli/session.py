@@ -65,12 +65,12 @@ def run(args: argparse.Namespace) -> int:
     from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
     from probemde_core.config import demo_seeds
-    from probemde_core.ensemble import ARM_TOUCH_WEIGHTS
+    from probemde_core.ensemble import arm_touch_weights
 
     if args.seed is None:
         args.seed = demo_seeds()[0]
     if args.weights is None:
-        args.weights = ARM_TOUCH_WEIGHTS
+        args.weights = arm_touch_weights()
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
