@@ -228,3 +228,24 @@ def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path
     proc.communicate(timeout=60)
     assert wait_until(lambda: not [p for p in children if alive(p)], 60), "nodes outlived a killed session"
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1   # the recorder finalised it on its way out
+
+
+@pytest.mark.slow
+def test_a_node_dying_under_keep_alive_is_reported_with_a_non_zero_exit(tmp_path):
+    proc = session(tmp_path, "--iterations", "1", "--keep-alive")
+    deadline = time.monotonic() + 300
+    lines = []
+    while time.monotonic() < deadline:                 # read until the loop is done and the graph is kept alive
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "graph kept alive" in line:
+            break
+    assert lines and "graph kept alive" in lines[-1], "".join(lines) + proc.stderr.read()
+    os.kill(child_pid(proc.pid, "probemde_nodes.nodes.scene_publisher"), signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err                   # once exit 0 with no message (issue 13)
+    assert "Traceback" not in err and "scene_publisher" in err and "while the graph was kept alive" in err, err
+    doc = json.loads((tmp_path / "session.json").read_text())   # the results were complete: they are kept
+    assert [e["probes"] for e in doc["results"]["probemde"]] == [0, 5]
