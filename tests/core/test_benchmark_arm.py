@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from probemde_core import benchmark as bm
+from probemde_core.arm.ordering import start_rotations, travel_order
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble
@@ -50,7 +51,7 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)
 
 
-def test_simulated_probing_seconds_are_recorded_and_travel_order_turns_the_tubes_less(tmp_path):
+def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_arm_least_rotation_first(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
     planners = {"random": bm.make_planner("random")}
     runs, touchers = {}, {}
@@ -64,8 +65,14 @@ def test_simulated_probing_seconds_are_recorded_and_travel_order_turns_the_tubes
     # the same targets either way (the planner's rng is the same); each order is a permutation of them
     np.testing.assert_array_equal(runs["given"].pixels[0], runs["travel"].pixels[0])
     px = runs["given"].pixels[0]
-    order = touchers["travel"].visiting_order(px)
+    travel = touchers["travel"]
+    order, assigned = travel.visiting_order(px), travel.assign(px)
     assert sorted(order.tolist()) == list(range(len(px)))
+    assert np.all(np.diff(assigned[order]) >= 0), "arm by arm, the right arm first"
+    for k, arm in enumerate(travel.arms):                    # each arm's targets: least tube rotation first
+        mine = np.nonzero(assigned == k)[0]
+        cand = start_rotations(arm.ws, travel.camera, px[mine], arm.cfg)
+        np.testing.assert_array_equal(order[assigned[order] == k], mine[travel_order(arm.rotations, cand, arm.cfg)])
     np.testing.assert_array_equal(touchers["given"].visiting_order(px), np.arange(len(px)))
 
 

@@ -1,8 +1,9 @@
 """The sparse-conditioned U-Net of Fig. 2 and its grouped (all members at once) form."""
 import pytest
 import torch
+from torch.nn import functional as F
 
-from probemde_core.unet import DepthUNet, GroupedUNet, build_unet, count_parameters
+from probemde_core.unet import TOUCH_RADII_FRAC, DepthUNet, GroupedUNet, build_unet, count_parameters
 
 
 def test_paper_widths_reach_h_over_8_with_256_channels_and_output_log_depth():
@@ -147,3 +148,17 @@ def test_context_variance_head_sees_where_the_touches_are_and_is_grouped_alike()
         d, v = m(x, s, with_log_variance=True)
         torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)
+
+
+def test_touch_maps_equal_a_square_max_filter_at_every_radius():
+    # the separable (row, then column) max filter of _touch_near is the square one, exactly
+    torch.manual_seed(1)
+    net = DepthUNet((4, 8, 8), log_variance_head=True, log_variance_context=True)
+    s = -torch.ones(3, 1, 64, 64)
+    s[torch.rand(3, 1, 64, 64) < 0.01] = 4.0
+    near = net._touch_near(s)
+    touched = (s >= 0).float()
+    for i, f in enumerate(TOUCH_RADII_FRAC):
+        r = max(1, round(f * 64))
+        torch.testing.assert_close(near[:, i:i + 1], F.max_pool2d(touched, 2 * r + 1, stride=1, padding=r),
+                                   rtol=0, atol=0)

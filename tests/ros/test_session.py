@@ -133,19 +133,27 @@ def test_session_with_an_external_arm_driver(tmp_path):
         graph.close()
 
 
-def wait_for_rows(proc: subprocess.Popen, n: int, timeout: float = 300) -> list[str]:
-    """Read the session's stdout until ``n`` metric rows were printed."""
-    rows, lines = [], []
+def read_until(proc: subprocess.Popen, done, timeout: float = 300) -> list[str]:
+    """Read the session's stdout line by line until ``done(lines)``; fail with what it printed otherwise."""
+    lines: list[str] = []
     deadline = time.monotonic() + timeout
-    while len(rows) < n and time.monotonic() < deadline:
+    while not done(lines) and time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line:
             break
         lines.append(line)
-        if line.startswith("|") and line.split("|")[1].strip().isdigit():
-            rows.append(line)
-    assert len(rows) >= n, "".join(lines) + proc.stderr.read()
-    return rows
+    assert done(lines), "".join(lines) + proc.stderr.read()
+    return lines
+
+
+def _is_row(line: str) -> bool:
+    return line.startswith("|") and line.split("|")[1].strip().isdigit()
+
+
+def wait_for_rows(proc: subprocess.Popen, n: int, timeout: float = 300) -> list[str]:
+    """Read the session's stdout until ``n`` metric rows were printed."""
+    lines = read_until(proc, lambda ls: sum(map(_is_row, ls)) >= n, timeout)
+    return [ln for ln in lines if _is_row(ln)]
 
 
 def child_pid(parent: int, module: str) -> int:
@@ -202,12 +210,18 @@ def wait_until(condition, timeout: float) -> bool:
     return condition()
 
 
-@pytest.mark.slow
-def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_path):
-    proc = session(tmp_path)
-    wait_for_rows(proc, 2)
+def running_session(out: Path, rows: int) -> tuple[subprocess.Popen, list[int]]:
+    """A session that printed ``rows`` metric rows, and the pids of its five node processes."""
+    proc = session(out)
+    wait_for_rows(proc, rows)
     children = node_children(proc.pid)
     assert len(children) == 5, children
+    return proc, children
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_path):
+    proc, children = running_session(tmp_path, 2)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err                     # 128 + SIGTERM, as a shell reports it
@@ -220,10 +234,7 @@ def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_pa
 
 @pytest.mark.slow
 def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path):
-    proc = session(tmp_path)
-    wait_for_rows(proc, 1)
-    children = node_children(proc.pid)
-    assert len(children) == 5, children
+    proc, children = running_session(tmp_path, 1)
     proc.kill()                                            # SIGKILL: the session cannot stop anything itself
     proc.communicate(timeout=60)
     assert wait_until(lambda: not [p for p in children if alive(p)], 60), "nodes outlived a killed session"
@@ -233,16 +244,7 @@ def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path
 @pytest.mark.slow
 def test_a_node_dying_under_keep_alive_is_reported_with_a_non_zero_exit(tmp_path):
     proc = session(tmp_path, "--iterations", "1", "--keep-alive")
-    deadline = time.monotonic() + 300
-    lines = []
-    while time.monotonic() < deadline:                 # read until the loop is done and the graph is kept alive
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if "graph kept alive" in line:
-            break
-    assert lines and "graph kept alive" in lines[-1], "".join(lines) + proc.stderr.read()
+    read_until(proc, lambda lines: bool(lines) and "graph kept alive" in lines[-1])   # the loop is done
     os.kill(child_pid(proc.pid, "probemde_nodes.nodes.scene_publisher"), signal.SIGKILL)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 1, err                   # once exit 0 with no message (issue 13)

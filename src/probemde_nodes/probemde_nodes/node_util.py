@@ -18,7 +18,7 @@ from probemde_core.contract import QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_S
 from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "QOS_PROFILES", "TOPICS",
-           "TOPIC_TYPES", "topic_qos", "recording_qos", "message_class", "declare", "run_node"]
+           "TOPIC_TYPES", "topic_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "run_node"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -78,6 +78,17 @@ def declare(node: Node, name: str, default: Any, description: str,
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
     return node.declare_parameter(name, default, desc).value
+
+
+def declare_arm_configs(node: Node, purpose: str) -> list[str]:
+    """The arm parameter files (config/) a node uses: parameter ``arm_configs`` (default: every arm of the system);
+    the older one-arm ``arm_config``, if set, replaces it."""
+    from probemde_core.arm.config import DEFAULT_ARMS
+
+    configs = declare(node, "arm_configs", list(DEFAULT_ARMS), f"arm parameter files in config/, one per arm: {purpose}")
+    legacy = declare(node, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it replaces "
+                     "arm_configs)")
+    return [legacy] if legacy else list(configs)
 
 
 #: Environment variable with the pid of the session that started a node: the node then stops when it dies.

@@ -11,11 +11,19 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import PinholeCamera
+from ..errors import ProbeMDEError
 from .config import ArmConfig
 from .workspace import Workspace, ray_samples_m, wrap_angle
 
 #: How a batch of targets is probed: 'travel' (least tube rotation first, greedy) or 'given' (the planner's order).
 ORDERS = ("travel", "given")
+def check_order(order: str) -> str:
+    """``order`` if it is one of ORDERS, else a ProbeMDEError naming the choices."""
+    if order not in ORDERS:
+        raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
+    return order
+
+
 #: Workspace-table seeds per target whose rotations are candidates for its start.
 START_CANDIDATES = 8
 

@@ -24,7 +24,7 @@ from .config import ArmConfig, load_arm_config
 from .contact import CapacitanceSensor, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, penetration_m, within_joint_limits
-from .ordering import ORDERS, start_rotations, travel_order
+from .ordering import check_order, start_rotations, travel_order
 from .workspace import ArmConfigs, Workspace, arm_workspace, as_configs, assign_arms, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
@@ -568,6 +568,16 @@ def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.
     return np.asarray(order, dtype=np.int64)
 
 
+def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
+                   order: str = "travel") -> np.ndarray:
+    """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
+    ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    if check_order(order) == "given" or len(px) < 2:
+        return np.arange(len(px))
+    return batch_order(arms, camera, px, assigned)
+
+
 class ArmTouch:
     """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
     on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
@@ -585,9 +595,7 @@ class ArmTouch:
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
                  rng: np.random.Generator | None = None, order: str = "travel"):
-        if order not in ORDERS:
-            raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
-        self.scene, self.camera, self.order = scene, camera, order
+        self.scene, self.camera, self.order = scene, camera, check_order(order)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
@@ -610,9 +618,8 @@ class ArmTouch:
     def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
         """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        if self.order == "given" or len(px) < 2:
-            return np.arange(len(px))
-        return batch_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned)
+        return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
+                              self.order)
 
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""

@@ -19,7 +19,7 @@ from ..loop import AllowedMask
 from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
-from .ordering import ORDERS
+from .ordering import check_order
 from .probe import ArmTouch
 from .workspace import ArmConfigs, as_configs, reachability_mask
 
@@ -36,9 +36,7 @@ class ArmWorld:
                  order: str = "travel"):
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
-        if order not in ORDERS:
-            raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
-        self.order = order
+        self.order = check_order(order)
         self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from

@@ -54,7 +54,7 @@ def validation_metrics(ensemble_dir: str | os.PathLike, data_dir: str | os.PathL
     RGB-only model's depth metrics."""
     from ..ensemble import Ensemble, load_rgb_only
     from ..metrics import depth_metrics
-    from ..uncertainty_quality import uncertainty_metrics
+    from ..uncertainty_quality import UNCERTAINTY_KEYS, uncertainty_metrics
 
     ens = Ensemble.load(ensemble_dir)
     arr = load_split(data_dir, split, ens.resolution, limit=limit)
@@ -64,8 +64,7 @@ def validation_metrics(ensemble_dir: str | os.PathLike, data_dir: str | os.PathL
         rows = [depth_metrics(p.depth, g) for p, g in zip(preds, arr.depth)]
         out["touches"][str(n)] = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
         unc = [uncertainty_metrics(p.depth, p.variance, g) for p, g in zip(preds, arr.depth)]
-        out["uncertainty"][str(n)] = {k: float(np.nanmean([u[k] for u in unc]))
-                                      for k in ("spearman_std_abs_error", "nll_gaussian", "coverage_68", "coverage_95")}
+        out["uncertainty"][str(n)] = {k: float(np.nanmean([u[k] for u in unc])) for k in UNCERTAINTY_KEYS}
     try:
         rgb_only = load_rgb_only(ensemble_dir)
         preds = np.concatenate([rgb_only.predict_depth_batch(list(arr.rgb[i:i + 16])) for i in range(0, len(arr), 16)])

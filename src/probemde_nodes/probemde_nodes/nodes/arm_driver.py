@@ -18,9 +18,9 @@ from sensor_msgs.msg import CameraInfo, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
-from probemde_core.arm.ordering import ORDERS
-from probemde_core.arm.probe import SimulatedArm, batch_order, probe
+from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.ordering import check_order
+from probemde_core.arm.probe import SimulatedArm, probe, visiting_order
 from probemde_core.arm.urdf import base_link
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
@@ -28,7 +28,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
 
 from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, numpy_to_cloud, status_message
-from ..node_util import declare, run_node, topic_qos
+from ..node_util import declare, declare_arm_configs, run_node, topic_qos
 
 ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inner_translation"]
 
@@ -36,19 +36,15 @@ ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inne
 class ArmDriver(Node):
     def __init__(self) -> None:
         super().__init__(ARM_DRIVER)
-        configs = declare(self, "arm_configs", list(DEFAULT_ARMS), "arm parameter files in config/, one per arm "
-                          "(default: the right and the left arm)")
-        legacy = declare(self, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it "
-                         "replaces arm_configs)")
+        configs = declare_arm_configs(self, "the arms this driver simulates (default: the right and the left arm)")
         seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
                                      (1, 10000))
         self.rng = np.random.default_rng(seed)
         self.order = declare(self, "probe_order", "travel", "how a batch of targets is probed: 'travel' (each arm's "
                              "targets in least-rotation order, as the benchmark) or 'given' (the planner's order)")
-        if self.order not in ORDERS:
-            raise ProbeMDEError(f"parameter probe_order must be one of {', '.join(ORDERS)}, got '{self.order}'")
-        self.cfgs = load_arm_configs([legacy] if legacy else list(configs))
+        check_order(self.order)                # "probe order must be one of travel, given": the parameter probe_order
+        self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
         self.camera = None
@@ -118,8 +114,7 @@ class ArmDriver(Node):
         # each target on an arm that reaches its ray, in travel order (or the planner's); the arms take turns
         pixels = uv[ok]
         assigned = assign_arms(self.camera, pixels, self.cfgs)
-        order = batch_order(self.arms, self.camera, pixels, assigned) if self.order == "travel" and len(pixels) > 1 \
-            else np.arange(len(pixels))
+        order = visiting_order(self.arms, self.camera, pixels, assigned, self.order)
         for pixel, k in zip(pixels[order], assigned[order]):
             result = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
             self.statuses[result.status] += 1

@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from probemde_core.arm.config import DEFAULT_ARMS, load_arm_configs
+from probemde_core.arm.config import load_arm_configs
 from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
                                     REASON_EXHAUSTIVE, TOPICS, PlannerStatus)
 from probemde_core.ensemble import Ensemble
@@ -30,7 +30,7 @@ from probemde_core.planners import PLANNER_NAMES
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
     status_message
-from ..node_util import STATUS_READER_QOS, declare, run_node, topic_qos
+from ..node_util import STATUS_READER_QOS, declare, declare_arm_configs, run_node, topic_qos
 
 
 class ProbePlanner(Node):
@@ -54,10 +54,8 @@ class ProbePlanner(Node):
         batch = declare(self, "exhaustive_batch", 25, "targets per batch in exhaustive mode", (1, 10000))
         reachable_only = declare(self, "reachable_only", True,
                                  "only choose pixels one of the simulated arms can reach (arm configs below)")
-        configs = declare(self, "arm_configs", list(DEFAULT_ARMS), "arm parameter files in config/, one per arm; "
-                          "a pixel is allowed if any of them reaches it")
-        legacy = declare(self, "arm_config", "", "one arm's parameter file (older form; if set, replaces arm_configs)")
-        arm = load_arm_configs([legacy] if legacy else list(configs)) if reachable_only else None
+        configs = declare_arm_configs(self, "a pixel is allowed if any of them reaches it")
+        arm = load_arm_configs(configs) if reachable_only else None
         self.settings = LiveLoopSettings(strategy, iterations, per_iteration, retries, epsilon, exhaustive, batch, arm,
                                          min_gain)
         self.arm_probing_s: float | None = None  # the arm driver's probing seconds so far (its status), if it sends one
