@@ -1,9 +1,10 @@
 """Accuracy, reach and speed of the simulated concentric-tube arm on held-out scenes, and its figure.
 
-    python -m bench.arm [--scenes N] [--probes P] [--resolution R] [--figure PNG] [--json OUT]
+    python -m bench.arm [--scenes N] [--probes P] [--resolution R] [--split test|val] [--no-body] [--figure PNG]
+                        [--json OUT]
 
-Over random reachable pixels (reachability mask from the ground-truth depth) of the first N test-split
-scenes (config/dataset.yaml): measured-depth error vs ground truth at the re-projected pixel (bias, std,
+Over random reachable pixels (reachability mask from the ground-truth depth) of the first N scenes of the split
+(config/dataset.yaml; test by default), the tube-body check in force against the rendered depth unless --no-body: measured-depth error vs ground truth at the re-projected pixel (bias, std,
 95th percentile of |error|, mm), how often a mask-reachable probe makes contact, the fraction of the image
 the arm can reach, the mean simulated duration of one probe and the compute time per probe. The figure
 shows one probe: the arm inside the airway tracing a ray to contact, the image, and the sensor signal.
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_config
 from probemde_core.arm.probe import STATUSES, ProbeResult, SimulatedArm, probe
 from probemde_core.arm.workspace import reachability_mask
@@ -28,23 +30,24 @@ from probemde_core.scene import AirwayScene
 from probemde_core.viz import _plt, save_figure
 
 
-def run(scenes: int, probes: int, resolution: int, seed: int = 0):
-    """Probe ``probes`` random mask-reachable pixels on each of ``scenes`` test scenes; per-probe records."""
+def run(scenes: int, probes: int, resolution: int, seed: int = 0, split: str = "test", body: bool = True):
+    """Probe ``probes`` random mask-reachable pixels on each of ``scenes`` scenes of ``split``; per-probe records."""
     cfg = load_arm_config()
-    first = split_seed_ranges()["test"][0]
+    first = split_seed_ranges()[split][0]
     rng = np.random.default_rng(seed)
     records, reach, example = [], [], None
     for k in range(scenes):
         scene = AirwayScene.from_seed(first + k)
         frame = render_frame(scene, resolution, resolution)
-        mask = reachability_mask(frame.camera, frame.depth, cfg)
+        mask = reachability_mask(frame.camera, frame.depth, cfg, body=body)
+        tissue = DepthMapTissue(frame.camera, frame.depth) if body else None
         reach.append(float(mask.mean()))
         v, u = np.nonzero(mask)
         if len(u) == 0:
             continue
         arm = SimulatedArm(cfg, np.random.default_rng([seed, first + k]))
         for i in rng.choice(len(u), size=min(probes, len(u)), replace=False):
-            r = probe(scene, frame.camera, (u[i], v[i]), arm=arm)
+            r = probe(scene, frame.camera, (u[i], v[i]), arm=arm, tissue=tissue)
             records.append(r)
             if (example is None and r.status == "contact" and 0.015 < r.depth_m < 0.03
                     and abs(r.error_m) < 0.001 and not r.reason):
@@ -54,10 +57,35 @@ def run(scenes: int, probes: int, resolution: int, seed: int = 0):
     return cfg, records, reach, example
 
 
+def time_shares(records: list[ProbeResult], on_ray_m: float = 3e-4) -> dict:
+    """Share of the simulated probing time spent on the tare, turning the retracted tubes, extending them onto the
+    ray, tracing the ray and retracting (what travel ordering can save is the turning alone)."""
+    tot = dict.fromkeys(("tare", "turn", "extend", "trace", "retract"), 0.0)
+    for r in records:
+        if not len(r.time_s):
+            continue
+        a, t = r.actuators, r.time_s
+        dt = np.diff(np.r_[t[0] - (t[1] - t[0] if len(t) > 1 else 0.0), t])
+        ext = np.r_[False, np.abs(np.diff(a[:, [1, 3]], axis=0)).sum(1) > 0]
+        rot = np.r_[False, np.abs(np.diff(a[:, [0, 2]], axis=0)).sum(1) > 0]
+        along = r.commanded_tip_m @ r.ray_m
+        on_ray = np.linalg.norm(r.commanded_tip_m - along[:, None] * r.ray_m, axis=1) < on_ray_m
+        first = int(np.argmax(on_ray)) if on_ray.any() else len(a)
+        tot["tare"] += float(t[0] - dt[0])
+        tot["turn"] += float(dt[:first][rot[:first] & ~ext[:first]].sum())
+        tot["extend"] += float(dt[:first][ext[:first]].sum())
+        tot["trace"] += float(dt[first:].sum())
+        tot["retract"] += float(r.duration_s - t[-1])
+    total = sum(tot.values())
+    return {k: v / total for k, v in tot.items()} if total > 0 else tot
+
+
 def summarise(records: list[ProbeResult], reach: list[float]) -> dict:
     err = np.array([r.error_m for r in records if r.status == "contact" and np.isfinite(r.error_m)]) * 1e3
     comp = np.array([r.compute_s for r in records])
     dur = np.array([r.duration_s for r in records])
+    body = np.array([r.max_body_penetration_m for r in records]) * 1e3
+    limit_mm = load_arm_config().safety.max_body_penetration_m * 1e3
     return {
         "probes": len(records),
         "status": {s: int(sum(r.status == s for r in records)) for s in STATUSES},
@@ -69,6 +97,10 @@ def summarise(records: list[ProbeResult], reach: list[float]) -> dict:
         "compute_s_per_probe": {"mean": float(comp.mean()), "median": float(np.median(comp)),
                                 "max": float(comp.max())},
         "max_penetration_mm": float(max(r.max_penetration_m for r in records) * 1e3),
+        "body_penetration_mm": {"max": float(body.max()), "p95": float(np.percentile(body, 95)),
+                                "share_over_limit": float((body > limit_mm).mean())},
+        "body_stops": int(sum("tube body" in r.reason for r in records)),
+        "time_shares": time_shares(records),
     }
 
 
@@ -147,7 +179,9 @@ def figure(example, cfg, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", type=int, default=12, help="test-split scenes (default: 12)")
+    ap.add_argument("--scenes", type=int, default=12, help="scenes of the split (default: 12)")
+    ap.add_argument("--split", choices=("test", "val"), default="test", help="which scenes (default: test)")
+    ap.add_argument("--no-body", action="store_true", help="without the tube-body check (as before it existed)")
     ap.add_argument("--probes", type=int, default=25, help="random reachable pixels per scene (default: 25)")
     ap.add_argument("--resolution", type=int, default=128, help="square image size (default: 128)")
     ap.add_argument("--seed", type=int, default=0, help="seed of pixel choice, arm errors and noise (default: 0)")
@@ -156,10 +190,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    cfg, records, reach, example = run(args.scenes, args.probes, args.resolution, args.seed)
+    cfg, records, reach, example = run(args.scenes, args.probes, args.resolution, args.seed, args.split,
+                                       not args.no_body)
     s = summarise(records, reach)
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}; "
-          f"{s['probes']} probes on {args.scenes} test scenes at {args.resolution}x{args.resolution}, "
+          f"{s['probes']} probes on {args.scenes} {args.split} scenes at {args.resolution}x{args.resolution}, "
           f"{time.perf_counter() - t0:.0f} s")
     e = s["error_mm"]
     print("| metric | value |\n| --- | --- |")
@@ -175,13 +210,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| compute per probe (mean / median / max) [s] | {cs['mean']:.3f} / {cs['median']:.3f} / {cs['max']:.3f} |")
     print(f"| deepest penetration [mm] (limit {cfg.safety.max_penetration_m * 1e3:.2f}) | "
           f"{s['max_penetration_mm']:.3f} |")
+    b = s["body_penetration_mm"]
+    print(f"| tube-body press into tissue, max / p95 [mm] (limit {cfg.safety.max_body_penetration_m * 1e3:.2f}) | "
+          f"{b['max']:.3f} / {b['p95']:.3f} ({100 * b['share_over_limit']:.1f}% of probes over) |")
+    print(f"| probes stopped by the body check | {s['body_stops']} |")
+    print("| share of probing time: " + ", ".join(s["time_shares"]) + " | "
+          + " / ".join(f"{100 * v:.1f}%" for v in s["time_shares"].values()) + " |")
     if example is not None:
         figure(example, cfg, args.figure)
         print(f"figure: {args.figure}")
     if args.json:
         write_json(args.json, {"config": vars(args) | {"figure": str(args.figure), "json": str(args.json)}, **s})
     print(f"reproduce: python -m bench.arm --scenes {args.scenes} --probes {args.probes} "
-          f"--resolution {args.resolution} --seed {args.seed}")
+          f"--resolution {args.resolution} --seed {args.seed} --split {args.split}"
+          + (" --no-body" if args.no_body else ""))
     return 0
 
 

@@ -1,13 +1,14 @@
 """Reachable share of the image for one arm and for both arms of the Virtuoso system, on validation scenes.
 
-    python -m bench.reach [--seeds 100000:100020] [--resolution 64] [--no-predicted] [--json OUT]
+    python -m bench.reach [--seeds 100000:100020] [--resolution 64] [--no-predicted] [--no-body] [--json OUT]
 
 Per scene (validation split, config/dataset.yaml), the share of the image's pixels whose ray an arm can trace to
 the surface (arm.workspace.reachability_mask) for the right arm alone, the left arm alone and both (their union),
 judged in the ground-truth depth and, unless --no-predicted, in the shipped ensemble's depth predicted from the
 image alone (what a planner has before the first touch). Also: how often the arm a target is sent to
-(assign_arms, from the ray alone) is one that reaches it in the true depth, over the pixels of the union in the
-ground-truth depth and in the predicted depth (the targets a planner could choose).
+(assign_arms, given that depth map as the tissue) is one that reaches it in the true depth, over the pixels of the union in the
+ground-truth depth and in the predicted depth (the targets a planner could choose). The tube-body check is in
+force (a pixel counts only if the arm touches it with its body within the limit, arm/body.py) unless --no-body.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import time
 import numpy as np
 
 from probemde_core import benchmark as bm
+from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import assign_arms, reachability_mask
 from probemde_core.errors import ProbeMDEError
@@ -30,7 +32,7 @@ from probemde_core.scene import AirwayScene
 SETS = ("right", "left", "both")
 
 
-def scene_reach(seed: int, resolution: int, cfgs, ensemble=None) -> dict:
+def scene_reach(seed: int, resolution: int, cfgs, ensemble=None, body: bool = True) -> dict:
     """Reachable shares (of all pixels) per arm set, in the true and the predicted depth, for one scene."""
     frame = render_frame(AirwayScene.from_seed(seed), resolution, resolution)
     depths = {"ground_truth": np.asarray(frame.depth, dtype=np.float64)}
@@ -38,14 +40,16 @@ def scene_reach(seed: int, resolution: int, cfgs, ensemble=None) -> dict:
         depths["predicted"] = np.asarray(ensemble.predict(frame.rgb, np.zeros((0, 3)), gradient=False).depth,
                                          dtype=np.float64)
     out: dict = {"seed": int(seed)}
-    truth = [reachability_mask(frame.camera, depths["ground_truth"], c) for c in cfgs]
+    truth = [reachability_mask(frame.camera, depths["ground_truth"], c, body=body) for c in cfgs]
     for source, depth in depths.items():
-        masks = truth if source == "ground_truth" else [reachability_mask(frame.camera, depth, c) for c in cfgs]
+        masks = truth if source == "ground_truth" else [reachability_mask(frame.camera, depth, c, body=body)
+                                                        for c in cfgs]
         union = masks[0] | masks[1]
         out[source] = {"right": float(masks[0].mean()), "left": float(masks[1].mean()), "both": float(union.mean()),
                        "overlap": float((masks[0] & masks[1]).mean())}
         v, u = np.nonzero(union)
-        k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs)
+        seen = DepthMapTissue(frame.camera, depth) if body else None         # what a planner's arm driver knows
+        k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, tissue=seen)
         reaches = np.stack([truth[0][v, u], truth[1][v, u]])
         ok = reaches[k, np.arange(len(u))]
         out[source]["assigned_reaches"] = float(ok.mean()) if len(u) else float("nan")
@@ -78,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="100000:100020", help="validation seed range A:B (default 100000:100020)")
     ap.add_argument("--resolution", type=int, default=64, help="square image size (default: 64)")
     ap.add_argument("--no-predicted", action="store_true", help="skip the ensemble's predicted depth")
+    ap.add_argument("--no-body", action="store_true", help="leave out the tube-body check (the reach before it)")
     ap.add_argument("--json", default=None, help="also write per-scene shares and the summary as JSON")
     args = ap.parse_args(argv)
     try:
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{ensemble.resolution[0]} or --no-predicted")
     rows = []
     for seed in seeds:
-        rows.append(scene_reach(seed, args.resolution, cfgs, ensemble))
+        rows.append(scene_reach(seed, args.resolution, cfgs, ensemble, body=not args.no_body))
         r = rows[-1]["ground_truth"]
         print(f"scene {seed}: right {100 * r['right']:.1f}%  left {100 * r['left']:.1f}%  both {100 * r['both']:.1f}%",
               flush=True)
@@ -126,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_json(args.json, {"config": vars(args), "scenes": rows, "summary": summary})
     print(f"\nreproduce: python -m bench.reach --seeds {args.seeds} --resolution {args.resolution}"
-          + (" --no-predicted" if args.no_predicted else ""))
+          + (" --no-predicted" if args.no_predicted else "") + (" --no-body" if args.no_body else ""))
     return 0
 
 

@@ -91,6 +91,16 @@ safety:
   max_penetration_m: 0.001
   # after the first sample above threshold the tip advances at most this far before it stops
   max_advance_after_crossing_m: 0.0005
+  # The tubes' surfaces (everything behind the probe wire) may press at most this far into undeformed tissue,
+  # as much as the tip: a graze, as when the tubes rest on mucosa. The controller checks its nominal body on
+  # every motion against the tissue it knows (the predicted depth map; arm/body.py) and stops body_margin_m
+  # short of the limit, which covers how far the real tubes stray from the nominal model (model_error).
+  max_body_penetration_m: 0.001
+  body_margin_m: 0.0003
+  # Once the tip has crossed the ray deeper than max_penetration_m into the tissue the controller's map shows,
+  # without a contact, the map is wrong there: the controller treats the crossed stretch of the ray and everything
+  # within this distance of it as free when it checks the body (never with a true map: the tip cannot get there).
+  free_radius_m: 0.002
 
 probing:
   min_depth_m: 0.002               # rays are traced from this depth on (nothing to feel at the lens)
@@ -98,6 +108,9 @@ probing:
   waypoint_spacing_m: 0.0005       # IK waypoints along the ray; the controller interpolates between them
   max_cross_track_m: 0.0002        # nominal tip may not leave the ray by more than this (else unreachable)
   max_duration_s: 60.0             # a probe that takes longer is aborted (bounds the sensor drift too)
+  standoff_m: 0.003                # with a predicted depth (approach 'standoff'), the slow trace starts this far
+                                   # along the ray in front of the predicted surface, not at the ray's first
+                                   # reachable point: the tubes extend there at approach speed instead
 
 ik:
   iterations: 40                   # damped-least-squares iterations per solve

@@ -16,6 +16,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from probemde_core.bag import BagWriter
+from probemde_core.contract import PHASE_PROBING, PlannerStatus
 from probemde_core.exhaustive import ProbeSet
 from probemde_nodes import conversions as cv
 
@@ -81,3 +82,35 @@ def replay_bag(tmp_path: Path):
             w.add_message("/probemde/depth", "sensor_msgs/msg/Image", serialize_message(img), t, qos=STREAM)
             w.add_message("/chatter", "std_msgs/msg/String", serialize_message(String(data=str(k))), t + 1)
     return path, depth, status
+
+
+# -- a session to evaluate (tests/cli/test_cli_eval.py) --------------------------------------------------------
+
+def session_bag(path: Path, iterations: int = 6, extra_statuses=(), chunk_size: int = 1024) -> Path:
+    """What `probemde session` records for ``iterations`` planning iterations: per iteration the server's depth,
+    variance and gradient (32FC1, 8x8), the camera's ground truth and the planner's 'probing' status naming that
+    prediction. ``extra_statuses`` (CDR bytes) are recorded on /probemde/status after the first iteration; the
+    small ``chunk_size`` spreads the iterations over several chunks."""
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(0.02, 0.08, (8, 8)).astype(np.float32)
+    with BagWriter(path, chunk_size=chunk_size) as w:
+        for k in range(iterations):
+            stamp = Time(sec=1_700_000_000 + k)
+            t = T0 + k * 1_000_000_000
+            hdr = cv.header(stamp)
+            depth = (gt * rng.uniform(0.8, 1.2, gt.shape)).astype(np.float32)
+            for topic, array in (("/probemde/depth", depth), ("/probemde/variance", np.full_like(gt, 1e-6)),
+                                 ("/probemde/uncertainty_gradient", np.zeros_like(gt)),
+                                 ("/sim/depth_ground_truth", gt)):
+                image = cv.numpy_to_image(array, "32FC1", hdr)
+                w.add_message(topic, "sensor_msgs/msg/Image", serialize_message(image), t)
+            record = PlannerStatus(phase=PHASE_PROBING, strategy="probemde", iteration=k, planner_ms_total=1.0,
+                                   budget=5 * iterations, probes=5 * k, measurements=5 * k,
+                                   prediction_stamp_ns=t, u_total=6.4e-5)
+            w.add_message("/probemde/status", "diagnostic_msgs/msg/DiagnosticArray",
+                          serialize_message(cv.status_message(stamp, record)), t + 1, qos=LATCHED)
+            if k == 0:
+                for j, data in enumerate(extra_statuses):
+                    w.add_message("/probemde/status", "diagnostic_msgs/msg/DiagnosticArray", data, t + 2 + j,
+                                  qos=LATCHED)
+    return path

@@ -21,7 +21,7 @@ def test_cli_probe_writes_the_documented_json(tmp_path, capsys):
     assert list(data) == ["probes"] and len(data["probes"]) == 2
     for p in data["probes"]:
         assert set(p) == {"pixel", "arm", "status", "depth_m", "gt_depth_m", "error_m", "duration_s",
-                          "max_penetration_m"}
+                          "max_penetration_m", "max_body_penetration_m"}
         assert p["status"] in STATUSES and p["arm"] in ("right", "left")
     assert data["probes"][0]["pixel"] == [20.0, 20.0]
     assert "pixel (20, 20)" in capsys.readouterr().out
@@ -29,7 +29,7 @@ def test_cli_probe_writes_the_documented_json(tmp_path, capsys):
 
 def test_cli_probe_with_one_arm(tmp_path, capsys):
     out = tmp_path / "probes.json"
-    assert main(["probe", "--seed", str(TEST_SEEDS[0]), "--pixels", "12,13", "--resolution", "40", "--arms", "left",
+    assert main(["probe", "--seed", str(TEST_SEEDS[0]), "--pixels", "14,13", "--resolution", "40", "--arms", "left",
                  "--json", str(out)]) == 0
     (p,) = json.loads(out.read_text())["probes"]
     assert p["arm"] == "left" and p["status"] == "contact"

@@ -2,11 +2,14 @@
 union of the arms' reach, which arm a target goes to, touch callable.
 
 `probemde probe` (the CLI) is tested in tests/cli/test_cli_probe.py."""
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from probemde_core.arm.body import DepthMapTissue, body_penetration_m
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import detect_contact
 from probemde_core.arm.probe import STATUSES, ArmTouch, SimulatedArm, probe
@@ -89,21 +92,37 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
         assert 0 <= r.error_m < 0.002                    # indentation biases depths deep, never shallow
 
 
+#: probes per arm the safety property test draws: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all):
+#: PROBEMDE_PROPERTY_PROBES=500 python -m pytest tests/core/test_arm_probe.py -k never_breaks
+PROPERTY_PROBES = int(os.environ.get("PROBEMDE_PROPERTY_PROBES", "10"))
+
+
+def _perfect(cfg):
+    """``cfg`` with a perfect model: the real arm is the nominal one the controller checks."""
+    return cfg.replace(**{"model_error.curvature_rel_std": 0.0, "model_error.base_offset_std_m": 0.0,
+                          "model_error.base_rotation_std_deg": 0.0})
+
+
 @pytest.mark.parametrize("arm_file", DEFAULT_ARMS)
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=PROPERTY_PROBES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(TEST_SEEDS[0], TEST_SEEDS[0] + 50), u=st.floats(0, 23), v=st.floats(0, 23),
        arm_seed=st.integers(0, 10_000))
 def test_probe_never_breaks_the_penetration_or_joint_limits(arm_file, seed, u, v, arm_seed):
-    cfg = load_arm_config(arm_file)
+    """Tip and joint limits always; the tube bodies' limit whenever the controller knows the tissue and its model
+    is the arm (the body check's guarantee; with model errors and a predicted map it is measured in BENCHMARKS)."""
+    cfg = _perfect(load_arm_config(arm_file))
     scene = AirwayScene.from_seed(seed)
     camera = scene.camera(24, 24)
     arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
-    r = probe(scene, camera, (u, v), arm=arm)
+    r = probe(scene, camera, (u, v), arm=arm, tissue=scene)
     assert r.status in STATUSES and r.arm == cfg.name
     assert r.max_penetration_m <= cfg.safety.max_penetration_m
+    assert r.max_body_penetration_m <= cfg.safety.max_body_penetration_m
     if len(r.tip_path_m):
         assert (-scene.signed_distance(r.tip_path_m)).max() <= cfg.safety.max_penetration_m
         assert ((r.actuators >= arm.lower) & (r.actuators <= arm.upper)).all()
+        body = body_penetration_m(*arm.true_body(r.actuators), scene)           # every sample, not the stride
+        assert body.max() <= cfg.safety.max_body_penetration_m
     if r.status == "contact":
         assert np.isfinite(r.depth_m) and np.isfinite(r.error_m)
     else:
@@ -207,13 +226,19 @@ def test_each_pixel_is_assigned_to_an_arm_that_reaches_it(world, arm_masks):
     scene, frame = world
     right, left = arm_masks
     cfgs = load_arm_configs()
+    seen = DepthMapTissue(frame.camera, frame.depth)       # the masks check the tube bodies in this tissue
     for only, arm in ((right & ~left, 0), (left & ~right, 1)):
         v, u = np.nonzero(only)
         px = np.stack([u, v], 1)
-        np.testing.assert_array_equal(assign_arms(frame.camera, px, cfgs, frame.depth[v, u]), arm)
-        assert (assign_arms(frame.camera, px, cfgs) == arm).mean() > 0.9     # from the ray alone, nearly always
+        np.testing.assert_array_equal(assign_arms(frame.camera, px, cfgs, frame.depth[v, u], tissue=seen), arm)
+        np.testing.assert_array_equal(assign_arms(frame.camera, px, cfgs, tissue=seen), arm)   # depth from the map
+    # without the body check, from the ray alone, nearly always the arm whose run covers the surface
+    right0, left0 = [reachability_mask(frame.camera, frame.depth, c, body=False) for c in cfgs]
+    for only, arm in ((right0 & ~left0, 0), (left0 & ~right0, 1)):
+        v, u = np.nonzero(only)
+        assert (assign_arms(frame.camera, np.stack([u, v], 1), cfgs) == arm).mean() > 0.9
     v, u = np.nonzero(right | left)
-    k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, frame.depth[v, u])
+    k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, frame.depth[v, u], tissue=seen)
     assert np.stack([right[v, u], left[v, u]])[k, np.arange(len(u))].all()
     # a ray no arm reaches (far outside this image's field of view) goes to the first arm, to fail there
     np.testing.assert_array_equal(assign_arms(frame.camera, np.array([[-2000.0, 20.0], [2000.0, 20.0]]), cfgs), 0)
@@ -226,6 +251,7 @@ def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_
     only_right = pick(right & ~left, 1, seed=3)[0]
     touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(5))          # default: both arms
     assert [a.cfg.name for a in touch.arms] == ["right", "left"]
+    touch.see(frame.depth)                    # the masks' tissue: each pixel goes to the arm whose body clears it
     rows = touch(np.array([only_left, only_right]))
     assert np.isfinite(rows).all(), [r.reason for r in touch.results]
     by_pixel = {tuple(int(x) for x in r.pixel): r for r in touch.results}
@@ -233,9 +259,11 @@ def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_
     assert by_pixel[only_left].to_json()["arm"] == "left"
     assert abs(rows[0, 2] - frame.depth[only_left[1], only_left[0]]) < 0.004
     assert touch.simulated_s == pytest.approx(sum(r.duration_s for r in touch.results))
-    # the left arm alone fails on the right-only pixel; its probe is reported as unreachable, not as a contact
+    # the left arm alone fails on a pixel only the right arm's ray reaches; reported unreachable, not as a contact
+    right0, left0 = [reachability_mask(frame.camera, frame.depth, c, body=False) for c in load_arm_configs()]
     alone = ArmTouch(scene, frame.camera, load_arm_config("arm_left.yaml"), np.random.default_rng(5))
-    assert np.isnan(alone(np.array([only_right]))).all() and alone.results[0].arm == "left"
+    assert np.isnan(alone(np.array(pick(right0 & ~left0, 1, seed=3)))).all() and alone.results[0].arm == "left"
+    assert alone.results[0].status == "unreachable"
 
 
 def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
@@ -243,6 +271,7 @@ def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
     right, left = arm_masks
     px = np.array(pick(left & ~right, 3, seed=1) + pick(right & ~left, 3, seed=1))[[0, 3, 1, 4, 2, 5]]
     travel = ArmTouch(scene, frame.camera, rng=np.random.default_rng(0))
+    travel.see(frame.depth)
     assigned = travel.assign(px)
     np.testing.assert_array_equal(assigned, [1, 0, 1, 0, 1, 0])
     order = travel.visiting_order(px)
@@ -250,3 +279,27 @@ def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
     assert (assigned[order[:3]] == 0).all() and (assigned[order[3:]] == 1).all()    # the right arm first, then left
     given = ArmTouch(scene, frame.camera, order="given", rng=np.random.default_rng(0))
     np.testing.assert_array_equal(given.visiting_order(px), np.arange(6))
+
+
+def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world, arm_masks):
+    """With a depth map seen, the slow trace starts probing.standoff_m in front of it: less simulated time for the
+    same contact; a map far too deep makes the tubes feel tissue on the way, and the target is probed again from
+    the ray's start (both durations count)."""
+    scene, frame = world
+    right, left = arm_masks
+    px = np.array(pick(right | left, 4, seed=2), dtype=np.float64)
+    runs = {}
+    for approach, depth in (("ray", frame.depth), ("standoff", frame.depth), ("standoff", 3.0 * frame.depth)):
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(4), approach=approach)
+        touch.see(depth)
+        rows = touch(px)
+        runs[approach, float(depth.mean())] = (rows, touch)
+    (ray_rows, ray), (near_rows, near), (deep_rows, deep) = runs.values()
+    ok = np.isfinite(ray_rows).all(1) & np.isfinite(near_rows).all(1)
+    assert ok.sum() >= 2
+    np.testing.assert_allclose(near_rows[ok, 2], ray_rows[ok, 2], atol=1e-3)          # the same surface
+    assert near.simulated_s < ray.simulated_s
+    assert deep.simulated_s > ray.simulated_s                                         # the wasted approaches
+    assert np.isfinite(deep_rows).all(1).sum() >= ok.sum() - 1                        # the retry still touches
+    with pytest.raises(ProbeMDEError, match="approach must be one of standoff, ray"):
+        ArmTouch(scene, frame.camera, approach="fast")

@@ -1,4 +1,5 @@
-"""Bag I/O without a ROS runtime: the ros2msg schema text our bags carry, and decoding a type only the bag defines.
+"""Bag I/O without a ROS runtime: the ros2msg schema text our bags carry, decoding a type only the bag defines, and
+damaged bags (a corrupt chunk, a corrupt summary, a garbage metadata.yaml) read as far as they can be.
 
 The schema text is checked against the installed .msg files, the generated message classes' own field
 introspection (no rclpy needed) and rosbags' independent parser. Bags of real rclpy-serialized messages, as
@@ -10,7 +11,22 @@ import sys
 from pathlib import Path
 
 import pytest
-from probemde_core.bag import BagWriter, bag_info, decode_cdr, message_definition, read_bag
+import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.reader import SeekingReader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
+from probemde_core.bag import (
+    BagDamagedWarning,
+    BagMetadataError,
+    BagTruncatedWarning,
+    BagWriter,
+    bag_info,
+    decode_cdr,
+    message_definition,
+    read_bag,
+    recover_bag,
+)
 from probemde_core.bag.msgdef import DELIMITER
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -103,3 +119,111 @@ def test_decode_cdr_of_a_type_only_the_bag_defines(tmp_path):
     (m,) = read_bag(tmp_path / "custom.mcap")
     msg = decode_cdr(m.type_name, m.data, definition=info.topics["/custom"].definition)
     assert (msg.x, msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (1.5, 7, 9, "a")
+
+
+# -- damaged bags: corrupt chunks, a corrupt summary, garbage metadata.yaml --------------------------
+
+STRING = "std_msgs/msg/String"
+
+
+def _string_bag(path, n=40, **kw):
+    """A bag of ``n`` std_msgs/String messages 1 ms apart, written by BagWriter in many small chunks; their CDR."""
+    cls = JAZZY.types[STRING]
+    data = [JAZZY.serialize_cdr(cls(data=f"message {k:03d} " + "x" * 60), STRING) for k in range(n)]
+    with BagWriter(path, chunk_size=kw.pop("chunk_size", 512), **kw) as w:
+        for k, d in enumerate(data):
+            w.add_message("/chatter", STRING, d, T0 + k * 1_000_000)
+    return data
+
+
+def _summary(mcap_path):
+    with open(mcap_path, "rb") as fh:
+        return SeekingReader(fh).get_summary()
+
+
+def _chunk_messages(mcap_path, index):
+    """The CDR of the messages in one chunk (read with the mcap library), to know what damaging it loses."""
+    with open(mcap_path, "rb") as fh:
+        fh.seek(index.chunk_start_offset + 9)
+        chunk = Chunk.read(ReadDataStream(fh))
+    return [r.data for r in breakup_chunk(chunk) if isinstance(r, Message)]
+
+
+def _flip(path, offset, n=8):
+    """Invert ``n`` bytes of a file from ``offset`` on (bit rot, a bad sector)."""
+    data = bytearray(path.read_bytes())
+    for i in range(offset, offset + n):
+        data[i] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("compression", ["lz4", "zstd"])
+@pytest.mark.parametrize("where", ["compressed data", "record header"])
+def test_a_corrupt_chunk_is_skipped_and_counted_the_rest_read_in_order(tmp_path, compression, where):
+    if compression == "zstd":
+        pytest.importorskip("zstandard")
+    path = tmp_path / "b.mcap"
+    originals = _string_bag(path, compression=compression)
+    chunks = _summary(path).chunk_indexes
+    assert len(chunks) >= 5
+    bad = chunks[2]
+    lost = _chunk_messages(path, bad)
+    assert lost
+    # the middle of the compressed records, or the chunk record's own length field
+    _flip(path, bad.chunk_start_offset + (bad.chunk_length // 2 if where == "compressed data" else 1))
+    info = bag_info(path)                                   # the summary is intact: no damage known yet
+    assert not info.damaged and info.message_count == len(originals)
+    with pytest.warns(BagDamagedWarning, match=r"skipped 1 corrupt chunk\(s\) .*\(%d messages\)" % len(lost)):
+        reading = read_bag(path)
+        got = [m.data for m in reading]
+    assert got == [d for d in originals if d not in lost]   # everything else, in log-time order
+    assert (reading.corrupt_chunks, reading.skipped_messages) == (1, len(lost))
+
+
+def test_a_corrupt_chunk_in_a_file_without_summary_is_counted_by_the_scanner(tmp_path):
+    path = tmp_path / "b.mcap"
+    originals = _string_bag(path)
+    summary = _summary(path)
+    bad = summary.chunk_indexes[1]
+    lost = _chunk_messages(path, bad)
+    cut = tmp_path / "cut.mcap"                               # a killed recorder: no summary, no footer
+    cut.write_bytes(path.read_bytes()[:summary.chunk_indexes[-1].chunk_start_offset])
+    _flip(cut, bad.chunk_start_offset + bad.chunk_length // 2)
+    info = bag_info(cut)
+    assert info.truncated and info.corrupt
+    assert f"1 corrupt chunk(s) ({len(lost)} messages)" in info.note
+    with pytest.warns(BagTruncatedWarning):
+        got = [m.data for m in read_bag(cut)]
+    kept = [d for d in originals if d not in lost]
+    assert got == kept[:len(got)] and info.message_count == len(got) > 0
+
+
+def test_a_corrupt_summary_is_noticed_and_the_file_read_front_to_back(tmp_path):
+    path = tmp_path / "b.mcap"
+    originals = _string_bag(path)
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        fh.seek(size - 8 - 20)
+        summary_start = int.from_bytes(fh.read(8), "little")
+    _flip(path, summary_start + 12, n=40)                     # inside the summary's schema record
+    info = bag_info(path)
+    assert info.corrupt and not info.truncated and info.message_count == len(originals)
+    assert "fails its CRC check" in info.note and "/chatter" in info.topics
+    with pytest.warns(BagDamagedWarning, match="read front to back"):
+        assert [m.data for m in read_bag(path)] == originals
+
+
+@pytest.mark.parametrize("text", ["{{{ not yaml", "just a string", "rosbag2_bagfile_information: 5",
+                                  "rosbag2_bagfile_information: {relative_file_paths: [7], storage_identifier: mcap}",
+                                  "\x00\x01\x02 binary"])
+def test_garbage_metadata_yaml_is_one_clear_error_and_repair_ignores_it(tmp_path, text):
+    src = tmp_path / "session"
+    originals = _string_bag(src)
+    (src / "metadata.yaml").write_text(text)
+    with pytest.raises(BagMetadataError, match="probemde bag repair"):
+        bag_info(src)
+    info = recover_bag(src, tmp_path / "fixed")
+    assert "ignored its metadata.yaml" in info.note
+    assert [m.data for m in read_bag(tmp_path / "fixed")] == originals
+    assert yaml.safe_load((tmp_path / "fixed" / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]["message_count"] == len(originals)

@@ -261,6 +261,12 @@ def test_heteroscedastic_members_learn_a_variance_head_and_a_calibrated_scale(da
     assert json.loads((ctx / "member_0.json").read_text())["architecture"]["log_variance_context"]
     assert {"log_variance_hidden2.weight", "log_variance_hidden2.bias"} <= set(_weights(ctx, "member_0"))
     np.testing.assert_array_equal(Ensemble.load(ctx, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth, d0)
+    # members that already have a local head get a context one in its place (the noise-aware members did)
+    recontext = tmp_path / "recontext"
+    train(data, recontext, tiny_settings(epochs=1, heteroscedastic=True, variance_head="context", heads_on=str(heads)),
+          log=_quiet)
+    assert json.loads((recontext / "member_0.json").read_text())["architecture"]["log_variance_context"]
+    np.testing.assert_array_equal(Ensemble.load(recontext, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth, d0)
     with pytest.raises(ProbeMDEError, match="variance head must be one of local, context"):
         settings_from_profile("cpu", variance_head="wide")
 

@@ -72,3 +72,15 @@ class Graph:
         self.executor.shutdown()
         rclpy.try_shutdown(context=self.context)
 
+
+def read_until(proc: subprocess.Popen, done, timeout: float = 300) -> list[str]:
+    """Read the session's stdout line by line until ``done(lines)``; fail with what it printed otherwise."""
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while not done(lines) and time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+    assert done(lines), "".join(lines) + proc.stderr.read()
+    return lines

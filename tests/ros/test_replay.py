@@ -1,7 +1,7 @@
 """`probemde replay` over real DDS: a plain rclpy subscriber, written as another stack would, receives a bag.
 
 Each test isolates itself with its own ROS_DOMAIN_ID and localhost-only discovery. The replay CLI's input
-errors (no DDS) are tested in tests/cli/test_cli_replay.py.
+errors (no DDS) are tested in tests/cli/test_cli_replay.py; a damaged bag (corrupt chunks or summary) here.
 """
 import json
 import os
@@ -14,6 +14,7 @@ import zlib
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from mcap.reader import SeekingReader
 from probemde_core.bag import bag_info
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -21,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from rclpy_bags import LATCHED, replay_bag
+from rclpy_bags import LATCHED, replay_bag, session_bag
 
 
 def _domain(offset):
@@ -137,3 +138,47 @@ def test_replay_loop_stops_cleanly_on_ctrl_c(ros_env, bag):
     assert "Traceback" not in err
     assert "interrupted" in err and "stopped after" in err
 
+
+
+def _flip(path, offset, n=8):
+    data = bytearray(path.read_bytes())
+    for i in range(offset, offset + n):
+        data[i] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _damage(bag, how):
+    """Flip bytes in the middle chunk, in every chunk, or in the summary section of a bag's MCAP file."""
+    mcap = bag / f"{bag.name}_0.mcap"
+    with open(mcap, "rb") as fh:
+        chunks = SeekingReader(fh).get_summary().chunk_indexes
+    if how == "summary":
+        data = mcap.read_bytes()
+        _flip(mcap, int.from_bytes(data[-8 - 20:-8 - 12], "little") + 30, n=64)
+        return
+    for c in chunks if how == "every chunk" else [chunks[len(chunks) // 2]]:
+        _flip(mcap, c.chunk_start_offset + c.chunk_length // 2)
+
+
+@pytest.mark.parametrize("how", ["one chunk", "summary", "every chunk"])
+def test_replay_of_a_damaged_bag_warns_or_fails_in_one_line(ros_env, tmp_path, how):
+    """Exit 0 with a 'warning:' line when something is left to publish, else exit 2 with one error line."""
+    bag = session_bag(tmp_path / "bag", 4)
+    total = bag_info(bag).message_count
+    _damage(bag, how)
+    proc = _replay(ros_env, bag, "--rate", "50", "--delay", "0", "--json", tmp_path / "r.json")
+    out, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err, err
+    if how == "every chunk":
+        lines = [ln for ln in err.splitlines() if "error:" in ln]
+        assert proc.returncode == 2 and len(lines) == 1 and "nothing to replay" in lines[0], err
+        return
+    assert proc.returncode == 0, err
+    report = json.loads((tmp_path / "r.json").read_text())
+    if how == "one chunk":
+        assert "warning: bag damaged: skipped 1 corrupt chunk(s)" in err
+        assert 0 < report["message_count"] < total and report["skipped"] == total - report["message_count"]
+        assert "skipped in corrupt chunks" in out
+    else:
+        assert "warning: bag damaged" in err and "fails its CRC check" in err
+        assert report["message_count"] == total and report["skipped"] == 0

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from rosbags.rosbag2 import Reader as RosbagsReader
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import EVENT_QOS, STREAM_QOS
 
-from rosgraph import Graph, isolate_domain
+from rosgraph import Graph, isolate_domain, read_until
 
 SEED = "200001"
 
@@ -133,19 +134,6 @@ def test_session_with_an_external_arm_driver(tmp_path):
         graph.close()
 
 
-def read_until(proc: subprocess.Popen, done, timeout: float = 300) -> list[str]:
-    """Read the session's stdout line by line until ``done(lines)``; fail with what it printed otherwise."""
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout
-    while not done(lines) and time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-    assert done(lines), "".join(lines) + proc.stderr.read()
-    return lines
-
-
 def _is_row(line: str) -> bool:
     return line.startswith("|") and line.split("|")[1].strip().isdigit()
 
@@ -230,6 +218,8 @@ def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_pa
     assert doc["config"]["stopped_by"] == "SIGTERM" and len(doc["results"]["probemde"]) >= 2
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 2
     assert not [p for p in children if alive(p)], "every node stopped with the session"
+    with RosbagsReader(tmp_path / "bag") as bag:            # an independent reader opens it, metadata.yaml and all
+        assert bag.message_count > 0 and "/probemde/depth" in {c.topic for c in bag.connections}
 
 
 @pytest.mark.slow
@@ -239,6 +229,8 @@ def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path
     proc.communicate(timeout=60)
     assert wait_until(lambda: not [p for p in children if alive(p)], 60), "nodes outlived a killed session"
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1   # the recorder finalised it on its way out
+    with RosbagsReader(tmp_path / "bag") as bag:
+        assert bag.message_count > 0
 
 
 @pytest.mark.slow

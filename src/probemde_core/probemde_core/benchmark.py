@@ -160,6 +160,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.planning_s.append(plan_s)
             probing.append(n)
             touch_s = 0.0
+            if hasattr(touchers[n], "see"):                # a sensor that checks its body against the prediction
+                touchers[n].see(current[n].depth)
             while targets is not None:
                 t0 = time.perf_counter()
                 touched = touchers[n](targets)

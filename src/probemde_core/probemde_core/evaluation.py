@@ -2,17 +2,20 @@
 
 The bag's messages, decoded without ROS and replayed in log-time order into the same
 SessionAssembler the live session monitor uses, give the metrics the live session printed.
+A damaged bag or a malformed message does not reject the bag: what could not be used is
+skipped, counted per topic and named in the returned ``BagReport``.
 """
 from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .bag import BagError, bag_info, decode_cdr, read_bag
-from .contract import TOPIC_TYPES, TOPICS, StatusError
+from .bag import BagDamagedWarning, BagError, BagInfo, bag_info, decode_cdr, read_bag
+from .contract import TOPIC_TYPES, TOPICS
 from .messages import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
 from .session_record import SessionAssembler
 
@@ -25,35 +28,77 @@ REQUIRED = (TOPICS["depth"], TOPICS["variance"], TOPICS["gradient"], STATUS_TOPI
 EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (TOPICS["depth"], STATUS_TOPIC, TARGETS_TOPIC)}
 
 
-def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, Any]:
-    """Rebuild a session's per-iteration record from a bag; BagError if the bag cannot tell it."""
-    info = bag_info(path)
+@dataclass
+class BagReport:
+    """What of a bag could not be used: its damage (truncation, corrupt chunks) and malformed messages per topic."""
+
+    damage: list[str] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)     # topic -> messages (or statuses) skipped
+    first_problem: str = ""
+
+    def skip(self, topic: str, problem: str) -> None:
+        """Count one message of ``topic`` that cannot be used, keeping the first problem to name it."""
+        self.skipped[topic] = self.skipped.get(topic, 0) + 1
+        self.first_problem = self.first_problem or f"{topic}: {problem}"
+
+    @property
+    def skipped_total(self) -> int:
+        """Messages skipped as malformed, all topics together."""
+        return sum(self.skipped.values())
+
+    def warnings(self) -> list[str]:
+        """One line per problem, for the user: the damage notes, then the malformed-message count."""
+        out = list(self.damage)
+        if self.skipped_total:
+            per = ", ".join(f"{n} on {t}" for t, n in sorted(self.skipped.items()))
+            out.append(f"skipped {self.skipped_total} malformed message(s) ({per}); the first: {self.first_problem}")
+        return out
+
+
+def _check_topics(path: str | os.PathLike, info: BagInfo) -> None:
+    """BagError unless the bag has the session's required topics, each with its contract type."""
     missing = [t for t in REQUIRED if t not in info.topics]
     if missing:
         raise BagError(f"bag '{path}' is not a ProbeMDE session: it lacks {', '.join(missing)}")
     for topic, type_name in EXPECTED_TYPES.items():
         if topic in info.topics and info.topics[topic].type_name != type_name:
             raise BagError(f"topic {topic} in '{path}' is {info.topics[topic].type_name}, expected {type_name}")
+
+
+def _add_message(assembler: SessionAssembler, topic: str, msg: Any, report: BagReport) -> None:
+    """Feed one decoded message to the assembler; ValueError if its content is malformed."""
+    if topic in IMAGE_TOPICS:
+        kind, enc = IMAGE_TOPICS[topic]
+        assembler.add_image(kind, stamp_ns(msg.header.stamp), image_to_numpy(msg, enc))
+    elif topic == STATUS_TOPIC:
+        for record in status_records(msg, lambda exc: report.skip(topic, str(exc))):
+            assembler.add_record(record)
+    else:
+        cols = cloud_to_numpy(msg, ("u", "v"))
+        assembler.add_targets(np.stack([cols["u"], cols["v"]], 1).round())
+
+
+def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, BagInfo, BagReport]:
+    """Rebuild a session's per-iteration record from a bag, skipping (and counting) what cannot be used.
+
+    BagError if the bag is no session bag or holds no completed planning iteration.
+    """
+    info = bag_info(path)
+    _check_topics(path, info)
+    report = BagReport(damage=[info.note] if info.damaged else [])
     wanted = [t for t in (*IMAGE_TOPICS, STATUS_TOPIC, TARGETS_TOPIC) if t in info.topics]
     assembler = SessionAssembler(expect_ground_truth=TOPICS["ground_truth"] in info.topics)
-    dropped: list[StatusError] = []
-    for m in read_bag(path, wanted, info=info):
-        msg = decode_cdr(m.type_name, m.data, info.topics[m.topic].definition)
-        try:
-            if m.topic in IMAGE_TOPICS:
-                kind, enc = IMAGE_TOPICS[m.topic]
-                assembler.add_image(kind, stamp_ns(msg.header.stamp), image_to_numpy(msg, enc))
-            elif m.topic == STATUS_TOPIC:
-                for record in status_records(msg, dropped.append):
-                    assembler.add_record(record)
-            else:
-                cols = cloud_to_numpy(msg, ("u", "v"))
-                assembler.add_targets(np.stack([cols["u"], cols["v"]], 1).round())
-        except ValueError as exc:
-            raise BagError(f"bad {m.topic} message in '{path}': {exc}") from None
-    if dropped:
-        warnings.warn(f"bag '{path}': dropped {len(dropped)} status message(s) that break the contract; the first: "
-                      f"{dropped[0]}", stacklevel=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)        # the report carries the notes
+        reading = read_bag(path, wanted, info=info)
+        for m in reading:
+            try:
+                _add_message(assembler, m.topic, decode_cdr(m.type_name, m.data, info.topics[m.topic].definition),
+                             report)
+            except (BagError, ValueError) as exc:                 # undecodable CDR, bad image or cloud
+                report.skip(m.topic, str(exc))
+    report.damage += [reading.note] if reading.note else []
     if not assembler.snapshots:
-        raise BagError(f"bag '{path}' holds no completed planning iteration")
-    return assembler, info
+        problems = "; ".join(report.warnings())
+        raise BagError(f"bag '{path}' holds no completed planning iteration" + (f" ({problems})" if problems else ""))
+    return assembler, info, report

@@ -81,3 +81,28 @@ def tip_position(cfg: ArmConfig, actuators: np.ndarray, curvature_scale=(1.0, 1.
     """Probe-tip positions (B, 3) in camera_optical, closed form."""
     T = base_transform(cfg) @ tip_pose_channel(cfg, actuators, curvature_scale)
     return T[:, :3, 3]
+
+
+def body_axis_camera(cfg: ArmConfig, actuators: np.ndarray, points_per_tube: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form points (B, 2 * points_per_tube, 3) in camera_optical along both tubes' exposed backbone (channel
+    exit to the inner tube's end, the probe wire left out) and each point's tube radius (m): the fast form of
+    body.body_axis that the reachability mask uses."""
+    a = np.asarray(actuators, dtype=np.float64).reshape(-1, N_ACTUATORS)
+    f = np.linspace(0.0, 1.0, points_per_tube)[None]                                # (1, n)
+    T = rot_z(a[:, 0])[:, None]                                                     # (B, 1, 4, 4)
+    points = []
+    for i, (tube, ext) in enumerate(((cfg.outer, a[:, 1]), (cfg.inner, a[:, 3]))):
+        if i == 1:
+            T = T @ rot_z(a[:, 2] - a[:, 0])[:, None]
+        straight, _ = split_extension(ext, tube.curved_length_m)
+        s = f * ext[:, None]                                                         # (B, n) arc length
+        along = trans_z(np.minimum(s, straight[:, None])) @ arc(tube.curvature_per_m,
+                                                                 np.maximum(0.0, s - straight[:, None]))
+        poses = T @ along                                                            # (B, n, 4, 4)
+        points.append(poses[..., :3, 3])
+        T = poses[:, -1:]
+    base = base_transform(cfg)
+    p = np.concatenate(points, axis=1) @ base[:3, :3].T + base[:3, 3]
+    radius = np.repeat([cfg.outer.outer_diameter_m / 2.0, cfg.inner.outer_diameter_m / 2.0], points_per_tube)
+    return p, radius
+

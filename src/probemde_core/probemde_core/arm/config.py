@@ -79,6 +79,9 @@ class ModelErrorConfig:
 class SafetyConfig:
     max_penetration_m: float
     max_advance_after_crossing_m: float
+    max_body_penetration_m: float
+    body_margin_m: float
+    free_radius_m: float
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class ProbingConfig:
     waypoint_spacing_m: float
     max_cross_track_m: float
     max_duration_s: float
+    standoff_m: float
 
 
 @dataclass(frozen=True)
@@ -399,6 +403,9 @@ def validate(cfg: ArmConfig) -> None:
     need(min(me.curvature_rel_std, me.base_offset_std_m, me.base_rotation_std_deg) >= 0, "model_error must be >= 0")
     sf = cfg.safety
     need(sf.max_penetration_m > 0 and sf.max_advance_after_crossing_m > 0, "safety limits must be positive")
+    need(0 <= sf.max_body_penetration_m <= 0.005, "safety.max_body_penetration_m must be in [0, 0.005] m")
+    need(0 <= sf.body_margin_m <= 0.005, "safety.body_margin_m must be in [0, 0.005] m")
+    need(0 <= sf.free_radius_m <= 0.005, "safety.free_radius_m must be in [0, 0.005] m")
     _, deepest = detection_band_m(cfg)
     need(s.debounce_samples * max_step_m(cfg) <= sf.max_advance_after_crossing_m,
          "the debounce needs more travel than safety.max_advance_after_crossing_m allows")
@@ -409,6 +416,7 @@ def validate(cfg: ArmConfig) -> None:
     need(0 <= p.min_depth_m < p.max_range_m, "probing needs 0 <= min_depth_m < max_range_m")
     need(p.waypoint_spacing_m > 0 and p.max_cross_track_m > 0 and p.max_duration_s > 0,
          "probing spacing, cross-track and duration must be positive")
+    need(0 <= p.standoff_m <= p.max_range_m, "probing.standoff_m must be in [0, max_range_m]")
     need(cfg.ik.iterations >= 1 and cfg.ik.seeds >= 1 and cfg.ik.tolerance_m > 0 and cfg.ik.damping_m > 0
          and cfg.ik.length_scale_m > 0, "ik parameters must be positive")
     r = cfg.reachability

@@ -21,6 +21,7 @@ import torch
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig, load_arm_config
+from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m
 from .contact import CapacitanceSensor, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, penetration_m, within_joint_limits
@@ -28,6 +29,9 @@ from .ordering import check_order, start_rotations, travel_order
 from .workspace import ArmConfigs, Workspace, arm_workspace, as_configs, assign_arms, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
+#: where a probe's slow trace starts: 'standoff' (probing.standoff_m in front of the predicted surface, once a depth
+#: map was seen) or 'ray' (the ray's first reachable point)
+APPROACHES = ("standoff", "ray")
 CHUNK_WAYPOINTS = 16        # waypoints solved per IK batch (8 mm at 0.5 mm spacing)
 SUBNODES = 10               # FK nodes per waypoint interval; control samples interpolate between them
 APPROACH_NODE_M = 1e-4      # FK node spacing (in extension) on the approach move
@@ -36,6 +40,8 @@ START_TRIES = 4             # waypoints tried for the cold start before giving u
 LOOKAHEAD_WAYPOINTS = 8     # waypoints ahead a cold-start branch is checked over
 MAX_REAPPROACHES = 2        # branch switches (retract, turn, re-extend) per probe
 BRANCH_SEPARATION_S = 0.5   # solutions closer than this (s of motor motion) are the same branch
+BODY_CHECK_STRIDE = 10      # control samples between the controller's body checks (<= 0.25 mm of tip motion)
+BODY_MEASURE_STRIDE = 5     # control samples between measurements of the real body's penetration
 
 
 @dataclass
@@ -54,6 +60,8 @@ class ProbeResult:
     gt_depth_m: float = math.nan
     duration_s: float = 0.0
     max_penetration_m: float = 0.0
+    max_body_penetration_m: float = 0.0
+    felt_on_approach: bool = False
     compute_s: float = 0.0
     time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     actuators: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
@@ -73,7 +81,8 @@ class ProbeResult:
         f = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
         return {"pixel": [float(self.pixel[0]), float(self.pixel[1])], "arm": self.arm, "status": self.status,
                 "depth_m": f(self.depth_m), "gt_depth_m": f(self.gt_depth_m), "error_m": f(self.error_m),
-                "duration_s": float(self.duration_s), "max_penetration_m": float(self.max_penetration_m)}
+                "duration_s": float(self.duration_s), "max_penetration_m": float(self.max_penetration_m),
+                "max_body_penetration_m": float(self.max_body_penetration_m)}
 
 
 class SimulatedArm:
@@ -109,6 +118,15 @@ class SimulatedArm:
         """Backbone points (B, P, 3) of the real arm, channel exit to probe tip (for figures, clearance)."""
         p = self.kin.backbone(np.asarray(actuators).reshape(-1, 4), self.curvature_scale).numpy()
         return self._base + (p - self._base) @ self._R_err.T + self._t_err
+
+    def nominal_body(self, actuators: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tube-body points (B, Q, 3) and radii (Q,) the controller believes in (arm.body.body_axis)."""
+        bb = self.kin.backbone(np.asarray(actuators).reshape(-1, 4)).numpy()
+        return body_axis(bb, self.kin.backbone_names, self.cfg)
+
+    def true_body(self, actuators: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tube-body points (B, Q, 3) and radii (Q,) of the real arm."""
+        return body_axis(self.true_backbone(actuators), self.kin.backbone_names, self.cfg)
 
     def read_encoders(self, actuators: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Encoder readings of ``actuators``: the true values plus Gaussian noise drawn from ``rng``."""
@@ -195,8 +213,12 @@ def ground_truth_depth(scene, camera: PinholeCamera, pixel_uv: Sequence[float], 
 class _Trace:
     """Accumulated control samples of one probe and the contact / safety decision over them."""
 
-    def __init__(self, arm: SimulatedArm, scene, sensor: CapacitanceSensor, tare_pf: float, t0: float):
+    def __init__(self, arm: SimulatedArm, scene, sensor: CapacitanceSensor, tare_pf: float, t0: float,
+                 tissue: Tissue | None = None, ray: np.ndarray | None = None):
         self.arm, self.scene, self.sensor, self.tare, self.t = arm, scene, sensor, tare_pf, t0
+        self.tissue, self.ray = tissue, ray
+        self.free_to_m = 0.0                # how far along the ray the tip has gone without contact
+        self.map_wrong = False              # whether the tip crossed where the tissue model says tissue is
         self.a, self.p_nom, self.p_true, self.sd, self.sig, self.time = [], [], [], [], [], []
         self.outcome: tuple[str, str, int] | None = None     # (status, reason, last sample index)
         self.n_samples = 0
@@ -209,6 +231,7 @@ class _Trace:
     def add(self, a: np.ndarray, p_nom: np.ndarray, p_true: np.ndarray, approach: bool = False) -> None:
         """Append samples, sense, and decide whether the probe ends within them."""
         cfg = self.arm.cfg
+        first = self.n_samples
         if approach:
             self._approach_spans.append((self.n_samples, self.n_samples + len(a)))
         self.n_samples += len(a)
@@ -231,6 +254,34 @@ class _Trace:
         if self.outcome is None and self.t > cfg.probing.max_duration_s:
             last = int(np.searchsorted(np.concatenate(self.time), cfg.probing.max_duration_s))
             self.outcome = ("no_contact", f"timed out after {cfg.probing.max_duration_s:.0f} s", min(last, n - 1))
+        if self.tissue is not None and len(a):
+            self._check_body(a, p_nom, first)
+
+    def _check_body(self, a: np.ndarray, tips: np.ndarray, first: int) -> None:
+        """Stop at the last checked sample before the nominal tube body would break its limit in the tissue the
+        controller knows, unless the probe ends earlier anyway."""
+        cfg = self.arm.cfg
+        limit = controller_limit_m(cfg)
+        idx = np.unique(np.r_[np.arange(0, len(a), BODY_CHECK_STRIDE), len(a) - 1])
+        # the map is shown wrong once the tip has crossed deeper into its tissue than the tip may ever go into
+        # real tissue without contact stopping it; from then on the crossed stretch of the ray counts as free
+        t = tips[idx]
+        along = t @ self.ray
+        on_ray = np.linalg.norm(t - along[:, None] * self.ray, axis=1) <= 2 * cfg.probing.max_cross_track_m
+        inside = np.asarray(self.tissue.signed_distance(t), dtype=np.float64)
+        wrong = np.logical_or.accumulate(on_ray & (inside < -cfg.safety.max_penetration_m)) | self.map_wrong
+        reached = np.maximum(np.maximum.accumulate(np.where(on_ray, along, 0.0)), self.free_to_m)
+        pen = carved_penetration_m(*self.arm.nominal_body(a[idx]), self.tissue, self.ray,
+                                   np.where(wrong, reached, 0.0), cfg.safety.free_radius_m)
+        self.free_to_m, self.map_wrong = float(reached[-1]), bool(wrong[-1])
+        bad = np.nonzero(pen > limit)[0]
+        if not len(bad):
+            return
+        k = int(bad[0])
+        stop = first + (int(idx[k - 1]) if k > 0 else -1)
+        if self.outcome is None or stop < self.outcome[2]:
+            self.outcome = ("safety_stop", f"the tube body would press {pen[k] * 1e3:.2f} mm into tissue (the "
+                            f"controller's limit: {limit * 1e3:.2f} mm)", stop)
 
     def arrays(self, end: int | None) -> list[np.ndarray]:
         """Actuators, nominal and real tips, signed distances, signals, times; up to sample ``end`` if given."""
@@ -254,25 +305,57 @@ def _single_thread():
 
 
 def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None = None,
-          rng: np.random.Generator | None = None) -> ProbeResult:
+          rng: np.random.Generator | None = None, tissue: Tissue | None = None,
+          start_range_m: float | None = None) -> ProbeResult:
     """Trace the camera ray through ``pixel`` (u, v) with the probe tip until contact; see ProbeResult.
 
     ``scene`` needs ``signed_distance((N, 3) camera_optical m)``; ``camera`` is the frame's PinholeCamera.
     ``arm`` carries the unit's model errors and tube rotations between probes (a fresh one if None);
-    ``rng`` draws sensor and encoder noise (the arm's rng if None).
+    ``rng`` draws sensor and encoder noise (the arm's rng if None). ``tissue`` is the tissue the controller
+    knows (e.g. ``DepthMapTissue`` of the predicted depth): the probe stops (safety_stop) before its nominal tube
+    body would press deeper than safety.max_body_penetration_m into it; None skips that check. The real body's
+    penetration of the scene is measured either way (ProbeResult.max_body_penetration_m). ``start_range_m``: the
+    slow trace starts no nearer than this along the ray (see ``standoff_range_m``); None: at its first reachable
+    point.
     """
     with _single_thread():
-        return _probe(scene, camera, pixel, arm, rng)
+        return _probe(scene, camera, pixel, arm, rng, tissue, start_range_m)
+
+
+def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | None, cfg: ArmConfig) -> float | None:
+    """Where along the pixel's ray (m) the slow trace may start: probing.standoff_m in front of the surface a
+    DepthMapTissue predicts there (the tubes get there at approach speed); None without a depth or a standoff."""
+    if not isinstance(tissue, DepthMapTissue) or cfg.probing.standoff_m <= 0:
+        return None
+    uv = np.asarray(pixel, dtype=np.float64).reshape(1, 2)
+    depth = float(tissue.depth_at(uv, camera)[0])
+    if not (math.isfinite(depth) and depth > 0):
+        return None
+    return depth / float(camera.rays(uv)[0, 2]) - cfg.probing.standoff_m
+
+
+def probe_target(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm, rng: np.random.Generator,
+                 tissue: Tissue | None = None, approach: str = "standoff") -> ProbeResult:
+    """One target as the benchmark and the arm driver probe it: with approach 'standoff' and a depth map, the trace
+    starts in front of the predicted surface; if tissue is felt before the ray (the prediction was too deep), the
+    target is probed again from the ray's first reachable point, and both durations count."""
+    start = standoff_range_m(camera, pixel, tissue, arm.cfg) if approach == "standoff" else None
+    res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, start_range_m=start)
+    if start is not None and res.felt_on_approach:
+        first_s = res.duration_s
+        res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue)
+        res.duration_s += first_s
+    return res
 
 
 def _probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None,
-           rng: np.random.Generator | None) -> ProbeResult:
+           rng: np.random.Generator | None, tissue: Tissue | None, start_range_m: float | None) -> ProbeResult:
     """Check the pixel, pick the arm and noise rng, and run one probe (see _ProbeRun)."""
     wall0 = time.perf_counter()
     uv = _checked_pixel(camera, pixel)
     arm = arm if arm is not None else SimulatedArm(rng=rng)
     rng = rng if rng is not None else arm.rng
-    return _ProbeRun(scene, camera, uv, arm, rng, wall0).run()
+    return _ProbeRun(scene, camera, uv, arm, rng, wall0, tissue, start_range_m).run()
 
 
 def _checked_pixel(camera: PinholeCamera, pixel: Sequence[float]) -> np.ndarray:
@@ -296,8 +379,10 @@ class _ProbeRun:
     """
 
     def __init__(self, scene, camera: PinholeCamera, uv: np.ndarray, arm: SimulatedArm,
-                 rng: np.random.Generator, wall0_s: float):
+                 rng: np.random.Generator, wall0_s: float, tissue: Tissue | None = None,
+                 start_range_m: float | None = None):
         self.scene, self.camera, self.uv, self.arm, self.rng = scene, camera, uv, arm, rng
+        self.tissue, self.start_range_m = tissue, start_range_m
         self.cfg = arm.cfg
         self.wall0_s = wall0_s
         self.ray = camera.rays(uv[None])[0]
@@ -317,6 +402,8 @@ class _ProbeRun:
         first, self.last = self.arm.ws.ray_run(self.ray, self.t_grid_m)
         if first < 0:
             return self._fail("no point of the ray lies in the arm's workspace")
+        if self.start_range_m is not None:         # start the slow trace near the predicted surface
+            first = min(max(first, int(np.searchsorted(self.t_grid_m, self.start_range_m))), self.last)
         home_sd_m = float(self.scene.signed_distance(self.arm.true_tip(self.home))[0])
         if home_sd_m <= 0:
             return self._fail("the retracted probe tip is already inside tissue (endoscope against the wall)")
@@ -350,7 +437,7 @@ class _ProbeRun:
         n_tare = cfg.sensor.tare_samples
         tare_t = cfg.control_dt_s * np.arange(1, n_tare + 1)
         self.tare_pf = float(sensor.sample(np.full(n_tare, home_sd_m), tare_t).mean())
-        self.trace = _Trace(self.arm, self.scene, sensor, self.tare_pf, float(tare_t[-1]))
+        self.trace = _Trace(self.arm, self.scene, sensor, self.tare_pf, float(tare_t[-1]), self.tissue, self.ray)
 
     def _cold_start(self, j0: int, current: np.ndarray, avoid: np.ndarray | None) -> tuple[np.ndarray, int] | None:
         """A fresh IK branch (actuators, waypoint) on the first of a few waypoints from j0 that IK can solve.
@@ -505,6 +592,9 @@ class _ProbeRun:
         res.actuators, res.commanded_tip_m, res.tip_path_m = a, p_nom, p_true
         res.signal_pf, res.time_s, res.tare_pf = sig, times, self.tare_pf
         res.max_penetration_m = penetration_m(sd)
+        if len(a):
+            idx = np.unique(np.r_[np.arange(0, len(a), BODY_MEASURE_STRIDE), len(a) - 1])
+            res.max_body_penetration_m = max(0.0, float(body_penetration_m(*arm.true_body(a[idx]), self.scene).max()))
         stop_a = a[-1] if len(a) else self.home
         retract_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
         res.duration_s = float((times[-1] if len(times) else 0.0) + retract_s)
@@ -540,9 +630,10 @@ class _ProbeRun:
         c = detect_contact(res.signal_pf, self.tare_pf, self.cfg.sensor).contact
         res.true_contact_m = res.tip_path_m[c]
         if self.trace.in_approach(c):
-            res.status = "unreachable"
+            res.status, res.felt_on_approach = "unreachable", True
             res.reason = ("tissue felt on the approach, before the tip reached the ray (the tissue on this ray "
-                          "is nearer than the arm can bend to)")
+                          + ("is nearer than the predicted surface less the standoff)" if self.start_range_m is not None
+                             else "is nearer than the arm can bend to)"))
             return
         measured = arm.read_encoders(res.actuators[c], self.rng)
         sensed = arm.nominal_tip(measured)[0]
@@ -590,16 +681,28 @@ class ArmTouch:
     (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
     ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
-    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked.
+    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
+    APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
+    controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
+    (predicted) depth map before each batch, as the benchmark and the arm driver do.
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
-                 rng: np.random.Generator | None = None, order: str = "travel"):
-        self.scene, self.camera, self.order = scene, camera, check_order(order)
+                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff"):
+        if approach not in APPROACHES:
+            raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
+        self.scene, self.camera, self.order, self.approach = scene, camera, check_order(order), approach
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
         self.results: list[ProbeResult] = []
+        self.tissue: Tissue | None = None
+
+    def see(self, depth_m: np.ndarray) -> None:
+        """Check the tube bodies against the surface of this depth map (H, W) (m, e.g. the planner's prediction;
+        any resolution of the camera's view) from now on."""
+        d = np.asarray(depth_m, dtype=np.float64)
+        self.tissue = DepthMapTissue(self.camera.scaled(d.shape[1], d.shape[0]), d)
 
     @property
     def arm(self) -> SimulatedArm:
@@ -612,8 +715,10 @@ class ArmTouch:
         return float(sum(r.duration_s for r in self.results))
 
     def assign(self, pixels: np.ndarray) -> np.ndarray:
-        """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms)."""
-        return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs)
+        """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms): after ``see``, one
+        whose run covers the seen depth there with its body clear, where there is one."""
+        return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs,
+                           tissue=self.tissue)
 
     def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
         """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
@@ -624,7 +729,7 @@ class ArmTouch:
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
         k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
-        res = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
+        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach)
         self.results.append(res)
         return res
 

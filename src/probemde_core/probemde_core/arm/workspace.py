@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from . import arcs
+from .body import DepthMapTissue, Tissue, body_penetration_m, controller_limit_m
 from .config import ArmConfig, load_arm_configs
 
 
@@ -196,7 +197,31 @@ def _covers(cfg: ArmConfig, start: np.ndarray, end: np.ndarray, t_surface: np.nd
                 & (start + margin <= t_surface) & (end >= t_surface + margin))
 
 
-def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfigs | None = None) -> np.ndarray:
+#: workspace-table seeds (contact poses) tried per pixel by the reachability mask's body check
+BODY_SEEDS = 3
+
+
+def _stop_range_m(cfg: ArmConfig, t_surface_m: np.ndarray) -> np.ndarray:
+    """Range along the ray where the body check poses the tip: the surface plus the depth margin (a probe stops a
+    little inside, after the indentation and the debounce)."""
+    return np.asarray(t_surface_m) + cfg.reachability.depth_margin_m
+
+
+def body_clear(cfg: ArmConfig, points_m: np.ndarray, tissue: Tissue) -> np.ndarray:
+    """Boolean (N,): can the arm touch these camera_optical points (N, 3) in a pose whose nominal tube body keeps
+    within the controller's limit in ``tissue``? Poses are the workspace table's nearest seeds (BODY_SEEDS, ~0.1 mm
+    from the point), all of which must clear; the probe may take another IK branch, and checks every motion as it
+    runs (probe.py), so this is the planner's estimate, not the guarantee."""
+    p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    if not len(p):
+        return np.zeros(0, dtype=bool)
+    seeds = arm_workspace(cfg).seed_candidates(p, BODY_SEEDS).reshape(-1, 4)
+    pen = body_penetration_m(*arcs.body_axis_camera(cfg, seeds), tissue).reshape(len(p), BODY_SEEDS)
+    return (pen <= controller_limit_m(cfg)).all(axis=1)
+
+
+def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfigs | None = None,
+                      body: bool = True) -> np.ndarray:
     """Boolean (H, W): pixels whose ray an arm can trace from its first reachable point to the surface.
 
     ``cfg``: one arm, or several (the union: a pixel counts if any arm reaches it); None = every arm of the
@@ -204,7 +229,8 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
     truth, or a prediction when a planner must decide before touching. The ray must be continuously reachable
     from its first reachable point (beyond probing.min_depth_m, at least depth_margin_m short of the surface, so
     the approach ends in free space) to depth_margin_m past the surface, and the surface must lie within
-    probing.max_range_m. NaN / non-positive depths are unreachable.
+    probing.max_range_m. NaN / non-positive depths are unreachable. With ``body`` (default), the arm must also touch
+    the surface with its tube body inside the limit in the depth map's tissue (``body_clear``).
     """
     cfgs = as_configs(cfg)
     depth = np.asarray(depth_m, dtype=np.float64)
@@ -213,31 +239,39 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
     v, u = np.mgrid[0:camera.height, 0:camera.width]
     dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
     t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
+    tissue = DepthMapTissue(camera, depth) if body else None
     out = np.zeros(len(dirs), dtype=bool)
     for c in cfgs:
         valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= c.probing.max_range_m) & ~out
         idx = np.nonzero(valid)[0]
         if len(idx):
             start, end = first_runs_m(c, dirs[idx])
-            out[idx] = _covers(c, start, end, t_s[idx])
+            covered = _covers(c, start, end, t_s[idx])
+            if tissue is not None:
+                hit = idx[covered]
+                covered[covered] = body_clear(c, dirs[hit] * _stop_range_m(c, t_s[hit])[:, None], tissue)
+            out[idx] = covered
     return out.reshape(camera.height, camera.width)
 
 
 def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | None = None,
-                depth_m: np.ndarray | None = None) -> np.ndarray:
+                depth_m: np.ndarray | None = None, tissue: Tissue | None = None) -> np.ndarray:
     """Index into ``cfgs`` (None: every arm) of the arm each pixel (n, 2) is sent to: one that reaches its ray.
 
     Each arm traces the first reachable run of the ray. Without a depth: of the arms that reach the ray, the
     one whose run starts nearest the lens (ties: the one reaching deepest) -- on validation scenes that arm's
     run covers the surface for >99% of the pixels some arm reaches, so no depth is needed. With ``depth_m``
     (n,) (z of the surface, m; e.g. the predicted depth), of the arms whose run covers it as in
-    reachability_mask, the one with the widest margin on both sides. A ray no arm reaches goes to the first
-    arm, where it fails as unreachable and counts as an attempt.
+    reachability_mask, the one with the widest margin on both sides; with ``tissue`` too, only arms whose body
+    stays clear there (``body_clear``) count as covering (a DepthMapTissue gives the depth when ``depth_m`` is
+    None). A ray no arm reaches goes to the first arm, where it fails as unreachable and counts as an attempt.
     """
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     cfgs = as_configs(cfgs)
     if len(cfgs) == 1 or not len(px):
         return np.zeros(len(px), dtype=np.int64)
+    if depth_m is None and isinstance(tissue, DepthMapTissue):
+        depth_m = tissue.depth_at(px, camera)
     dirs = camera.rays(px)
     runs = [first_runs_m(c, dirs) for c in cfgs]
     start = np.stack([s for s, _ in runs])                                        # (arms, n), NaN: no run
@@ -251,6 +285,10 @@ def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | No
             raise ValueError(f"{len(px)} pixels but {depth.size} depths")
         t_s = depth / dirs[:, 2]
         covers = np.stack([_covers(c, s, e, t_s) for c, (s, e) in zip(cfgs, runs)])
+        if tissue is not None:
+            for k, c in enumerate(cfgs):
+                covers[k, covers[k]] = body_clear(c, dirs[covers[k]] * _stop_range_m(c, t_s[covers[k]])[:, None],
+                                                  tissue)
         margin = np.where(covers, np.minimum(t_s[None] - start, end - t_s[None]), -np.inf)
         score = np.where(covers.any(axis=0)[None], margin, score)
     choice = np.argmax(score, axis=0)

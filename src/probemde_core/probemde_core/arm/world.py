@@ -5,7 +5,8 @@ system must (``mask_from='ground_truth'``: in the true depth, the earlier, optim
 arms (the default) that is the union of what each reaches, and each target goes to an arm that reaches it.
 Every strategy gets fresh simulated arms (their own model errors and tube state), seeded by (generator seed,
 scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
-against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering).
+against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering);
+``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
 from .ordering import check_order
-from .probe import ArmTouch
+from .probe import APPROACHES, ArmTouch
 from .workspace import ArmConfigs, as_configs, reachability_mask
 
 
@@ -33,10 +34,12 @@ class ArmWorld:
     name = "arm_touch"
 
     def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
-                 order: str = "travel"):
+                 order: str = "travel", approach: str = "standoff"):
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
-        self.order = check_order(order)
+        if approach not in APPROACHES:
+            raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
+        self.order, self.approach = check_order(order), approach
         self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from
@@ -59,4 +62,4 @@ class ArmWorld:
     def toucher(self, frame: Any, strategy: str) -> Toucher:
         scene = self._scenes[id(frame)][1]
         rng = np.random.default_rng([self.seed, int(scene.params["seed"]), zlib.crc32(strategy.encode())])
-        return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order)
+        return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach)

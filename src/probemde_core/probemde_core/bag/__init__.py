@@ -5,22 +5,27 @@ A bag is either a single ``.mcap`` file or a rosbag2 directory ``NAME/`` with ``
 ``ros2msg`` schema per type (rosbag2's concatenated definition text), ``cdr`` channels with
 ``offered_qos_profiles`` and ``topic_type_hash`` metadata, lz4-compressed indexed chunks,
 statistics and a summary, plus rosbag2's ``rosbag2`` metadata record (version 9, Jazzy).
+A damaged bag (cut short by a crash, a corrupt chunk or summary) is read as far as it goes, with a
+``BagDamagedWarning`` naming what was skipped; ``recover_bag`` writes a finished copy of it.
 """
 from .cdr import decode_cdr
-from .errors import BagError, BagTruncatedWarning
+from .errors import BagDamagedWarning, BagError, BagMetadataError, BagTruncatedWarning
 from .metadata import METADATA_VERSION
 from .msgdef import message_definition, normalize_type_name, type_description_hash
 from .playback import PlaybackClock, playback_qos
 from .qos import QosProfile, qos_from_yaml, qos_to_yaml
-from .reader import BagInfo, BagMessage, TopicInfo, bag_files, bag_info, read_bag
+from .reader import BagInfo, BagMessage, BagReading, TopicInfo, bag_files, bag_info, read_bag
 from .recover import recover_bag
 from .writer import BagWriter, bag_file_paths
 
 __all__ = [
     "METADATA_VERSION",
+    "BagDamagedWarning",
     "BagError",
     "BagInfo",
     "BagMessage",
+    "BagMetadataError",
+    "BagReading",
     "BagTruncatedWarning",
     "BagWriter",
     "PlaybackClock",

@@ -1,27 +1,74 @@
-"""Rewrite a bag (typically one cut short by a crash) as a complete, finalised bag."""
+"""Rewrite a bag (typically one cut short by a crash, or damaged) as a complete, finalised bag."""
 from __future__ import annotations
 
 import warnings
 from pathlib import Path
 
-from .errors import BagTruncatedWarning
+from .errors import BagDamagedWarning, BagError, BagMetadataError
 from .reader import BagInfo, bag_info, read_bag
 from .writer import BagWriter
 
 
-def recover_bag(src: str | Path, dst: str | Path, overwrite: bool = False) -> BagInfo:
-    """Copy every complete message of ``src`` into a new finalised bag ``dst``; returns the source's info.
+def _source_info(src: str | Path) -> tuple[BagInfo, str]:
+    """The source's info, and a note if its metadata.yaml had to be ignored (unreadable, or naming missing files)."""
+    try:
+        return bag_info(src), ""
+    except BagMetadataError as exc:
+        return bag_info(src, use_metadata=False), f"ignored its metadata.yaml: {exc.problem}"
 
-    Schemas, QoS profiles and type hashes are carried over from the source, so the copy is what
-    the recorder would have written had it closed normally (like ``ros2 bag reindex``).
-    """
-    info = bag_info(src)
-    with BagWriter(dst, overwrite=overwrite) as out:
-        for t in info.topics.values():
+
+def _declare_topics(out: BagWriter, info: BagInfo) -> tuple[list[str], str]:
+    """Declare the source's topics in ``out``: (topics kept, note naming those that cannot be carried over)."""
+    kept, lost = [], []
+    for t in info.topics.values():
+        if not t.type_name or t.message_encoding != "cdr":
+            lost.append(t.name)             # its schema was lost with a damaged chunk, or it is not ROS 2 data
+            continue
+        try:
             out.add_topic(t.name, t.type_name, list(t.qos) or None, definition=t.definition or None,
                           type_hash=t.type_hash)
+        except BagError:                    # e.g. no definition in the bag and none installed
+            lost.append(t.name)
+            continue
+        kept.append(t.name)
+    note = f"left out topic(s) without a usable type: {', '.join(lost)}" if lost else ""
+    return kept, note
+
+
+def _join(*notes: str) -> str:
+    """The non-empty notes as one, ' | '-separated (how BagInfo.note joins its files' notes)."""
+    return " | ".join(n for n in notes if n)
+
+
+def recover_bag(src: str | Path, dst: str | Path, overwrite: bool = False) -> BagInfo:
+    """Copy every readable message of ``src`` into a new finalised bag ``dst``; returns the source's info.
+
+    Schemas, QoS profiles and type hashes are carried over from the source, so the copy is what
+    the recorder would have written had it closed normally (like ``ros2 bag reindex``). The info's
+    ``note`` says everything that was lost: the truncation or damage ``bag_info`` found, corrupt
+    chunks met while reading, messages too short for their type (dropped), topics without a usable
+    type (left out), an ignored metadata.yaml.
+    BagError if ``src`` holds no readable message: ``dst`` is then not created, or (when that was
+    found out only while copying) left empty for the caller to remove.
+    """
+    info, metadata_note = _source_info(src)
+    if info.message_count == 0:
+        raise BagError(f"bag '{src}' holds no complete message: nothing to recover"
+                       + (f" ({info.note})" if info.note else ""))
+    dropped = 0
+    with BagWriter(dst, overwrite=overwrite) as out:
+        kept, topics_note = _declare_topics(out, info)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", BagTruncatedWarning)   # the caller has info.note
-            for m in read_bag(src, info=info):
-                out.add_message(m.topic, m.type_name, m.data, m.log_time_ns)
+            warnings.simplefilter("ignore", BagDamagedWarning)    # the caller gets the returned info's note
+            reading = read_bag(src, kept, info=info)
+            for m in reading:
+                try:
+                    out.add_message(m.topic, m.type_name, m.data, m.log_time_ns)
+                except BagError:     # bytes that do not fit the message's type: not worth keeping
+                    dropped += 1
+        lost = f"dropped {dropped} message(s) whose bytes do not fit their type" if dropped else ""
+        if out.message_count == 0:
+            raise BagError(f"nothing to recover from bag '{src}': no message could be read ("
+                           + _join(info.note, reading.note, lost, topics_note) + ")")
+    info.note = _join(info.note, reading.note, lost, topics_note, metadata_note)
     return info

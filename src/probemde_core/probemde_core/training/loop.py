@@ -58,14 +58,18 @@ def _evaluate(model: torch.nn.Module, split: _Split, ids: np.ndarray, batch: int
 
 
 def _freeze_onto(model: DepthUNet, source: Path, settings: TrainSettings) -> None:
-    """Load a trained member's weights into ``model`` and freeze them: only its variance head is left to train."""
+    """Load a trained member's weights into ``model`` and freeze them: only its variance head is left to train.
+
+    A head the member already has is dropped, so a member with a ``local`` head can get a ``context`` one."""
     trained, cfg = load_checkpoint(source)
     if cfg.get("resolution") != list(settings.resolution) or trained.widths != model.widths \
             or trained.convs_per_stage != model.convs_per_stage or trained.sparse_channels != model.sparse_channels:
         raise ProbeMDEError(f"--heads-on: '{source}.json' ({cfg.get('architecture')}, {cfg.get('resolution')}) is not "
                             f"the profile's network at {settings.resolution[0]}x{settings.resolution[1]}")
     head = set(model.variance_head_parameters())
-    missing, unexpected = model.load_state_dict(trained.state_dict(), strict=False)
+    old_head = set(trained.variance_head_parameters())
+    weights = {k: v for k, v in trained.state_dict().items() if k not in old_head}
+    missing, unexpected = model.load_state_dict(weights, strict=False)
     if unexpected or set(missing) != head:
         raise ProbeMDEError(f"--heads-on: '{source}' does not fit (missing {sorted(set(missing) - head)}, "
                             f"unexpected {sorted(unexpected)})")

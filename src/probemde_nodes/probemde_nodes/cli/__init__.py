@@ -16,7 +16,7 @@ from probemde_core import __version__
 from probemde_core.errors import ProbeMDEError
 
 #: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
-ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay")
+ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag")
 _HELPERS = {"common", "__main__"}
 
 

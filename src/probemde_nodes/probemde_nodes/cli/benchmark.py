@@ -101,6 +101,10 @@ def register(subparsers) -> None:
     p.add_argument("--arm-order", choices=("travel", "given"), default="travel",
                    help="with --probe arm: probe each batch in the order that turns the tubes least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
+    p.add_argument("--arm-approach", choices=("standoff", "ray"), default="standoff",
+                   help="with --probe arm: start each probe's slow trace probing.standoff_m (config/arm.yaml) in "
+                        "front of the predicted surface, the tubes extending there at approach speed (default), or "
+                        "at the ray's first reachable point")
     p.add_argument("--arms", choices=("right", "left", "both"), default="both",
                    help="with --probe arm: which arm(s) of the Virtuoso system probe (default both: a pixel is "
                         "reachable if either arm reaches it, and goes to an arm that does)")
@@ -160,13 +164,14 @@ def run(args: argparse.Namespace) -> int:
         from probemde_core.arm.world import ArmWorld
 
         world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
-                         mask_from=args.arm_mask, order=args.arm_order)
+                         mask_from=args.arm_mask, order=args.arm_order, approach=args.arm_approach)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
         extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
-                                               "arms": args.arms} if args.probe == "arm" else {})},
+                                               "arm_approach": args.arm_approach, "arms": args.arms}
+                                              if args.probe == "arm" else {})},
         world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain)
     doc = result.to_json()
     report = markdown_report(doc)

@@ -26,7 +26,10 @@ def register(sub) -> None:
                     "(the paper's physical experiments, Table II / Fig. 5): on a bag from `probemde session "
                     "--exhaustive N` (or a lab's own recording of the camera and /probemde/measurements), replay "
                     "each strategy offline, snapping every query to the nearest recorded probe not yet used, and "
-                    "evaluate on the recorded probes not given to the model - no dense ground truth used.")
+                    "evaluate on the recorded probes not given to the model - no dense ground truth used. "
+                    "A damaged bag (cut short, corrupt chunks or summary) is read as far as it can be and, in "
+                    "protocol 'session', a malformed message is skipped; both are reported on 'warning:' lines "
+                    "(exit 0 while a completed iteration is left, else one error line and exit 2).")
     p.add_argument("bag", type=Path, help="session bag (rosbag2 directory or .mcap file)")
     p.add_argument("--protocol", choices=("session", "exhaustive"), default="session",
                    help="session: metrics per iteration vs the ground-truth topic (default); exhaustive: the "
@@ -57,16 +60,17 @@ def run(args: argparse.Namespace) -> int:
     given = [f"--{k.replace('_', '-')}" for k in EXHAUSTIVE_ONLY if getattr(args, k) is not None]
     if given:
         raise ProbeMDEError(f"{', '.join(given)} only apply to --protocol exhaustive")
-    assembler, info = assemble_bag(args.bag)
-    if info.truncated:
-        print(f"warning: {info.note}")
-    print(f"bag {args.bag}: strategy {assembler.strategy}, {len(assembler.snapshots)} iterations")
+    assembler, _, report = assemble_bag(args.bag)
+    for line in report.warnings():
+        print(f"warning: {line}")
+    skipped = f", {report.skipped_total} malformed message(s) skipped" if report.skipped_total else ""
+    print(f"bag {args.bag}: strategy {assembler.strategy}, {len(assembler.snapshots)} iterations{skipped}")
     print(TABLE_HEADER)
     for snap in assembler.snapshots:
         print(metrics_line(snap))
     if args.json:
         doc = {**results_doc(assembler, {"bag": str(args.bag), "seed": assembler.seed, "source": "bag"}),
-               "bag": str(args.bag)}
+               "bag": str(args.bag), "skipped_messages": report.skipped, "warnings": report.warnings()}
         write_json(args.json, doc)
     return 0
 

@@ -10,6 +10,7 @@ from probemde_core.arm.config import ARM_SELECTIONS, arm_selection, load_arm_con
 from probemde_core.arm.probe import ArmTouch
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
+from probemde_core.render import render_frame
 from probemde_core.scene import AirwayScene
 
 from .common import add_json_option, non_negative_int, progress, resolution
@@ -34,7 +35,8 @@ def register(sub) -> None:
                     "urdf/virtuoso_arm_left.urdf): each pixel goes to an arm that reaches its ray, whose tip traces "
                     "the ray until the capacitance sensor feels tissue; the sensed point is re-projected to (u, v, "
                     "depth) and compared with the ground truth at that pixel. Probes run in the order given, one "
-                    "at a time.")
+                    "at a time. A probe stops (safety_stop) before a tube's body would press deeper than "
+                    "safety.max_body_penetration_m, less body_margin_m, into the surface the camera sees.")
     p.add_argument("--seed", type=non_negative_int, required=True, help="scene seed")
     p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
     p.add_argument("--pixels", type=pixel, nargs="+", required=True, metavar="U,V",
@@ -60,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
                             f"(u in [0, {width - 1}], v in [0, {height - 1}])")
     touch = ArmTouch(scene, camera, load_arm_configs(arm_selection(args.arms)),
                      np.random.default_rng([args.arm_seed, 0xA24]), order="given")
+    touch.see(render_frame(scene, width, height).depth)   # the tube bodies are checked against the visible surface
     results = [touch.probe_pixel(px) for px in progress(args.pixels, desc="probing", unit="probe")]
     several = len(touch.arms) > 1
     for r in results:

@@ -18,7 +18,9 @@ def register(sub) -> None:
         description="Publish every message of a bag (a rosbag2 directory or a .mcap file, e.g. from "
                     "'probemde session') onto its original topic, with the recorded timing scaled by --rate and "
                     "each topic's recorded QoS, so another stack can subscribe to /probemde/depth from a "
-                    "recording. Honours ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE. Ctrl-C stops.")
+                    "recording. Honours ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE. Ctrl-C stops. A damaged bag "
+                    "(cut short, corrupt chunks or summary) is replayed as far as it can be read, with a 'warning:' "
+                    "line saying what was skipped; 'probemde bag repair' makes a finished copy.")
     p.add_argument("bag", type=Path, metavar="BAG", help="bag directory or .mcap file")
     p.add_argument("--rate", type=positive_float, default=1.0,
                    help="playback speed factor: 2 plays twice as fast, 0.5 half as fast (default: 1)")
@@ -42,9 +44,11 @@ def run(args: argparse.Namespace) -> int:
                         log=lambda text: print(f"probemde replay: {text}", file=sys.stderr),
                         progress=lambda total, desc: progress(total=total, desc=desc, unit="msg"))
     n = report.message_count
+    skipped = f", {report.skipped} skipped in corrupt chunks" if report.skipped else ""
     print(f"replayed {n} messages on {len(report.topics)} topics from {args.bag} in {report.wall_s:.1f} s "
-          f"(rate {args.rate:g})")
+          f"(rate {args.rate:g}){skipped}")
     if args.json:
         write_json(args.json, {"bag": str(args.bag), "rate": args.rate, "loops": report.loops,
-                               "wall_s": report.wall_s, "published": report.counts, "message_count": n})
+                               "wall_s": report.wall_s, "published": report.counts, "message_count": n,
+                               "skipped": report.skipped})
     return 0

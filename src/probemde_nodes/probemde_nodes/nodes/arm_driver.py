@@ -1,6 +1,7 @@
 """Concentric-tube arm driver (simulated Virtuoso arms, right and left by default): sends each target ray to an
 arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: its prefixed
-joint names, its base frame), the capacitance signal, markers and all measurements so far.
+joint names, its base frame), the capacitance signal, markers and all measurements so far. The tube bodies are
+checked against the tissue of the latest /probemde/depth (the prediction the planner plans from; arm/body.py).
 
 A lab's own arm driver replaces this node by answering /probemde/probe_targets with a
 /probemde/measurements cloud (x, y, z in camera_optical, u, v) stamped like the targets it answers.
@@ -14,20 +15,22 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, JointState, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import SimulatedArm, probe, visiting_order
+from probemde_core.arm.probe import APPROACHES, SimulatedArm, probe_target, visiting_order
 from probemde_core.arm.urdf import base_link
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
 
-from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, numpy_to_cloud, status_message
+from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
+    status_message
 from ..node_util import declare, declare_arm_configs, run_node, topic_qos
 
 ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inner_translation"]
@@ -44,6 +47,12 @@ class ArmDriver(Node):
         self.order = declare(self, "probe_order", "travel", "how a batch of targets is probed: 'travel' (each arm's "
                              "targets in least-rotation order, as the benchmark) or 'given' (the planner's order)")
         check_order(self.order)                # "probe order must be one of travel, given": the parameter probe_order
+        self.approach = declare(self, "probe_approach", "standoff", "where each probe's slow trace starts: "
+                                "'standoff' (probing.standoff_m in front of the latest predicted depth, as the "
+                                "benchmark) or 'ray' (the ray's first reachable point)")
+        if self.approach not in APPROACHES:
+            raise ProbeMDEError(f"parameter probe_approach must be one of {', '.join(APPROACHES)}, "
+                                f"got '{self.approach}'")
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
@@ -53,6 +62,7 @@ class ArmDriver(Node):
         self.simulated_s = 0.0
         self.compute_s = 0.0
         self.pending = None                    # targets that came before the scene and camera info
+        self.depth = None                      # latest predicted depth (m), the tissue the body is checked against
         self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], topic_qos(TOPICS["joint_states"]))
         self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], topic_qos(TOPICS["capacitance"]))
         self.meas_pub = self.create_publisher(PointCloud2, TOPICS["measurements"], topic_qos(TOPICS["measurements"]))
@@ -62,6 +72,7 @@ class ArmDriver(Node):
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
                                  topic_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
+        self.create_subscription(Image, TOPICS["depth"], self.on_depth, topic_qos(TOPICS["depth"]))
         self.get_logger().info(f"arms: {', '.join(f'{c.name} ({c.source})' for c in self.cfgs)}")
         self.publish_status(PHASE_WAITING)
 
@@ -95,6 +106,21 @@ class ArmDriver(Node):
             return
         self.answer_pending()
 
+    def on_depth(self, msg: Image) -> None:
+        try:
+            depth = image_to_numpy(msg, "32FC1").astype(np.float64)
+        except ValueError as exc:
+            self.get_logger().warning(f"ignoring depth: {exc}", throttle_duration_sec=5.0)
+            return
+        self.depth = depth
+
+    def tissue(self) -> DepthMapTissue | None:
+        """The latest predicted depth as the tissue the tube bodies are checked against (None before one)."""
+        if self.depth is None or self.camera is None:
+            return None
+        h, w = self.depth.shape
+        return DepthMapTissue(self.camera.scaled(w, h), self.depth)
+
     def on_targets(self, msg: PointCloud2) -> None:
         if self.scene is None or self.camera is None:
             self.pending = msg                 # answered once the scene and camera info are in
@@ -113,10 +139,11 @@ class ArmDriver(Node):
         markers = MarkerArray()
         # each target on an arm that reaches its ray, in travel order (or the planner's); the arms take turns
         pixels = uv[ok]
-        assigned = assign_arms(self.camera, pixels, self.cfgs)
+        tissue = self.tissue()
+        assigned = assign_arms(self.camera, pixels, self.cfgs, tissue=tissue)
         order = visiting_order(self.arms, self.camera, pixels, assigned, self.order)
         for pixel, k in zip(pixels[order], assigned[order]):
-            result = probe(self.scene, self.camera, pixel, arm=self.arms[k], rng=self.rng)
+            result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach)
             self.statuses[result.status] += 1
             self.simulated_s += result.duration_s
             self.compute_s += result.compute_s

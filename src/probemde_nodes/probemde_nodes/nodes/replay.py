@@ -15,8 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from probemde_core.bag import BagError, PlaybackClock, QosProfile, bag_info, normalize_type_name, playback_qos, read_bag
-from probemde_core.bag.errors import BagTruncatedWarning
+from probemde_core.bag import (
+    BagError,
+    BagReading,
+    PlaybackClock,
+    QosProfile,
+    bag_info,
+    normalize_type_name,
+    playback_qos,
+    read_bag,
+)
+from probemde_core.bag.errors import BagDamagedWarning
 from probemde_core.contract import REPLAY
 from probemde_core.errors import ProbeMDEError
 
@@ -30,6 +39,7 @@ class ReplayReport:
     counts: dict[str, int]         # messages published per topic
     loops: int
     wall_s: float
+    skipped: int = 0               # messages lost in chunks found corrupt while reading (first loop)
 
     @property
     def message_count(self) -> int:
@@ -85,17 +95,26 @@ def _stderr(text: str) -> None:
     print(text, file=sys.stderr)
 
 
+def _report_damage(reading: BagReading, counts: dict[str, int], log: Callable[[str], None]) -> int:
+    """Log the corrupt chunks one pass over the bag skipped; BagError if they left nothing to publish."""
+    if reading.note and not any(counts.values()):
+        raise BagError(f"nothing to replay: {reading.note}")
+    if reading.note:
+        log(f"warning: {reading.note}")
+    return reading.skipped_messages
+
+
 def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
                delay: float = 0.5, wait_for_subscribers: float = 0.0, log: Callable[[str], None] = _stderr,
                progress: Callable[[int, str], Any] | None = None) -> ReplayReport:
     """Publish every message of ``bag`` (of ``topics``; all by default) with its recorded timing divided by
     ``rate``, again and again with ``loop`` until Ctrl-C (KeyboardInterrupt, re-raised after the node is shut down).
 
-    ``log`` gets the warnings (a truncated bag, an interrupted replay); ``progress(total, desc)`` makes a bar
-    with update(n) and close().
+    ``log`` gets the warnings (a truncated or damaged bag, an interrupted replay); ``progress(total, desc)``
+    makes a bar with update(n) and close(). BagError if damage leaves nothing to publish.
     """
     info = bag_info(bag)
-    if info.truncated:
+    if info.damaged:
         log(f"warning: {info.note}")
     if info.message_count == 0:
         raise BagError(f"bag '{bag}' holds no messages")
@@ -115,7 +134,7 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     counts = {t: 0 for t in chosen}
-    loops = 0
+    loops = skipped = 0
     start = time.monotonic()
     try:
         node = rclpy.create_node(REPLAY)
@@ -128,12 +147,13 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
             time.sleep(0.05)
         time.sleep(delay)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", BagTruncatedWarning)   # already said once above
+            warnings.simplefilter("ignore", BagDamagedWarning)     # said through log, once
             while True:
                 loops += 1
                 clock = None
                 bar = progress(total, f"replay x{rate:g}" + (f" loop {loops}" if loop else "")) if progress else None
-                for msg in read_bag(bag, topics=chosen, info=info):
+                reading = read_bag(bag, topics=chosen, info=info)
+                for msg in reading:
                     if clock is None:
                         clock = PlaybackClock(rate, msg.log_time_ns, time.monotonic())
                     _sleep_until(clock.due_s(msg.log_time_ns))
@@ -143,6 +163,8 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
                         bar.update(1)
                 if bar is not None:
                     bar.close()
+                if loops == 1:
+                    skipped = _report_damage(reading, counts, log)
                 if not loop:
                     break
         for p in pubs.values():                               # let reliable readers receive the tail
@@ -156,7 +178,8 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
         rclpy.try_shutdown()
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
-    return ReplayReport(bag=bag, topics=chosen, counts=counts, loops=loops, wall_s=time.monotonic() - start)
+    return ReplayReport(bag=bag, topics=chosen, counts=counts, loops=loops, wall_s=time.monotonic() - start,
+                        skipped=skipped)
 
 
 def main(argv: list[str] | None = None) -> int:

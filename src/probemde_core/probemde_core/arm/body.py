@@ -1,0 +1,114 @@
+"""Whole-arm safety: how far the concentric tubes' bodies (not only the probe tip) press into tissue.
+
+The tip is meant to touch; the tubes behind it are not. A tube's surface lies its radius around the backbone,
+so a backbone point at signed distance ``sd`` from undeformed tissue puts the surface ``radius - sd`` into it.
+The probe wire (the last ``probe_wire.length_m``) is the tip's and is left to the tip's own limit
+(safety.max_penetration_m). ``DepthMapTissue`` is the tissue a controller can know: the surface seen in a
+depth map (a prediction), as an approximate signed distance.
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..camera import PinholeCamera, nearest_pixel, rescale_uv
+from .config import ArmConfig
+
+#: points per backbone segment on the tube surfaces' axis (segments are <= 3.8 mm: points <= 0.5 mm apart)
+POINTS_PER_SEGMENT = 8
+
+
+class Tissue(Protocol):
+    """Anything with a signed distance (m, negative inside tissue) at camera_optical points (N, 3)."""
+
+    def signed_distance(self, points_m: np.ndarray) -> np.ndarray: ...
+
+
+def body_axis(backbone_m: np.ndarray, names: list[str], cfg: ArmConfig,
+              points_per_segment: int = POINTS_PER_SEGMENT) -> tuple[np.ndarray, np.ndarray]:
+    """Points (B, Q, 3) along the tubes' backbone from the channel exit to the inner tube's end, and each point's
+    tube radius (Q,) (m): the body the tip's limit does not cover. ``backbone_m`` (B, P, 3) and ``names`` as
+    ArmKinematics.backbone / backbone_names."""
+    bb = np.asarray(backbone_m, dtype=np.float64)
+    start = next(i for i, n in enumerate(names) if n.endswith("channel_exit"))
+    outer_end = next(i for i, n in enumerate(names) if n.endswith("outer_tip"))
+    inner_end = next(i for i, n in enumerate(names) if n.endswith("inner_tip"))
+    body = bb[:, start:inner_end + 1]
+    f = np.arange(points_per_segment) / points_per_segment
+    seg = body[:, :-1, None] + f[None, None, :, None] * (body[:, 1:, None] - body[:, :-1, None])
+    points = np.concatenate([seg.reshape(len(bb), -1, 3), body[:, -1:]], axis=1)
+    seg_radius = np.where(np.arange(start, inner_end) < outer_end, cfg.outer.outer_diameter_m,
+                          cfg.inner.outer_diameter_m) / 2.0
+    radius = np.concatenate([np.repeat(seg_radius, points_per_segment), [cfg.inner.outer_diameter_m / 2.0]])
+    return points, radius
+
+
+def controller_limit_m(cfg: ArmConfig) -> float:
+    """How far the controller lets its nominal tube body press into the tissue it knows (m): the limit less the
+    margin for the real arm's deviation from the model."""
+    return cfg.safety.max_body_penetration_m - cfg.safety.body_margin_m
+
+
+def body_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tissue) -> np.ndarray:
+    """Deepest press (B,) of the tube surfaces into ``tissue`` per pose (m; <= 0 where the body is clear)."""
+    p = np.asarray(points_m, dtype=np.float64)
+    sd = np.asarray(tissue.signed_distance(p.reshape(-1, 3)), dtype=np.float64).reshape(p.shape[:2])
+    r = np.asarray(radius_m, dtype=np.float64)
+    return (np.broadcast_to(r, sd.shape) - sd).max(axis=1)
+
+
+def carved_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tissue, ray: np.ndarray,
+                         free_to_m: np.ndarray, free_radius_m: float) -> np.ndarray:
+    """``body_penetration_m`` in ``tissue`` less what the tip has shown to be free: for pose b, the stretch of the unit
+    ``ray`` from the lens to ``free_to_m[b]`` (m), which the tip crossed without touching, and everything within
+    ``free_radius_m`` of it (a predicted surface that is wrong on the ray is wrong around it too)."""
+    p = np.asarray(points_m, dtype=np.float64)
+    sd = np.asarray(tissue.signed_distance(p.reshape(-1, 3)), dtype=np.float64).reshape(p.shape[:2])
+    along = np.clip(p @ ray, 0.0, np.asarray(free_to_m, dtype=np.float64)[:, None])   # (B, Q)
+    free = free_radius_m - np.linalg.norm(p - along[..., None] * ray, axis=2)
+    r = np.broadcast_to(np.asarray(radius_m, dtype=np.float64), sd.shape)
+    return (r - np.maximum(sd, free)).max(axis=1)
+
+
+class DepthMapTissue:
+    """The tissue surface a depth map shows, as an approximate signed distance (m) in camera_optical.
+
+    Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
+    distance); a point is inside (negative) when it projects into the image behind the surface there. What the
+    camera does not see (outside the view, behind occluders) counts as free: the check is only as good as the map.
+    """
+
+    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray):
+        depth = np.asarray(depth_m, dtype=np.float64)
+        if depth.shape != (camera.height, camera.width):
+            raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
+        self.camera, self.depth = camera, depth
+        v, u = np.mgrid[0:camera.height, 0:camera.width]
+        d = depth.ravel()
+        ok = np.isfinite(d) & (d > 0)
+        uv = np.stack([u.ravel(), v.ravel()], axis=1)[ok]
+        self._tree = cKDTree(camera.back_project(uv, d[ok])) if ok.any() else None
+
+    def depth_at(self, pixels_uv: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+        """The map's depth (m) at pixels (n, 2) of ``camera`` (the same view at any resolution), nearest pixel."""
+        c = self.camera
+        rows, cols = nearest_pixel(rescale_uv(pixels_uv, (camera.width, camera.height), (c.width, c.height)),
+                                   c.width, c.height)
+        return self.depth[rows, cols]
+
+    def signed_distance(self, points_m: np.ndarray) -> np.ndarray:
+        p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        if self._tree is None:
+            return np.full(len(p), np.inf)
+        dist, _ = self._tree.query(p)
+        front = p[:, 2] > 1e-9
+        uv = np.full((len(p), 2), -1.0)
+        uv[front], _ = self.camera.project(p[front])
+        inside = front & self.camera.contains(uv)
+        cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, self.camera.width - 1)
+        rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.camera.height - 1)
+        with np.errstate(invalid="ignore"):
+            behind = inside & (p[:, 2] > self.depth[rows, cols])
+        return np.where(behind, -dist, dist)

@@ -1,0 +1,129 @@
+"""Whole-arm safety: the tube bodies' axis and radii, the depth-map tissue, the mask's body check and the probe's
+body guard (issue 13, "whole-arm safety"). The property test over random probes is in test_arm_probe.py."""
+import numpy as np
+import pytest
+
+from probemde_core.arm import arcs
+from probemde_core.arm.body import (DepthMapTissue, body_axis, body_penetration_m, carved_penetration_m,
+                                    controller_limit_m)
+from probemde_core.arm.config import load_arm_config, load_arm_configs
+from probemde_core.arm.kinematics import arm_kinematics
+from probemde_core.arm.probe import ArmTouch
+from probemde_core.arm.workspace import reachability_mask
+from probemde_core.camera import PinholeCamera
+from probemde_core.config import split_seed_ranges
+from probemde_core.errors import ProbeMDEError
+from probemde_core.render import render_frame
+from probemde_core.scene import AirwayScene
+
+VAL_SEEDS = split_seed_ranges()["val"]
+
+
+class Plane:
+    """Tissue filling z >= depth_m (a wall facing the camera)."""
+
+    def __init__(self, depth_m):
+        self.depth_m = depth_m
+
+    def signed_distance(self, points_m):
+        return self.depth_m - np.asarray(points_m)[:, 2]
+
+
+def test_depth_map_tissue_of_a_flat_wall_is_its_signed_distance():
+    cam = PinholeCamera.from_fov(48, 48, 85.0)
+    tissue = DepthMapTissue(cam, np.full((48, 48), 0.010))
+    pts = np.array([[0.0, 0.0, 0.008], [0.0, 0.0, 0.0115], [0.0005, -0.0005, 0.0095], [0.0, 0.05, 0.001]])
+    sd = tissue.signed_distance(pts)
+    np.testing.assert_allclose(sd[:3], [0.002, -0.0015, 0.0005], atol=2e-4)    # within a pixel's footprint
+    assert sd[3] > 0                                   # out of view: free (what the camera does not see)
+    np.testing.assert_allclose(tissue.depth_at(np.array([[5.0, 7.0]]), cam.scaled(24, 24)), [0.010])
+    assert np.isinf(DepthMapTissue(cam, np.full((48, 48), np.nan)).signed_distance(pts)).all()
+    with pytest.raises(ValueError, match="does not match"):
+        DepthMapTissue(cam, np.ones((10, 10)))
+
+
+def test_body_axis_runs_from_the_channel_exit_to_the_inner_tube_end_and_the_closed_form_agrees():
+    for cfg in load_arm_configs():
+        kin = arm_kinematics(cfg)
+        a = np.random.default_rng(0).uniform(kin.lower.numpy(), kin.upper.numpy(), (20, 4))
+        bb = kin.backbone(a).numpy()
+        points, radius = body_axis(bb, kin.backbone_names, cfg)
+        names = kin.backbone_names
+        exit_, inner = [next(i for i, n in enumerate(names) if n.endswith(s)) for s in ("channel_exit", "inner_tip")]
+        np.testing.assert_allclose(points[:, 0], bb[:, exit_])
+        np.testing.assert_allclose(points[:, -1], bb[:, inner])       # the probe wire is the tip's, not the body's
+        assert set(np.unique(radius)) == {cfg.outer.outer_diameter_m / 2, cfg.inner.outer_diameter_m / 2}
+        closed, closed_radius = arcs.body_axis_camera(cfg, a)
+        np.testing.assert_allclose(closed[:, -1], bb[:, inner], atol=1e-8)
+        np.testing.assert_allclose(closed[:, 0], bb[:, exit_], atol=1e-8)
+        assert closed_radius[0] == radius[0] and closed_radius[-1] == radius[-1]
+
+
+def test_body_penetration_counts_the_tube_radius():
+    cfg = load_arm_config()
+    points = np.array([[[0.0, 0.0, 0.009], [0.0, 0.0, 0.0095]]])
+    radius = np.array([cfg.outer.outer_diameter_m / 2, cfg.inner.outer_diameter_m / 2])
+    pen = body_penetration_m(points, radius, Plane(0.010))
+    np.testing.assert_allclose(pen, [radius[1] - 0.0005])           # the inner tube, 0.5 mm short of the wall
+    assert controller_limit_m(cfg) == pytest.approx(cfg.safety.max_body_penetration_m - cfg.safety.body_margin_m)
+
+
+def test_free_space_the_tip_crossed_is_carved_out_of_a_wrong_map():
+    """A predicted wall at 10 mm that the tip crossed to 12 mm untouched is wrong near the ray: body points within
+    free_radius of the crossed stretch stop counting as pressed; points farther off the ray still do."""
+    ray = np.array([0.0, 0.0, 1.0])
+    near = np.array([[[0.0005, 0.0, 0.0105]]])                 # on the crossed stretch, 0.5 mm into the map's wall
+    far = np.array([[[0.004, 0.0, 0.0105]]])                   # 4 mm off the ray
+    radius = np.array([0.0006])
+    wall = Plane(0.010)
+    for pts in (near, far):
+        np.testing.assert_allclose(carved_penetration_m(pts, radius, wall, ray, np.array([0.0]), 0.002),
+                                   body_penetration_m(pts, radius, wall))          # nothing crossed: the map
+    assert carved_penetration_m(near, radius, wall, ray, np.array([0.012]), 0.002)[0] < 0
+    np.testing.assert_allclose(carved_penetration_m(far, radius, wall, ray, np.array([0.012]), 0.002),
+                               body_penetration_m(far, radius, wall))
+
+
+def test_body_limits_are_validated():
+    cfg = load_arm_config()
+    with pytest.raises(ProbeMDEError, match="max_body_penetration_m"):
+        cfg.replace(**{"safety.max_body_penetration_m": -0.001})
+    with pytest.raises(ProbeMDEError, match="body_margin_m"):
+        cfg.replace(**{"safety.body_margin_m": -0.001})
+
+
+@pytest.fixture(scope="module")
+def val_world():
+    scene = AirwayScene.from_seed(VAL_SEEDS[0])
+    return scene, render_frame(scene, 40, 40)
+
+
+def test_the_mask_leaves_out_pixels_whose_tube_body_would_press_into_the_wall(val_world):
+    scene, frame = val_world
+    with_body = reachability_mask(frame.camera, frame.depth)
+    without = reachability_mask(frame.camera, frame.depth, body=False)
+    assert (with_body <= without).all() and with_body.sum() < without.sum()
+    assert with_body.sum() > 0.5 * without.sum()
+
+
+def test_the_body_guard_stops_probes_that_would_press_the_tubes_into_tissue(val_world):
+    """Without the guard the tubes of some mask-reachable probes press past the limit; with the visible surface as
+    the tissue, the same probes stop first (safety_stop, naming the body), and contacts stay contacts."""
+    scene, frame = val_world
+    reach = reachability_mask(frame.camera, frame.depth, body=False)
+    v, u = np.nonzero(reach)
+    px = np.stack([u, v], 1)[np.random.default_rng(1).choice(len(u), 24, replace=False)]
+    free = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3))
+    free(px)
+    limit = load_arm_config().safety.max_body_penetration_m
+    pressed = [r.max_body_penetration_m > limit for r in free.results]
+    assert any(pressed)
+    guarded = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3))
+    guarded.see(frame.depth)
+    guarded(px)
+    stops = [r for r in guarded.results if "tube body" in r.reason]
+    assert stops and all(r.status == "safety_stop" for r in stops)
+    worst_free = max(r.max_body_penetration_m for r in free.results)
+    worst_guarded = max(r.max_body_penetration_m for r in guarded.results)
+    assert worst_guarded < worst_free
+    assert sum(r.status == "contact" for r in guarded.results) >= len(px) // 2
