@@ -78,7 +78,10 @@ class DepthMapTissue:
     Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
     distance); a point is inside (negative) when it projects into the image behind the surface there. What the
     camera does not see (outside the view, behind occluders) counts as free: the check is only as good as the map.
+    Distances beyond FAR_M are reported as FAR_M (no body check needs them; the search is much faster).
     """
+
+    FAR_M = 0.005
 
     def __init__(self, camera: PinholeCamera, depth_m: np.ndarray):
         depth = np.asarray(depth_m, dtype=np.float64)
@@ -102,7 +105,8 @@ class DepthMapTissue:
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         if self._tree is None:
             return np.full(len(p), np.inf)
-        dist, _ = self._tree.query(p)
+        dist, _ = self._tree.query(p, distance_upper_bound=self.FAR_M)
+        dist = np.minimum(dist, self.FAR_M)
         front = p[:, 2] > 1e-9
         uv = np.full((len(p), 2), -1.0)
         uv[front], _ = self.camera.project(p[front])
