@@ -116,6 +116,11 @@ def test_log_variance_head_is_optional_recorded_and_grouped_alike():
     assert log_depth.shape == log_var.shape == (2, 1, 16, 16)
     torch.testing.assert_close(log_depth, members[0](x, s))            # the depth path is the paper's network
     assert float(log_var.detach().mean()) == pytest.approx(-4.0, abs=0.5)   # initialised near INIT_LOG_VARIANCE
+    _assert_grouped_matches_members(members, x, s)
+
+
+def _assert_grouped_matches_members(members, x, s):
+    """GroupedUNet over ``members`` gives each member's own depth and log-variance."""
     g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
     for k, m in enumerate(members):
         d, v = m(x, s, with_log_variance=True)
@@ -143,11 +148,7 @@ def test_context_variance_head_sees_where_the_touches_are_and_is_grouped_alike()
     far[:, :, 4, 4], far[:, :, 28, 28] = -1.0, 5.0
     moved = members[0](x, far, with_log_variance=True)[1]
     assert not torch.allclose(moved[..., :10, :10], log_var[..., :10, :10]), "the head sees where the touch is"
-    g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
-    for k, m in enumerate(members):
-        d, v = m(x, s, with_log_variance=True)
-        torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
-        torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)
+    _assert_grouped_matches_members(members, x, s)
 
 
 def test_touch_maps_equal_a_square_max_filter_at_every_radius():

@@ -26,8 +26,7 @@ class Tissue(Protocol):
     def signed_distance(self, points_m: np.ndarray) -> np.ndarray: ...
 
 
-def body_axis(backbone_m: np.ndarray, names: list[str], cfg: ArmConfig,
-              points_per_segment: int = POINTS_PER_SEGMENT) -> tuple[np.ndarray, np.ndarray]:
+def body_axis(backbone_m: np.ndarray, names: list[str], cfg: ArmConfig) -> tuple[np.ndarray, np.ndarray]:
     """Points (B, Q, 3) along the tubes' backbone from the channel exit to the inner tube's end, and each point's
     tube radius (Q,) (m): the body the tip's limit does not cover. ``backbone_m`` (B, P, 3) and ``names`` as
     ArmKinematics.backbone / backbone_names."""
@@ -36,12 +35,12 @@ def body_axis(backbone_m: np.ndarray, names: list[str], cfg: ArmConfig,
     outer_end = next(i for i, n in enumerate(names) if n.endswith("outer_tip"))
     inner_end = next(i for i, n in enumerate(names) if n.endswith("inner_tip"))
     body = bb[:, start:inner_end + 1]
-    f = np.arange(points_per_segment) / points_per_segment
+    f = np.arange(POINTS_PER_SEGMENT) / POINTS_PER_SEGMENT
     seg = body[:, :-1, None] + f[None, None, :, None] * (body[:, 1:, None] - body[:, :-1, None])
     points = np.concatenate([seg.reshape(len(bb), -1, 3), body[:, -1:]], axis=1)
     seg_radius = np.where(np.arange(start, inner_end) < outer_end, cfg.outer.outer_diameter_m,
                           cfg.inner.outer_diameter_m) / 2.0
-    radius = np.concatenate([np.repeat(seg_radius, points_per_segment), [cfg.inner.outer_diameter_m / 2.0]])
+    radius = np.concatenate([np.repeat(seg_radius, POINTS_PER_SEGMENT), [cfg.inner.outer_diameter_m / 2.0]])
     return points, radius
 
 
@@ -66,8 +65,9 @@ def carved_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tis
     ``free_radius_m`` of it (a predicted surface that is wrong on the ray is wrong around it too)."""
     p = np.asarray(points_m, dtype=np.float64)
     sd = np.asarray(tissue.signed_distance(p.reshape(-1, 3)), dtype=np.float64).reshape(p.shape[:2])
-    along = np.clip(p @ ray, 0.0, np.asarray(free_to_m, dtype=np.float64)[:, None])   # (B, Q)
-    free = free_radius_m - np.linalg.norm(p - along[..., None] * ray, axis=2)
+    free_to = np.asarray(free_to_m, dtype=np.float64)[:, None]
+    along = np.clip(p @ ray, 0.0, free_to)                                               # (B, Q)
+    free = np.where(free_to > 0, free_radius_m - np.linalg.norm(p - along[..., None] * ray, axis=2), -np.inf)
     r = np.broadcast_to(np.asarray(radius_m, dtype=np.float64), sd.shape)
     return (r - np.maximum(sd, free)).max(axis=1)
 

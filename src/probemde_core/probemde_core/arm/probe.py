@@ -32,6 +32,14 @@ STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 #: where a probe's slow trace starts: 'standoff' (probing.standoff_m in front of the predicted surface, once a depth
 #: map was seen) or 'ray' (the ray's first reachable point)
 APPROACHES = ("standoff", "ray")
+
+
+def check_approach(approach: str) -> str:
+    """``approach`` if it is one of APPROACHES, else a ProbeMDEError naming the choices."""
+    if approach not in APPROACHES:
+        raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
+    return approach
+
 CHUNK_WAYPOINTS = 16        # waypoints solved per IK batch (8 mm at 0.5 mm spacing)
 SUBNODES = 10               # FK nodes per waypoint interval; control samples interpolate between them
 APPROACH_NODE_M = 1e-4      # FK node spacing (in extension) on the approach move
@@ -689,9 +697,8 @@ class ArmTouch:
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
                  rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff"):
-        if approach not in APPROACHES:
-            raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
-        self.scene, self.camera, self.order, self.approach = scene, camera, check_order(order), approach
+        self.scene, self.camera = scene, camera
+        self.order, self.approach = check_order(order), check_approach(approach)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)

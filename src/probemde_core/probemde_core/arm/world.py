@@ -21,7 +21,7 @@ from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
 from .ordering import check_order
-from .probe import APPROACHES, ArmTouch
+from .probe import ArmTouch, check_approach
 from .workspace import ArmConfigs, as_configs, reachability_mask
 
 
@@ -37,9 +37,7 @@ class ArmWorld:
                  order: str = "travel", approach: str = "standoff"):
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
-        if approach not in APPROACHES:
-            raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
-        self.order, self.approach = check_order(order), approach
+        self.order, self.approach = check_order(order), check_approach(approach)
         self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from

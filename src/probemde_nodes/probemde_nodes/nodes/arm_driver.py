@@ -22,7 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import APPROACHES, SimulatedArm, probe_target, visiting_order
+from probemde_core.arm.probe import SimulatedArm, check_approach, probe_target, visiting_order
 from probemde_core.arm.urdf import base_link
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
@@ -50,9 +50,7 @@ class ArmDriver(Node):
         self.approach = declare(self, "probe_approach", "standoff", "where each probe's slow trace starts: "
                                 "'standoff' (probing.standoff_m in front of the latest predicted depth, as the "
                                 "benchmark) or 'ray' (the ray's first reachable point)")
-        if self.approach not in APPROACHES:
-            raise ProbeMDEError(f"parameter probe_approach must be one of {', '.join(APPROACHES)}, "
-                                f"got '{self.approach}'")
+        check_approach(self.approach)          # "approach must be one of standoff, ray": the parameter probe_approach
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
