@@ -302,7 +302,8 @@ def test_writer_cuts_serialize_message_junk_to_the_exact_cdr_length(tmp_path):
     assert len(stored[0].data) < len(serialize_message(msgs[0][2]))
 
 
-ROS_TEXT = st.text(st.characters(blacklist_characters="\x00"), max_size=9)   # ROS strings are C strings
+# ROS strings are C strings in UTF-8: no NUL, and no lone surrogates (they cannot be encoded)
+ROS_TEXT = st.text(st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=9)
 
 
 @settings(max_examples=40, deadline=None)
