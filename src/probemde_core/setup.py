@@ -1,7 +1,21 @@
 """ament_python / pip package of the ProbeMDE functional core (no ROS imports)."""
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "probemde_core"
+# config/ and urdf/ here are links to the repository root's, which the checkout's tools share
+
+
+def share_files(folder: str) -> list[tuple[str, list[str]]]:
+    """data_files entries installing <folder>/** under share/probemde_core/<folder>/ (where config_dir finds it)."""
+    out: dict[str, list[str]] = {}
+    for path in sorted(Path(folder).rglob("*")):
+        if path.is_file():
+            sub = path.parent.as_posix()
+            out.setdefault(f"share/{package_name}/{sub}", []).append(str(path))
+    return sorted(out.items())
+
 
 setup(
     name=package_name,
@@ -11,6 +25,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        *share_files("config"),
+        *share_files("urdf"),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

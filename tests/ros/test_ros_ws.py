@@ -1,5 +1,6 @@
 """The colcon workspace: it builds without a ROS install, `ros2 run` would find every node, one starts,
-and the launch file names only executables and parameter files that exist."""
+installed nodes find their config/ and urdf/ under share/ when run outside the checkout, and the launch file
+names only executables and parameter files that exist."""
 import ast
 import os
 import subprocess
@@ -7,24 +8,40 @@ import sys
 from pathlib import Path
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 
 from rosgraph import Graph, isolate_domain, stop
-from probemde_nodes.node_util import LATCHED_QOS
+from probemde_nodes.node_util import LATCHED_QOS, STATUS_READER_QOS, TOPICS
 
 ROOT = Path(__file__).resolve().parents[2]
 EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "session_recorder", "probemde")
 
 
-@pytest.fixture(scope="module")
-def install(tmp_path_factory):
-    base = tmp_path_factory.mktemp("colcon")
+def colcon_build(base: Path, *options: str) -> Path:
+    """`colcon build` of ros_ws into <base>/install (build and log folders under <base> too)."""
     colcon = Path(sys.executable).with_name("colcon")
-    r = subprocess.run([str(colcon), "--log-base", str(base / "log"), "build", "--symlink-install",
+    r = subprocess.run([str(colcon), "--log-base", str(base / "log"), "build", *options,
                         "--build-base", str(base / "build"), "--install-base", str(base / "install")],
                        cwd=ROOT / "ros_ws", capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return base / "install"
+
+
+@pytest.fixture(scope="module")
+def install(tmp_path_factory):
+    return colcon_build(tmp_path_factory.mktemp("colcon"), "--symlink-install")
+
+
+@pytest.fixture(scope="module")
+def copied_install(tmp_path_factory):
+    """A plain (copying) install, as a lab deploys it: nothing in it points back into the checkout."""
+    return colcon_build(tmp_path_factory.mktemp("colcon_copy"))
+
+
+def sourced(install: Path, command: str) -> list[str]:
+    """bash running ``command`` in the sourced workspace, with no PROBEMDE_CONFIG_DIR to lean on."""
+    return ["bash", "-c", f"unset PROBEMDE_CONFIG_DIR; source '{install}/setup.bash' && {command}"]
 
 
 def prefix_of(install: Path, package: str) -> Path:
@@ -70,6 +87,41 @@ def test_an_installed_executable_starts_and_publishes(install, tmp_path):
     finally:
         g.close()
         stop(proc)
+
+
+def test_installed_packages_find_config_and_urdf_under_share(copied_install, tmp_path):
+    share = copied_install / "probemde_core" / "share" / "probemde_core"
+    for name in ("dataset.yaml", "arm.yaml", "arm_left.yaml", "profiles/cpu.yaml", "mde_server.yaml"):
+        assert (share / "config" / name).read_text() == (ROOT / "config" / name).read_text()
+    for name in ("virtuoso_arm.urdf", "virtuoso_arm_left.urdf"):
+        assert (share / "urdf" / name).read_text() == (ROOT / "urdf" / name).read_text()
+    probe = (f"'{sys.executable}' -c 'from probemde_core.config import config_dir; from probemde_core.arm.config import "
+             "load_arm_config; from probemde_core.arm.urdf import urdf_path; "
+             "print(config_dir()); print(urdf_path(load_arm_config(\"arm_left.yaml\")))'")
+    r = subprocess.run(sourced(copied_install, probe), cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split() == [str(share / "config"), str(share / "urdf" / "virtuoso_arm_left.urdf")]
+
+
+def test_an_installed_node_runs_outside_the_checkout(copied_install, tmp_path):
+    """The arm driver reads both arms' configs and URDFs at start: run from the copy, it comes up and reports."""
+    isolate_domain()
+    exe = prefix_of(copied_install, "probemde_nodes") / "lib" / "probemde_nodes" / "arm_driver"
+    log = open(tmp_path / "arm_driver.log", "w")
+    proc = subprocess.Popen(sourced(copied_install, f"exec '{exe}'"), cwd=tmp_path, stdout=log,
+                            stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    g = Graph()
+    try:
+        got = []
+        g.node("monitor").create_subscription(DiagnosticArray, TOPICS["status"], got.append, STATUS_READER_QOS)
+        assert g.wait_for(lambda: any(st.name.endswith("arm_driver") for m in got for st in m.status), 120, (proc,)), \
+            (tmp_path / "arm_driver.log").read_text()[-3000:]
+    finally:
+        g.close()
+        stop(proc)
+    text = (tmp_path / "arm_driver.log").read_text()
+    assert "arms: right (config/arm.yaml), left (config/arm_left.yaml)" in text, text[-2000:]
+    assert "Traceback" not in text and "fatal" not in text, text[-2000:]
 
 
 def test_launch_file_names_existing_executables_and_parameter_files():

@@ -13,9 +13,13 @@ from .errors import ProbeMDEError
 CONFIG_ENV = "PROBEMDE_CONFIG_DIR"
 
 
+PACKAGE = "probemde_core"
+
+
 @lru_cache(maxsize=None)
 def config_dir() -> Path:
-    """The config/ directory: $PROBEMDE_CONFIG_DIR, else the checkout this package lives in."""
+    """The config/ directory: $PROBEMDE_CONFIG_DIR, else the checkout this package lives in, else the installed
+    share/probemde_core/config (found with ament_index, or under the install prefix this module lives in)."""
     env = os.environ.get(CONFIG_ENV)
     if env:
         p = Path(env)
@@ -23,13 +27,32 @@ def config_dir() -> Path:
             raise ProbeMDEError(f"{CONFIG_ENV}={env} is not a directory")
         return p
     here = Path(os.path.realpath(__file__)).parent
-    for parent in here.parents:
-        candidate = parent / "config"
+    # in a checkout, src/probemde_core/config links to the repository's config/: resolved, so that its parent is
+    # the repository root (urdf/, docs/)
+    checkout = [(parent / "config").resolve() for parent in here.parents]
+    for candidate in checkout + _installed_config_dirs(here):
         if (candidate / "dataset.yaml").is_file():
             return candidate
     raise ProbeMDEError(
         "cannot find the ProbeMDE config/ directory; set PROBEMDE_CONFIG_DIR to the repository's config/"
     )
+
+
+def _installed_config_dirs(here: Path) -> list[Path]:
+    """share/probemde_core/config of an installed package: ament_index's prefix, then the module's own prefix."""
+    found = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+    except ImportError:  # the core runs without ROS; the prefix walk below still finds a pip/colcon install
+        pass
+    else:
+        try:
+            found.append(Path(get_package_share_directory(PACKAGE)) / "config")
+        except (LookupError, ValueError, OSError):  # not found, or AMENT_PREFIX_PATH unset
+            pass
+    # <prefix>/lib/pythonX.Y/site-packages/probemde_core -> <prefix>/share/probemde_core/config
+    found += [parent / "share" / PACKAGE / "config" for parent in here.parents]
+    return found
 
 
 def load_yaml(name: str, directory: Path | None = None) -> dict[str, Any]:
