@@ -22,7 +22,12 @@
     <child link="left_channel_exit"/>
     <origin xyz="0 0 0" rpy="0 -0.0872664626 0"/>
   </joint>
-  <link name="left_outer_rotation_link"/>
+  <link name="left_outer_rotation_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_rotation" type="revolute">
     <parent link="left_channel_exit"/>
     <child link="left_outer_rotation_link"/>
@@ -30,7 +35,12 @@
     <axis xyz="0 0 1"/>
     <limit lower="-4.712" upper="4.712" effort="1" velocity="1"/>
   </joint>
-  <link name="left_outer_translation_link"/>
+  <link name="left_outer_translation_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_translation" type="prismatic">
     <parent link="left_outer_rotation_link"/>
     <child link="left_outer_translation_link"/>
@@ -46,7 +56,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.075" effort="1" velocity="0.0125"/>
   </joint>
-  <link name="left_outer_chord_1_link"/>
+  <link name="left_outer_chord_1_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_1" type="prismatic">
     <parent link="left_outer_bend_0_link"/>
     <child link="left_outer_chord_1_link"/>
@@ -62,7 +77,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_2_link"/>
+  <link name="left_outer_chord_2_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_2" type="prismatic">
     <parent link="left_outer_bend_1_link"/>
     <child link="left_outer_chord_2_link"/>
@@ -78,7 +98,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_3_link"/>
+  <link name="left_outer_chord_3_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_3" type="prismatic">
     <parent link="left_outer_bend_2_link"/>
     <child link="left_outer_chord_3_link"/>
@@ -94,7 +119,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_4_link"/>
+  <link name="left_outer_chord_4_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_4" type="prismatic">
     <parent link="left_outer_bend_3_link"/>
     <child link="left_outer_chord_4_link"/>
@@ -110,7 +140,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_5_link"/>
+  <link name="left_outer_chord_5_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_5" type="prismatic">
     <parent link="left_outer_bend_4_link"/>
     <child link="left_outer_chord_5_link"/>
@@ -126,7 +161,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_6_link"/>
+  <link name="left_outer_chord_6_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_6" type="prismatic">
     <parent link="left_outer_bend_5_link"/>
     <child link="left_outer_chord_6_link"/>
@@ -142,7 +182,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_7_link"/>
+  <link name="left_outer_chord_7_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_7" type="prismatic">
     <parent link="left_outer_bend_6_link"/>
     <child link="left_outer_chord_7_link"/>
@@ -158,7 +203,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.15" effort="1" velocity="0.025"/>
   </joint>
-  <link name="left_outer_chord_8_link"/>
+  <link name="left_outer_chord_8_link">
+    <visual>
+      <geometry><sphere radius="0.00095"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_outer_chord_8" type="prismatic">
     <parent link="left_outer_bend_7_link"/>
     <child link="left_outer_chord_8_link"/>
@@ -174,7 +224,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.075" effort="1" velocity="0.0125"/>
   </joint>
-  <link name="left_inner_rotation_link"/>
+  <link name="left_inner_rotation_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_rotation" type="revolute">
     <parent link="left_outer_tip"/>
     <child link="left_inner_rotation_link"/>
@@ -182,7 +237,12 @@
     <axis xyz="0 0 1"/>
     <limit lower="-9.424" upper="9.424" effort="1" velocity="2"/>
   </joint>
-  <link name="left_inner_translation_link"/>
+  <link name="left_inner_translation_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_translation" type="prismatic">
     <parent link="left_inner_rotation_link"/>
     <child link="left_inner_translation_link"/>
@@ -198,7 +258,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.10421875" effort="1" velocity="0.02084375"/>
   </joint>
-  <link name="left_inner_chord_1_link"/>
+  <link name="left_inner_chord_1_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_1" type="prismatic">
     <parent link="left_inner_bend_0_link"/>
     <child link="left_inner_chord_1_link"/>
@@ -214,7 +279,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_2_link"/>
+  <link name="left_inner_chord_2_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_2" type="prismatic">
     <parent link="left_inner_bend_1_link"/>
     <child link="left_inner_chord_2_link"/>
@@ -230,7 +300,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_3_link"/>
+  <link name="left_inner_chord_3_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_3" type="prismatic">
     <parent link="left_inner_bend_2_link"/>
     <child link="left_inner_chord_3_link"/>
@@ -246,7 +321,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_4_link"/>
+  <link name="left_inner_chord_4_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_4" type="prismatic">
     <parent link="left_inner_bend_3_link"/>
     <child link="left_inner_chord_4_link"/>
@@ -262,7 +342,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_5_link"/>
+  <link name="left_inner_chord_5_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_5" type="prismatic">
     <parent link="left_inner_bend_4_link"/>
     <child link="left_inner_chord_5_link"/>
@@ -278,7 +363,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_6_link"/>
+  <link name="left_inner_chord_6_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_6" type="prismatic">
     <parent link="left_inner_bend_5_link"/>
     <child link="left_inner_chord_6_link"/>
@@ -294,7 +384,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_7_link"/>
+  <link name="left_inner_chord_7_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_7" type="prismatic">
     <parent link="left_inner_bend_6_link"/>
     <child link="left_inner_chord_7_link"/>
@@ -310,7 +405,12 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.2084375" effort="1" velocity="0.0416875"/>
   </joint>
-  <link name="left_inner_chord_8_link"/>
+  <link name="left_inner_chord_8_link">
+    <visual>
+      <geometry><sphere radius="0.0006"/></geometry>
+      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="left_inner_chord_8" type="prismatic">
     <parent link="left_inner_bend_7_link"/>
     <child link="left_inner_chord_8_link"/>

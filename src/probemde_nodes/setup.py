@@ -29,6 +29,7 @@ setup(
             "probe_planner = probemde_nodes.nodes.probe_planner:main",
             "arm_driver = probemde_nodes.nodes.arm_driver:main",
             "session_recorder = probemde_nodes.nodes.session_recorder:main",
+            "foxglove_view = probemde_nodes.nodes.foxglove_view:main",
         ],
     },
 )

@@ -13,7 +13,7 @@ from probemde_core.arm import arcs
 from probemde_core.arm.config import (DEFAULT_ARMS, arm_config_from_dict, load_arm_config, load_arm_configs,
                                       to_dict)
 from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
-from probemde_core.arm.urdf import generate_urdf, joint_names, main as urdf_main, urdf_path
+from probemde_core.arm.urdf import generate_urdf, joint_names, main as urdf_main, system_urdf, urdf_path
 from probemde_core.arm.workspace import arm_workspace, wrap_angle
 from probemde_core.config import config_dir
 from probemde_core.errors import ProbeMDEError
@@ -45,6 +45,29 @@ def test_urdf_check_command_covers_every_arm(capsys):
     assert urdf_main(["--check"]) == 0
     out = capsys.readouterr().out
     assert all(f"{load_arm_config(n).urdf} is up to date" in out for n in DEFAULT_ARMS)
+
+
+def test_system_urdf_holds_every_arm_once_and_the_endoscope_once():
+    """/robot_description's URDF: each arm's joints exactly once, the shared camera frames once, and the merged
+    tree gives each arm the same tip as its own URDF."""
+    arms = load_arm_configs()
+    text = system_urdf(arms)
+    root = ET.fromstring(text)
+    names = [e.get("name") for e in root if e.tag in ("link", "joint")]
+    assert len(names) == len(set(names))
+    movable = [j.get("name") for j in root.iter("joint") if j.get("type") != "fixed"]
+    assert sorted(movable) == sorted(n for a in arms for n in joint_names(a))
+    for arm in arms:
+        tip = arm.link_prefix + "probe_tip"
+        merged = pk.build_serial_chain_from_urdf(text.encode(), end_link_name=tip, root_link_name="camera_optical")
+        own = pk.build_serial_chain_from_urdf(urdf_path(arm).read_bytes(), end_link_name=tip,
+                                              root_link_name="camera_optical")
+        q = actuators_to_joints(torch.tensor([[0.3, 0.01, -0.2, 0.008]], dtype=torch.float64), arm)
+        a = merged.to(dtype=torch.float64).forward_kinematics(q).get_matrix()
+        b = own.to(dtype=torch.float64).forward_kinematics(q).get_matrix()
+        assert torch.allclose(a, b)
+    with pytest.raises(ProbeMDEError, match="at least one arm"):
+        system_urdf([])
 
 
 def _urdf_names(arm):

@@ -24,7 +24,7 @@ WIRE_TOPICS = {
     "variance": "/probemde/variance", "gradient": "/probemde/uncertainty_gradient",
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
-    "markers": "/probemde/markers",
+    "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
 }
 
 
@@ -44,6 +44,8 @@ def test_topic_tables_cover_every_topic_with_a_type_and_a_qos_kind():
     assert c.TOPIC_TYPES[c.TOPICS["status"]] == "diagnostic_msgs/msg/DiagnosticArray"
     assert c.TOPIC_QOS[c.TOPICS["status"]] == c.QOS_LATCHED
     assert {c.TOPIC_QOS[c.TOPICS[k]] for k in ("depth", "depth_info", "variance", "gradient")} == {c.QOS_PREDICTION}
+    assert c.TOPIC_QOS[c.TOPICS["targets"]] == c.QOS_COMMAND          # volatile: no stale batch for a new arm
+    assert c.TOPIC_QOS[c.TOPICS["robot_description"]] == c.QOS_LATCHED
 
 
 def test_node_and_status_names():

@@ -12,6 +12,8 @@ import sys
 import numpy as np
 import pytest
 
+from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.urdf import base_link, joint_names
 from probemde_core.bag import decode_cdr, read_bag
 from probemde_core.exhaustive import load_probe_set
 from probemde_core.messages import cloud_to_numpy
@@ -74,12 +76,11 @@ def test_exhaustive_session_records_a_grid_of_probes(exhaustive_session):
     assert [e["probes"] for e in entries][-2:] == [32, ex["targets"]]
     targets = [m for m in read_bag(out / "bag", "/probemde/probe_targets")]
     assert len(targets) == 2, "batches of 32, then done"
-    # a grid over the image: both arms probe, each with its own joint names in its own base frame
+    # a grid over the image: both arms probe, each with its own URDF joints in its own base frame
     states = [decode_cdr(m.type_name, m.data) for m in read_bag(out / "bag", "/arm/joint_states")]
     frames = {(js.header.frame_id, tuple(js.name)) for js in states}
-    assert frames == {("arm_base", ("outer_rotation", "outer_translation", "inner_rotation", "inner_translation")),
-                      ("left_arm_base", ("left_outer_rotation", "left_outer_translation", "left_inner_rotation",
-                                         "left_inner_translation"))}, frames
+    arms = load_arm_configs()
+    assert frames == {(base_link(a), tuple(joint_names(a))) for a in arms}, frames
 
 
 @pytest.mark.slow

@@ -1,14 +1,21 @@
-"""The nodes over real DDS: another stack's plain subscriber gets /probemde/depth; bad input is survived."""
+"""The nodes over real DDS: another stack's plain subscriber gets /probemde/depth; bad input is survived; a best-effort
+camera is read; /diagnostics, read-only parameters, /robot_description and URDF joint states."""
 import time
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+from std_msgs.msg import String
 
 from probemde_core.camera import PinholeCamera
 from probemde_nodes import conversions as cv
-from probemde_nodes.node_util import EVENT_QOS, STREAM_QOS
+from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, STREAM_QOS
 
 from helpers import tiny_ensemble
 from rosgraph import Graph, isolate_domain, start_node, stop
@@ -97,3 +104,82 @@ def test_bad_messages_are_rejected_with_a_warning_and_the_server_keeps_running(g
         assert server.poll() is None
     finally:
         stop(server)
+
+
+def diagnostics_of(msgs: list, node: str) -> list:
+    """The /diagnostics statuses one node published, oldest first."""
+    return [st for m in msgs for st in m.status if st.name == f"probemde/{node}"]
+
+
+def test_a_best_effort_camera_gets_depth_and_diagnostics_report_the_camera(graph, weights, tmp_path):
+    """Most camera drivers publish sensor-data QoS (best-effort): the server must read them. /diagnostics warns
+    while there is no camera and says OK once depth flows; parameters refuse a runtime change they would ignore."""
+    server = start_node("mde_server", tmp_path, f"weights:={weights}")
+    try:
+        node = graph.node("sensor_data_camera")
+        diagnostics, depths = [], []
+        node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        node.create_subscription(Image, "/probemde/depth", depths.append, 10)
+        assert graph.wait_for(lambda: diagnostics_of(diagnostics, "mde_server"), 90, (server,)), "no /diagnostics"
+        first = diagnostics_of(diagnostics, "mde_server")[0]
+        assert first.level == DiagnosticStatus.WARN and "no camera image" in first.message, first
+
+        img_pub = node.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
+        info_pub = node.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
+        cam, rgb, stamp = PinholeCamera.from_fov(RES, RES), np.full((RES, RES, 3), 120, np.uint8), [0]
+
+        def streaming():                                # a camera streams; best-effort may drop a frame
+            stamp[0] += 1
+            hdr = cv.header(Time(sec=stamp[0]))
+            info_pub.publish(cv.camera_info(cam, hdr))
+            img_pub.publish(cv.numpy_to_image(rgb, "rgb8", hdr))
+            return bool(depths) and diagnostics_of(diagnostics, "mde_server")[-1].level == DiagnosticStatus.OK
+
+        assert graph.wait_for(streaming, 60, (server,)), "a best-effort camera got no depth back"
+        assert cv.image_to_numpy(depths[-1], "32FC1").shape == (RES, RES)
+        assert "predicting depth" in diagnostics_of(diagnostics, "mde_server")[-1].message
+
+        client = node.create_client(SetParameters, "/mde_server/set_parameters")
+        assert graph.wait_for(client.service_is_ready, 30, (server,))
+        future = client.call_async(SetParameters.Request(parameters=[
+            Parameter("device", value="cuda:0").to_parameter_msg()]))
+        assert graph.wait_for(future.done, 30, (server,))
+        (result,) = future.result().results
+        assert not result.successful and "read-only" in result.reason, result
+    finally:
+        stop(server)
+
+
+def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(graph, tmp_path):
+    """/robot_description holds the URDF of both arms; every joint state names joints of it (robot_state_publisher
+    can draw the arm); targets are volatile, so they are sent once the driver's reader is matched."""
+    procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0",
+                        "seed:=200004"),
+             start_node("arm_driver", tmp_path, "trace_samples:=3")]
+    try:
+        node = graph.node("robot_viewer")
+        got = {"urdf": [], "joints": [], "measurements": [], "info": []}
+        node.create_subscription(String, "/robot_description", got["urdf"].append, LATCHED_QOS)
+        node.create_subscription(JointState, "/arm/joint_states", got["joints"].append, 100)
+        node.create_subscription(PointCloud2, "/probemde/measurements", got["measurements"].append, EVENT_QOS)
+        node.create_subscription(CameraInfo, "/camera/camera_info", got["info"].append, 10)
+        targets = node.create_publisher(PointCloud2, "/probemde/probe_targets", COMMAND_QOS)
+        assert graph.wait_for(lambda: got["urdf"] and got["info"] and targets.get_subscription_count() > 0, 90,
+                              procs), "no robot description, camera or matched arm driver"
+        root = ET.fromstring(got["urdf"][0].data)
+        movable = {j.get("name") for j in root.iter("joint") if j.get("type") != "fixed"}
+        assert {"outer_rotation", "left_inner_bend_0"} <= movable and len(movable) > 8
+        cam = cv.camera_from_info(got["info"][0])
+        pixels = np.array([[RES * 0.3, RES * 0.5], [RES * 0.7, RES * 0.5]])
+        rays = cam.rays(pixels)
+        stamp = Time(sec=42)
+        targets.publish(cv.numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0], "y": rays[:, 1],
+                                           "z": rays[:, 2]}, cv.header(stamp)))
+        assert graph.wait_for(lambda: any(m.header.stamp.sec == 42 for m in got["measurements"]), 300, procs), \
+            (tmp_path / "arm_driver.log").read_text()[-2000:]
+        assert got["joints"], "no joint states along the probes"
+        for js in got["joints"]:
+            assert set(js.name) <= movable and len(js.name) == len(js.position) > 4, js.name
+            assert np.isfinite(js.position).all()
+    finally:
+        stop(*procs)

@@ -182,3 +182,32 @@ def test_replay_of_a_damaged_bag_warns_or_fails_in_one_line(ros_env, tmp_path, h
     else:
         assert "warning: bag damaged" in err and "fails its CRC check" in err
         assert report["message_count"] == total and report["skipped"] == 0
+
+
+def test_replay_with_clock_publishes_the_bag_time(ros_env, bag):
+    """--clock: the bag's time on /clock (best-effort, as ros2 bag play), rising from the first message's log time
+    to about the last one's."""
+    from rosgraph_msgs.msg import Clock
+    from rclpy.qos import qos_profile_sensor_data
+
+    from rclpy_bags import SPACING_NS, T0
+
+    path, _, _ = bag
+    listener = Listener()
+    clocks = []
+    listener.node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                      qos_profile_sensor_data)
+    proc = None
+    try:
+        proc = _replay(ros_env, path, "--clock", "50", "--topics", "/probemde/depth", "--wait-for-subscribers", "15",
+                       "--delay", "0.3")
+        assert listener.spin_until(lambda: proc.poll() is not None, 30), "replay did not end"
+        listener.spin_until(lambda: False, 0.3)
+        assert proc.returncode == 0, proc.stderr.read()
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        listener.close()
+    assert len(clocks) >= 10, clocks                              # 0.8 s of bag time at 50 Hz
+    assert clocks == sorted(clocks)
+    assert T0 <= clocks[0] and clocks[-1] <= T0 + 1000 + 4 * SPACING_NS + 10**8

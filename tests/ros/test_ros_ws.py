@@ -15,7 +15,8 @@ from rosgraph import Graph, isolate_domain, stop
 from probemde_nodes.node_util import LATCHED_QOS, STATUS_READER_QOS, TOPICS
 
 ROOT = Path(__file__).resolve().parents[2]
-EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "session_recorder", "probemde")
+EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "session_recorder", "foxglove_view",
+               "probemde")
 
 
 def colcon_build(base: Path, *options: str) -> Path:

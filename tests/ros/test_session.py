@@ -1,5 +1,6 @@
-"""`probemde session` end to end over real DDS: the loop improves depth, the graph swaps in an external
-arm driver, and a dying node or Ctrl-C stops the session cleanly with a complete bag."""
+"""`probemde session` end to end over real DDS: the loop improves depth, the bag holds the robot in 3D as rosbag2
+would record it, and a dying node or Ctrl-C stops the session cleanly with a complete bag (an external arm driver:
+tests/ros/test_examples.py)."""
 import json
 import os
 import signal
@@ -8,16 +9,14 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader as RosbagsReader
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from rosbags.typesys import Stores, get_typestore
 
-from probemde_nodes import conversions as cv
-from probemde_nodes.node_util import EVENT_QOS, STREAM_QOS
+from probemde_core.bag.qos import qos_from_yaml
 
-from rosgraph import Graph, isolate_domain, read_until
+from rosgraph import isolate_domain, read_until
 
 SEED = "200001"
 
@@ -67,71 +66,35 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
         assert counts.get(topic, 0) > 0, f"{topic} missing from the bag: {counts}"
     assert counts["/probemde/probe_targets"] == 5
     assert (tmp_path / "fig4.png").stat().st_size > 10_000
-
-
-class GroundTruthArm:
-    """An external arm driver as a lab would write it: answers targets with measurements (here from the
-    simulator's ground truth instead of a robot)."""
-
-    def __init__(self, graph: Graph):
-        self.node = graph.node("lab_arm_driver")
-        self.gt = None
-        self.camera = None
-        self.points = []
-        self.answered = 0
-        self.pending = None
-        self.pub = self.node.create_publisher(PointCloud2, "/probemde/measurements", EVENT_QOS)
-        self.node.create_subscription(Image, "/sim/depth_ground_truth", self.on_gt, STREAM_QOS)
-        self.node.create_subscription(CameraInfo, "/camera/camera_info", self.on_info, STREAM_QOS)
-        self.node.create_subscription(PointCloud2, "/probemde/probe_targets", self.on_targets, EVENT_QOS)
-
-    def on_gt(self, msg):
-        self.gt = cv.image_to_numpy(msg, "32FC1")
-        self.answer_pending()
-
-    def on_info(self, msg):
-        self.camera = cv.camera_from_info(msg)
-        self.answer_pending()
-
-    def answer_pending(self):
-        if self.pending is not None and self.gt is not None and self.camera is not None:
-            msg, self.pending = self.pending, None
-            self.on_targets(msg)
-
-    def on_targets(self, msg):
-        if self.gt is None or self.camera is None:      # targets can come before the camera stream: wait
-            self.pending = msg
-            return
-        t = cv.cloud_to_numpy(msg, ("x", "y", "z"))
-        rays = np.stack([t["x"], t["y"], t["z"]], 1).astype(np.float64)
-        uv, _ = self.camera.project(rays)
-        for (u, v), ray in zip(np.rint(uv).astype(int), rays):
-            z = float(self.gt[v, u])
-            if np.isfinite(z):
-                self.points.append([*(ray * z / ray[2]), u, v])
-        p = np.array(self.points).reshape(-1, 5)
-        self.pub.publish(cv.numpy_to_cloud({"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "u": p[:, 3], "v": p[:, 4]},
-                                           msg.header))
-        self.answered += 1
-
-
-@pytest.mark.slow
-def test_session_with_an_external_arm_driver(tmp_path):
-    graph = Graph()
-    arm = GroundTruthArm(graph)
-    proc = session(tmp_path, "--no-sim-arm", "--iterations", "2")
-    try:
-        assert graph.wait_for(lambda: proc.poll() is not None, 400), "session did not finish"
-        out, err = proc.communicate()
-        assert proc.returncode == 0, err[-3000:]
-        assert arm.answered == 2
-        entries = json.loads((tmp_path / "session.json").read_text())["results"]["probemde"]
-        assert [e["measurements"] for e in entries] == [0, 5, 10]
-        assert entries[-1]["mean"]["abs_rel"] < entries[0]["mean"]["abs_rel"]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        graph.close()
+    # the robot in 3D: its URDF, static and moving transforms (written by the recorder), decoded by rosbags
+    with RosbagsReader(Path(doc["bag"])) as bag:
+        store = get_typestore(Stores.ROS2_JAZZY)
+        frames = {}
+        for conn, _, raw in bag.messages([c for c in bag.connections if c.topic in ("/tf", "/tf_static")]):
+            for t in store.deserialize_cdr(raw, conn.msgtype).transforms:
+                frames.setdefault(conn.topic, set()).add((t.header.frame_id, t.child_frame_id))
+        urdf = [store.deserialize_cdr(raw, c.msgtype).data
+                for c, _, raw in bag.messages([c for c in bag.connections if c.topic == "/robot_description"])]
+        levels = {st.name: st.level for c, _, raw in bag.messages([c for c in bag.connections
+                                                                  if c.topic == "/diagnostics"])
+                  for st in store.deserialize_cdr(raw, c.msgtype).status}
+    # as rosbag2 records: publish time = the publisher's source timestamp (before receipt), offered QoS = the
+    # publishers' (the server's transient-local depth, the camera's reliable stream: not the recorder's reader QoS)
+    with open(sorted(Path(doc["bag"]).glob("*.mcap"))[0], "rb") as fh:
+        reader = make_reader(fh)
+        channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        lags = [m.log_time - m.publish_time for _, c, m in reader.iter_messages(topics=["/probemde/depth"])]
+    assert lags and min(lags) >= 0 and max(lags) > 0, lags[:5]
+    offered = {t: qos_from_yaml(channels[t].metadata["offered_qos_profiles"]) for t in ("/probemde/depth",
+                                                                                        "/camera/image_raw")}
+    assert [q.durability for q in offered["/probemde/depth"]] == ["transient_local"], offered
+    assert [q.reliability for q in offered["/camera/image_raw"]] == ["reliable"], offered
+    assert ("camera_optical", "arm_base") in frames["/tf_static"]
+    assert ("channel_exit", "outer_rotation_link") in frames["/tf"]
+    assert ("left_channel_exit", "left_outer_rotation_link") in frames["/tf"]
+    assert urdf and "<robot" in urdf[0]
+    assert set(levels) == {f"probemde/{n}" for n in ("session_recorder", "scene_publisher", "mde_server",
+                                                       "probe_planner", "arm_driver")}, levels
 
 
 def _is_row(line: str) -> bool:

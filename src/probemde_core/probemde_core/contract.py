@@ -21,7 +21,7 @@ TOPICS: dict[str, str] = {
     "variance": "/probemde/variance", "gradient": "/probemde/uncertainty_gradient",
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
-    "markers": "/probemde/markers",
+    "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
 }
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -40,22 +40,25 @@ TOPIC_TYPES: dict[str, str] = {
     TOPICS["variance"]: IMAGE_TYPE, TOPICS["gradient"]: IMAGE_TYPE, TOPICS["targets"]: POINT_CLOUD_TYPE,
     TOPICS["measurements"]: POINT_CLOUD_TYPE, TOPICS["joint_states"]: JOINT_STATE_TYPE,
     TOPICS["capacitance"]: FLOAT64_TYPE, TOPICS["status"]: STATUS_TYPE, TOPICS["markers"]: MARKERS_TYPE,
+    TOPICS["diagnostics"]: STATUS_TYPE, TOPICS["robot_description"]: STRING_TYPE,
 }
 
 #: QoS kinds (probemde_nodes.node_util maps each to its rclpy QoSProfile):
 #: stream - camera streams, reliable, small volatile queue; prediction - the MDE server's outputs, as stream but
 #: transient-local so late joiners get the last one; latched - last value for late joiners (scene, status);
-#: event - every message matters (targets, measurements, arm traces), a few kept transient-local
-QOS_STREAM, QOS_PREDICTION, QOS_LATCHED, QOS_EVENT = "stream", "prediction", "latched", "event"
-QOS_KINDS = (QOS_STREAM, QOS_PREDICTION, QOS_LATCHED, QOS_EVENT)
+#: event - every message matters (measurements, arm traces), a few kept transient-local; command - probe
+#: targets: reliable but volatile, so an arm driver that (re)starts never acts on a stale batch
+QOS_STREAM, QOS_PREDICTION, QOS_LATCHED, QOS_EVENT, QOS_COMMAND = "stream", "prediction", "latched", "event", "command"
+QOS_KINDS = (QOS_STREAM, QOS_PREDICTION, QOS_LATCHED, QOS_EVENT, QOS_COMMAND)
 
 #: topic -> the QoS kind its publishers offer (readers subscribe with the same kind)
 TOPIC_QOS: dict[str, str] = {
     TOPICS["image"]: QOS_STREAM, TOPICS["camera_info"]: QOS_STREAM, TOPICS["ground_truth"]: QOS_STREAM,
     TOPICS["scene"]: QOS_LATCHED, TOPICS["depth"]: QOS_PREDICTION, TOPICS["depth_info"]: QOS_PREDICTION,
-    TOPICS["variance"]: QOS_PREDICTION, TOPICS["gradient"]: QOS_PREDICTION, TOPICS["targets"]: QOS_EVENT,
+    TOPICS["variance"]: QOS_PREDICTION, TOPICS["gradient"]: QOS_PREDICTION, TOPICS["targets"]: QOS_COMMAND,
     TOPICS["measurements"]: QOS_EVENT, TOPICS["joint_states"]: QOS_EVENT, TOPICS["capacitance"]: QOS_EVENT,
-    TOPICS["status"]: QOS_LATCHED, TOPICS["markers"]: QOS_EVENT,
+    TOPICS["status"]: QOS_LATCHED, TOPICS["markers"]: QOS_EVENT, TOPICS["diagnostics"]: QOS_STREAM,
+    TOPICS["robot_description"]: QOS_LATCHED,
 }
 
 # ----------------------------------------------------------------------------- nodes
@@ -67,6 +70,9 @@ ARM_DRIVER = "arm_driver"
 SESSION_RECORDER = "session_recorder"
 #: the graph's nodes (each is the module probemde_nodes.nodes.<name>), in the session's start order
 NODES = (SESSION_RECORDER, SCENE_PUBLISHER, MDE_SERVER, PROBE_PLANNER, ARM_DRIVER)
+#: the live view (`probemde session --foxglove PORT`): started only when asked for
+FOXGLOVE_VIEW = "foxglove_view"
+OPTIONAL_NODES = (FOXGLOVE_VIEW,)
 #: the node `probemde replay` publishes from, and the one a session watches the graph with (no status of their own)
 REPLAY = "probemde_replay"
 SESSION_MONITOR = "session_monitor"

@@ -9,16 +9,19 @@ import sys
 from typing import Any, Callable
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from probemde_core.contract import QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
+from probemde_core.contract import QOS_COMMAND, QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
 from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
-__all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "QOS_PROFILES", "TOPICS",
-           "TOPIC_TYPES", "topic_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "run_node"]
+__all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
+           "CAMERA_READER_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos", "camera_reader_qos",
+           "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics", "OK", "WARN", "ERROR",
+           "run_node"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -36,15 +39,29 @@ STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, relia
 #: measurements and probe targets: every message matters, keep a few
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: probe targets: reliable, volatile (a late or restarted arm driver gets no stale batch)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: reading a camera: best-effort, which matches best-effort (sensor-data, most drivers) and reliable publishers
+CAMERA_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
+                               durability=DurabilityPolicy.VOLATILE)
 
 #: contract QoS kind -> the profile its publishers offer
 QOS_PROFILES: dict[str, QoSProfile] = {QOS_STREAM: STREAM_QOS, QOS_PREDICTION: PREDICTION_QOS, QOS_LATCHED: LATCHED_QOS,
-                                       QOS_EVENT: EVENT_QOS}
+                                       QOS_EVENT: EVENT_QOS, QOS_COMMAND: COMMAND_QOS}
+#: topics a camera driver publishes: their readers accept either reliability
+CAMERA_TOPICS = (TOPICS["image"], TOPICS["camera_info"])
 
 
 def topic_qos(topic: str) -> QoSProfile:
     """The QoS the contract says publishers of ``topic`` offer; its readers subscribe with it too."""
     return QOS_PROFILES[TOPIC_QOS[topic]]
+
+
+def camera_reader_qos(topic: str) -> QoSProfile:
+    """The QoS a node reads ``topic`` with: best-effort for the camera's topics (any driver matches), else the
+    contract's."""
+    return CAMERA_READER_QOS if topic in CAMERA_TOPICS else topic_qos(topic)
 
 
 #: every topic of a session: (ROS type name, QoS its publisher offers), derived from probemde_core.contract
@@ -66,8 +83,9 @@ def message_class(type_name: str):
 
 
 def declare(node: Node, name: str, default: Any, description: str,
-            value_range: tuple[float, float] | None = None, read_only: bool = False) -> Any:
-    """Declare a parameter with a description (and a numeric range) and return its value."""
+            value_range: tuple[float, float] | None = None, read_only: bool = True) -> Any:
+    """Declare a parameter with a description (and a numeric range) and return its value. Read-only unless
+    the node acts on a change: the nodes read their parameters once, so a runtime change is refused, not ignored."""
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if value_range is not None:
         lo, hi = value_range
@@ -89,6 +107,31 @@ def declare_arm_configs(node: Node, purpose: str) -> list[str]:
     legacy = declare(node, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it replaces "
                      "arm_configs)")
     return [legacy] if legacy else list(configs)
+
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+class Diagnostics:
+    """A node's health on /diagnostics, as diagnostic_updater publishes it: ``check()`` gives (level, reason),
+    sent every ``period_s`` and at once on ``update()`` when it changed."""
+
+    def __init__(self, node: Node, check: Callable[[], tuple[bytes, str]], period_s: float = 1.0) -> None:
+        self.node, self.check, self.last = node, check, None
+        self.pub = node.create_publisher(DiagnosticArray, TOPICS["diagnostics"], topic_qos(TOPICS["diagnostics"]))
+        node.create_timer(period_s, self.publish)
+
+    def update(self) -> None:
+        if self.check() != self.last:
+            self.publish()
+
+    def publish(self) -> None:
+        level, message = self.last = self.check()
+        name = self.node.get_name()
+        msg = DiagnosticArray(status=[DiagnosticStatus(level=level, name=f"probemde/{name}", message=message,
+                                                       hardware_id=name)])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(msg)
 
 
 #: Environment variable with the pid of the session that started a node: the node then stops when it dies.

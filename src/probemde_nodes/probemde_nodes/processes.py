@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from probemde_core.config import config_dir
-from probemde_core.contract import NODES
+from probemde_core.contract import NODES, OPTIONAL_NODES
 
 from .node_util import PARENT_PID_ENV
 
@@ -31,8 +31,8 @@ class NodeProcess:
 
 def node_command(name: str, params: dict) -> list[str]:
     """The command line of one node of the contract's NODES: its module, config/<name>.yaml, then -p overrides."""
-    if name not in NODES:
-        raise ValueError(f"unknown node '{name}' (expected one of {', '.join(NODES)})")
+    if name not in NODES + OPTIONAL_NODES:
+        raise ValueError(f"unknown node '{name}' (expected one of {', '.join(NODES + OPTIONAL_NODES)})")
     cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
     params_file = config_dir() / f"{name}.yaml"
     if params_file.is_file():

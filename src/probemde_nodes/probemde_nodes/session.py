@@ -20,9 +20,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
-from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER, SESSION_MONITOR,
-                                     SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus, StatusError,
-                                     encode_status)
+from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
+                                     SESSION_MONITOR, SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus,
+                                     StatusError, encode_status)
 from probemde_core.arm.config import arm_selection
 from probemde_core.ensemble import ARM_TOUCH_WEIGHTS
 from probemde_core.errors import ProbeMDEError
@@ -139,6 +139,7 @@ class SessionOptions:
     arms: str = "both"                  # right | left | both: the arms that probe, and whose reach is planned for
     min_gain: float = 0.0               # the planner's gain stop [m^2/s]; 0 = off
     retries: int = 0
+    foxglove_port: int | None = None    # serve the live view (foxglove_view node) on this port
     extra_params: dict = field(default_factory=dict)
 
 
@@ -154,6 +155,7 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                         "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
                         **({"weights": opts.weights} if opts.weights else {})},   # lookahead predicts with them too
         ARM_DRIVER: {"seed": opts.seed, "arm_configs": arms},
+        FOXGLOVE_VIEW: {"port": int(opts.foxglove_port or 0)},
     }
     for name, extra in opts.extra_params.items():
         p.setdefault(name, {}).update(extra)
@@ -164,6 +166,7 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
 READY_ENDPOINT = {SESSION_RECORDER: ("subscription", TOPICS["depth"]),
                   PROBE_PLANNER: ("subscription", TOPICS["depth"]),
                   ARM_DRIVER: ("subscription", TOPICS["targets"]),
+                  FOXGLOVE_VIEW: ("subscription", TOPICS["depth"]),
                   MDE_SERVER: ("publisher", TOPICS["depth"]),
                   SCENE_PUBLISHER: ("publisher", TOPICS["ground_truth"])}
 
@@ -204,6 +207,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     opts.log_dir.mkdir(parents=True, exist_ok=True)
     opts.bag.parent.mkdir(parents=True, exist_ok=True)
     wanted = [n for n in NODES if (n != SCENE_PUBLISHER or opts.sim_camera) and (n != ARM_DRIVER or opts.sim_arm)]
+    wanted += [FOXGLOVE_VIEW] if opts.foxglove_port else []
     params = node_params(opts)
     # Ctrl-C only sets a flag, turned into KeyboardInterrupt between spins: raised inside rclpy it can leave
     # half-built tasks whose __del__ prints a traceback

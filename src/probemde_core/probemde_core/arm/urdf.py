@@ -12,7 +12,8 @@ left: left_arm_base ... left_probe_tip); endoscope_tip and camera_optical are th
 
 Each constant-curvature arc of angle a = kappa * s is ``segments`` sub-arcs written exactly as
 bend(a/2N) chord(c) bend(a/N) chord(c) ... chord(c) bend(a/2N) with c = 2 sin(a/2N) / kappa, so every
-node lies on the true arc. The joint values come from ``kinematics.actuators_to_joints`` (no <mimic>).
+node lies on the true arc. The joint values come from ``kinematics.actuators_to_joints`` (no <mimic>). Each node
+of the backbone carries a sphere visual of the tube's radius, so URDF viewers (Foxglove, RViz) draw the tubes.
 
 Run ``python -m probemde_core.arm`` after editing config/arm.yaml or config/arm_left.yaml.
 """
@@ -69,8 +70,12 @@ def joint_names(cfg: ArmConfig) -> list[str]:
     return tube_joint_names("outer", cfg.outer, p) + tube_joint_names("inner", cfg.inner, p)
 
 
-def _link(name: str) -> str:
-    return f'  <link name="{name}"/>\n'
+def _link(name: str, sphere_radius_m: float | None = None) -> str:
+    """A link; with a radius, a sphere visual of the tube there (viewers draw the backbone's nodes as beads)."""
+    if sphere_radius_m is None:
+        return f'  <link name="{name}"/>\n'
+    return (f'  <link name="{name}">\n    <visual>\n      <geometry><sphere radius="{sphere_radius_m:.9g}"/></geometry>\n'
+            f'      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>\n    </visual>\n  </link>\n')
 
 
 def _joint(name: str, kind: str, parent: str, child: str, xyz=(0, 0, 0), rpy=(0, 0, 0), axis=None,
@@ -110,7 +115,7 @@ def _tube(name: str, tube: TubeConfig, parent: str, rot_limits, cfg: ArmConfig) 
                    (0.0, angle_max / ((2 if half else 1) * n)), kv / ((2 if half else 1) * n))]
     for jname, kind, axis, lim, vel in chain:
         child = f"{name}_tip" if jname == chain[-1][0] else f"{jname}_link"
-        text += _link(child)
+        text += _link(child, None if "_bend_" in jname else tube.outer_diameter_m / 2)   # bends turn in place
         text += _joint(jname, kind, prev, child, axis=axis, limits=lim, velocity=vel)
         prev = child
     return text, prev
@@ -148,6 +153,32 @@ def generate_urdf(cfg: ArmConfig) -> str:
     out.append(_joint(f"{p}probe_wire", "fixed", tip, tip_link(cfg), xyz=(0.0, 0.0, cfg.probe_wire.length_m)))
     out.append("</robot>\n")
     return "".join(out)
+
+
+def system_urdf(cfgs: list[ArmConfig]) -> str:
+    """One URDF of the endoscope with every arm of ``cfgs`` (their committed URDFs merged; the endoscope's links
+    once): what /robot_description carries, so robot_state_publisher or Foxglove can draw all arms."""
+    import xml.etree.ElementTree as ET
+
+    if not cfgs:
+        raise ProbeMDEError("system_urdf needs at least one arm")
+    robot = ET.Element("robot", name="virtuoso" if len(cfgs) > 1 else "virtuoso_arm")
+    seen: set[tuple[str, str]] = set()
+    for cfg in cfgs:
+        path = urdf_path(cfg)
+        try:
+            root = ET.fromstring(path.read_text())
+        except (OSError, ET.ParseError) as exc:
+            raise ProbeMDEError(f"cannot read the URDF {path}: {exc}") from None
+        for element in root:
+            key = (element.tag, element.get("name", ""))
+            if key not in seen:
+                seen.add(key)
+                robot.append(element)
+    ET.indent(robot)
+    names = ", ".join(c.name for c in cfgs)
+    return (f'<?xml version="1.0"?>\n<!-- The endoscope with the {names} arm(s): probemde_core.arm.urdf.system_urdf '
+            f"of urdf/. -->\n{ET.tostring(robot, encoding='unicode')}\n")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,19 +5,7 @@ from typing import Any
 
 from .errors import BagError
 from .msgdef import normalize_type_name
-
-_STORE: Any = None
-
-
-def _typestore() -> Any:
-    global _STORE
-    if _STORE is None:
-        try:
-            from rosbags.typesys import Stores, get_typestore
-        except ImportError:
-            raise BagError("decoding bags without ROS needs the 'rosbags' package (pip install rosbags)") from None
-        _STORE = get_typestore(Stores.ROS2_JAZZY)
-    return _STORE
+from .typestore import jazzy_typestore
 
 
 def decode_cdr(type_name: str, data: bytes, definition: str | None = None) -> Any:
@@ -26,7 +14,7 @@ def decode_cdr(type_name: str, data: bytes, definition: str | None = None) -> An
     Returns rosbags' dataclass for the type: same field names as the rclpy message, arrays of
     numbers as numpy arrays.
     """
-    store = _typestore()
+    store = jazzy_typestore()
     name = normalize_type_name(type_name)
     if name not in store.fielddefs:
         if not definition:

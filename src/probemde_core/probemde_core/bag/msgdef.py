@@ -15,6 +15,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from .errors import BagError
+from .typestore import jazzy_typestore
 
 #: rosbag2's delimiter between definitions (a line of 80 '=').
 DELIMITER = "=" * 80 + "\n"
@@ -86,7 +87,18 @@ def msg_dependencies(text: str, package: str) -> list[str]:
 
 
 def message_definition(type_name: str) -> str:
-    """The complete ``ros2msg`` definition of a type (its .msg text plus every dependency) as rosbag2 writes it."""
+    """The complete ``ros2msg`` definition of a type (its .msg text plus every dependency) as rosbag2 writes it;
+    a type with no installed .msg (tf2_msgs has no wheel) comes from rosbags' Jazzy type store, without comments."""
+    try:
+        return _installed_definition(type_name)
+    except BagError:
+        store, name = jazzy_typestore(), normalize_type_name(type_name)
+        if name not in store.fielddefs:
+            raise
+        return store.generate_msgdef(name, ros_version=2)[0]
+
+
+def _installed_definition(type_name: str) -> str:
     roots = share_roots()
     seen: set[str] = set()
 

@@ -46,3 +46,7 @@ class PlaybackClock:
     def due_s(self, log_time_ns: int) -> float:
         """Wall-clock time (same clock as ``start_s``) at which a message logged at ``log_time_ns`` is due."""
         return self.start_s + (int(log_time_ns) - self.first_log_time_ns) / 1e9 / self.rate
+
+    def bag_time_ns(self, now_s: float) -> int:
+        """The recorded time being played at wall-clock ``now_s`` (what /clock publishes)."""
+        return self.first_log_time_ns + int(round((now_s - self.start_s) * self.rate * 1e9))

@@ -113,6 +113,11 @@ class BagWriter:
             self._check_open()
             self._add_topic_locked(topic, type_name, qos, definition, type_hash)
 
+    def has_topic(self, topic: str) -> bool:
+        """Whether ``topic`` is declared (its type and offered QoS are then fixed)."""
+        with self._lock:
+            return topic in self._topics
+
     def _add_topic_locked(self, topic: str, type_name: str, qos: Any, definition: str | None,
                           type_hash: str | None = None) -> int:
         full_type = normalize_type_name(type_name)

@@ -32,6 +32,9 @@ def register(sub) -> None:
     p.add_argument("--wait-for-subscribers", type=non_negative_float, default=0.0, metavar="SECONDS",
                    help="before starting, wait up to SECONDS until every replayed topic has a subscriber "
                         "(default: 0, do not wait)")
+    p.add_argument("--clock", type=positive_float, nargs="?", const=40.0, default=0.0, metavar="HZ",
+                   help="also publish the bag's time on /clock at HZ (default 40 when given, as ros2 bag play "
+                        "--clock), for nodes run with use_sim_time")
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -42,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     report = replay_bag(args.bag, rate=args.rate, topics=args.topics, loop=args.loop, delay=args.delay,
                         wait_for_subscribers=args.wait_for_subscribers,
                         log=lambda text: print(f"probemde replay: {text}", file=sys.stderr),
-                        progress=lambda total, desc: progress(total=total, desc=desc, unit="msg"))
+                        progress=lambda total, desc: progress(total=total, desc=desc, unit="msg"),
+                        clock_hz=args.clock)
     n = report.message_count
     skipped = f", {report.skipped} skipped in corrupt chunks" if report.skipped else ""
     print(f"replayed {n} messages on {len(report.topics)} topics from {args.bag} in {report.wall_s:.1f} s "

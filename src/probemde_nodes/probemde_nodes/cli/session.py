@@ -53,12 +53,26 @@ def register(sub) -> None:
     p.add_argument("--exhaustive-batch", type=positive_int, default=25, metavar="B",
                    help="with --exhaustive: targets sent per batch (default: 25)")
     p.add_argument("--keep-alive", action="store_true", help="keep the graph running after the loop, until Ctrl-C")
+    p.add_argument("--foxglove", type=port_number, default=None, metavar="PORT",
+                   help="serve the live session over the Foxglove WebSocket protocol on localhost:PORT (open "
+                        "ws://localhost:PORT in Foxglove; layout config/foxglove/probemde.json)")
     p.add_argument("--no-sim-arm", action="store_true",
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
     p.add_argument("--no-sim-camera", action="store_true",
                    help="do not start the simulated camera: an external driver publishes /camera/*")
     p.add_argument("--timeout", type=positive_float, default=600.0, help="give up after this many seconds")
     p.set_defaults(func=run)
+
+
+def port_number(text: str) -> int:
+    """A TCP port (1-65535) for --foxglove."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a port number") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port} is not in 1-65535")
+    return port
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,13 +93,15 @@ def run(args: argparse.Namespace) -> int:
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
                           exhaustive_batch=args.exhaustive_batch, arms=args.arms, min_gain=args.min_gain,
-                          retries=args.retries)
+                          retries=args.retries, foxglove_port=args.foxglove)
     if args.exhaustive:
         print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")
     else:
         print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} "
               f"probes, arms {args.arms}, ensemble {args.weights}; bag {bag}")
+    if args.foxglove:
+        print(f"live view: ws://localhost:{args.foxglove} (Foxglove: Open connection > Foxglove WebSocket)")
     print(TABLE_HEADER)
     t0 = time.perf_counter()
     interrupted = None

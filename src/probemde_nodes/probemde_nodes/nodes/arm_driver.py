@@ -1,6 +1,8 @@
 """Concentric-tube arm driver (simulated Virtuoso arms, right and left by default): sends each target ray to an
-arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: its prefixed
-joint names, its base frame), the capacitance signal, markers and all measurements so far. The tube bodies are
+arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: the URDF's
+joint names and values, in its base frame), the capacitance signal, markers, all measurements so far, the
+URDF of the endoscope with its arms on /robot_description, and its health on /diagnostics (WARN on safety
+stops or targets waiting for a scene, ERROR when a probe fails in the arm model). The tube bodies are
 checked against the tissue of the latest /probemde/depth (the prediction the planner plans from; arm/body.py).
 
 A lab's own arm driver replaces this node by answering /probemde/probe_targets with a
@@ -11,6 +13,7 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+import torch
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
@@ -21,9 +24,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
 from probemde_core.arm.probe import SimulatedArm, check_approach, probe_target, visiting_order
-from probemde_core.arm.urdf import base_link
+from probemde_core.arm.urdf import base_link, joint_names, system_urdf
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
@@ -31,9 +35,8 @@ from probemde_core.scene import AirwayScene
 
 from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
     status_message
-from ..node_util import declare, declare_arm_configs, run_node, topic_qos
-
-ACTUATOR_NAMES = ["outer_rotation", "outer_translation", "inner_rotation", "inner_translation"]
+from ..node_util import ERROR, OK, WARN, Diagnostics, camera_reader_qos, declare, declare_arm_configs, run_node, \
+    topic_qos
 
 
 class ArmDriver(Node):
@@ -68,11 +71,29 @@ class ArmDriver(Node):
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_subscription(String, TOPICS["scene"], self.on_scene, topic_qos(TOPICS["scene"]))
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
-                                 topic_qos(TOPICS["camera_info"]))
+                                 camera_reader_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
         self.create_subscription(Image, TOPICS["depth"], self.on_depth, topic_qos(TOPICS["depth"]))
+        self.description_pub = self.create_publisher(String, TOPICS["robot_description"],
+                                                     topic_qos(TOPICS["robot_description"]))
+        self.description_pub.publish(String(data=system_urdf(list(self.cfgs))))
+        self.fault = None                      # why the last batch failed in the arm model, if it did
+        self.last_batch: Counter = Counter()   # outcomes of the last batch
+        self.diagnostics = Diagnostics(self, self.health)
         self.get_logger().info(f"arms: {', '.join(f'{c.name} ({c.source})' for c in self.cfgs)}")
         self.publish_status(PHASE_WAITING)
+
+    def health(self) -> tuple[bytes, str]:
+        if self.fault is not None:
+            return ERROR, f"arm fault: {self.fault}"
+        if self.pending is not None:
+            missing = [what for what, have in (("scene description", self.scene), ("camera info", self.camera))
+                       if have is None]
+            return WARN, f"targets wait for {' and '.join(missing)}"
+        stops = self.last_batch.get("safety_stop", 0)
+        if stops:
+            return WARN, f"safety stop on {stops} of {sum(self.last_batch.values())} probes of the last batch"
+        return OK, f"{sum(self.statuses.values())} probes, {len(self.points)} contacts"
 
     def publish_status(self, phase: str) -> None:
         status = ArmStatus(phase=phase, probes=sum(self.statuses.values()), contacts=len(self.points),
@@ -122,6 +143,7 @@ class ArmDriver(Node):
     def on_targets(self, msg: PointCloud2) -> None:
         if self.scene is None or self.camera is None:
             self.pending = msg                 # answered once the scene and camera info are in
+            self.diagnostics.update()
             return
         try:
             cols = cloud_to_numpy(msg, ("x", "y", "z"))
@@ -140,9 +162,16 @@ class ArmDriver(Node):
         tissue = self.tissue()
         assigned = assign_arms(self.camera, pixels, self.cfgs, tissue=tissue)
         order = visiting_order(self.arms, self.camera, pixels, assigned, self.order)
+        self.fault, self.last_batch = None, Counter()
         for pixel, k in zip(pixels[order], assigned[order]):
-            result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach)
+            try:
+                result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach)
+            except ProbeMDEError as exc:      # the arm model refused: report it, answer with what was measured
+                self.fault = str(exc)
+                self.get_logger().error(f"probe of pixel {pixel.round(1).tolist()} failed: {exc}")
+                continue
             self.statuses[result.status] += 1
+            self.last_batch[result.status] += 1
             self.simulated_s += result.duration_s
             self.compute_s += result.compute_s
             self.publish_trace(result, self.cfgs[k])
@@ -153,15 +182,21 @@ class ArmDriver(Node):
         self.marker_pub.publish(markers)
         self.publish_status(PHASE_IDLE)            # first: the planner reads the probing seconds before it replans
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
+        self.diagnostics.update()
 
     def publish_trace(self, result, cfg) -> None:
-        """Joint states (the arm's prefixed actuator names, in its base frame) and capacitance along one probe."""
+        """Joint states (the URDF's joints of the arm, nominal model, in its base frame) and capacitance along one
+        probe."""
         n = len(result.time_s)
-        names = [cfg.link_prefix + a for a in ACTUATOR_NAMES]
-        for i in np.unique(np.linspace(0, n - 1, min(n, self.trace_samples)).astype(int)) if n else []:
+        if not n:
+            return
+        names = joint_names(cfg)
+        samples = np.unique(np.linspace(0, n - 1, min(n, self.trace_samples)).astype(int))
+        joints = actuators_to_joints(torch.as_tensor(result.actuators[samples], dtype=torch.float64), cfg).numpy()
+        for i, q in zip(samples, joints):
             stamp = self.get_clock().now().to_msg()
             self.joint_pub.publish(JointState(header=header(stamp, base_link(cfg)), name=names,
-                                              position=[float(a) for a in result.actuators[i]]))
+                                              position=q.tolist()))
             self.cap_pub.publish(Float64(data=float(result.signal_pf[i])))
 
     def path_marker(self, result, index: int) -> Marker:

@@ -22,7 +22,10 @@ from probemde_core.live_loop import contacts_on_grid
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
-from ..node_util import declare, run_node, topic_qos
+from ..node_util import ERROR, OK, WARN, Diagnostics, camera_reader_qos, declare, run_node, topic_qos
+
+#: no camera image for this long: /diagnostics warns
+STALE_CAMERA_S = 3.0
 
 
 class MDEServer(Node):
@@ -43,13 +46,31 @@ class MDEServer(Node):
         self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], topic_qos(TOPICS["gradient"]))
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
-                                 topic_qos(TOPICS["camera_info"]))
+                                 camera_reader_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
                                  topic_qos(TOPICS["measurements"]))
-        self.create_subscription(Image, TOPICS["image"], self.on_image, topic_qos(TOPICS["image"]))
+        self.create_subscription(Image, TOPICS["image"], self.on_image,
+                                 camera_reader_qos(TOPICS["image"]))
         self.create_service(Trigger, "~/reset", self.on_reset)
+        self.last_image_s = None                  # monotonic time of the last camera image
+        self.image_error = None                   # why the last image was refused, if it was
+        self.diagnostics = Diagnostics(self, self.health)
         w, h = self.ensemble.resolution
         self.get_logger().info(f"ensemble of {self.ensemble.size} members at {w}x{h} ready")
+
+    def health(self) -> tuple[bytes, str]:
+        """WARN without a camera (no camera info, no images for STALE_CAMERA_S) or on refused images."""
+        if self.last_image_s is None:
+            return WARN, f"no camera image yet on {TOPICS['image']}"
+        age = time.monotonic() - self.last_image_s
+        if age > STALE_CAMERA_S:
+            return WARN, f"no camera image for {age:.0f} s"
+        if self.camera is None:
+            return WARN, f"images arrive but no camera info on {TOPICS['camera_info']}"
+        if self.image_error is not None:
+            return ERROR if self.last is None else WARN, f"refusing images: {self.image_error}"
+        n = 0 if self.last is None else self.last[1]
+        return OK, f"predicting depth from {n} measurement(s)"
 
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
@@ -88,7 +109,9 @@ class MDEServer(Node):
         return sparse
 
     def on_image(self, msg: Image) -> None:
+        self.last_image_s = time.monotonic()
         if self.camera is None:
+            self.diagnostics.update()
             return
         try:
             rgb = image_to_numpy(msg, ("rgb8", "bgr8"))
@@ -97,7 +120,10 @@ class MDEServer(Node):
                                  f"{self.camera.width}x{self.camera.height}")
         except ValueError as exc:
             self.get_logger().warning(f"ignoring image: {exc}")
+            self.image_error = str(exc)
+            self.diagnostics.update()
             return
+        self.image_error = None
         key = (hashlib.blake2b(rgb.tobytes(), digest_size=8).digest(), len(self.points) - self.reset_offset,
                self.measurements_stamp)
         if key != self.last_key:
@@ -109,6 +135,7 @@ class MDEServer(Node):
         else:
             computed = False                   # same image content and sparse set: the same prediction
         self.publish(msg.header.stamp, *self.last, computed)
+        self.diagnostics.update()
 
     def publish(self, stamp, pred, n_sparse: int, predict_ms: float, computed: bool) -> None:
         """Outputs stamped like the image they belong to, so every camera frame gets its depth."""

@@ -19,8 +19,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from probemde_core.arm.config import load_arm_configs
-from probemde_core.contract import (ARM_DRIVER, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER,
-                                    REASON_EXHAUSTIVE, TOPICS, PlannerStatus)
+from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING,
+                                    PROBE_PLANNER, REASON_EXHAUSTIVE, SESSION_MONITOR, SESSION_RECORDER, TOPICS,
+                                    PlannerStatus)
 from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 from probemde_core.live_loop import (LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop,
@@ -30,7 +31,13 @@ from probemde_core.planners import PLANNER_NAMES
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
     status_message
-from ..node_util import STATUS_READER_QOS, declare, declare_arm_configs, run_node, topic_qos
+from ..node_util import OK, STATUS_READER_QOS, WARN, Diagnostics, camera_reader_qos, declare, declare_arm_configs, \
+    run_node, topic_qos
+
+#: targets unanswered (or unsent, for want of an arm driver) this long: /diagnostics warns
+STALE_TARGETS_S = 60.0
+#: readers of the targets that are no arm driver
+WATCHERS = (SESSION_RECORDER, SESSION_MONITOR, FOXGLOVE_VIEW)
 
 
 class ProbePlanner(Node):
@@ -71,12 +78,17 @@ class ProbePlanner(Node):
         self.known_contacts = 0                  # contacts in the last measurements cloud
         self.planner_ms_total = 0.0
         self.target_pub = self.create_publisher(PointCloud2, TOPICS["targets"], topic_qos(TOPICS["targets"]))
+        self.unsent = None                       # targets held until an arm driver listens (the topic is volatile)
+        self.warned_no_arm = False
+        self.create_timer(0.1, self.flush_targets)
+        self.sent_s = None                       # monotonic time the last targets were made
+        self.diagnostics = Diagnostics(self, self.health)
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_info, topic_qos(TOPICS["depth_info"]))
         parts = {"depth": "depth", "variance": "variance", "gradient": "gradient"}
         for key, topic in (parts | ({"rgb": "image"} if self.ensemble is not None else {})).items():
             self.create_subscription(Image, TOPICS[topic], lambda msg, k=key: self.on_image(k, msg),
-                                     topic_qos(TOPICS[topic]))
+                                     camera_reader_qos(TOPICS[topic]))
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
                                  topic_qos(TOPICS["measurements"]))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
@@ -88,6 +100,20 @@ class ProbePlanner(Node):
         record = PlannerStatus(phase=phase, strategy=self.strategy, iteration=loop.iteration if loop else 0,
                                planner_ms_total=self.planner_ms_total, budget=budget, **values)
         self.status_pub.publish(status_message(self.get_clock().now().to_msg(), record))
+
+    def health(self) -> tuple[bytes, str]:
+        """WARN while no arm driver takes the targets or the measurements that answer them are overdue."""
+        loop = self.loop
+        if loop is None:
+            return WARN, f"waiting for a prediction on {TOPICS['depth']}"
+        if loop.done:
+            return OK, f"done: {loop.attempts} probes, {loop.contacts} contacts ({loop.stop_reason})"
+        age = 0.0 if self.sent_s is None else time.monotonic() - self.sent_s
+        if self.unsent is not None and age > 2.0:
+            return WARN, f"no arm driver subscribes to {TOPICS['targets']} ({age:.0f} s)"
+        if loop.awaiting_contacts and age > STALE_TARGETS_S:
+            return WARN, f"targets sent {age:.0f} s ago are unanswered on {TOPICS['measurements']}"
+        return OK, f"iteration {loop.iteration}: {loop.attempts} probes, {loop.contacts} contacts"
 
     def on_info(self, msg: CameraInfo) -> None:
         try:
@@ -174,11 +200,32 @@ class ProbePlanner(Node):
         return self.camera.scaled(*self.loop.grid_shape[::-1])
 
     def send(self, pixels: np.ndarray) -> None:
+        """Publish targets (volatile) once an arm driver's reader is matched; until then they wait here."""
         rays = self.grid_camera().rays(pixels.astype(np.float64))
         now = self.get_clock().now().to_msg()
         self.targets_stamp = stamp_ns(now)
-        self.target_pub.publish(numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0],
-                                                "y": rays[:, 1], "z": rays[:, 2]}, header(now)))
+        self.sent_s = time.monotonic()
+        self.unsent = numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0], "y": rays[:, 1],
+                                      "z": rays[:, 2]}, header(now))
+        self.flush_targets()
+
+    def flush_targets(self) -> None:
+        if self.unsent is None:
+            return
+        if not self.arm_listens():
+            if not self.warned_no_arm:
+                self.get_logger().info("targets wait for an arm driver to subscribe to " + TOPICS["targets"])
+                self.warned_no_arm = True
+            return
+        msg, self.unsent = self.unsent, None
+        self.target_pub.publish(msg)
+        self.diagnostics.update()
+
+    def arm_listens(self) -> bool:
+        """Every discovered reader of the targets is matched, and one of them is not a recorder or viewer."""
+        readers = self.get_subscriptions_info_by_topic(TOPICS["targets"])
+        return (self.target_pub.get_subscription_count() >= len(readers)
+                and any(r.node_name not in WATCHERS for r in readers))
 
 
 def main(args=None) -> int:

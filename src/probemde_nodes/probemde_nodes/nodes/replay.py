@@ -54,6 +54,14 @@ def _message_class(type_name: str):
         raise ProbeMDEError(f"cannot replay {type_name}: its Python message package '{pkg}' is not installed") from None
 
 
+def _importable(type_name: str) -> bool:
+    try:
+        _message_class(type_name)
+    except ProbeMDEError:
+        return False
+    return True
+
+
 def _rclpy_qos(q: QosProfile):
     from rclpy.duration import Duration
     from rclpy.qos import (
@@ -76,12 +84,31 @@ def _rclpy_qos(q: QosProfile):
     return QoSProfile(**kw)
 
 
-def _sleep_until(t: float) -> None:
+def _sleep_until(t: float, tick: Callable[[], None] | None = None, period_s: float = 0.1) -> None:
+    """Sleep until monotonic time ``t``, calling ``tick`` (the /clock publisher) every ``period_s`` meanwhile."""
     while True:
+        if tick is not None:
+            tick()
         left = t - time.monotonic()
         if left <= 0:
             return
-        time.sleep(min(left, 0.1))
+        time.sleep(min(left, period_s))
+
+
+def _clock_publisher(node) -> Callable[[PlaybackClock], None]:
+    """A function publishing the bag time of a playback clock on /clock (rosgraph_msgs/Clock, the clock QoS)."""
+    from rosgraph_msgs.msg import Clock
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def publish(clock: PlaybackClock) -> None:
+        ns = clock.bag_time_ns(time.monotonic())
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        pub.publish(msg)
+
+    return publish
 
 
 def _catch_sigint():
@@ -106,9 +133,11 @@ def _report_damage(reading: BagReading, counts: dict[str, int], log: Callable[[s
 
 def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
                delay: float = 0.5, wait_for_subscribers: float = 0.0, log: Callable[[str], None] = _stderr,
-               progress: Callable[[int, str], Any] | None = None) -> ReplayReport:
+               progress: Callable[[int, str], Any] | None = None, clock_hz: float = 0.0) -> ReplayReport:
     """Publish every message of ``bag`` (of ``topics``; all by default) with its recorded timing divided by
     ``rate``, again and again with ``loop`` until Ctrl-C (KeyboardInterrupt, re-raised after the node is shut down).
+    With ``clock_hz`` > 0 the bag's time goes out on /clock that often (``ros2 bag play --clock``), for nodes run
+    with ``use_sim_time``.
 
     ``log`` gets the warnings (a truncated or damaged bag, an interrupted replay); ``progress(total, desc)``
     makes a bar with update(n) and close(). BagError if damage leaves nothing to publish.
@@ -119,6 +148,12 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
     if info.message_count == 0:
         raise BagError(f"bag '{bag}' holds no messages")
     chosen = info.select(topics)
+    if topics is None:              # everything: leave out what this Python cannot publish (e.g. /tf: no tf2_msgs)
+        missing = [t for t in chosen if not _importable(info.topics[t].type_name)]
+        if missing:
+            log(f"not replaying {', '.join(missing)}: no Python message package for "
+                f"{', '.join(sorted({info.topics[t].type_name for t in missing}))} is installed")
+        chosen = [t for t in chosen if t not in missing]
     classes = {t: _message_class(info.topics[t].type_name) for t in chosen}
     total = sum(info.topics[t].message_count for t in chosen)
 
@@ -140,6 +175,7 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
         node = rclpy.create_node(REPLAY)
         pubs = {t: node.create_publisher(classes[t], t, _rclpy_qos(playback_qos(info.topics[t].qos)))
                 for t in chosen}
+        tick = _clock_publisher(node) if clock_hz > 0 else None
         deadline = time.monotonic() + wait_for_subscribers
         while wait_for_subscribers and time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in pubs.values()):
@@ -156,7 +192,8 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
                 for msg in reading:
                     if clock is None:
                         clock = PlaybackClock(rate, msg.log_time_ns, time.monotonic())
-                    _sleep_until(clock.due_s(msg.log_time_ns))
+                    _sleep_until(clock.due_s(msg.log_time_ns), tick and (lambda c=clock: tick(c)),
+                                 1.0 / clock_hz if clock_hz > 0 else 0.1)
                     pubs[msg.topic].publish(msg.data)         # raw CDR bytes: no (de)serialisation
                     counts[msg.topic] += 1
                     if bar is not None:

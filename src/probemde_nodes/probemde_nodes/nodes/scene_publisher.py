@@ -16,7 +16,7 @@ from probemde_core.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherStatus
 from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
 
 from ..conversions import camera_info, header, numpy_to_image, status_message
-from ..node_util import declare, run_node, topic_qos
+from ..node_util import OK, Diagnostics, declare, run_node, topic_qos
 
 
 class ScenePublisher(Node):
@@ -35,6 +35,7 @@ class ScenePublisher(Node):
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_service(Trigger, "~/next_scene", self.on_next_scene)
         self.load_scene()
+        Diagnostics(self, lambda: (OK, f"streaming scene {self.seed} view {self.view} at {self.width}x{self.height}"))
         self.create_timer(1.0 / rate, self.publish_frame)
 
     def load_scene(self) -> None:

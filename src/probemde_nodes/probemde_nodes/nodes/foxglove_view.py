@@ -1,0 +1,114 @@
+"""Live view: serves every session topic over the Foxglove WebSocket protocol (foxglove-sdk; ``cdr`` channels
+with ``ros2msg`` schemas, bound to localhost by default), plus /tf_static and /tf from the robot description and
+joint states and /probemde/u_total (JSON) from the server's status, so Foxglove shows a session as it runs.
+config/foxglove/probemde.json is a layout for it (`probemde session --foxglove PORT`; README).
+"""
+from __future__ import annotations
+
+import json
+
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+
+from probemde_core.bag import message_definition
+from probemde_core.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream
+from probemde_core.contract import FOXGLOVE_VIEW, MDE_SERVER, QOS_LATCHED, TOPIC_QOS, TOPIC_TYPES, TOPICS
+from probemde_core.errors import ProbeMDEError
+from probemde_core.messages import status_records
+
+from ..foxglove_layout import U_TOTAL_TOPIC
+from ..node_util import OK, Diagnostics, camera_reader_qos, declare, message_class, recording_qos, run_node
+from ..transforms import transforms_for
+
+U_TOTAL_SCHEMA = {"type": "object", "properties": {"u_total_m2": {"type": "number"},
+                                                   "measurements": {"type": "integer"}}}
+
+
+class FoxgloveView(Node):
+    def __init__(self) -> None:
+        super().__init__(FOXGLOVE_VIEW)
+        import foxglove
+        from foxglove import Channel, Schema
+
+        port = declare(self, "port", 8765, "WebSocket port of the live view (0 = any free port, logged)", (0, 65535))
+        host = declare(self, "host", "127.0.0.1", "address to bind; 0.0.0.0 serves other machines too")
+        self.fox_context = foxglove.Context()
+        self.pending: set[str] = set()     # latched topics a client just subscribed to: resend their last message
+        self.last: dict[str, bytes] = {}   # last message of each latched topic
+        try:
+            self.server = foxglove.start_server(name="probemde", host=host, port=port, context=self.fox_context,
+                                                server_listener=_Resend(self.pending))
+        except Exception as exc:           # the SDK raises its own error types (port in use, bad address)
+            raise ProbeMDEError(f"cannot serve the Foxglove live view on {host}:{port}: {exc}") from None
+
+        def channel(topic: str, type_name: str):
+            schema = Schema(name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
+            return Channel(topic, message_encoding="cdr", schema=schema, context=self.fox_context)
+
+        self.channels = {t: channel(t, n) for t, n in TOPIC_TYPES.items()}
+        self.channels |= {t: channel(t, TF_TYPE) for t in (TF_TOPIC, TF_STATIC_TOPIC)}
+        self.latched = {t for t, kind in TOPIC_QOS.items() if kind == QOS_LATCHED} | {TF_STATIC_TOPIC}
+        self.u_total = Channel(U_TOTAL_TOPIC, schema=U_TOTAL_SCHEMA, context=self.fox_context)
+        self.transforms = TransformStream()
+        self.forwarded = 0
+        for topic, type_name in TOPIC_TYPES.items():
+            self.create_subscription(message_class(type_name), topic, lambda data, t=topic: self.forward(t, data),
+                                     recording_qos(camera_reader_qos(topic)), raw=True)
+        self.create_timer(0.2, self.resend_latched)
+        self.url = f"ws://{host}:{self.server.port}"
+        Diagnostics(self, lambda: (OK, f"serving {self.url}: {self.forwarded} messages forwarded"))
+        self.get_logger().info(f"Foxglove live view on {self.url} (open it in Foxglove: Open connection > "
+                               "Foxglove WebSocket)")
+
+    def log(self, topic: str, data: bytes, now: int) -> None:
+        self.channels[topic].log(data, log_time=now)
+        if topic in self.latched:
+            self.last[topic] = data
+
+    def forward(self, topic: str, data: bytes) -> None:
+        now = self.get_clock().now().nanoseconds
+        data = bytes(data)
+        self.log(topic, data, now)
+        self.forwarded += 1
+        try:
+            for tf_topic, tf_data in transforms_for(self.transforms, topic, data, now):
+                self.log(tf_topic, tf_data, now)
+            if topic == TOPICS["status"]:
+                self.forward_u_total(data, now)
+        except ProbeMDEError as exc:
+            self.get_logger().warning(f"cannot show {topic}: {exc}", throttle_duration_sec=5.0)
+
+    def forward_u_total(self, data: bytes, now: int) -> None:
+        msg = deserialize_message(data, message_class(TOPIC_TYPES[TOPICS["status"]]))
+        for record in status_records(msg, lambda exc: None):
+            if record.node == MDE_SERVER:
+                self.u_total.log({"u_total_m2": record.u_total, "measurements": record.measurements}, log_time=now)
+
+    def resend_latched(self) -> None:
+        """What a late client missed of the latched topics (robot description, scene, status, tf_static)."""
+        while self.pending:
+            topic = self.pending.pop()
+            if topic in self.last:
+                self.channels[topic].log(self.last[topic], log_time=self.get_clock().now().nanoseconds)
+
+    def destroy_node(self) -> None:
+        self.server.stop()
+        super().destroy_node()
+
+
+class _Resend:
+    """foxglove-sdk server listener: note latched channels a client subscribes to (the node resends them)."""
+
+    def __init__(self, pending: set[str]) -> None:
+        self.pending = pending
+
+    def on_subscribe(self, client, channel) -> None:
+        self.pending.add(channel.topic)
+
+
+def main(args=None) -> int:
+    return run_node(FoxgloveView, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,28 @@
+"""/tf_static and /tf from the raw /robot_description and joint-state bytes a node received (the recorder and the
+live view both place the arms in 3D this way; probemde_core.bag.tf builds the messages)."""
+from __future__ import annotations
+
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from probemde_core.bag.tf import TF_STATIC_TOPIC, TransformStream
+from probemde_core.contract import TOPICS
+
+from .conversions import stamp_ns
+from .node_util import LATCHED_QOS, STREAM_QOS
+
+
+def transforms_for(stream: TransformStream, topic: str, data: bytes, now_ns: int) -> list[tuple[str, bytes]]:
+    """(tf topic, TFMessage CDR) to send after a message of ``topic``; ProbeMDEError on a bad description."""
+    if topic == TOPICS["robot_description"]:
+        return stream.description(deserialize_message(data, String).data, now_ns)
+    if topic == TOPICS["joint_states"]:
+        js = deserialize_message(data, JointState)
+        return stream.joint_state(list(js.name), list(js.position), stamp_ns(js.header.stamp) or now_ns)
+    return []
+
+
+def tf_qos(tf_topic: str):
+    """The QoS rosbag2 would record for tf_static (latched) and tf (a stream)."""
+    return LATCHED_QOS if tf_topic == TF_STATIC_TOPIC else STREAM_QOS

@@ -1,0 +1,84 @@
+"""examples/ run as a lab would run them, against a real session: a best-effort camera publisher feeds a session
+without the simulated camera and another stack's depth consumer gets depth back; a bring-your-own arm driver
+replaces the simulated arm and the loop still improves depth."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+from probemde_core.render import render_frame
+from probemde_core.scene import AirwayScene
+
+from rosgraph import isolate_domain
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+
+
+def run(args: list, log: Path | None = None) -> subprocess.Popen:
+    """A Python process; its output piped, or into ``log``."""
+    env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1", "PYTHONUNBUFFERED": "1"}
+    out = open(log, "w") if log else subprocess.PIPE
+    return subprocess.Popen([sys.executable, *map(str, args)], stdout=out,
+                            stderr=subprocess.STDOUT if log else subprocess.PIPE, text=True, env=env)
+
+
+def session(out: Path, *extra: str) -> subprocess.Popen:
+    return run(["-m", "probemde_nodes.cli", "session", "--seed", "200001", "--out", out, "--timeout", "400", *extra])
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+
+
+@pytest.fixture(autouse=True)
+def domain():
+    isolate_domain()
+
+
+@pytest.mark.slow
+def test_own_camera_best_effort_gets_depth_to_another_stack(tmp_path):
+    frame = render_frame(AirwayScene.from_seed(200001), 64, 64)
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+    graph = session(tmp_path / "s", "--no-sim-camera", "--iterations", "0", "--keep-alive")
+    camera = consumer = None
+    try:
+        camera = run([EXAMPLES / "camera_publisher.py", image, "--rate-hz", "5"])
+        consumer = run([EXAMPLES / "depth_consumer.py", "--count", "2"])
+        out, err = consumer.communicate(timeout=300)
+        assert consumer.returncode == 0, err[-2000:]
+        lines = [ln for ln in out.splitlines() if ln.startswith("depth 64x64")]
+        assert len(lines) == 2 and all("frame camera_optical" in ln and " mm" in ln for ln in lines), out
+        assert graph.poll() is None and camera.poll() is None
+    finally:
+        stop(*(p for p in (consumer, camera, graph) if p is not None))
+
+
+@pytest.mark.slow
+def test_own_arm_driver_closes_the_loop(tmp_path):
+    arm = run([EXAMPLES / "arm_driver.py"], log=tmp_path / "arm.log")
+    proc = session(tmp_path / "s", "--no-sim-arm", "--iterations", "2")
+    try:
+        out, err = proc.communicate(timeout=400)
+        assert proc.returncode == 0, err[-3000:]
+        entries = json.loads((tmp_path / "s" / "session.json").read_text())["results"]["probemde"]
+        assert [e["measurements"] for e in entries] == [0, 5, 10]
+        assert entries[-1]["mean"]["abs_rel"] < entries[0]["mean"]["abs_rel"]
+    finally:
+        stop(proc, arm)
+    log = (tmp_path / "arm.log").read_text()
+    assert "answered 5 targets, 10 contacts so far" in log and "Traceback" not in log, log[-2000:]
