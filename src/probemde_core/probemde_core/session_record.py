@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .contract import PHASE_DONE, PlannerStatus, ScenePublisherStatus, StatusRecord
+from .contract import PHASE_DONE, PlannerStatus, ScenePublisherStatus, ServerStatus, StatusRecord
 from .metrics import METRIC_KEYS, depth_metrics
 from .prediction import Prediction
 from .results import SceneResult, StrategyRun
@@ -46,6 +46,8 @@ class SessionAssembler:
     done_reason: str = ""
     seed: int | None = None
     expect_ground_truth: bool = False       # wait for ground truth before scoring (simulated camera)
+    # per image stamp, from the server's status: (its cached prediction was reused, measurements it used)
+    reused: dict[int, tuple[bool, int]] = field(default_factory=dict)
 
     def add_image(self, kind: str, stamp_ns: int, array: np.ndarray) -> list[IterationSnapshot]:
         """kind: depth | variance | gradient | ground_truth | rgb. Returns snapshots completed by it."""
@@ -59,6 +61,11 @@ class SessionAssembler:
         """A decoded status (contract.decode_status): the scene's seed, or a planner status naming a prediction."""
         if isinstance(record, ScenePublisherStatus):
             self.seed = record.seed
+        if isinstance(record, ServerStatus):
+            self.reused[record.image_stamp_ns] = (not record.computed, record.measurements)
+            while len(self.reused) > 4 * MAX_BUFFERED:
+                del self.reused[min(self.reused)]
+            return self._resolve()
         if not isinstance(record, PlannerStatus) or record.prediction_stamp_ns is None or record.probes is None:
             return []
         return self._add_iteration(record.strategy, record.prediction_stamp_ns, record.probes,
@@ -80,8 +87,8 @@ class SessionAssembler:
     def _resolve(self) -> list[IterationSnapshot]:
         done = []
         for p in list(self.pending):
-            parts = {k: self.images.get(k, {}).get(p["stamp"]) for k in ("depth", "variance", "gradient")}
-            if any(v is None for v in parts.values()):
+            parts = self._prediction_images(p["stamp"], p["measurements"])
+            if parts is None:
                 continue
             gt = _same_or_nearest(self.images.get("ground_truth", {}), p["stamp"])
             rgb = _same_or_nearest(self.images.get("rgb", {}), p["stamp"])
@@ -98,6 +105,19 @@ class SessionAssembler:
                 self.done, self.done_reason = True, p["reason"]
             done.append(snap)
         return done
+
+
+    def _prediction_images(self, stamp: int, measurements: int) -> dict[str, np.ndarray] | None:
+        """depth, variance and gradient of the prediction of ``stamp``; if one of them was lost (a reader starved of
+        CPU, a writer's short queue), those of a later frame the server answered with that same prediction reused."""
+        kinds = ("depth", "variance", "gradient")
+        for s in [stamp] + sorted(t for t in self.reused if t > stamp):
+            if s != stamp and self.reused[s] != (True, measurements):
+                return None                   # the server computed anew: later frames are another prediction
+            parts = {k: self.images.get(k, {}).get(s) for k in kinds}
+            if all(v is not None for v in parts.values()):
+                return parts
+        return None
 
 
 def _same_or_nearest(store: dict[int, np.ndarray], stamp: int) -> np.ndarray | None:
