@@ -69,6 +69,9 @@ def test_generate_cli_then_resume_is_quick(tmp_path):
     (("scene", "--out", "x", "--seed", str(2**70)), "a seed from 0 to 2147483647"),
     (("scene", "--out", "x", "--resolution", "100000"), "larger than 4096"),
     (("session", "--min-gain", "inf"), "non-negative number"),
+    (("session", "--foxglove", "99999"), "port 99999 is not in 1-65535"),
+    (("session", "--foxglove", "web"), "'web' is not a port number"),
+    (("replay", "bag", "--clock", "-1"), "--clock"),
     (("import", "--rgb", "r", "--depth", "d", "--out", "x", "--intrinsics", "nan,1,2,3"), "finite with fx, fy > 0"),
 ])
 def test_bad_arguments_are_one_line_errors(args, needle):
