@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from ..arm.frames import FrameTransform, RobotFrames
+from ..frames import FrameTransform, RobotFrames
 from .typestore import jazzy_typestore
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"

@@ -9,7 +9,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from probemde_core.arm.config import load_arm_configs
-from probemde_core.arm.frames import RobotFrames, chain_pose
+from probemde_core.frames import RobotFrames, chain_pose
 from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
 from probemde_core.arm.urdf import joint_names, system_urdf, tip_link
 from probemde_core.bag import BagWriter, message_definition

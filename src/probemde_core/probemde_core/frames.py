@@ -9,7 +9,7 @@ from typing import Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import ProbeMDEError
+from .errors import ProbeMDEError
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 
