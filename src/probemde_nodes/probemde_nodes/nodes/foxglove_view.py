@@ -5,8 +5,8 @@ config/foxglove/probemde.json is a layout for it (`probemde session --foxglove P
 """
 from __future__ import annotations
 
-import json
-
+import foxglove
+from foxglove import Channel, Schema
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
@@ -27,9 +27,6 @@ U_TOTAL_SCHEMA = {"type": "object", "properties": {"u_total_m2": {"type": "numbe
 class FoxgloveView(Node):
     def __init__(self) -> None:
         super().__init__(FOXGLOVE_VIEW)
-        import foxglove
-        from foxglove import Channel, Schema
-
         port = declare(self, "port", 8765, "WebSocket port of the live view (0 = any free port, logged)", (0, 65535))
         host = declare(self, "host", "127.0.0.1", "address to bind; 0.0.0.0 serves other machines too")
         self.fox_context = foxglove.Context()
