@@ -183,3 +183,27 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
             assert np.isfinite(js.position).all()
     finally:
         stop(*procs)
+
+
+def test_the_planner_holds_volatile_targets_until_an_arm_driver_listens(graph, weights, tmp_path):
+    """Targets are volatile: planned with no arm driver around, they wait in the planner (and /diagnostics says
+    why) and reach an arm driver that subscribes later."""
+    procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0"),
+             start_node("mde_server", tmp_path, f"weights:={weights}"),
+             start_node("probe_planner", tmp_path, f"weights:={weights}", "strategy:=random", "iterations:=1",
+                        "reachable_only:=false")]
+    try:
+        node = graph.node("late_arm")
+        diagnostics, targets = [], []
+        node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+
+        def waiting() -> bool:
+            return any(st.level == DiagnosticStatus.WARN and "no arm driver subscribes" in st.message
+                       for st in diagnostics_of(diagnostics, "probe_planner"))
+
+        assert graph.wait_for(waiting, 120, procs), [st.message for st in diagnostics_of(diagnostics, "probe_planner")]
+        node.create_subscription(PointCloud2, "/probemde/probe_targets", targets.append, COMMAND_QOS)
+        assert graph.wait_for(lambda: targets, 30, procs), "the held targets never reached the late arm driver"
+        assert len(cv.cloud_to_numpy(targets[0], ("u", "v"))["u"]) == 5
+    finally:
+        stop(*procs)

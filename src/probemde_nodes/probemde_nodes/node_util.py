@@ -122,11 +122,12 @@ class Diagnostics:
         node.create_timer(period_s, self.publish)
 
     def update(self) -> None:
-        if self.check() != self.last:
-            self.publish()
+        status = self.check()
+        if status != self.last:
+            self.publish(status)
 
-    def publish(self) -> None:
-        level, message = self.last = self.check()
+    def publish(self, status: tuple[bytes, str] | None = None) -> None:
+        level, message = self.last = status if status is not None else self.check()
         name = self.node.get_name()
         msg = DiagnosticArray(status=[DiagnosticStatus(level=level, name=f"probemde/{name}", message=message,
                                                        hardware_id=name)])
