@@ -3,3 +3,4 @@ mde_server:
   ros__parameters:
     weights: ""           # "" = the shipped default ensemble
     device: cpu
+    output_resolution: model   # depth/variance size: model (the ensemble's grid), camera, or WIDTHxHEIGHT

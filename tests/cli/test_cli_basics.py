@@ -71,6 +71,9 @@ def test_generate_cli_then_resume_is_quick(tmp_path):
     (("session", "--min-gain", "inf"), "non-negative number"),
     (("session", "--foxglove", "99999"), "port 99999 is not in 1-65535"),
     (("session", "--foxglove", "web"), "'web' is not a port number"),
+    (("session", "--camera-size", "64"), "'64' is not WIDTHxHEIGHT"),
+    (("session", "--camera-size", "4x4"), "outside 8x8 .. 4096x4096"),
+    (("session", "--output-resolution", "full"), "output_resolution 'full' is not one of 'model', 'camera'"),
     (("replay", "bag", "--clock", "-1"), "--clock"),
     (("import", "--rgb", "r", "--depth", "d", "--out", "x", "--intrinsics", "nan,1,2,3"), "finite with fx, fy > 0"),
 ])

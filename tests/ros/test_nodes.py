@@ -207,3 +207,38 @@ def test_the_planner_holds_volatile_targets_until_an_arm_driver_listens(graph, w
         assert len(cv.cloud_to_numpy(targets[0], ("u", "v"))["u"]) == 5
     finally:
         stop(*procs)
+
+
+def test_depth_comes_at_the_cameras_size_and_the_planner_still_plans_on_the_ensembles_grid(graph, weights, tmp_path):
+    """output_resolution:=camera: another stack gets depth, variance and camera info at the camera's 48x40; the
+    gradient stays on the ensemble's 32x32 grid, where the planner's targets lie. A bad value stops the server
+    with one line naming it."""
+    (tmp_path / "bad").mkdir()
+    bad = start_node("mde_server", tmp_path / "bad", f"weights:={weights}", "output_resolution:=huge")
+    assert bad.wait(timeout=120) != 0
+    text = (tmp_path / "bad" / "mde_server.log").read_text()
+    assert "output_resolution 'huge' is not one of" in text and "Traceback" not in text, text[-2000:]
+    procs = [start_node("scene_publisher", tmp_path, "width:=48", "height:=40", "rate_hz:=5.0"),
+             start_node("mde_server", tmp_path, f"weights:={weights}", "output_resolution:=camera"),
+             start_node("probe_planner", tmp_path, f"weights:={weights}", "strategy:=random", "iterations:=1",
+                        "reachable_only:=false")]
+    try:
+        node = graph.node("hires_stack")
+        got = {"depth": [], "variance": [], "gradient": [], "info": [], "targets": [], "camera": []}
+        for key, topic in (("depth", "/probemde/depth"), ("variance", "/probemde/variance"),
+                           ("gradient", "/probemde/uncertainty_gradient")):
+            node.create_subscription(Image, topic, got[key].append, 10)
+        node.create_subscription(CameraInfo, "/probemde/camera_info", got["info"].append, 10)
+        node.create_subscription(CameraInfo, "/camera/camera_info", got["camera"].append, qos_profile_sensor_data)
+        node.create_subscription(PointCloud2, "/probemde/probe_targets", got["targets"].append, COMMAND_QOS)
+        assert graph.wait_for(lambda: all(got.values()), 120, procs), {k: len(v) for k, v in got.items()}
+        depth = cv.image_to_numpy(got["depth"][0], "32FC1")
+        assert depth.shape == (40, 48) and np.isfinite(depth).all() and depth.min() > 0
+        assert cv.image_to_numpy(got["variance"][0], "32FC1").shape == (40, 48)
+        assert cv.image_to_numpy(got["gradient"][0], "32FC1").shape == (RES, RES)
+        info = next(i for i in got["info"] if cv.stamp_ns(i.header.stamp) == cv.stamp_ns(got["depth"][0].header.stamp))
+        assert cv.camera_from_info(info) == cv.camera_from_info(got["camera"][0])   # the camera's own intrinsics
+        uv = cv.cloud_to_numpy(got["targets"][0], ("u", "v"))
+        assert len(uv["u"]) == 5 and uv["u"].max() < RES and uv["v"].max() < RES
+    finally:
+        stop(*procs)

@@ -113,8 +113,9 @@ def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
 
 class PendingPredictions:
     """The MDE server's outputs (depth, variance, gradient images and its status) gathered per image stamp,
-    since they arrive on separate topics in any order; with ``rgb`` also the camera image of each stamp
-    (part 'rgb', for planners that predict themselves), which becomes ``Prediction.rgb``."""
+    since they arrive on separate topics in any order, with depth and variance brought to the gradient's grid;
+    with ``rgb`` also the camera image of each stamp (part 'rgb', for planners that predict themselves), which
+    becomes ``Prediction.rgb``."""
 
     PARTS = ("depth", "variance", "gradient")
 
@@ -134,8 +135,8 @@ class PendingPredictions:
         parts, status = self.images.get(stamp_ns, {}), self.status.get(stamp_ns)
         if status is None or any(k not in parts for k in self.parts):
             return None
-        return Prediction(depth=parts["depth"], variance=parts["variance"], u_total=status.u_total,
-                          gradient=parts["gradient"], rgb=parts.get("rgb")), status
+        return Prediction.from_server(parts["depth"], parts["variance"], status.u_total, parts["gradient"],
+                                      parts.get("rgb")), status
 
     def latest(self) -> int | None:
         """The newest stamp with a status, if any."""

@@ -35,3 +35,22 @@ class Prediction:
     @property
     def shape(self) -> tuple[int, int]:
         return tuple(self.depth.shape)  # type: ignore[return-value]
+
+    @classmethod
+    def from_server(cls, depth: np.ndarray, variance: np.ndarray, u_total: float, gradient: np.ndarray,
+                    rgb: np.ndarray | None = None) -> "Prediction":
+        """The MDE server's published images as a Prediction on the planner's grid, the gradient's: depth and
+        variance that the server upsampled (its ``output_resolution``) are area-averaged back onto it."""
+        grid = np.shape(gradient)
+        return cls(depth=_area_resample(depth, grid), variance=_area_resample(variance, grid), u_total=u_total,
+                   gradient=gradient, rgb=rgb)
+
+
+def _area_resample(image: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A (H, W) map on an (h, w) grid by area averaging (as it is when the shapes agree)."""
+    image = np.asarray(image)
+    if image.shape == tuple(shape):
+        return image
+    import cv2   # only when the server publishes at another size
+
+    return cv2.resize(image.astype(np.float32), (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_AREA)

@@ -94,7 +94,7 @@ class SessionAssembler:
             rgb = _same_or_nearest(self.images.get("rgb", {}), p["stamp"])
             if gt is None and self.expect_ground_truth:
                 continue                          # the camera's ground truth has not arrived yet
-            pred = Prediction(parts["depth"], parts["variance"], p["u_total"], parts["gradient"])
+            pred = Prediction.from_server(parts["depth"], parts["variance"], p["u_total"], parts["gradient"])
             gt_r = None if gt is None else resize_nearest(gt, pred.depth.shape)
             metrics = depth_metrics(pred.depth, gt_r) if gt_r is not None else None
             snap = IterationSnapshot(p["probes"], p["measurements"], p["stamp"], pred, gt_r, rgb, metrics)

@@ -140,6 +140,8 @@ class SessionOptions:
     min_gain: float = 0.0               # the planner's gain stop [m^2/s]; 0 = off
     retries: int = 0
     foxglove_port: int | None = None    # serve the live view (foxglove_view node) on this port
+    camera_size: tuple[int, int] | None = None   # (width, height) of the simulated camera; None = its default
+    output_resolution: str = "model"    # the MDE server's depth size: model | camera | WxH
     extra_params: dict = field(default_factory=dict)
 
 
@@ -147,8 +149,9 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
     arms = list(arm_selection(opts.arms))
     p = {
         SESSION_RECORDER: {"bag": str(opts.bag)},
-        SCENE_PUBLISHER: {"seed": opts.seed},
-        MDE_SERVER: {"weights": opts.weights} if opts.weights else {},
+        SCENE_PUBLISHER: {"seed": opts.seed, **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
+                                               if opts.camera_size else {})},
+        MDE_SERVER: {"output_resolution": opts.output_resolution, **({"weights": opts.weights} if opts.weights else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),

@@ -56,6 +56,13 @@ def register(sub) -> None:
     p.add_argument("--foxglove", type=port_number, default=None, metavar="PORT",
                    help="serve the live session over the Foxglove WebSocket protocol on localhost:PORT (open "
                         "ws://localhost:PORT in Foxglove; layout config/foxglove/probemde.json)")
+    p.add_argument("--camera-size", type=image_size, default=None, metavar="WxH",
+                   help="image size of the simulated camera (default: 64x64, the shipped ensemble's grid; another "
+                        "size is resized to the ensemble's grid by the MDE server)")
+    p.add_argument("--output-resolution", type=output_resolution, default="model", metavar="SIZE",
+                   help="size of /probemde/depth, its variance and camera info: 'model' (the ensemble's grid, the "
+                        "default), 'camera' (the camera's image, RGB-guided upsampling) or WxH; the planner and "
+                        "the session's metrics stay on the ensemble's grid")
     p.add_argument("--no-sim-arm", action="store_true",
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
     p.add_argument("--no-sim-camera", action="store_true",
@@ -73,6 +80,30 @@ def port_number(text: str) -> int:
     if not 1 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"port {port} is not in 1-65535")
     return port
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """WIDTHxHEIGHT (8..4096 each) for --camera-size."""
+    w, _, h = text.lower().partition("x")
+    try:
+        size = int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WIDTHxHEIGHT (e.g. 256x256)") from None
+    if not all(8 <= v <= 4096 for v in size):
+        raise argparse.ArgumentTypeError(f"camera size {text} is outside 8x8 .. 4096x4096")
+    return size
+
+
+def output_resolution(text: str) -> str:
+    """'model', 'camera' or WxH for --output-resolution (checked as the MDE server checks it)."""
+    from probemde_core.errors import ProbeMDEError
+    from probemde_core.resolution import output_size
+
+    try:
+        output_size(text, (1, 1), (1, 1))
+    except ProbeMDEError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def run(args: argparse.Namespace) -> int:
@@ -93,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
                           exhaustive_batch=args.exhaustive_batch, arms=args.arms, min_gain=args.min_gain,
-                          retries=args.retries, foxglove_port=args.foxglove)
+                          retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
+                          output_resolution=args.output_resolution)
     if args.exhaustive:
         print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")

@@ -3,7 +3,9 @@ mean depth (32FC1, metres, REP 118), its camera info, the variance U and the gra
 
 Every camera frame gets its outputs, stamped like that frame; the ensemble runs again only when the image
 content or the sparse set changed (a static scene streams the cached prediction), so a stack that
-subscribes late still receives depth.
+subscribes late still receives depth. Depth, variance and their camera info come at ``output_resolution``
+(the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.upsample); the
+gradient, the planner's signal, stays on the ensemble's grid.
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ from std_srvs.srv import Trigger
 from probemde_core.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
 from probemde_core.live_loop import contacts_on_grid
+from probemde_core.resolution import OUTPUT_RESOLUTION_FORMS, output_size
+from probemde_core.upsample import guided_upsample
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
@@ -33,13 +37,17 @@ class MDEServer(Node):
         super().__init__(MDE_SERVER)
         weights = declare(self, "weights", "", "ensemble weights directory ('' = the shipped default)")
         device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
+        self.output_resolution = declare(self, "output_resolution", "model",
+                                         f"size of depth, variance and their camera info: {OUTPUT_RESOLUTION_FORMS}")
         self.ensemble = Ensemble.load(weights or None, device=device)
+        output_size(self.output_resolution, self.ensemble.resolution, (1, 1))   # a bad value stops the node here
         self.camera = None
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
         self.reset_offset = 0
         self.measurements_stamp = 0
         self.last_key = None
         self.last = None                          # (prediction, sparse count, predict_ms) of last_key
+        self.last_output = None                   # (size, {'depth', 'variance'} at that size) of last_key
         self.depth_pub = self.create_publisher(Image, TOPICS["depth"], topic_qos(TOPICS["depth"]))
         self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], topic_qos(TOPICS["depth_info"]))
         self.variance_pub = self.create_publisher(Image, TOPICS["variance"], topic_qos(TOPICS["variance"]))
@@ -131,24 +139,37 @@ class MDEServer(Node):
             t0 = time.perf_counter()
             self.last = (self.ensemble.predict(rgb, sparse), len(sparse), (time.perf_counter() - t0) * 1e3)
             self.last_key = key
+            self.last_output = None
             computed = True
         else:
             computed = False                   # same image content and sparse set: the same prediction
-        self.publish(msg.header.stamp, *self.last, computed)
+        self.publish(msg.header.stamp, *self.last, computed, self.output_maps(rgb))
         self.diagnostics.update()
 
-    def publish(self, stamp, pred, n_sparse: int, predict_ms: float, computed: bool) -> None:
+    def output_maps(self, rgb: np.ndarray) -> tuple[tuple[int, int], dict[str, np.ndarray]]:
+        """Depth and variance of the last prediction at output_resolution, upsampled once per prediction."""
+        pred = self.last[0]
+        size = output_size(self.output_resolution, self.ensemble.resolution, (self.camera.width, self.camera.height))
+        if self.last_output is None or self.last_output[0] != size:
+            maps = {"depth": pred.depth, "variance": pred.variance}
+            if size != (pred.depth.shape[1], pred.depth.shape[0]):
+                maps = guided_upsample(maps, rgb, size)
+            self.last_output = (size, maps)
+        return self.last_output
+
+    def publish(self, stamp, pred, n_sparse: int, predict_ms: float, computed: bool,
+                output: tuple[tuple[int, int], dict[str, np.ndarray]]) -> None:
         """Outputs stamped like the image they belong to, so every camera frame gets its depth."""
-        w, h = self.ensemble.resolution
+        (w, h), maps = output
         hdr = header(stamp)
         status = ServerStatus(image_stamp_ns=stamp_ns(stamp), measurements=n_sparse,
                               measurements_stamp_ns=self.measurements_stamp, u_total=pred.u_total,
                               predict_ms=predict_ms if computed else 0.0, computed=computed)
         self.status_pub.publish(status_message(self.get_clock().now().to_msg(), status))
         self.info_pub.publish(camera_info(self.camera.scaled(w, h), hdr))
-        self.variance_pub.publish(numpy_to_image(pred.variance.astype(np.float32), "32FC1", hdr))
+        self.variance_pub.publish(numpy_to_image(maps["variance"].astype(np.float32), "32FC1", hdr))
         self.gradient_pub.publish(numpy_to_image(pred.gradient.astype(np.float32), "32FC1", hdr))
-        self.depth_pub.publish(numpy_to_image(pred.depth.astype(np.float32), "32FC1", hdr))
+        self.depth_pub.publish(numpy_to_image(maps["depth"].astype(np.float32), "32FC1", hdr))
 
 
 def main(args=None) -> int:

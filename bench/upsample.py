@@ -1,0 +1,105 @@
+"""Depth at the camera's resolution: RGB-guided (joint bilateral) upsampling against plain bilinear.
+
+The shipped ensemble predicts at 64x64 from a camera image rendered at --size (default 256x256); its depth
+is brought to the camera's grid both ways and scored against the simulated ground truth at that size,
+over all valid pixels and within 2 px of a depth discontinuity (adjacent gt depths differing by > 5 %,
+or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
+Also the time of one upsampling at common camera sizes.
+
+    python -m bench.upsample [--seeds A:B] [--size N]
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+import torch
+from scipy import ndimage, stats
+
+from probemde_core.ensemble import Ensemble
+from probemde_core.metrics import depth_metrics, valid_ground_truth
+from probemde_core.render import render_frame
+from probemde_core.scene import AirwayScene
+from probemde_core.sparse import random_indices
+from probemde_core.stats import mean_ci95
+from probemde_core.upsample import bilinear_upsample, guided_upsample
+
+TOUCHES = (0, 25)
+METHODS = ("bilinear", "guided")
+KEYS = ("abs_rel", "rmse")
+
+
+def edge_band(gt: np.ndarray, width_px: int = 2) -> np.ndarray:
+    """Valid pixels within ``width_px`` of a depth discontinuity of ``gt`` (> 5 % jump, or the edge of the valid area)."""
+    valid = valid_ground_truth(gt)
+    log = np.where(valid, np.log(np.where(valid, gt, 1.0)), np.nan)
+    edge = np.zeros_like(valid)
+    for axis in (0, 1):
+        a, b = [slice(None)] * 2, [slice(None)] * 2
+        a[axis], b[axis] = slice(1, None), slice(None, -1)
+        jump = ~(np.abs(log[tuple(a)] - log[tuple(b)]) <= np.log(1.05))      # NaN (invalid neighbour) counts
+        edge[tuple(a)] |= jump
+        edge[tuple(b)] |= jump
+    return ndimage.binary_dilation(edge, iterations=width_px) & valid
+
+
+def _scores(depth: np.ndarray, gt: np.ndarray, band: np.ndarray) -> dict[str, float]:
+    whole, near = depth_metrics(depth, gt), depth_metrics(depth, gt, band)
+    return {**{k: whole[k] for k in KEYS}, **{f"edge_{k}": near[k] for k in KEYS}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="100000:100030", help="half-open range of scene seeds (default: validation)")
+    p.add_argument("--size", type=int, default=256, help="camera image size N (NxN, default: 256)")
+    args = p.parse_args(argv)
+    lo, hi = (int(x) for x in args.seeds.split(":"))
+    ens = Ensemble.load(None)
+    size = args.size
+    per = {(n, m): [] for n in TOUCHES for m in METHODS}
+    for seed in range(lo, hi):
+        frame = render_frame(AirwayScene.from_seed(seed), size, size)
+        gt = frame.depth
+        band = edge_band(gt)
+        for n in TOUCHES:
+            flat = random_indices(gt, n, np.random.default_rng([seed, n]))
+            v, u = np.divmod(flat, size)
+            pred = ens.predict(frame.rgb, np.stack([u, v, gt.reshape(-1)[flat]], 1), gradient=False)
+            maps = {"depth": pred.depth}
+            per[(n, "bilinear")].append(_scores(bilinear_upsample(maps, (size, size))["depth"], gt, band))
+            per[(n, "guided")].append(_scores(guided_upsample(maps, frame.rgb, (size, size))["depth"], gt, band))
+    print(f"{hi - lo} scenes ({args.seeds}), camera {size}x{size}, ensemble {ens.resolution[0]}x{ens.resolution[1]}")
+    print("| touches | measure | bilinear | guided | guided - bilinear (paired) | p (t-test) |")
+    print("|---:|---|---:|---:|---:|---:|")
+    for n in TOUCHES:
+        for k in ("abs_rel", "edge_abs_rel", "rmse", "edge_rmse"):
+            a = np.array([s[k] for s in per[(n, "bilinear")]])
+            b = np.array([s[k] for s in per[(n, "guided")]])
+            scale = 1e3 if "rmse" in k else 1.0
+            ma, ca = mean_ci95(a * scale)
+            mb, cb = mean_ci95(b * scale)
+            md, cd = mean_ci95((b - a) * scale)
+            pv = stats.ttest_rel(b, a).pvalue
+            unit = " (mm)" if "rmse" in k else ""
+            print(f"| {n} | {k}{unit} | {ma:.4f} ± {ca:.4f} | {mb:.4f} ± {cb:.4f} | {md:+.4f} ± {cd:.4f} "
+                  f"({(mb / ma - 1) * 100:+.1f} %) | {pv:.3g} |")
+    frame = render_frame(AirwayScene.from_seed(lo), 64, 64)
+    pred = ens.predict(frame.rgb, (), gradient=False)
+    print(f"\ntime of one guided upsampling of depth + variance ({platform.processor() or platform.machine()}, "
+          f"{torch.get_num_threads()} torch threads):")
+    for w, h in ((256, 256), (640, 480), (1280, 1024)):
+        rgb = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+        maps = {"depth": pred.depth, "variance": pred.variance}
+        guided_upsample(maps, rgb, (w, h))
+        t0 = time.perf_counter()
+        for _ in range(3):
+            guided_upsample(maps, rgb, (w, h))
+        print(f"  {w}x{h}: {(time.perf_counter() - t0) / 3 * 1e3:.0f} ms")
+    print(f"reproduce: python -m bench.upsample --seeds {args.seeds} --size {size}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
