@@ -22,6 +22,7 @@ import torch
 
 from probemde_core.ensemble import DEFAULT_BATCHED, DEFAULT_PRECISION, Ensemble
 from probemde_core.losses import scale_invariant_loss
+from probemde_core.precision import resolve_precision
 from probemde_core.sparse import DEPTH_ENCODING
 from probemde_core.training import settings_from_profile
 from probemde_core.unet import DepthUNet, count_parameters
@@ -89,7 +90,7 @@ def planning_latency(resolution: tuple[int, int], widths: list[int], repeats: in
                          "ms": t["min_s"] * 1e3, "ms_median": t["median_s"] * 1e3,
                          "depth_max_rel_diff": float(np.max(np.abs(p.depth / ref.depth - 1))),
                          "gradient_corr": corr,
-                         "shipped": precision == DEFAULT_PRECISION and mode == _shipped_mode()})
+                         "shipped": precision == resolve_precision(DEFAULT_PRECISION) and mode == _shipped_mode()})
     return rows
 
 

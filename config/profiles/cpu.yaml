@@ -17,7 +17,8 @@ training:
   epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)
   batch_size: 16
   lr: 3.0e-4
-  precision: bf16                 # AMX bf16 autocast (head and S lift stay float32)
+  precision: auto                 # bf16 autocast where the CPU does bf16 natively (AMX), else fp32 (the shipped
+                                  # models were trained on an AMX machine, so in bf16; head and S lift stay float32)
   seed: 0
   calibrate_variance: true        # fit one scale of U on the val split after training (probemde_core.calibration)
   sparse_sets_per_image: 10

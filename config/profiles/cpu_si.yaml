@@ -14,7 +14,8 @@ training:
   epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)
   batch_size: 16
   lr: 3.0e-4
-  precision: bf16                 # AMX bf16 autocast (head and S lift stay float32)
+  precision: auto                 # bf16 autocast where the CPU does bf16 natively (AMX), else fp32 (the shipped
+                                  # models were trained on an AMX machine, so in bf16; head and S lift stay float32)
   seed: 0
   sparse_sets_per_image: 10
   empty_sets: 1

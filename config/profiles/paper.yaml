@@ -13,7 +13,7 @@ training:
   epochs: 50
   batch_size: 8                   # global batch (split across torchrun ranks)
   lr: 3.0e-4
-  precision: fp32                 # autocast during training: fp32 or bf16
+  precision: fp32                 # autocast during training: auto (bf16 where native), fp32 or bf16
   seed: 0                         # member k: seed + k; RGB-only: seed + 1000
   sparse_sets_per_image: 10
   empty_sets: 1                   # of the 10, how many have no touched point

@@ -129,6 +129,7 @@ def test_images_of_another_size_are_resized_and_points_scaled(tmp_path, scene):
         ens.predict(rgb[..., 0], pts)
 
 
+@pytest.mark.filterwarnings("ignore:bf16 was asked for")     # slow without native bf16, still right
 def test_bf16_precision_runs_close_to_fp32(tmp_path, scene):
     d = _write(tmp_path, _members())
     a = Ensemble.load(d, precision="fp32").predict(*scene)

@@ -27,6 +27,7 @@ from .camera import rescale_uv
 from .checkpoint import load_checkpoint, read_ensemble_index
 from .errors import CheckpointError, ProbeMDEError
 from .prediction import Prediction
+from .precision import resolve_precision
 from .sparse import sparse_map
 from .unet import DepthUNet, GroupedUNet
 
@@ -34,12 +35,11 @@ from .unet import DepthUNet, GroupedUNet
 DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / "default"
 #: Environment variable that overrides the default ensemble directory.
 WEIGHTS_ENV = "PROBEMDE_WEIGHTS"
-PRECISIONS = ("fp32", "bf16")
-#: Inference precision used when none is asked for. bf16 autocast (AMX; the S lift and the output
-#: head stay float32) changed every val metric by < 0.2 % (limit: 1 %) and ran the 3-member planning
-#: step 1.06x faster at 64x64 and 1.67x at 512x512 than fp32 (bench.ensemble); gradient correlation
-#: with fp32 0.99999 / 0.9992. Pass precision="fp32" for exact work (finite-difference checks).
-DEFAULT_PRECISION = "bf16"
+#: Inference precision used when none is asked for: 'auto', bf16 autocast where the hardware does bf16 natively
+#: (probemde_core.precision), else fp32. bf16 (the S lift and the output head stay float32) changed every val
+#: metric by < 0.2 % (limit: 1 %); gradient correlation with fp32 0.99999 / 0.9992 at 64x64 / 512x512
+#: (bench.ensemble). Pass precision="fp32" for exact work (finite-difference checks).
+DEFAULT_PRECISION = "auto"
 #: How members run by default: "loop" (one forward per member), "grouped" (one grouped-conv network)
 #: or "vmap". Measured on the 2-core CPU (bench.ensemble): the loop is fastest in fp32 at 64x64 and
 #: at 512x512 (grouped 0.84x / 0.69x, vmap 0.85x / 0.87x of its speed), so the loop is the default.
@@ -182,9 +182,7 @@ class Ensemble:
         self.uncertainty = uncertainty
         self.config = dict(config)
         self.device = torch.device(device)
-        self.precision = precision or DEFAULT_PRECISION
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got '{self.precision}'")
+        self.precision = resolve_precision(precision or DEFAULT_PRECISION, self.device)   # 'fp32' or 'bf16'
         self.members = [m.eval().requires_grad_(False) for m in members]
         self.heteroscedastic = all(getattr(m, "has_log_variance", False) for m in self.members)
         scale = self.config.get("variance_scale", 1.0) if variance_scale is None else variance_scale
@@ -308,7 +306,7 @@ class RGBOnlyModel:
         self.config = dict(config)
         self.device = torch.device(device)
         self.model.to(self.device)
-        self.precision = precision or DEFAULT_PRECISION
+        self.precision = resolve_precision(precision or DEFAULT_PRECISION, self.device)
         w, h = self.config["resolution"]
         self._resolution = (int(w), int(h))
 

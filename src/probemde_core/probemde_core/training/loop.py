@@ -15,6 +15,7 @@ from ..checkpoint import load_checkpoint, save_checkpoint
 from ..ensemble import resolve_ensemble_dir
 from ..errors import ProbeMDEError
 from ..losses import gaussian_nll_per_image, scale_invariant_loss_per_image
+from ..precision import resolve_precision
 from ..unet import DepthUNet
 from .baseline import RGB_ONLY
 from .batches import _batches, _Split
@@ -109,8 +110,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     net = model
     if d.active:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16) if settings.precision == "bf16"
-                else nullcontext())
+    autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+                if resolve_precision(settings.precision, device) == "bf16" else nullcontext())
     n_samples = len(train.bank)
     for epoch in range(start, settings.epochs):
         t0 = time.perf_counter()

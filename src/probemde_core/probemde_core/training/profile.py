@@ -6,6 +6,7 @@ from typing import Any
 
 from ..config import load_yaml
 from ..errors import ProbeMDEError
+from ..precision import PRECISIONS
 
 PROFILES = ("cpu", "cpu_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
@@ -41,7 +42,7 @@ class TrainSettings:
     density: dict = field(default_factory=dict)
     stretch: dict = field(default_factory=dict)      # depth stretch augmentation: probability, range
     touch_noise: dict = field(default_factory=dict)  # touch-noise model (bench.touch_noise); empty = exact touches
-    precision: str = "fp32"           # training autocast: fp32 or bf16
+    precision: str = "fp32"           # training autocast: auto (bf16 where native), fp32 or bf16
     sparse_encoding: str = "linear"   # how depths are written into S (see probemde_core.sparse)
     seed: int = 0
     max_frames: int | None = None
@@ -116,6 +117,6 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         raise ProbeMDEError(f"variance head must be one of {', '.join(VARIANCE_HEADS)}, got '{s.variance_head}'")
     if s.heads_on and not s.heteroscedastic:
         raise ProbeMDEError(f"--heads-on trains variance heads, but profile '{name}' has no heteroscedastic: true")
-    if s.precision not in ("fp32", "bf16"):
-        raise ProbeMDEError(f"training precision must be fp32 or bf16, got '{s.precision}'")
+    if s.precision not in PRECISIONS:
+        raise ProbeMDEError(f"training precision must be one of {', '.join(PRECISIONS)}, got '{s.precision}'")
     return s

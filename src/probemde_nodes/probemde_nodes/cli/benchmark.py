@@ -72,8 +72,9 @@ def register(subparsers) -> None:
     p.add_argument("--generator-seed", metavar="N", type=non_negative_int, default=0,
                    help="seed of the planners' random generators (default 0)")
     p.add_argument("--device", default="cpu", help="torch device for the ensemble (default cpu)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default=None,
-                   help="ensemble inference precision (default: the ensemble module's default)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
+                   help="ensemble inference precision (default: auto, bf16 where the hardware does bf16 natively, "
+                        "else fp32)")
     p.add_argument("--uncertainty", choices=("depth", "log_depth"), default="depth",
                    help="U is the ensemble variance of depth (m^2, the paper's; default) or of log depth "
                         "(relative; an experiment, see docs/BENCHMARKS.md)")

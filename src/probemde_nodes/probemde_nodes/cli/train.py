@@ -34,8 +34,9 @@ def register(sub) -> None:
                    help="use only the first N frames of the train and the val split (default: all)")
     p.add_argument("--seed", type=int, default=None, metavar="S",
                    help="base seed: member k uses S+k, the RGB-only model S+1000 (default: profile, 0)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default=None,
-                   help="training autocast precision (default: profile; bf16 uses AMX on CPU)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
+                   help="training autocast precision (default: the profile's; auto = bf16 where the hardware does "
+                        "it natively, e.g. AMX, else fp32)")
     p.add_argument("--device", default="auto", metavar="DEV",
                    help="auto (CUDA if available), cpu, cuda or cuda:N (default: auto)")
     p.add_argument("--threads", type=positive_int, default=None, metavar="N",
