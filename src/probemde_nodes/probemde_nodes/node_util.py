@@ -19,8 +19,8 @@ from probemde_core.contract import QOS_COMMAND, QOS_EVENT, QOS_LATCHED, QOS_PRED
 from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
-           "CAMERA_READER_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos", "camera_reader_qos",
-           "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics", "OK", "WARN", "ERROR",
+           "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
+           "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics", "OK", "WARN", "ERROR",
            "run_node"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
@@ -45,6 +45,10 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=
 #: reading a camera: best-effort, which matches best-effort (sensor-data, most drivers) and reliable publishers
 CAMERA_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
                                durability=DurabilityPolicy.VOLATILE)
+#: the MDE server's image reader: as CAMERA_READER_QOS, but only the newest frame waits while it predicts, so a
+#: fast camera never builds a queue of stale frames (it predicts on the latest one; the others are dropped)
+LATEST_FRAME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                              durability=DurabilityPolicy.VOLATILE)
 
 #: contract QoS kind -> the profile its publishers offer
 QOS_PROFILES: dict[str, QoSProfile] = {QOS_STREAM: STREAM_QOS, QOS_PREDICTION: PREDICTION_QOS, QOS_LATCHED: LATCHED_QOS,

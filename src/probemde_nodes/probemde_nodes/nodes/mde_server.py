@@ -26,7 +26,8 @@ from probemde_core.upsample import guided_upsample
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
-from ..node_util import ERROR, OK, WARN, Diagnostics, camera_reader_qos, declare, run_node, topic_qos
+from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, camera_reader_qos, declare, run_node,
+                         topic_qos)
 
 #: no camera image for this long: /diagnostics warns
 STALE_CAMERA_S = 3.0
@@ -57,8 +58,7 @@ class MDEServer(Node):
                                  camera_reader_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
                                  topic_qos(TOPICS["measurements"]))
-        self.create_subscription(Image, TOPICS["image"], self.on_image,
-                                 camera_reader_qos(TOPICS["image"]))
+        self.create_subscription(Image, TOPICS["image"], self.on_image, LATEST_FRAME_QOS)   # predict on the newest
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.last_image_s = None                  # monotonic time of the last camera image
         self.image_error = None                   # why the last image was refused, if it was
