@@ -16,7 +16,7 @@ from probemde_core import dataset as ds
 from probemde_core.checkpoint import load_tensors
 from probemde_core.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import CheckpointError, DatasetError, ProbeMDEError
-from probemde_core.training import TrainSettings, settings_from_profile, train
+from probemde_core.training import PROFILES, TrainSettings, settings_from_profile, train
 
 RES = 32
 DENSITY = {"random_points": [1, 20], "cluster_count": [1, 2], "cluster_points": [2, 6],
@@ -269,6 +269,29 @@ def test_heteroscedastic_members_learn_a_variance_head_and_a_calibrated_scale(da
     np.testing.assert_array_equal(Ensemble.load(recontext, precision="fp32").predict(rgb, [[5, 5, 0.05]]).depth, d0)
     with pytest.raises(ProbeMDEError, match="variance head must be one of local, context"):
         settings_from_profile("cpu", variance_head="wide")
+
+
+def test_init_from_starts_every_model_from_a_trained_one_at_another_resolution(data, tmp_path):
+    """--init-from: the 128x128 profiles fine-tune the 64x64 members; here a 32x32 run starts a 16x16 one. With a
+    zero learning rate the kept weights are exactly the source's (a head the source lacks stays fresh)."""
+    source = tmp_path / "source"
+    train(data, source, tiny_settings(epochs=1), log=_quiet)
+    small = make_dataset(tmp_path / "data16", res=16)
+    fine = tmp_path / "fine"
+    train(small, fine, tiny_settings(epochs=1, resolution=(16, 16), lr=0.0, heteroscedastic=True,
+                                     init_from=str(source)), log=_quiet)
+    for name in ("member_0", "member_1", "rgb_only"):
+        before, after = _weights(source, name), _weights(fine, name)
+        assert set(after) - set(before) == ({"log_variance_hidden.weight", "log_variance_hidden.bias",
+                                             "log_variance.weight", "log_variance.bias"} if name != "rgb_only" else set())
+        for k, v in before.items():
+            torch.testing.assert_close(after[k], v, rtol=0, atol=0)
+    assert json.loads((fine / "ensemble.json").read_text())["init_from"] == str(source)
+    with pytest.raises(ProbeMDEError, match="--init-from: .* is not the profile's network"):
+        train(small, tmp_path / "wide", tiny_settings(epochs=1, resolution=(16, 16), widths=[4, 8, 16],
+                                                      init_from=str(source)), log=_quiet)
+    assert {"standard", "standard_si"} <= set(PROFILES)
+    assert settings_from_profile("standard_si").resolution == (128, 128)
 
 
 def test_paper_profile_and_cpu_si_keep_the_scale_invariant_ensemble():

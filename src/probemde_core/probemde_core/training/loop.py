@@ -78,6 +78,23 @@ def _freeze_onto(model: DepthUNet, source: Path, settings: TrainSettings) -> Non
         p.requires_grad_(n in head)
 
 
+def _init_onto(model: DepthUNet, source: Path) -> None:
+    """Start ``model`` from a trained model of the same widths (at any resolution): every weight it shares.
+
+    A variance head the source lacks keeps its fresh initialisation; anything else that does not fit is an error."""
+    trained, cfg = load_checkpoint(source)
+    if trained.widths != model.widths or trained.convs_per_stage != model.convs_per_stage \
+            or trained.sparse_channels != model.sparse_channels:
+        raise ProbeMDEError(f"--init-from: '{source}.json' ({cfg.get('architecture')}) is not the profile's network "
+                            f"(widths {model.widths}, {model.convs_per_stage} conv(s) per stage, "
+                            f"{model.sparse_channels} sparse channels)")
+    head = set(model.variance_head_parameters())
+    weights = {k: v for k, v in trained.state_dict().items() if k in model.state_dict()}
+    missing, unexpected = model.load_state_dict(weights, strict=False)
+    if not set(missing) <= head:
+        raise ProbeMDEError(f"--init-from: '{source}' does not fit (missing {sorted(set(missing) - head)})")
+
+
 def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.ndarray, settings: TrainSettings,
                 stats: tuple, out: Path, d: Dist, device: torch.device, progress: Callable | None,
                 log: Callable[[str], None], base_info: dict) -> dict:
@@ -91,6 +108,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     with torch.no_grad():
         model.rgb_mean.copy_(torch.tensor(stats[0]).view(1, 3, 1, 1))
         model.rgb_std.copy_(torch.tensor(stats[1]).view(1, 3, 1, 1))
+    if settings.init_from:
+        _init_onto(model, resolve_ensemble_dir(settings.init_from) / name)
     if settings.heads_on and heteroscedastic:
         _freeze_onto(model, resolve_ensemble_dir(settings.heads_on) / name, settings)
     model.to(device)

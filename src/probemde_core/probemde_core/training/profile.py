@@ -8,7 +8,7 @@ from ..config import load_yaml
 from ..errors import ProbeMDEError
 from ..precision import PRECISIONS
 
-PROFILES = ("cpu", "cpu_si", "paper")
+PROFILES = ("cpu", "cpu_si", "standard", "standard_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
 TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET = 2000, 3000
 
@@ -31,6 +31,8 @@ class TrainSettings:
     calibrate: bool = False           # fit a variance scale of U on the val split after training (beyond the paper)
     heads_on: str | None = None       # train only variance heads on this ensemble's (frozen) members (a
                                       # directory or a shipped name, ensemble.SHIPPED_ENSEMBLES)
+    init_from: str | None = None      # start each model from this ensemble's same-named model (same widths, any
+                                      # resolution: the U-Net is fully convolutional), e.g. to fine-tune at 128x128
     epochs: int = 50
     batch_size: int = 8
     lr: float = 3e-4

@@ -102,6 +102,8 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
         write_ensemble_index(out, members, rgb_only, info)
         if settings.heads_on:
             info["heads_on"] = str(settings.heads_on)
+        if settings.init_from:
+            info["init_from"] = str(settings.init_from)
         if settings.calibrate:
             info["variance_scale"] = fit_calibration(out, data_dir, limit=settings.max_frames,
                                                      touch_noise=settings.touch_noise)

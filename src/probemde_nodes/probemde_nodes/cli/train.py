@@ -46,6 +46,10 @@ def register(sub) -> None:
                    help="keep the members of this ensemble (a directory, or a shipped name such as cpu_si) frozen "
                         "and train only their variance heads (profiles with heteroscedastic: true); its RGB-only "
                         "model is copied")
+    p.add_argument("--init-from", metavar="DIR", default=None,
+                   help="start every model from the same-named model of this ensemble (a directory or a shipped "
+                        "name) instead of a random initialisation; same widths, any resolution, e.g. the 64x64 "
+                        "cpu_si members to fine-tune the 128x128 standard_si profile")
     p.add_argument("--variance-head", choices=("local", "context"), default=None,
                    help="form of the variance heads: 'local' (a small head on the last features) or 'context' "
                         "(also the coarser decoder stages and where the touches are) (default: the profile's)")
@@ -64,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads, rgb_only=False if args.no_rgb_only else None,
         touch_noise=None if args.touch_noise is None else load_touch_noise(
             None if args.touch_noise == "none" else args.touch_noise),
-        heads_on=args.heads_on, variance_head=args.variance_head)
+        heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0
