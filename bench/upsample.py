@@ -4,9 +4,11 @@ The shipped ensemble predicts at 64x64 from a camera image rendered at --size (d
 is brought to the camera's grid both ways and scored against the simulated ground truth at that size,
 over all valid pixels and within 2 px of a depth discontinuity (adjacent gt depths differing by > 5 %,
 or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
-Also the time of one upsampling at common camera sizes.
+Also the time of one upsampling at common camera sizes. ``--native DIR`` adds an ensemble that predicts at the
+camera's size itself (e.g. the 128x128 standard profile, with --size 128): is a finer network better than
+upsampling the 64x64 one?
 
-    python -m bench.upsample [--seeds A:B] [--size N]
+    python -m bench.upsample [--seeds A:B] [--size N] [--native DIR]
 """
 from __future__ import annotations
 
@@ -54,11 +56,17 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="100000:100030", help="half-open range of scene seeds (default: validation)")
     p.add_argument("--size", type=int, default=256, help="camera image size N (NxN, default: 256)")
+    p.add_argument("--native", metavar="DIR", default=None,
+                   help="also an ensemble that predicts at the camera's size (its resolution must be NxN)")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     ens = Ensemble.load(None)
+    native = Ensemble.load(args.native) if args.native else None
+    if native is not None and native.resolution != (args.size, args.size):
+        p.error(f"--native ensemble is {native.resolution[0]}x{native.resolution[1]}, not {args.size}x{args.size}")
+    methods = METHODS + (("native",) if native is not None else ())
     size = args.size
-    per = {(n, m): [] for n in TOUCHES for m in METHODS}
+    per = {(n, m): [] for n in TOUCHES for m in methods}
     for seed in range(lo, hi):
         frame = render_frame(AirwayScene.from_seed(seed), size, size)
         gt = frame.depth
@@ -70,21 +78,26 @@ def main(argv: list[str] | None = None) -> int:
             maps = {"depth": pred.depth}
             per[(n, "bilinear")].append(_scores(bilinear_upsample(maps, (size, size))["depth"], gt, band))
             per[(n, "guided")].append(_scores(guided_upsample(maps, frame.rgb, (size, size))["depth"], gt, band))
+            if native is not None:
+                own = native.predict(frame.rgb, np.stack([u, v, gt.reshape(-1)[flat]], 1), gradient=False)
+                per[(n, "native")].append(_scores(own.depth, gt, band))
     print(f"{hi - lo} scenes ({args.seeds}), camera {size}x{size}, ensemble {ens.resolution[0]}x{ens.resolution[1]}")
-    print("| touches | measure | bilinear | guided | guided - bilinear (paired) | p (t-test) |")
-    print("|---:|---|---:|---:|---:|---:|")
-    for n in TOUCHES:
-        for k in ("abs_rel", "edge_abs_rel", "rmse", "edge_rmse"):
-            a = np.array([s[k] for s in per[(n, "bilinear")]])
-            b = np.array([s[k] for s in per[(n, "guided")]])
-            scale = 1e3 if "rmse" in k else 1.0
-            ma, ca = mean_ci95(a * scale)
-            mb, cb = mean_ci95(b * scale)
-            md, cd = mean_ci95((b - a) * scale)
-            pv = stats.ttest_rel(b, a).pvalue
-            unit = " (mm)" if "rmse" in k else ""
-            print(f"| {n} | {k}{unit} | {ma:.4f} ± {ca:.4f} | {mb:.4f} ± {cb:.4f} | {md:+.4f} ± {cd:.4f} "
-                  f"({(mb / ma - 1) * 100:+.1f} %) | {pv:.3g} |")
+    pairs = [("guided", "bilinear")] + ([("native", "guided")] if native is not None else [])
+    for ours, theirs in pairs:
+        print(f"\n| touches | measure | {theirs} | {ours} | {ours} - {theirs} (paired) | p (t-test) |")
+        print("|---:|---|---:|---:|---:|---:|")
+        for n in TOUCHES:
+            for k in ("abs_rel", "edge_abs_rel", "rmse", "edge_rmse"):
+                a = np.array([s[k] for s in per[(n, theirs)]])
+                b = np.array([s[k] for s in per[(n, ours)]])
+                scale = 1e3 if "rmse" in k else 1.0
+                ma, ca = mean_ci95(a * scale)
+                mb, cb = mean_ci95(b * scale)
+                md, cd = mean_ci95((b - a) * scale)
+                pv = stats.ttest_rel(b, a).pvalue
+                unit = " (mm)" if "rmse" in k else ""
+                print(f"| {n} | {k}{unit} | {ma:.4f} ± {ca:.4f} | {mb:.4f} ± {cb:.4f} | {md:+.4f} ± {cd:.4f} "
+                      f"({(mb / ma - 1) * 100:+.1f} %) | {pv:.3g} |")
     frame = render_frame(AirwayScene.from_seed(lo), 64, 64)
     pred = ens.predict(frame.rgb, (), gradient=False)
     print(f"\ntime of one guided upsampling of depth + variance ({platform.processor() or platform.machine()}, "
@@ -97,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(3):
             guided_upsample(maps, rgb, (w, h))
         print(f"  {w}x{h}: {(time.perf_counter() - t0) / 3 * 1e3:.0f} ms")
-    print(f"reproduce: python -m bench.upsample --seeds {args.seeds} --size {size}")
+    print(f"reproduce: python -m bench.upsample --seeds {args.seeds} --size {size}"
+          + (f" --native {args.native}" if args.native else ""))
     return 0
 
 

@@ -174,15 +174,22 @@ READY_ENDPOINT = {SESSION_RECORDER: ("subscription", TOPICS["depth"]),
                   SCENE_PUBLISHER: ("publisher", TOPICS["ground_truth"])}
 
 
-def graph_ready(monitor: Node, names: list[str]) -> bool:
-    """True once the monitor discovered the READY_ENDPOINT of every node in ``names``."""
+def graph_ready(monitor: Node, names: list[str], ready_s: dict[str, float] | None = None, now_s: float = 0.0) -> bool:
+    """True once the monitor discovered the READY_ENDPOINT of every node in ``names``; ``ready_s`` gets, for each
+    node seen ready for the first time, ``now_s``."""
+    ready = True
     for name in names:
+        if ready_s is not None and name in ready_s:
+            continue
         kind, topic = READY_ENDPOINT[name]
         infos = (monitor.get_subscriptions_info_by_topic(topic) if kind == "subscription"
                  else monitor.get_publishers_info_by_topic(topic))
-        if not any(i.node_name == name for i in infos):
-            return False
-    return True
+        if any(i.node_name == name for i in infos):
+            if ready_s is not None:
+                ready_s[name] = now_s
+        else:
+            ready = False
+    return ready
 
 
 def check_running(procs: list[NodeProcess], deadline: float, opts: SessionOptions, doing: str = "") -> None:
@@ -235,14 +242,16 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     timing = {}
     try:
         deadline = time.monotonic() + opts.timeout_s
-        # readers of the ensemble's (volatile) outputs first, then the ensemble, then the camera: no reader
-        # misses the first prediction for want of a matched publisher
-        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
-                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
-        for group in order:
+        # the recorders (light, no torch) first, so the bag has every message; then the rest at once: the
+        # server's outputs are transient-local and the camera streams, so a node that comes up later than
+        # another still gets the last prediction and the next frame (starting them one after another cost
+        # seconds of start-up: docs/BENCHMARKS.md)
+        recorders = [n for n in wanted if n in (SESSION_RECORDER, FOXGLOVE_VIEW)]
+        ready_s: dict[str, float] = {}
+        for group in (recorders, [n for n in wanted if n not in recorders]):
             for name in group:
                 procs.append(start_node(name, params[name], opts.log_dir))
-            while not graph_ready(monitor, group):
+            while not graph_ready(monitor, group, ready_s, time.perf_counter() - t_start):
                 spin(0.05)
                 check_running(procs, deadline, opts, f"waiting for {', '.join(group)} to start")
         first_prediction = None
@@ -257,7 +266,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
             spin(0.05)
         timing = {"session_s": t_done - t_start,
                   "startup_s": (first_prediction or t_done) - t_start, "loop_s": t_done - (first_prediction or t_done),
-                  **monitor.compute}
+                  "node_ready_s": ready_s, **monitor.compute}
         if opts.keep_alive:
             log("graph kept alive for other stacks: Ctrl-C to stop")
             try:
