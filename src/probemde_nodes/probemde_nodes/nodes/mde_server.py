@@ -40,8 +40,8 @@ class MDEServer(Node):
         device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
         self.output_resolution = declare(self, "output_resolution", "model",
                                          f"size of depth, variance and their camera info: {OUTPUT_RESOLUTION_FORMS}")
+        output_size(self.output_resolution, (1, 1), (1, 1))     # a bad value stops the node here, before the load
         self.ensemble = Ensemble.load(weights or None, device=device)
-        output_size(self.output_resolution, self.ensemble.resolution, (1, 1))   # a bad value stops the node here
         self.camera = None
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
         self.reset_offset = 0
