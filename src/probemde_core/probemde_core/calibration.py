@@ -1,20 +1,26 @@
 """Variance calibration: a scale s so that the intervals depth ± z_p sqrt(s U) cover a share p of the errors.
 
-Fitted on validation frames (never test scenes) over the whole calibration curve (uncertainty_quality's
-NOMINAL_LEVELS): s minimises the summed squared gap between observed and nominal coverage. One s per number of
+Fitted on validation frames (never test scenes) over the whole calibration curve (NOMINAL_LEVELS, which
+uncertainty_quality reports too): s minimises the summed squared gap between observed and nominal coverage. One s per number of
 touches (a table, interpolated linearly in the count and held beyond its ends): held-out errors without touches
 exceed training errors by more than with many touches, so one scalar cannot fit both. Within one image s is a
 constant, so it keeps U's ranking, the gradient's direction and the ordering of candidate touches.
 """
 from __future__ import annotations
 
+from statistics import NormalDist
 from typing import Any, Sequence
 
 import numpy as np
 
 from .errors import ProbeMDEError
 from .metrics import valid_ground_truth
-from .uncertainty_quality import NOMINAL_LEVELS, NOMINAL_Z
+
+#: Nominal central coverage levels p of the calibration curve.
+NOMINAL_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
+#: z_p of each nominal level: |N(0, 1)| <= z_p with probability p (the standard library's normal: no scipy
+#: import, which would cost the MDE server ~0.7 s of start-up).
+NOMINAL_Z = np.array([NormalDist().inv_cdf(0.5 + 0.5 * p) for p in NOMINAL_LEVELS])
 
 #: Log10 range and resolution of the scale search.
 _LOG10_RANGE, _STEPS = (-3.0, 3.0), 1201

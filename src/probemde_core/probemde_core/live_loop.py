@@ -13,13 +13,14 @@ import numpy as np
 from .arm import reachability_mask
 from .arm.config import ArmConfig
 from .camera import PinholeCamera
-from .contract import MAX_MEASUREMENT_DEPTH_M, ServerStatus
+from .contract import ServerStatus
 from .ensemble import scale_points
 from .errors import ProbeMDEError
 from .grid_planner import GridPlanner, exhaustive_grid
 from .loop import ProbingLoop
 from .planners import make_planner, needs_ensemble as _planner_needs_ensemble
 from .prediction import Prediction
+from .sparse import contacts_on_grid   # the server's and the planner's mapping of contacts, kept in one place
 
 __all__ = ["LiveLoopSettings", "live_loop", "needs_ensemble", "with_inputs", "contacts_on_grid",
            "PendingPredictions"]
@@ -101,14 +102,6 @@ def with_inputs(prediction: Prediction, loop: ProbingLoop) -> Prediction:
         return prediction
     h, w = np.shape(prediction.rgb)[:2]
     return dataclasses.replace(prediction, sparse_points=scale_points(loop.sparse_points, loop.image_size, (w, h)))
-
-
-def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
-    """(m, 3) (u, v, depth_m) on ``camera``'s grid of contact points (m, 3) in camera_optical, those inside the
-    image and at most MAX_MEASUREMENT_DEPTH_M deep -- what the MDE server gives the ensemble."""
-    uv, z = camera.project(np.asarray(points_m, dtype=np.float64).reshape(-1, 3))
-    inside = camera.contains(uv) & (z <= MAX_MEASUREMENT_DEPTH_M)
-    return np.column_stack([uv[inside], z[inside]])
 
 
 class PendingPredictions:

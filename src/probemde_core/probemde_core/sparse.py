@@ -31,9 +31,14 @@ checkpoint's config (``depth_encoding``), so a model always gets the code it was
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+
+from .contract import MAX_MEASUREMENT_DEPTH_M
+
+if TYPE_CHECKING:
+    from .camera import PinholeCamera
 
 #: Metres per unit of S in the 'linear' encoding (S = depth_m / SPARSE_DEPTH_SCALE_M).
 SPARSE_DEPTH_SCALE_M = 0.1
@@ -199,3 +204,11 @@ def sparse_map(points_uvd: np.ndarray | Sequence, width: int, height: int,
     keep = len(flat) - 1 - first_rev
     s.reshape(-1)[flat[keep]] = encode_depth(pts[keep, 2], encoding).astype(np.float32)
     return s
+
+
+def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """(m, 3) (u, v, depth_m) on ``camera``'s grid of contact points (m, 3) in camera_optical, those inside the
+    image and at most MAX_MEASUREMENT_DEPTH_M deep -- what the MDE server gives the ensemble."""
+    uv, z = camera.project(np.asarray(points_m, dtype=np.float64).reshape(-1, 3))
+    inside = camera.contains(uv) & (z <= MAX_MEASUREMENT_DEPTH_M)
+    return np.column_stack([uv[inside], z[inside]])

@@ -13,12 +13,11 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
+from .calibration import NOMINAL_LEVELS, NOMINAL_Z   # the calibration curve's levels
 from .errors import ProbeMDEError
 from .metrics import valid_ground_truth
 from .stats import mean_ci95
 
-#: Nominal central coverage levels p of the calibration curve.
-NOMINAL_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 #: Variance floor in the NLL, (1 micrometre)^2: a zero-variance pixel then costs a large, finite NLL
 #: instead of infinity (and a perfectly predicted one a large negative, finite NLL).
 VARIANCE_FLOOR_M2 = 1e-12
@@ -27,8 +26,6 @@ COVERAGE_68_NOMINAL = math.erf(1.0 / math.sqrt(2.0))
 COVERAGE_95_NOMINAL = 0.95
 #: The scalar metrics of uncertainty_metrics (the calibration curve is apart, under "coverage").
 UNCERTAINTY_KEYS = ("spearman_std_abs_error", "nll_gaussian", "coverage_68", "coverage_95")
-#: z_p of each nominal level (NOMINAL_Z): |N(0, 1)| <= z_p with probability p.
-NOMINAL_Z = stats.norm.ppf(0.5 + 0.5 * np.asarray(NOMINAL_LEVELS))
 _Z_68, _Z_95 = 1.0, float(stats.norm.ppf(0.975))
 
 __all__ = ["NOMINAL_LEVELS", "VARIANCE_FLOOR_M2", "COVERAGE_68_NOMINAL", "COVERAGE_95_NOMINAL", "UNCERTAINTY_KEYS",

@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 
 from probemde_core.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
-from probemde_core.live_loop import contacts_on_grid
+from probemde_core.sparse import contacts_on_grid
 from probemde_core.resolution import OUTPUT_RESOLUTION_FORMS, output_size
 from probemde_core.upsample import guided_upsample
 
