@@ -34,7 +34,7 @@ KEYS = ("abs_rel", "rmse")
 
 
 def edge_band(gt: np.ndarray, width_px: int = 2) -> np.ndarray:
-    """Valid pixels within ``width_px`` of a depth discontinuity of ``gt`` (> 5 % jump, or the edge of the valid area)."""
+    """Valid pixels within ``width_px`` of a depth discontinuity of ``gt`` (a > 5 % jump, or the valid area's edge)."""
     valid = valid_ground_truth(gt)
     log = np.where(valid, np.log(np.where(valid, gt, 1.0)), np.nan)
     edge = np.zeros_like(valid)

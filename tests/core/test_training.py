@@ -282,8 +282,8 @@ def test_init_from_starts_every_model_from_a_trained_one_at_another_resolution(d
                                      init_from=str(source)), log=_quiet)
     for name in ("member_0", "member_1", "rgb_only"):
         before, after = _weights(source, name), _weights(fine, name)
-        assert set(after) - set(before) == ({"log_variance_hidden.weight", "log_variance_hidden.bias",
-                                             "log_variance.weight", "log_variance.bias"} if name != "rgb_only" else set())
+        head = {"log_variance_hidden.weight", "log_variance_hidden.bias", "log_variance.weight", "log_variance.bias"}
+        assert set(after) - set(before) == (head if name != "rgb_only" else set())
         for k, v in before.items():
             torch.testing.assert_close(after[k], v, rtol=0, atol=0)
     assert json.loads((fine / "ensemble.json").read_text())["init_from"] == str(source)

@@ -1,10 +1,10 @@
 """Variance calibration: a scale s so that the intervals depth ± z_p sqrt(s U) cover a share p of the errors.
 
 Fitted on validation frames (never test scenes) over the whole calibration curve (NOMINAL_LEVELS, which
-uncertainty_quality reports too): s minimises the summed squared gap between observed and nominal coverage. One s per number of
-touches (a table, interpolated linearly in the count and held beyond its ends): held-out errors without touches
-exceed training errors by more than with many touches, so one scalar cannot fit both. Within one image s is a
-constant, so it keeps U's ranking, the gradient's direction and the ordering of candidate touches.
+uncertainty_quality reports too): s minimises the summed squared gap between observed and nominal coverage. One s
+per number of touches (a table, interpolated linearly in the count and held beyond its ends): held-out errors
+without touches exceed training errors by more than with many touches, so one scalar cannot fit both. Within one
+image s is a constant, so it keeps U's ranking, the gradient's direction and the ordering of candidate touches.
 """
 from __future__ import annotations
 

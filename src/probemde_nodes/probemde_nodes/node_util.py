@@ -20,8 +20,8 @@ from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
-           "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics", "OK", "WARN", "ERROR",
-           "run_node"]
+           "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics",
+           "OK", "WARN", "ERROR", "run_node"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,

@@ -151,7 +151,8 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         SESSION_RECORDER: {"bag": str(opts.bag)},
         SCENE_PUBLISHER: {"seed": opts.seed, **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
                                                if opts.camera_size else {})},
-        MDE_SERVER: {"output_resolution": opts.output_resolution, **({"weights": opts.weights} if opts.weights else {})},
+        MDE_SERVER: {"output_resolution": opts.output_resolution,
+                     **({"weights": opts.weights} if opts.weights else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
