@@ -1,7 +1,8 @@
-# The paper's ensemble recipe at 128x128 (issue 15): the cpu_si network (widths 16-32-64; the U-Net is fully
-# convolutional) fine-tuned at twice the resolution from the 64x64 cpu_si members, so it trains on 2 CPU cores in
-# hours, not days:
-#     probemde train --data data/standard --out out/standard_si --profile standard_si --init-from cpu_si
+# An experiment toward a 128x128 ensemble (issue 15), not shipped: the cpu_si network (widths 16-32-64, fully
+# convolutional) fine-tuned at twice the resolution from the 64x64 cpu_si members:
+#     probemde train --data data/standard --out out/standard_si --profile standard_si --init-from cpu_si --epochs 1
+# After one epoch it is worse than the 64x64 default upsampled to 128x128 (docs/BENCHMARKS.md): the same receptive
+# field in pixels covers half the image, so a 128x128 profile needs a deeper network or much longer training.
 name: standard_si
 resolution: [128, 128]
 model:

@@ -290,7 +290,7 @@ def test_init_from_starts_every_model_from_a_trained_one_at_another_resolution(d
     with pytest.raises(ProbeMDEError, match="--init-from: .* is not the profile's network"):
         train(small, tmp_path / "wide", tiny_settings(epochs=1, resolution=(16, 16), widths=[4, 8, 16],
                                                       init_from=str(source)), log=_quiet)
-    assert {"standard", "standard_si"} <= set(PROFILES)
+    assert "standard_si" in PROFILES
     assert settings_from_profile("standard_si").resolution == (128, 128)
 
 

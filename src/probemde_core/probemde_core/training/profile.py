@@ -8,7 +8,7 @@ from ..config import load_yaml
 from ..errors import ProbeMDEError
 from ..precision import PRECISIONS
 
-PROFILES = ("cpu", "cpu_si", "standard", "standard_si", "paper")
+PROFILES = ("cpu", "cpu_si", "standard_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
 TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET = 2000, 3000
 
