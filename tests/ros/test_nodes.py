@@ -80,11 +80,14 @@ def test_bad_messages_are_rejected_with_a_warning_and_the_server_keeps_running(g
         def log():
             return (tmp_path / "mde_server.log").read_text()
 
+        bad_images = [lambda h: cv.numpy_to_image(np.zeros((RES, RES), np.float32), "32FC1", h),      # encoding
+                      lambda h: cv.numpy_to_image(np.zeros((RES + 4, RES, 3), np.uint8), "rgb8", h)]  # size
+
         def publish_bad_input():
-            # the server ignores images until a camera info has arrived, and callbacks of different topics are
-            # not ordered, so the bad input is sent again until every warning is in the log
-            publish(lambda h: cv.numpy_to_image(np.zeros((RES, RES), np.float32), "32FC1", h))   # wrong encoding
-            publish(lambda h: cv.numpy_to_image(np.zeros((RES + 4, RES, 3), np.uint8), "rgb8", h))  # wrong size
+            # the server ignores images until a camera info has arrived, callbacks of different topics are not
+            # ordered, and it reads only the newest image (a one-frame queue), so one bad image goes out per round,
+            # in turn, until every warning is in the log
+            publish(bad_images[stamp[0] % len(bad_images)])
             meas_pub.publish(cv.numpy_to_cloud({"x": [np.nan], "y": [0.0], "z": [0.05]},           # NaN measurement
                                                cv.header(Time(sec=1))))
 

@@ -243,13 +243,13 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     timing = {}
     try:
         deadline = time.monotonic() + opts.timeout_s
-        # the recorders (light, no torch) first, so the bag has every message; then the rest at once: the
-        # server's outputs are transient-local and the camera streams, so a node that comes up later than
-        # another still gets the last prediction and the next frame (starting them one after another cost
-        # seconds of start-up: docs/BENCHMARKS.md)
-        recorders = [n for n in wanted if n in (SESSION_RECORDER, FOXGLOVE_VIEW)]
+        # readers of the ensemble's outputs first, then the ensemble, then the camera: no reader, above all not
+        # the recorder, misses the first prediction for want of a matched publisher (started together, the server
+        # could predict on the camera's first frame before its writers had matched the recorder's readers)
+        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
+                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
         ready_s: dict[str, float] = {}
-        for group in (recorders, [n for n in wanted if n not in recorders]):
+        for group in order:
             for name in group:
                 procs.append(start_node(name, params[name], opts.log_dir))
             while not graph_ready(monitor, group, ready_s, time.perf_counter() - t_start):
