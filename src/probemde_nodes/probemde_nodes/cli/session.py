@@ -147,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "retries": args.retries, "min_gain_m2_per_s": args.min_gain,
+              "camera_size": list(args.camera_size) if args.camera_size else None,
+              "output_resolution": args.output_resolution,
               "timing": timing, "wall_s": time.perf_counter() - t0,
               "stopped_by": interrupted.signal_name if interrupted else assembler.done_reason}
     if args.exhaustive:
