@@ -1,7 +1,10 @@
 """The nodes over real DDS: another stack's plain subscriber gets /probemde/depth; bad input is survived; a best-effort
 camera is read; /diagnostics, read-only parameters, /robot_description and URDF joint states."""
+import subprocess
+import sys
 import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +248,39 @@ def test_depth_comes_at_the_cameras_size_and_the_planner_still_plans_on_the_ense
         assert len(uv["u"]) == 5 and uv["u"].max() < RES and uv["v"].max() < RES
     finally:
         stop(*procs)
+
+
+def test_a_node_hung_in_its_stop_exits_once_its_session_is_gone(tmp_path):
+    """A node whose session was killed gets SIGINT (its orderly stop); one hung in that stop must not outlive the
+    session: exit_when_orphaned ends it after the grace time. Here the child ignores SIGINT entirely."""
+    child = ("import os, signal, time\n"
+             "from probemde_nodes.node_util import exit_when_orphaned\n"
+             "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+             "exit_when_orphaned(os.getppid(), grace_s=1.0, poll_s=0.1)\n"
+             "print('ready', flush=True)\n"
+             "while True:\n    time.sleep(1)\n")
+    parent = ("import subprocess, sys, time\n"
+              f"p = subprocess.Popen([sys.executable, '-c', {child!r}], stdout=subprocess.PIPE, text=True)\n"
+              "assert p.stdout.readline().strip() == 'ready'\n"
+              "print(p.pid, flush=True)\n"
+              "time.sleep(600)\n")
+    session = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(session.stdout.readline())
+        session.kill()                                     # SIGKILL: like a killed `probemde session`
+        session.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and _running(pid):
+            time.sleep(0.1)
+        assert not _running(pid), "a hung child outlived its killed parent"
+    finally:
+        if session.poll() is None:
+            session.kill()
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (dead, not yet reaped by whoever adopted it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False

@@ -6,6 +6,8 @@ import ctypes
 import os
 import signal
 import sys
+import threading
+import time
 from typing import Any, Callable
 
 import rclpy
@@ -144,15 +146,39 @@ PARENT_PID_ENV = "PROBEMDE_PARENT_PID"
 _PR_SET_PDEATHSIG = 1
 
 
+#: how long a node whose session died may take for its orderly stop before it exits anyway [s]
+ORPHAN_GRACE_S = 20.0
+
+
+def exit_when_orphaned(parent: int, grace_s: float = ORPHAN_GRACE_S, poll_s: float = 0.5) -> threading.Thread:
+    """A daemon thread that ends this process if ``parent`` died and the orderly stop has not ended it within
+    ``grace_s``: a node hung in its shutdown (e.g. DDS waiting on a killed peer) must not outlive its session."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        time.sleep(grace_s)
+        print(f"[probemde] session (pid {parent}) gone and no orderly stop within {grace_s:g} s: exiting",
+              file=sys.stderr, flush=True)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit_when_orphaned", daemon=True)
+    thread.start()
+    return thread
+
+
 def stop_with_parent() -> bool:
     """If started by a session ($PROBEMDE_PARENT_PID), ask Linux to send this process SIGINT -- its orderly stop,
-    which finalises a bag -- when that parent dies, even by SIGKILL. False if the parent is already gone."""
+    which finalises a bag -- when that parent dies, even by SIGKILL, and exit anyway if that stop hangs
+    (exit_when_orphaned). False if the parent is already gone."""
     parent = os.environ.get(PARENT_PID_ENV, "")
     if not parent.isdigit():
         return True
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
-    return os.getppid() == int(parent)      # checked after the request: the parent may have died before it
+    if os.getppid() != int(parent):         # checked after the request: the parent may have died before it
+        return False
+    exit_when_orphaned(int(parent))
+    return True
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
