@@ -97,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     third = max(1, len(latency_ms) // 3)
     print(f"camera {width}x{height} at {args.rate:g} Hz, output_resolution {args.output_resolution} "
           f"(depth {shape[-1][0]}x{shape[-1][1]}), {args.seconds:g} s window")
-    print(f"camera frames published: {len(sent) and len([1 for t in sent.values() if start <= t < end])} "
-          f"({len([1 for t in sent.values() if start <= t < end]) / args.seconds:.1f} Hz)")
+    n_published = sum(start <= t < end for t in sent.values())
+    print(f"camera frames published: {n_published} ({n_published / args.seconds:.1f} Hz)")
     print(f"depth messages: {len(window)} ({len(window) / args.seconds:.1f} Hz)")
     print(f"latency image -> depth: median {np.median(latency_ms):.0f} ms, p95 {np.percentile(latency_ms, 95):.0f} ms, "
           f"max {latency_ms.max():.0f} ms")

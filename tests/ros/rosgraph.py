@@ -84,3 +84,11 @@ def read_until(proc: subprocess.Popen, done, timeout: float = 300) -> list[str]:
         lines.append(line)
     assert done(lines), "".join(lines) + proc.stderr.read()
     return lines
+
+
+def process_running(pid: int) -> bool:
+    """The process exists and is not a zombie (dead, not yet reaped by whoever adopted it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False

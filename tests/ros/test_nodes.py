@@ -4,7 +4,6 @@ import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, STREAM_QOS
 
 from helpers import tiny_ensemble
-from rosgraph import Graph, isolate_domain, start_node, stop
+from rosgraph import Graph, isolate_domain, process_running, start_node, stop
 
 RES = 32
 
@@ -270,17 +269,10 @@ def test_a_node_hung_in_its_stop_exits_once_its_session_is_gone(tmp_path):
         session.kill()                                     # SIGKILL: like a killed `probemde session`
         session.wait(timeout=30)
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and _running(pid):
+        while time.monotonic() < deadline and process_running(pid):
             time.sleep(0.1)
-        assert not _running(pid), "a hung child outlived its killed parent"
+        assert not process_running(pid), "a hung child outlived its killed parent"
     finally:
         if session.poll() is None:
             session.kill()
 
-
-def _running(pid: int) -> bool:
-    """The process exists and is not a zombie (dead, not yet reaped by whoever adopted it)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (FileNotFoundError, ProcessLookupError):
-        return False

@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from probemde_core.bag.qos import qos_from_yaml
 
-from rosgraph import isolate_domain, read_until
+from rosgraph import isolate_domain, process_running, read_until
 
 SEED = "200001"
 
@@ -146,10 +146,7 @@ def node_children(parent: int) -> list[int]:
 
 def alive(pid: int) -> bool:
     """Running (a zombie, dead but not yet reaped by whoever adopted it, counts as gone)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (FileNotFoundError, ProcessLookupError):
-        return False
+    return process_running(pid)
 
 
 def wait_until(condition, timeout: float) -> bool:
