@@ -16,8 +16,10 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import String
 
 from probemde_core.camera import PinholeCamera
+from probemde_core.render import render_frame
+from probemde_core.scene import AirwayScene
 from probemde_nodes import conversions as cv
-from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, STREAM_QOS
+from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STREAM_QOS
 
 from helpers import tiny_ensemble
 from rosgraph import Graph, isolate_domain, process_running, start_node, stop
@@ -157,18 +159,21 @@ def test_a_best_effort_camera_gets_depth_and_diagnostics_report_the_camera(graph
 
 def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(graph, tmp_path):
     """/robot_description holds the URDF of both arms; every joint state names joints of it (robot_state_publisher
-    can draw the arm); targets are volatile, so they are sent once the driver's reader is matched."""
+    can draw the arm); targets are volatile, so they are sent once the driver's reader is matched. Targets that
+    come before any predicted depth wait (/diagnostics says so): no probe runs without the tube-body check."""
     procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0",
                         "seed:=200004"),
              start_node("arm_driver", tmp_path, "trace_samples:=3")]
     try:
         node = graph.node("robot_viewer")
-        got = {"urdf": [], "joints": [], "measurements": [], "info": []}
+        got = {"urdf": [], "joints": [], "measurements": [], "info": [], "diagnostics": []}
         node.create_subscription(String, "/robot_description", got["urdf"].append, LATCHED_QOS)
         node.create_subscription(JointState, "/arm/joint_states", got["joints"].append, 100)
         node.create_subscription(PointCloud2, "/probemde/measurements", got["measurements"].append, EVENT_QOS)
         node.create_subscription(CameraInfo, "/camera/camera_info", got["info"].append, 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", got["diagnostics"].append, 10)
         targets = node.create_publisher(PointCloud2, "/probemde/probe_targets", COMMAND_QOS)
+        depth = node.create_publisher(Image, "/probemde/depth", PREDICTION_QOS)
         assert graph.wait_for(lambda: got["urdf"] and got["info"] and targets.get_subscription_count() > 0, 90,
                               procs), "no robot description, camera or matched arm driver"
         root = ET.fromstring(got["urdf"][0].data)
@@ -180,6 +185,16 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
         stamp = Time(sec=42)
         targets.publish(cv.numpy_to_cloud({"u": pixels[:, 0], "v": pixels[:, 1], "x": rays[:, 0], "y": rays[:, 1],
                                            "z": rays[:, 2]}, cv.header(stamp)))
+
+        def waiting_for_depth() -> bool:
+            return any(st.level == DiagnosticStatus.WARN and "targets wait for predicted depth" in st.message
+                       for st in diagnostics_of(got["diagnostics"], "arm_driver"))
+
+        assert graph.wait_for(waiting_for_depth, 60, procs), \
+            [st.message for st in diagnostics_of(got["diagnostics"], "arm_driver")]
+        assert not any(m.header.stamp.sec == 42 for m in got["measurements"]), "probed without a depth to check"
+        truth = render_frame(AirwayScene.from_seed(200004), RES, RES).depth     # a perfect prediction
+        depth.publish(cv.numpy_to_image(truth.astype(np.float32), "32FC1", cv.header(Time(sec=41))))
         assert graph.wait_for(lambda: any(m.header.stamp.sec == 42 for m in got["measurements"]), 300, procs), \
             (tmp_path / "arm_driver.log").read_text()[-2000:]
         assert got["joints"], "no joint states along the probes"

@@ -2,8 +2,9 @@
 arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: the URDF's
 joint names and values, in its base frame), the capacitance signal, markers, all measurements so far, the
 URDF of the endoscope with its arms on /robot_description, and its health on /diagnostics (WARN on safety
-stops or targets waiting for a scene, ERROR when a probe fails in the arm model). The tube bodies are
-checked against the tissue of the latest /probemde/depth (the prediction the planner plans from; arm/body.py).
+stops or targets waiting for a scene, camera info or depth, ERROR when a probe fails in the arm model). The tube
+bodies are checked against the tissue of the latest /probemde/depth (the prediction the planner plans from;
+arm/body.py): targets wait until one has arrived, so no probe ever runs without that check.
 
 A lab's own arm driver replaces this node by answering /probemde/probe_targets with a
 /probemde/measurements cloud (x, y, z in camera_optical, u, v) stamped like the targets it answers.
@@ -62,7 +63,7 @@ class ArmDriver(Node):
         self.statuses: Counter = Counter()
         self.simulated_s = 0.0
         self.compute_s = 0.0
-        self.pending = None                    # targets that came before the scene and camera info
+        self.pending = None                    # targets that came before the scene, camera info or depth
         self.depth = None                      # latest predicted depth (m), the tissue the body is checked against
         self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], topic_qos(TOPICS["joint_states"]))
         self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], topic_qos(TOPICS["capacitance"]))
@@ -87,8 +88,8 @@ class ArmDriver(Node):
         if self.fault is not None:
             return ERROR, f"arm fault: {self.fault}"
         if self.pending is not None:
-            missing = [what for what, have in (("scene description", self.scene), ("camera info", self.camera))
-                       if have is None]
+            missing = [what for what, have in (("scene description", self.scene), ("camera info", self.camera),
+                                               (f"predicted depth ({TOPICS['depth']})", self.depth)) if have is None]
             return WARN, f"targets wait for {' and '.join(missing)}"
         stops = self.last_batch.get("safety_stop", 0)
         if stops:
@@ -113,7 +114,7 @@ class ArmDriver(Node):
         self.answer_pending()
 
     def answer_pending(self) -> None:
-        if self.pending is not None and self.scene is not None and self.camera is not None:
+        if self.pending is not None and self.ready():
             msg, self.pending = self.pending, None
             self.on_targets(msg)
 
@@ -132,17 +133,20 @@ class ArmDriver(Node):
             self.get_logger().warning(f"ignoring depth: {exc}", throttle_duration_sec=5.0)
             return
         self.depth = depth
+        self.answer_pending()
 
-    def tissue(self) -> DepthMapTissue | None:
-        """The latest predicted depth as the tissue the tube bodies are checked against (None before one)."""
-        if self.depth is None or self.camera is None:
-            return None
+    def ready(self) -> bool:
+        """Whether targets can be probed: the scene, its camera and a predicted depth to check the tubes against."""
+        return self.scene is not None and self.camera is not None and self.depth is not None
+
+    def tissue(self) -> DepthMapTissue:
+        """The latest predicted depth as the tissue the tube bodies are checked against (once ready())."""
         h, w = self.depth.shape
         return DepthMapTissue(self.camera.scaled(w, h), self.depth)
 
     def on_targets(self, msg: PointCloud2) -> None:
-        if self.scene is None or self.camera is None:
-            self.pending = msg                 # answered once the scene and camera info are in
+        if not self.ready():
+            self.pending = msg                 # answered once the scene, camera info and a depth are in
             self.diagnostics.update()
             return
         try:
