@@ -6,19 +6,20 @@ gets vignetting, a per-scene random exposure (so brightness does not reveal abso
 noise. Everything is deterministic given the scene's seed and view.
 
 This module owns ``Frame`` and all rendering (``render_frame``, ``render_views``); it reads the scene
-only through its public distance field ``AirwayScene.sdf_mm`` / ``components_mm`` and never imports
-scene.py at run time (``AirwayScene.render`` calls ``render_frame``: one direction, no cycle).
+only through its public distance field (``AirwayScene.field``, traced by ``airway_field.trace_rays``;
+``sdf_mm`` / ``components_mm`` for shading) and never imports scene.py at run time (``AirwayScene.render``
+calls ``render_frame``: one direction, no cycle).
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from .airway_field import field_normals, trace_rays
 from .camera import PinholeCamera
 
 if TYPE_CHECKING:
@@ -27,12 +28,11 @@ if TYPE_CHECKING:
 #: Rays that meet no tissue within this range (metres) get NaN depth.
 FAR_LIMIT_M = 0.15
 
+#: Sphere-tracing steps per ray before it counts as a miss, and the step relaxation (< 1: the field is only
+#: approximately 1-Lipschitz at rings and bends).
 MAX_STEPS = 160
-STEP_RELAXATION = 0.8       # < 1: the field is only approximately 1-Lipschitz (rings, bends)
+STEP_RELAXATION = 0.8
 REFERENCE_DISTANCE_MM = 10.0
-
-#: A distance field: world points (N, 3) in mm -> signed distance (N,) in mm.
-SDF = Callable[[torch.Tensor], torch.Tensor]
 
 
 @dataclass
@@ -69,46 +69,6 @@ class WaveNoise:
     def gradient(self, p: torch.Tensor) -> torch.Tensor:
         """d noise / d p at points (N, 3)."""
         return (0.5 * torch.cos(p @ self.k + self.phase) * self.amp) @ self.k.T
-
-
-def sphere_trace(sdf: SDF, origins: torch.Tensor, dirs: torch.Tensor, max_t: torch.Tensor,
-                 max_steps: int = MAX_STEPS) -> tuple[torch.Tensor, torch.Tensor]:
-    """March rays origins + t * dirs (mm) until |sdf| is small; return t (N,) and a hit mask (N,).
-
-    Over-relaxed sphere tracing (Keinert et al. 2014): steps of ``omega * sdf`` while the unbound
-    spheres still overlap, falling back to plain (relaxed) steps where they do not; this halves the
-    step count of rays that graze the airway wall.
-    """
-    n = len(dirs)
-    t = torch.zeros(n, dtype=dirs.dtype)
-    hit = torch.zeros(n, dtype=torch.bool)
-    alive = torch.arange(n)
-    omega = torch.full((n,), 1.6, dtype=dirs.dtype)
-    prev_r = torch.zeros(n, dtype=dirs.dtype)
-    step = torch.zeros(n, dtype=dirs.dtype)
-    for _ in range(max_steps):
-        ta, om, st = t[alive], omega[alive], step[alive]
-        s = sdf(origins[alive] + dirs[alive] * ta[:, None])
-        r = s.abs()
-        fail = (om > 1.0) & (r + prev_r[alive] < st)           # overshot: step back, relax from here on
-        st = torch.where(fail, st * (1.0 - om), STEP_RELAXATION * s * torch.where(om > 1.0, om / STEP_RELAXATION, 1.0))
-        om = torch.where(fail, torch.ones_like(om), om)
-        ta = ta + st
-        t[alive], omega[alive], step[alive], prev_r[alive] = ta, om, st, r
-        converged = ~fail & (r < 0.004 + 5e-4 * ta)
-        gone = ta > max_t[alive]
-        hit[alive[converged & ~gone]] = True
-        alive = alive[~(converged | gone)]
-        if len(alive) == 0:
-            break
-    return t, hit
-
-
-def _normals(sdf: SDF, p: torch.Tensor, h: float = 0.03) -> torch.Tensor:
-    """Unit surface normals by the tetrahedral finite-difference gradient of the SDF."""
-    k = torch.tensor([[1, -1, -1], [-1, -1, 1], [-1, 1, -1], [1, 1, 1]], dtype=p.dtype)
-    g = sum(k[i] * sdf(p + h * k[i])[:, None] for i in range(4))
-    return g / torch.linalg.norm(g, dim=1, keepdim=True).clamp_min(1e-9)
 
 
 def _bump(n: torch.Tensor, p: torch.Tensor, noise: WaveNoise, strength: float) -> torch.Tensor:
@@ -166,7 +126,9 @@ def render_views(views: list[AirwayScene], width: int, height: int) -> list[Fram
     dirs = torch.einsum("pc,vwc->vpw", d_cam, poses[:, :3, :3]).reshape(-1, 3)
     origins = poses[:, :3, 3].repeat_interleave(n_pix, 0)
     dz = d_cam[:, 2].repeat(len(views))
-    t, hit = sphere_trace(scene.sdf_mm, origins, dirs, FAR_LIMIT_M * 1e3 / dz)
+    t, hit = trace_rays(scene.field, origins.numpy(), dirs.numpy(), (FAR_LIMIT_M * 1e3 / dz).numpy(), MAX_STEPS,
+                        STEP_RELAXATION)
+    t, hit = torch.from_numpy(t).to(torch.float32), torch.from_numpy(hit)
 
     depth = torch.full((len(dirs),), float("nan"))
     depth[hit] = t[hit] * dz[hit] * 1e-3
@@ -193,7 +155,7 @@ def _shade(scene: AirwayScene, p: torch.Tensor, dirs: torch.Tensor,
     prm = scene.params
     wall, tum = scene.components_mm(p)
     is_tumour = tum < wall
-    n = _normals(scene.sdf_mm, p)
+    n = torch.from_numpy(field_normals(scene.field, p.numpy())).to(torch.float32)
     n = _bump(n, p, WaveNoise(int(prm["noise_seed"]) + 3, 1.6, 16), strength=0.9)
     cos = (n * -dirs).sum(1).clamp_min(0.0)
     albedo = _albedo(scene, p, is_tumour)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .airway_field import FieldParams, field_components, field_sdf, pack_field
 from .camera import PinholeCamera
 from .errors import SceneError
 from .render import Frame, render_frame
@@ -25,14 +26,14 @@ DEFAULT_FOV_DEG = 85.0
 MM = 1e-3
 
 
-def _smooth_max(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
-    """Polynomial smooth maximum (union of free space with a rounded seam of width ~k)."""
-    h = torch.clamp(0.5 + 0.5 * (a - b) / k, 0.0, 1.0)
-    return b + (a - b) * h + k * h * (1.0 - h)
+def _as_array(q: torch.Tensor | np.ndarray) -> np.ndarray:
+    """Points as a float64 array (the compiled field's input)."""
+    return q.detach().to("cpu", torch.float64).numpy() if isinstance(q, torch.Tensor) else np.asarray(q, np.float64)
 
 
-def _smooth_min(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
-    return -_smooth_max(-a, -b, k)
+def _like(values: np.ndarray, q: torch.Tensor) -> torch.Tensor:
+    """Field values back as float32 tensors on ``q``'s device (what the renderer's shading computes in)."""
+    return torch.from_numpy(values).to(q.device, torch.float32)
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -240,81 +241,39 @@ class AirwayScene:
         return out
 
     def _precompute(self) -> None:
-        """Constants of the distance field as tensors, so each evaluation is a short chain of ops."""
+        """Constants of the distance field as arrays for the compiled field (airway_field)."""
         p = self.params
-        a, lam, ph = self._bend
-        self._k_bend = (torch.tensor(a, dtype=torch.float32), torch.tensor(2 * np.pi / lam, dtype=torch.float32),
-                        torch.tensor(ph, dtype=torch.float32), torch.tensor(a * np.sin(ph), dtype=torch.float32))
-        self._e_post = (math.cos(p["posterior_angle"]), math.sin(p["posterior_angle"]))
-        starts = np.stack([s for s, _ in self._branch_axes])
-        dirs = np.stack([e - s for s, e in self._branch_axes])
-        self._k_branch = (torch.tensor(starts, dtype=torch.float32), torch.tensor(dirs, dtype=torch.float32),
-                          torch.tensor((dirs * dirs).sum(1), dtype=torch.float32))
         t = self._tumours
-        R0 = p["radius_mm"]
         cl = self._centerline_np(t[:, 0]) if len(t) else np.zeros((0, 2))
-        dist_axis = R0 - t[:, 2] + 2.0 * t[:, 2] * t[:, 3]   # column 3 = share of the diameter inside the wall
-        centres = np.stack([cl[:, 0] + dist_axis * np.cos(t[:, 1]), cl[:, 1] + dist_axis * np.sin(t[:, 1]), t[:, 0]], 1)
-        f32 = lambda v: torch.tensor(np.asarray(v), dtype=torch.float32)  # noqa: E731
-        self._k_tumour = (f32(centres), f32(1.0 / t[:, 4:7]), f32(t[:, 2]), f32(t[:, 7:11]), f32(t[:, 11:15]),
-                          f32(0.9 * t[:, 4:7].min(1)))
+        dist_axis = p["radius_mm"] - t[:, 2] + 2.0 * t[:, 2] * t[:, 3]   # column 3 = share of the diameter inside
+        centres = np.stack([cl[:, 0] + dist_axis * np.cos(t[:, 1]), cl[:, 1] + dist_axis * np.sin(t[:, 1]), t[:, 0]],
+                           1) if len(t) else np.zeros((0, 3))
+        self._field = pack_field(p, self._bend, self._branch_axes, t, centres)
 
-    def components_mm(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3) in mm."""
-        p = self.params
-        q = q.to(torch.float32)
-        z = q[:, 2]
-        a, k, ph, offset = self._k_bend
-        c = a * torch.sin(z[:, None] * k + ph) - offset          # (N, 2) bent centreline
-        lx, ly = q[:, 0] - c[:, 0], q[:, 1] - c[:, 1]
-        rho = torch.sqrt(lx * lx + ly * ly + 1e-9)
-        R0, L = p["radius_mm"], p["length_mm"]
-        amp, wl, wph = p["radius_wave"]
-        radius = R0 * (1.0 + amp * torch.sin(z * (2 * math.pi / wl) + wph) - p["taper"] * torch.clamp(z / L, 0, 1))
-        # cartilage rings: C-shaped ridges on the anterior/lateral wall, absent on the posterior membrane
-        ex, ey = self._e_post
-        along_post = lx * ex + ly * ey
-        anterior = torch.clamp((0.55 - along_post / rho) * 2.0, 0.0, 1.0)
-        ring = (0.5 + 0.5 * torch.cos(z * (2 * math.pi / p["ring_pitch_mm"]))) ** p["ring_sharpness"]
-        tube = radius - p["ring_height_mm"] * ring * anterior - rho
-        # flatter posterior membranous wall with gentle longitudinal folds
-        membrane = p["posterior_fraction"] * radius + 0.12 * torch.sin(2.2 * (ly * ex - lx * ey)) - along_post
-        wall = _smooth_min(tube, membrane, 1.5)
-        wall = torch.minimum(wall, L - z)                       # the airway ends at the carina ...
-        starts, dirs, dd = self._k_branch                       # ... except for two closed bronchus stubs
-        rel = q[:, None, :] - starts                            # (N, 2, 3)
-        h = torch.clamp((rel * dirs).sum(-1) / dd, 0.0, 1.0)
-        dist = torch.linalg.vector_norm(rel - h[..., None] * dirs, dim=-1)
-        branches = p["branch_radius"] * R0 - dist
-        wall = _smooth_max(wall, _smooth_max(branches[:, 0], branches[:, 1], 1.0), 2.0)
-        wall = torch.minimum(wall, z + 25.0)                    # behind the camera: closed, never seen
-        centres, inv_stretch, radii, amps, phases, lipschitz = self._k_tumour
-        if len(radii) == 0:
-            return wall, torch.full_like(z, 1e3)
-        rel = (q[:, None, :] - centres) * inv_stretch           # (N, T, 3)
-        r = torch.linalg.vector_norm(rel, dim=-1) + 1e-9
-        u = rel / r[..., None]
-        freq = torch.stack([3 * u[..., 0], 4 * u[..., 1], 5 * u[..., 2], 7 * (u[..., 0] + u[..., 1])], -1)
-        bump = (amps * torch.sin(freq + phases)).sum(-1)
-        tumour = ((r - radii * (1.0 + bump)) * lipschitz).amin(1)
-        return wall, tumour
+    def components_mm(self, q: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor] | tuple[np.ndarray, np.ndarray]:
+        """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3) in mm
+        (float32 tensors for a tensor, float64 arrays for an array)."""
+        wall, tumour = field_components(self._field, _as_array(q))
+        return (_like(wall, q), _like(tumour, q)) if isinstance(q, torch.Tensor) else (wall, tumour)
 
-    def sdf_mm(self, q: torch.Tensor) -> torch.Tensor:
+    def sdf_mm(self, q: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
         """Signed distance (mm, positive in the lumen) to any tissue, for world points (N, 3) in mm."""
-        wall, tumour = self.components_mm(q)
-        return _smooth_min(wall, tumour, 1.0)
+        d = field_sdf(self._field, _as_array(q))
+        return _like(d, q) if isinstance(q, torch.Tensor) else d
+
+    @property
+    def field(self) -> FieldParams:
+        """The compiled distance field's constants (airway_field.trace_rays / field_sdf take them)."""
+        return self._field
 
     def signed_distance(self, points: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         """Distance (metres) from points (N, 3) in camera_optical to tissue: positive in the lumen.
 
         It is a bound-respecting approximation (|gradient| <= ~1), exact enough for contact queries.
         """
-        is_np = not isinstance(points, torch.Tensor)
-        pts = torch.as_tensor(np.asarray(points, dtype=np.float64) if is_np else points)
-        flat = pts.reshape(-1, 3).to(torch.float64)
-        pose = torch.as_tensor(self._pose, dtype=torch.float64)
-        world = flat * 1e3 @ pose[:3, :3].T + pose[:3, 3]
-        d = (self.sdf_mm(world) * MM).reshape(pts.shape[:-1])
-        if is_np:
-            return d.numpy()
-        return d.to(pts.dtype) if pts.is_floating_point() else d
+        pts = _as_array(points)
+        world = pts.reshape(-1, 3) * 1e3 @ self._pose[:3, :3].T + self._pose[:3, 3]
+        d = (field_sdf(self._field, world) * MM).reshape(pts.shape[:-1])
+        if not isinstance(points, torch.Tensor):
+            return d
+        return torch.from_numpy(d).to(points.dtype if points.is_floating_point() else torch.float64)
