@@ -18,8 +18,8 @@ import numpy as np
 from numba import njit
 from torch import get_num_threads as torch_threads
 
-__all__ = ["FieldParams", "pack_field", "field_components", "field_sdf", "field_normals", "trace_rays", "ALONG_STEP_MM",
-           "PARALLEL_MIN_POINTS"]
+__all__ = ["FieldParams", "pack_field", "field_components", "field_sdf", "field_normals", "trace_rays",
+           "ALONG_STEP_MM", "PARALLEL_MIN_POINTS"]
 
 #: The field's terms that depend on z alone (bent centreline, radius, cartilage-ring profile) are tabulated at
 #: this spacing from ALONG_FROM_MM to ALONG_BEYOND_MM past the carina and interpolated linearly (exact outside):
@@ -35,7 +35,9 @@ PARALLEL_MIN_POINTS = 2048
 class FieldParams(NamedTuple):
     """The field's constants as arrays (what the compiled code reads); build with :func:`pack_field`."""
 
-    scalars: np.ndarray       # (16,): see pack_field
+    scalars: np.ndarray       # (16,): radius, length, radius wave (amplitude, wavelength, phase), taper, ring pitch,
+                              # ring sharpness, ring height (mm), posterior fraction, cos / sin of the posterior
+                              # angle, branch radius (share of the radius), table start z (mm), 1 / table step, spare
     bend: np.ndarray          # (4, 2): amplitude, 2 pi / wavelength, phase, amplitude * sin(phase) per axis x, y
     branches: np.ndarray      # (2, 7): start (3), direction (3), |direction|^2
     tumours: np.ndarray       # (T, 19): centre (3), 1 / stretch (3), radius, amplitudes (4), phases (4),
@@ -74,6 +76,7 @@ def pack_field(params: dict, bend: np.ndarray, branch_axes: list, tumours: np.nd
 
 @njit(cache=True, inline="always")
 def _smooth_max(a: float, b: float, k: float) -> float:
+    """Polynomial smooth maximum (union of free space with a rounded seam of width ~k)."""
     h = min(max(0.5 + 0.5 * (a - b) / k, 0.0), 1.0)
     return b + (a - b) * h + k * h * (1.0 - h)
 
@@ -119,12 +122,14 @@ def _components(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, b
                 tum: np.ndarray, zt: np.ndarray) -> tuple[float, float]:
     """Free-space distance to the airway wall and to the nearest tumour at one world point (mm)."""
     R0, L, ring_h, post_frac, ex, ey, branch_r = s[0], s[1], s[8], s[9], s[10], s[11], s[12]
-    cx, cy, radius, ring = _along(z, s, bend, zt)
+    cx, cy, radius, ring = _along(z, s, bend, zt)                # bent centreline, radius, ring profile at z
     lx, ly = x - cx, y - cy
     rho = math.sqrt(lx * lx + ly * ly + 1e-9)
+    # cartilage rings: C-shaped ridges on the anterior/lateral wall, absent on the posterior membrane
     along_post = lx * ex + ly * ey
     anterior = min(max((0.55 - along_post / rho) * 2.0, 0.0), 1.0)
     tube = radius - ring_h * ring * anterior - rho
+    # flatter posterior membranous wall with gentle longitudinal folds
     membrane = post_frac * radius + 0.12 * math.sin(2.2 * (ly * ex - lx * ey)) - along_post
     wall = _smooth_min(tube, membrane, 1.5)
     wall = min(wall, L - z)                                  # the airway ends at the carina ...
