@@ -157,6 +157,31 @@ def test_a_best_effort_camera_gets_depth_and_diagnostics_report_the_camera(graph
         stop(server)
 
 
+def test_the_first_prediction_waits_for_the_named_readers(graph, weights, tmp_path):
+    """first_readers: the server publishes nothing (and /diagnostics says why) until a node of that name reads
+    /probemde/depth; the first depth a bystander gets comes after that reader appeared."""
+    procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0"),
+             start_node("mde_server", tmp_path, f"weights:={weights}", "first_readers:=late_reader")]
+    try:
+        node = graph.node("bystander")
+        arrivals, diagnostics = [], []
+        node.create_subscription(Image, "/probemde/depth", lambda m: arrivals.append(time.monotonic()), 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+
+        def waiting() -> bool:
+            return any(st.level == DiagnosticStatus.WARN and "first prediction waits for" in st.message
+                       and "the readers of late_reader" in st.message for st in diagnostics_of(diagnostics, "mde_server"))
+
+        assert graph.wait_for(waiting, 120, procs), [st.message for st in diagnostics_of(diagnostics, "mde_server")]
+        assert not arrivals, "published before its first reader was there"
+        appeared = time.monotonic()
+        graph.node("late_reader").create_subscription(Image, "/probemde/depth", lambda m: None, 10)
+        assert graph.wait_for(lambda: arrivals, 60, procs), "no depth after the named reader came"
+        assert min(arrivals) >= appeared
+    finally:
+        stop(*procs)
+
+
 def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(graph, tmp_path):
     """/robot_description holds the URDF of both arms; every joint state names joints of it (robot_state_publisher
     can draw the arm); targets are volatile, so they are sent once the driver's reader is matched. Targets that

@@ -145,6 +145,12 @@ class SessionOptions:
     extra_params: dict = field(default_factory=dict)
 
 
+def depth_readers(opts: SessionOptions) -> list[str]:
+    """The session's nodes that read /probemde/depth: the server's first prediction waits for them."""
+    return [SESSION_RECORDER, PROBE_PLANNER, SESSION_MONITOR, *([ARM_DRIVER] if opts.sim_arm else []),
+            *([FOXGLOVE_VIEW] if opts.foxglove_port else [])]
+
+
 def node_params(opts: SessionOptions) -> dict[str, dict]:
     arms = list(arm_selection(opts.arms))
     p = {
@@ -152,6 +158,7 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         SCENE_PUBLISHER: {"seed": opts.seed, **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
                                                if opts.camera_size else {})},
         MDE_SERVER: {"output_resolution": opts.output_resolution,
+                     "first_readers": ",".join(depth_readers(opts)),
                      **({"weights": opts.weights} if opts.weights else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
@@ -243,11 +250,9 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     timing = {}
     try:
         deadline = time.monotonic() + opts.timeout_s
-        # readers of the ensemble's outputs first, then the ensemble, then the camera: no reader, above all not
-        # the recorder, misses the first prediction for want of a matched publisher (started together, the server
-        # could predict on the camera's first frame before its writers had matched the recorder's readers)
-        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
-                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
+        # every node at once: the server holds its first prediction until the readers of its outputs are
+        # matched (first_readers), so none, above all not the recorder, misses it
+        order = [wanted]
         ready_s: dict[str, float] = {}
         for group in order:
             for name in group:

@@ -6,6 +6,11 @@ content or the sparse set changed (a static scene streams the cached prediction)
 subscribes late still receives depth. Depth, variance and their camera info come at ``output_resolution``
 (the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.upsample); the
 gradient, the planner's signal, stays on the ensemble's grid.
+
+With ``first_readers`` (node names; ``probemde session`` names its recorder, planner, arm driver and monitor),
+the first prediction waits until those nodes' readers are in the graph and every reader of the outputs the
+graph shows is matched (at most FIRST_READERS_WAIT_S): a server started together with its camera then cannot
+publish its first depth before the recorder listens.
 """
 from __future__ import annotations
 
@@ -31,6 +36,8 @@ from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, camera_
 
 #: no camera image for this long: /diagnostics warns
 STALE_CAMERA_S = 3.0
+#: the first prediction waits at most this long (from the first image) for the first_readers to be matched
+FIRST_READERS_WAIT_S = 10.0
 
 
 class MDEServer(Node):
@@ -41,6 +48,11 @@ class MDEServer(Node):
         self.output_resolution = declare(self, "output_resolution", "model",
                                          f"size of depth, variance and their camera info: {OUTPUT_RESOLUTION_FORMS}")
         output_size(self.output_resolution, (1, 1), (1, 1))     # a bad value stops the node here, before the load
+        readers = declare(self, "first_readers", "", "comma-separated node names whose readers of the outputs must "
+                          "be matched before the first prediction is published ('' = publish at once)")
+        self.first_readers = {n.strip() for n in readers.split(",") if n.strip()}
+        self.first_image_s = None                 # monotonic time of the first image (bounds the wait)
+        self.published = False
         self.ensemble = Ensemble.load(weights or None, device=device)
         self.camera = None
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
@@ -67,9 +79,12 @@ class MDEServer(Node):
         self.get_logger().info(f"ensemble of {self.ensemble.size} members at {w}x{h} ready")
 
     def health(self) -> tuple[bytes, str]:
-        """WARN without a camera (no camera info, no images for STALE_CAMERA_S) or on refused images."""
+        """WARN without a camera (no camera info, no images for STALE_CAMERA_S), on refused images, or while the
+        first prediction waits for its readers."""
         if self.last_image_s is None:
             return WARN, f"no camera image yet on {TOPICS['image']}"
+        if not self.published and self.first_readers and self.readers_missing():
+            return WARN, f"first prediction waits for {', '.join(self.readers_missing())}"
         age = time.monotonic() - self.last_image_s
         if age > STALE_CAMERA_S:
             return WARN, f"no camera image for {age:.0f} s"
@@ -116,9 +131,32 @@ class MDEServer(Node):
             self.get_logger().warning(f"{len(pts) - len(sparse)} measurement(s) project outside the image")
         return sparse
 
+    def readers_missing(self) -> list[str]:
+        """What the first prediction still waits for: first_readers not yet reading /probemde/depth, and readers
+        the graph shows on an output topic that its writer has not matched yet; empty once it may go out."""
+        depth_readers = {i.node_name for i in self.get_subscriptions_info_by_topic(self.depth_pub.topic_name)}
+        missing = [f"the readers of {name}" for name in sorted(self.first_readers - depth_readers)]
+        unmatched = sum(max(0, len(self.get_subscriptions_info_by_topic(pub.topic_name)) - pub.get_subscription_count())
+                        for pub in (self.depth_pub, self.info_pub, self.variance_pub, self.gradient_pub))
+        return missing + ([f"{unmatched} reader(s) to match"] if unmatched else [])
+
+    def hold_first(self) -> bool:
+        """Whether the first prediction still waits for first_readers (never longer than FIRST_READERS_WAIT_S)."""
+        if self.published or not self.first_readers:
+            return False
+        if self.first_image_s is None:
+            self.first_image_s = time.monotonic()
+        if not self.readers_missing():
+            return False
+        if time.monotonic() - self.first_image_s > FIRST_READERS_WAIT_S:
+            self.get_logger().warning(f"publishing after {FIRST_READERS_WAIT_S:.0f} s without "
+                                      f"{', '.join(self.readers_missing())}")
+            return False
+        return True
+
     def on_image(self, msg: Image) -> None:
         self.last_image_s = time.monotonic()
-        if self.camera is None:
+        if self.camera is None or self.hold_first():
             self.diagnostics.update()
             return
         try:
@@ -144,6 +182,7 @@ class MDEServer(Node):
         else:
             computed = False                   # same image content and sparse set: the same prediction
         self.publish(msg.header.stamp, *self.last, computed, self.output_maps(rgb))
+        self.published = True
         self.diagnostics.update()
 
     def output_maps(self, rgb: np.ndarray) -> tuple[tuple[int, int], dict[str, np.ndarray]]:
