@@ -118,9 +118,8 @@ def _along(z: float, s: np.ndarray, bend: np.ndarray, zt: np.ndarray) -> tuple[f
 
 
 @njit(cache=True, inline="always")
-def _components(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, br: np.ndarray,
-                tum: np.ndarray, zt: np.ndarray) -> tuple[float, float]:
-    """Free-space distance to the airway wall and to the nearest tumour at one world point (mm)."""
+def _wall(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, br: np.ndarray, zt: np.ndarray) -> float:
+    """Free-space distance to the airway wall at one world point (mm)."""
     R0, L, ring_h, post_frac, ex, ey, branch_r = s[0], s[1], s[8], s[9], s[10], s[11], s[12]
     cx, cy, radius, ring = _along(z, s, bend, zt)                # bent centreline, radius, ring profile at z
     lx, ly = x - cx, y - cy
@@ -140,15 +139,33 @@ def _components(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, b
     if z - br[0, 2] + radius_stub + 2.25 > wall:
         stubs = _smooth_max(_stub(x, y, z, br, 0, radius_stub), _stub(x, y, z, br, 1, radius_stub), 1.0)
         wall = _smooth_max(wall, stubs, 2.0)
-    wall = min(wall, z + 25.0)                               # behind the camera: closed, never seen
+    return min(wall, z + 25.0)                               # behind the camera: closed, never seen
+
+
+@njit(cache=True, inline="always")
+def _nearest_tumour(x: float, y: float, z: float, tum: np.ndarray, beyond: float) -> float:
+    """Distance to the nearest tumour's bumpy surface (1e3 without one), leaving out the tumours whose lower bound
+    is at least ``beyond`` (a caller that only needs values below it skips their sines; inf: all exact)."""
     tumour = 1e3
     for i in range(tum.shape[0]):
         rx = (x - tum[i, 0]) * tum[i, 3]
         ry = (y - tum[i, 1]) * tum[i, 4]
         rz = (z - tum[i, 2]) * tum[i, 5]
         r = math.sqrt(rx * rx + ry * ry + rz * rz) + 1e-9
-        tumour = min(tumour, _tumour_distance(rx, ry, rz, r, tum, i))
-    return wall, tumour
+        if (r - tum[i, 6] * (1.0 + tum[i, 16])) * tum[i, 15] >= beyond:
+            continue
+        ux, uy, uz = rx / r, ry / r, rz / r
+        bump = (tum[i, 7] * math.sin(3 * ux + tum[i, 11]) + tum[i, 8] * math.sin(4 * uy + tum[i, 12])
+                + tum[i, 9] * math.sin(5 * uz + tum[i, 13]) + tum[i, 10] * math.sin(7 * (ux + uy) + tum[i, 14]))
+        tumour = min(tumour, (r - tum[i, 6] * (1.0 + bump)) * tum[i, 15])
+    return tumour
+
+
+@njit(cache=True, inline="always")
+def _components(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, br: np.ndarray,
+                tum: np.ndarray, zt: np.ndarray) -> tuple[float, float]:
+    """Free-space distance to the airway wall and to the nearest tumour at one world point (mm)."""
+    return _wall(x, y, z, s, bend, br, zt), _nearest_tumour(x, y, z, tum, math.inf)
 
 
 @njit(cache=True, inline="always")
@@ -161,30 +178,12 @@ def _stub(x: float, y: float, z: float, br: np.ndarray, b: int, radius: float) -
 
 
 @njit(cache=True, inline="always")
-def _tumour_distance(rx: float, ry: float, rz: float, r: float, tum: np.ndarray, i: int) -> float:
-    """Distance to tumour i's bumpy surface from a point at (rx, ry, rz) in its stretched frame, r = |(rx, ry, rz)|."""
-    ux, uy, uz = rx / r, ry / r, rz / r
-    bump = (tum[i, 7] * math.sin(3 * ux + tum[i, 11]) + tum[i, 8] * math.sin(4 * uy + tum[i, 12])
-            + tum[i, 9] * math.sin(5 * uz + tum[i, 13]) + tum[i, 10] * math.sin(7 * (ux + uy) + tum[i, 14]))
-    return (r - tum[i, 6] * (1.0 + bump)) * tum[i, 15]
-
-
-@njit(cache=True, inline="always")
 def _sdf(x: float, y: float, z: float, s: np.ndarray, bend: np.ndarray, br: np.ndarray, tum: np.ndarray,
          zt: np.ndarray) -> float:
-    wall, _ = _components(x, y, z, s, bend, br, tum[:0], zt)
-    # a tumour at least 1 mm (the blend width) farther than the wall leaves smooth_min = wall exactly: skip its
-    # surface terms where a lower bound of its distance says so (same value, a fraction of the sines)
-    tumour = 1e3
-    for i in range(tum.shape[0]):
-        rx = (x - tum[i, 0]) * tum[i, 3]
-        ry = (y - tum[i, 1]) * tum[i, 4]
-        rz = (z - tum[i, 2]) * tum[i, 5]
-        r = math.sqrt(rx * rx + ry * ry + rz * rz) + 1e-9
-        if (r - tum[i, 6] * (1.0 + tum[i, 16])) * tum[i, 15] >= wall + 1.0:
-            continue
-        tumour = min(tumour, _tumour_distance(rx, ry, rz, r, tum, i))
-    return _smooth_min(wall, tumour, 1.0)
+    """Signed distance (mm, positive in the lumen) to any tissue at one world point."""
+    wall = _wall(x, y, z, s, bend, br, zt)
+    # a tumour at least 1 mm (the blend width) farther than the wall leaves smooth_min = wall: skip its sines
+    return _smooth_min(wall, _nearest_tumour(x, y, z, tum, wall + 1.0), 1.0)
 
 
 @njit(cache=True, nogil=True)

@@ -1,4 +1,4 @@
-"""Endoscope rendering of an AirwayScene: vectorised sphere tracing in torch, then shading.
+"""Endoscope rendering of an AirwayScene: sphere tracing through the compiled field (airway_field), then shading.
 
 The light sits at the camera (as in an endoscope) with inverse-square falloff; tissue is diffuse with
 wet specular highlights, procedural mucosa/vessel/tumour textures and bump-mapped normals; the image

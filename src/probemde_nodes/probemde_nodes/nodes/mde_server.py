@@ -7,7 +7,7 @@ subscribes late still receives depth. Depth, variance and their camera info come
 (the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.upsample); the
 gradient, the planner's signal, stays on the ensemble's grid.
 
-With ``first_readers`` (node names; ``probemde session`` names its recorder, planner, arm driver and monitor),
+With ``first_readers`` (node names; ``probemde session`` names its recorder, planner, arm driver, monitor, view),
 the first prediction waits until those nodes' readers are in the graph and every reader of the outputs the
 graph shows is matched (at most FIRST_READERS_WAIT_S): a server started together with its camera then cannot
 publish its first depth before the recorder listens.
