@@ -250,9 +250,12 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     timing = {}
     try:
         deadline = time.monotonic() + opts.timeout_s
-        # every node at once: the server holds its first prediction until the readers of its outputs are
-        # matched (first_readers), so none, above all not the recorder, misses it
-        order = [wanted]
+        # readers of the ensemble's outputs first, then the ensemble, then the camera: no reader, above all not
+        # the recorder, misses the first prediction or the first targets for want of a matched writer. The server
+        # also holds its first prediction until its readers are matched (first_readers), whatever the timing.
+        # (All nodes at once started in ~8 s but a bag once missed the planner's first batch of targets.)
+        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
+                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
         ready_s: dict[str, float] = {}
         for group in order:
             for name in group:
