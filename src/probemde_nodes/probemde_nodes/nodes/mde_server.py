@@ -83,8 +83,9 @@ class MDEServer(Node):
         first prediction waits for its readers."""
         if self.last_image_s is None:
             return WARN, f"no camera image yet on {TOPICS['image']}"
-        if not self.published and self.first_readers and self.readers_missing():
-            return WARN, f"first prediction waits for {', '.join(self.readers_missing())}"
+        missing = self.readers_missing() if self.first_readers and not self.published else []
+        if missing:
+            return WARN, f"first prediction waits for {', '.join(missing)}"
         age = time.monotonic() - self.last_image_s
         if age > STALE_CAMERA_S:
             return WARN, f"no camera image for {age:.0f} s"
@@ -146,11 +147,11 @@ class MDEServer(Node):
             return False
         if self.first_image_s is None:
             self.first_image_s = time.monotonic()
-        if not self.readers_missing():
+        missing = self.readers_missing()
+        if not missing:
             return False
         if time.monotonic() - self.first_image_s > FIRST_READERS_WAIT_S:
-            self.get_logger().warning(f"publishing after {FIRST_READERS_WAIT_S:.0f} s without "
-                                      f"{', '.join(self.readers_missing())}")
+            self.get_logger().warning(f"publishing after {FIRST_READERS_WAIT_S:.0f} s without {', '.join(missing)}")
             return False
         return True
 
