@@ -29,6 +29,18 @@ def start_node(name: str, log_dir: Path, *params: str) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
+def node_processes(parent: int) -> list[int]:
+    """The pids of the node processes a session started: its children running a probemde_nodes.nodes module or
+    the container of the composed nodes (probemde_nodes.container)."""
+    out = subprocess.run(["pgrep", "-P", str(parent), "-f", r"probemde_nodes\.(nodes|container)"],
+                         capture_output=True, text=True).stdout.split()
+    return [int(p) for p in out]
+
+
+#: a default (composed) session's node processes: the recorder, and the container of every other node
+SESSION_PROCESSES = 2
+
+
 def stop(*procs: subprocess.Popen, timeout: float = 10.0) -> None:
     for p in procs:
         if p.poll() is None:

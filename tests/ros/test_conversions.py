@@ -99,3 +99,34 @@ def test_node_parameters_reach_the_command_line_as_typed_yaml():
     assert param_text(True) == "true" and param_text(3) == "3" and param_text(1e-8) == "1e-08"
     cmd = node_command("session_recorder", {"bag": "123"})
     assert cmd[-2:] == ["-p", "bag:='123'"]
+
+
+def test_container_parameters_reach_each_node_typed_as_rcl_parses_them(tmp_path):
+    """The composed nodes' overrides go through one params file with a section per node: rcl itself parses it
+    (no aliases for a list two nodes share), each node gets its own values, strings stay strings."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from probemde_nodes.processes import container_command
+
+    arms = ["arm.yaml", "arm_left.yaml"]
+    params = {"probe_planner": {"strategy": "lookahead", "retries": 2, "min_gain": 1e-8, "arm_configs": arms},
+              "arm_driver": {"seed": 200001, "arm_configs": arms},
+              "mde_server": {"weights": "123", "first_readers": "session_recorder,probe_planner"}}
+    cmd = container_command(["probe_planner", "arm_driver", "mde_server"], params, tmp_path)
+    assert cmd[3:6] == ["probe_planner", "arm_driver", "mde_server"] and cmd[6] == "--ros-args"
+    context = Context()
+    rclpy.init(args=["container", *cmd[6:]], context=context)
+    try:
+        seen = {}
+        for name in params:
+            node = Node(name, context=context, automatically_declare_parameters_from_overrides=True)
+            seen[name] = {k: node.get_parameter(k).value for k in params[name]}
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert seen["probe_planner"] == params["probe_planner"]
+    assert seen["arm_driver"] == params["arm_driver"]
+    assert seen["mde_server"]["weights"] == "123"                     # a string, not the integer 123
+    assert seen["mde_server"]["first_readers"] == "session_recorder,probe_planner"

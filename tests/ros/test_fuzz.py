@@ -13,16 +13,10 @@ from probemde_core.contract import NODES, TOPIC_QOS, TOPICS
 from probemde_nodes.node_util import topic_qos
 
 from fuzzing import message_class, sample_mutants
-from rosgraph import Graph, isolate_domain, read_until
+from rosgraph import SESSION_PROCESSES, Graph, isolate_domain, node_processes, read_until
 
 #: mutants published per subscribed topic
 PER_TOPIC = 120
-
-
-def children(parent: int) -> list[int]:
-    out = subprocess.run(["pgrep", "-P", str(parent), "-f", "probemde_nodes.nodes"], capture_output=True,
-                         text=True).stdout.split()
-    return [int(p) for p in out]
 
 
 def subscribed_topics(node) -> dict[str, str]:
@@ -48,7 +42,7 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
         depth = []
         node.create_subscription(Image, TOPICS["depth"], depth.append, topic_qos(TOPICS["depth"]))
         read_until(proc, lambda lines: bool(lines) and "graph kept alive" in lines[-1])   # the loop is done
-        assert graph.wait_for(lambda: len(children(proc.pid)) == 5 and depth, 120), "no depth within 120 s"
+        assert graph.wait_for(lambda: len(node_processes(proc.pid)) == SESSION_PROCESSES and depth, 120), "no depth within 120 s"
         topics: dict[str, str] = {}
         assert graph.wait_for(lambda: topics.update(subscribed_topics(node)) or len(topics) >= 6, 60), topics
         # one real message of each subscribed topic, as the base the mutants are made from
@@ -61,7 +55,7 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
             samples.setdefault(topic, message_class(type_name)())
         pubs = {t: node.create_publisher(message_class(topics[t]), t, topic_qos(t)) for t in topics}
         assert graph.wait_for(lambda: all(node.count_subscribers(t) > 0 for t in topics), 60), topics
-        pids = children(proc.pid)
+        pids = node_processes(proc.pid)
         sent = 0
         for topic in topics:
             for i, bad in enumerate(sample_mutants(samples[topic], PER_TOPIC, seed=hash(topic) % 1000)):
@@ -74,7 +68,7 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
         # still flowing after the fuzzing, every node alive, the session still running
         assert graph.wait_for(lambda: len(depth) >= before + 3, 120), "depth stopped flowing after malformed input"
         assert all(os.path.exists(f"/proc/{p}") for p in pids) and proc.poll() is None, proc.stderr.read()
-        assert sorted(children(proc.pid)) == sorted(pids)
+        assert sorted(node_processes(proc.pid)) == sorted(pids)
     finally:
         graph.close()
         if proc.poll() is None:

@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from probemde_core.bag.qos import qos_from_yaml
 
-from rosgraph import isolate_domain, process_running, read_until
+from rosgraph import SESSION_PROCESSES, isolate_domain, node_processes, process_running, read_until
 
 SEED = "200001"
 
@@ -117,7 +117,7 @@ def child_pid(parent: int, module: str) -> int:
 def test_a_killed_node_stops_the_session_cleanly_with_a_readable_bag(tmp_path):
     proc = session(tmp_path)
     wait_for_rows(proc, 1)
-    os.kill(child_pid(proc.pid, "probemde_nodes.nodes.mde_server"), signal.SIGKILL)
+    os.kill(child_pid(proc.pid, "probemde_nodes.container"), signal.SIGKILL)   # the server and its peers
     out, err = proc.communicate(timeout=120)
     assert proc.returncode not in (0, None)
     assert "Traceback" not in err, err
@@ -137,13 +137,6 @@ def test_ctrl_c_finalises_the_bag(tmp_path):
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 2
 
 
-def node_children(parent: int) -> list[int]:
-    """The pids of the graph's node processes a session started (its children running probemde_nodes.nodes)."""
-    out = subprocess.run(["pgrep", "-P", str(parent), "-f", "probemde_nodes.nodes"], capture_output=True,
-                         text=True).stdout.split()
-    return [int(p) for p in out]
-
-
 def alive(pid: int) -> bool:
     """Running (a zombie, dead but not yet reaped by whoever adopted it, counts as gone)."""
     return process_running(pid)
@@ -159,11 +152,11 @@ def wait_until(condition, timeout: float) -> bool:
 
 
 def running_session(out: Path, rows: int) -> tuple[subprocess.Popen, list[int]]:
-    """A session that printed ``rows`` metric rows, and the pids of its five node processes."""
+    """A session that printed ``rows`` metric rows, and the pids of its node processes."""
     proc = session(out)
     wait_for_rows(proc, rows)
-    children = node_children(proc.pid)
-    assert len(children) == 5, children
+    children = node_processes(proc.pid)
+    assert len(children) == SESSION_PROCESSES, children
     return proc, children
 
 
@@ -195,7 +188,7 @@ def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path
 
 @pytest.mark.slow
 def test_a_node_dying_under_keep_alive_is_reported_with_a_non_zero_exit(tmp_path):
-    proc = session(tmp_path, "--iterations", "1", "--keep-alive")
+    proc = session(tmp_path, "--iterations", "1", "--keep-alive", "--isolate")   # every node a process of its own
     read_until(proc, lambda lines: bool(lines) and "graph kept alive" in lines[-1])   # the loop is done
     os.kill(child_pid(proc.pid, "probemde_nodes.nodes.scene_publisher"), signal.SIGKILL)
     out, err = proc.communicate(timeout=120)

@@ -38,5 +38,5 @@ def test_session_with_the_lookahead_planner(tmp_path):
     assert entries[-1]["probes"] == 3
     targets = list(read_bag(out / "bag", "/probemde/probe_targets"))
     assert len(targets) == 1, "one iteration of three targets"
-    log = (out / "logs" / "probe_planner.log").read_text()
+    log = (out / "logs" / "container.log").read_text()          # the planner, composed with the other torch nodes
     assert "Traceback" not in log and "done after 3 probes" in log, log[-2000:]

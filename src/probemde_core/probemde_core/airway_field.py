@@ -19,7 +19,7 @@ from numba import njit
 from torch import get_num_threads as torch_threads
 
 __all__ = ["FieldParams", "pack_field", "field_components", "field_sdf", "field_normals", "trace_rays",
-           "ALONG_STEP_MM", "PARALLEL_MIN_POINTS"]
+           "ALONG_STEP_MM", "OMEGA", "PARALLEL_MIN_POINTS"]
 
 #: The field's terms that depend on z alone (bent centreline, radius, cartilage-ring profile) are tabulated at
 #: this spacing from ALONG_FROM_MM to ALONG_BEYOND_MM past the carina and interpolated linearly (exact outside):
@@ -28,6 +28,8 @@ __all__ = ["FieldParams", "pack_field", "field_components", "field_sdf", "field_
 ALONG_STEP_MM = 0.01
 ALONG_FROM_MM = -30.0
 ALONG_BEYOND_MM = 60.0
+#: The sphere tracer's over-relaxation while the unbound spheres still overlap (Keinert et al. 2014).
+OMEGA = 1.6
 #: Fewer points than this are evaluated on the calling thread (the arm model asks for a handful at a time).
 PARALLEL_MIN_POINTS = 2048
 
@@ -199,15 +201,45 @@ def _sdf_strided(q: np.ndarray, first: int, step: int, out: np.ndarray, s, bend,
         out[i] = _sdf(q[i, 0], q[i, 1], q[i, 2], s, bend, br, tum, zt)
 
 
+@njit(cache=True, inline="always")
+def _normal(x: float, y: float, z: float, h: float, s: np.ndarray, bend: np.ndarray, br: np.ndarray,
+            tum: np.ndarray, zt: np.ndarray) -> tuple[float, float, float]:
+    """Unit gradient of the field at one point: tetrahedral finite differences with offsets of h (mm)."""
+    gx = gy = gz = 0.0
+    for kx, ky, kz in ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0)):
+        d = _sdf(x + h * kx, y + h * ky, z + h * kz, s, bend, br, tum, zt)
+        gx, gy, gz = gx + kx * d, gy + ky * d, gz + kz * d
+    norm = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-9)
+    return gx / norm, gy / norm, gz / norm
+
+
 @njit(cache=True, nogil=True)
 def _normals_strided(q: np.ndarray, first: int, step: int, h: float, out: np.ndarray, s, bend, br, tum, zt) -> None:
     for i in range(first, q.shape[0], step):
-        gx = gy = gz = 0.0
-        for kx, ky, kz in ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0)):
-            d = _sdf(q[i, 0] + h * kx, q[i, 1] + h * ky, q[i, 2] + h * kz, s, bend, br, tum, zt)
-            gx, gy, gz = gx + kx * d, gy + ky * d, gz + kz * d
-        norm = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-9)
-        out[i, 0], out[i, 1], out[i, 2] = gx / norm, gy / norm, gz / norm
+        out[i, 0], out[i, 1], out[i, 2] = _normal(q[i, 0], q[i, 1], q[i, 2], h, s, bend, br, tum, zt)
+
+
+@njit(cache=True, inline="always")
+def _trace_ray(ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, max_t: float, max_steps: int,
+               relaxation: float, omega0: float, s, bend, br, tum, zt) -> tuple[float, bool]:
+    """One ray's over-relaxed sphere trace (see trace_rays): its t (mm) and whether it hit."""
+    t, omega, prev_r, step = 0.0, omega0, 0.0, 0.0
+    for _ in range(max_steps):
+        sd = _sdf(ox + dx * t, oy + dy * t, oz + dz * t, s, bend, br, tum, zt)
+        r = abs(sd)
+        fail = omega > 1.0 and r + prev_r < step           # overshot: step back, relax from here on
+        if fail:
+            step = step * (1.0 - omega)
+            omega = 1.0
+        else:
+            step = relaxation * sd * (omega / relaxation if omega > 1.0 else 1.0)
+        t += step
+        prev_r = r
+        if t > max_t:
+            return t, False
+        if not fail and r < 0.004 + 5e-4 * t:
+            return t, True
+    return t, False
 
 
 @njit(cache=True, nogil=True)
@@ -215,26 +247,8 @@ def _trace_strided(origins: np.ndarray, dirs: np.ndarray, max_t: np.ndarray, fir
                    max_steps: int, relaxation: float, omega0: float, t_out: np.ndarray, hit: np.ndarray,
                    s, bend, br, tum, zt) -> None:
     for i in range(first, dirs.shape[0], step_i):
-        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
-        dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
-        t, omega, prev_r, step = 0.0, omega0, 0.0, 0.0
-        for _ in range(max_steps):
-            sd = _sdf(ox + dx * t, oy + dy * t, oz + dz * t, s, bend, br, tum, zt)
-            r = abs(sd)
-            fail = omega > 1.0 and r + prev_r < step           # overshot: step back, relax from here on
-            if fail:
-                step = step * (1.0 - omega)
-                omega = 1.0
-            else:
-                step = relaxation * sd * (omega / relaxation if omega > 1.0 else 1.0)
-            t += step
-            prev_r = r
-            if t > max_t[i]:
-                break
-            if not fail and r < 0.004 + 5e-4 * t:
-                hit[i] = True
-                break
-        t_out[i] = t
+        t_out[i], hit[i] = _trace_ray(origins[i, 0], origins[i, 1], origins[i, 2], dirs[i, 0], dirs[i, 1],
+                                      dirs[i, 2], max_t[i], max_steps, relaxation, omega0, s, bend, br, tum, zt)
 
 
 def _points(q_mm: np.ndarray) -> np.ndarray:
@@ -284,7 +298,7 @@ def field_normals(field: FieldParams, q_mm: np.ndarray, h_mm: float = 0.03) -> n
 
 
 def trace_rays(field: FieldParams, origins: np.ndarray, dirs: np.ndarray, max_t: np.ndarray, max_steps: int,
-               relaxation: float, omega: float = 1.6) -> tuple[np.ndarray, np.ndarray]:
+               relaxation: float, omega: float = OMEGA) -> tuple[np.ndarray, np.ndarray]:
     """Over-relaxed sphere tracing (Keinert et al. 2014) of rays origins + t * dirs (mm) through the field:
     t (N,) and a hit mask (N,); a ray is dropped past ``max_t`` or after ``max_steps`` steps (no hit). Steps of
     ``omega`` * sdf while the unbound spheres still overlap, then ``relaxation`` * sdf; this halves the step

@@ -7,17 +7,24 @@ import time
 
 import numpy as np
 
-from .airway_field import PARALLEL_MIN_POINTS, field_sdf
+from .airway_field import PARALLEL_MIN_POINTS, field_components, field_normals, field_sdf, trace_rays
 from .render import render_views
 from .scene import AirwayScene
+from .shading import pack_shading, shade_hits
 
 
 def compile_kernels() -> float:
-    """Compile (or load from the cache) every airway_field kernel on a small scene; the seconds it took."""
+    """Compile (or load from the cache) every airway_field and shading kernel on a small scene; the seconds it
+    took."""
     t0 = time.perf_counter()
     scene = AirwayScene.from_seed(0)                                     # the table, the serial field
-    render_views([scene], 64, 64)                                        # trace, normals, components (threaded)
-    field_sdf(scene.field, np.zeros((PARALLEL_MIN_POINTS, 3)))           # the threaded field
+    render_views([scene], 64, 64)                                        # trace and shading (threaded)
+    points = np.zeros((PARALLEL_MIN_POINTS, 3))
+    for kernel in (field_sdf, field_components, field_normals):          # the threaded field, its parts, normals
+        kernel(scene.field, points)
+    dirs = np.tile([0.0, 0.0, 1.0], (PARALLEL_MIN_POINTS, 1))
+    t, _ = trace_rays(scene.field, points, dirs, np.full(PARALLEL_MIN_POINTS, 50.0), 8, 0.8)   # trace alone
+    shade_hits(scene.field, pack_shading(scene.params), points, dirs, t)                      # shading alone
     return time.perf_counter() - t0
 
 

@@ -1,26 +1,26 @@
-"""Endoscope rendering of an AirwayScene: sphere tracing through the compiled field (airway_field), then shading.
+"""Endoscope rendering of an AirwayScene: sphere tracing through the compiled field (airway_field), compiled
+shading of the hit points (shading), then the camera's response.
 
 The light sits at the camera (as in an endoscope) with inverse-square falloff; tissue is diffuse with
 wet specular highlights, procedural mucosa/vessel/tumour textures and bump-mapped normals; the image
 gets vignetting, a per-scene random exposure (so brightness does not reveal absolute depth) and sensor
 noise. Everything is deterministic given the scene's seed and view.
 
-This module owns ``Frame`` and all rendering (``render_frame``, ``render_views``); it reads the scene
-only through its public distance field (``AirwayScene.field``, traced by ``airway_field.trace_rays``;
-``sdf_mm`` / ``components_mm`` for shading) and never imports scene.py at run time (``AirwayScene.render``
+This module owns ``Frame`` and all rendering (``render_frame``, ``render_views``); it reads the scene only
+through its public distance field (``AirwayScene.field``, traced and shaded in one pass per ray by
+``shading.trace_and_shade``: airway_field's sphere tracer, then the shading) and its parameters, and never imports scene.py at run time (``AirwayScene.render``
 calls ``render_frame``: one direction, no cycle).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from .airway_field import field_normals, trace_rays
 from .camera import PinholeCamera
+from .shading import pack_shading, trace_and_shade
 
 if TYPE_CHECKING:
     from .scene import AirwayScene
@@ -32,7 +32,6 @@ FAR_LIMIT_M = 0.15
 #: approximately 1-Lipschitz at rings and bends).
 MAX_STEPS = 160
 STEP_RELAXATION = 0.8
-REFERENCE_DISTANCE_MM = 10.0
 
 
 @dataclass
@@ -43,62 +42,6 @@ class Frame:
     depth: np.ndarray      # (H, W) float32, z in camera_optical, metres, NaN where invalid
     camera: PinholeCamera
     tissue: np.ndarray     # (H, W) uint8: 0 none, 1 airway wall, 2 tumour
-
-
-class WaveNoise:
-    """Band-limited procedural noise as a sum of random plane waves, with an analytic gradient.
-
-    Cheaper than lattice noise by an order of magnitude in torch (two small matmuls per call), and
-    its exact gradient gives bump-mapped normals without extra field evaluations.
-    """
-
-    def __init__(self, seed: int, frequency: float, waves: int = 12, anisotropy=(1.0, 1.0, 1.0)):
-        g = torch.Generator().manual_seed(int(seed) & 0x7FFFFFFF)
-        k = torch.randn(waves, 3, generator=g)
-        k = k / torch.linalg.norm(k, dim=1, keepdim=True) * torch.tensor(anisotropy)
-        scale = frequency * (2.0 ** torch.linspace(0.0, 2.0, waves))    # three octaves of wavelengths
-        self.k = (k * scale[:, None]).T.contiguous()                      # (3, W)
-        self.phase = torch.rand(waves, generator=g) * 2 * math.pi
-        amp = 1.0 / scale
-        self.amp = amp / amp.sum()
-
-    def __call__(self, p: torch.Tensor) -> torch.Tensor:
-        """Noise in [0, 1] at points (N, 3)."""
-        return 0.5 + 0.5 * torch.sin(p @ self.k + self.phase) @ self.amp
-
-    def gradient(self, p: torch.Tensor) -> torch.Tensor:
-        """d noise / d p at points (N, 3)."""
-        return (0.5 * torch.cos(p @ self.k + self.phase) * self.amp) @ self.k.T
-
-
-def _bump(n: torch.Tensor, p: torch.Tensor, noise: WaveNoise, strength: float) -> torch.Tensor:
-    """Perturb normals by the tangential gradient of a noise height field (fine mucosal relief)."""
-    grad = noise.gradient(p)
-    tangential = grad - (grad * n).sum(1, keepdim=True) * n
-    out = n - strength * tangential
-    return out / torch.linalg.norm(out, dim=1, keepdim=True).clamp_min(1e-9)
-
-
-def _albedo(scene: AirwayScene, p: torch.Tensor, is_tumour: torch.Tensor) -> torch.Tensor:
-    """Procedural tissue colour (linear RGB) at world points (N, 3) in mm."""
-    prm = scene.params
-    seed = int(prm["noise_seed"])
-    contrast = prm["texture_contrast"]
-    mucosa = torch.tensor(prm["mucosa_rgb"], dtype=torch.float32)
-    tumour = torch.tensor(prm["tumour_rgb"], dtype=torch.float32)
-    mottle = WaveNoise(seed, 0.3)(p)[:, None]
-    colour = mucosa * (1.0 + contrast * 0.9 * (mottle - 0.5))
-    # submucosal vessels: thin ridges of a noise field, darker and redder
-    ridge = 1.0 - (2.0 * WaveNoise(seed + 7, 0.15, 16, (1.0, 1.0, 0.5))(p) - 1.0).abs()
-    vessel = torch.clamp((ridge - 0.9) / 0.06, 0.0, 1.0) * prm["vessel_density"] * contrast
-    colour = colour * (1.0 - 0.55 * vessel[:, None]) + torch.tensor([0.35, 0.02, 0.04]) * 0.55 * vessel[:, None]
-    # cartilage rings show through as paler bands
-    ring = (0.5 + 0.5 * torch.cos(2 * math.pi * p[:, 2] / prm["ring_pitch_mm"])) ** prm["ring_sharpness"]
-    colour = colour + 0.12 * contrast * ring[:, None] * torch.tensor([1.0, 0.8, 0.75])
-    tum = tumour * (1.0 + contrast * 1.2 * (WaveNoise(seed + 13, 0.6)(p)[:, None] - 0.5))
-    blotch = torch.clamp((WaveNoise(seed + 29, 0.25)(p) - 0.55) / 0.2, 0.0, 1.0)[:, None]
-    tum = tum * (1.0 - 0.3 * blotch) + torch.tensor([0.7, 0.25, 0.25]) * 0.3 * blotch
-    return torch.where(is_tumour[:, None], tum, colour).clamp(0.0, 1.0)
 
 
 def render_frame(scene: AirwayScene, width: int, height: int) -> Frame:
@@ -126,16 +69,13 @@ def render_views(views: list[AirwayScene], width: int, height: int) -> list[Fram
     dirs = torch.einsum("pc,vwc->vpw", d_cam, poses[:, :3, :3]).reshape(-1, 3)
     origins = poses[:, :3, 3].repeat_interleave(n_pix, 0)
     dz = d_cam[:, 2].repeat(len(views))
-    t, hit = trace_rays(scene.field, origins.numpy(), dirs.numpy(), (FAR_LIMIT_M * 1e3 / dz).numpy(), MAX_STEPS,
-                        STEP_RELAXATION)
-    t, hit = torch.from_numpy(t).to(torch.float32), torch.from_numpy(hit)
-
+    t_mm, hit_np, radiance_np, tissue_np = trace_and_shade(
+        scene.field, pack_shading(scene.params), origins.numpy(), dirs.numpy(), (FAR_LIMIT_M * 1e3 / dz).numpy(),
+        MAX_STEPS, STEP_RELAXATION)
+    t, hit = torch.from_numpy(t_mm).to(torch.float32), torch.from_numpy(hit_np)
     depth = torch.full((len(dirs),), float("nan"))
     depth[hit] = t[hit] * dz[hit] * 1e-3
-    tissue = torch.zeros(len(dirs), dtype=torch.uint8)
-    radiance = torch.zeros(len(dirs), 3)
-    if hit.any():
-        radiance[hit], tissue[hit] = _shade(scene, origins[hit] + dirs[hit] * t[hit, None], dirs[hit], t[hit])
+    radiance, tissue = torch.from_numpy(radiance_np).to(torch.float32), torch.from_numpy(tissue_np)
     frames = []
     for i, view in enumerate(views):
         sl = slice(i * n_pix, (i + 1) * n_pix)
@@ -147,22 +87,6 @@ def render_views(views: list[AirwayScene], width: int, height: int) -> list[Fram
 
 #: scene fields that belong to a camera view rather than to the airway
 _VIEW_KEYS = ("view", "camera_pose", "exposure", "vignetting", "sensor_noise")
-
-
-def _shade(scene: AirwayScene, p: torch.Tensor, dirs: torch.Tensor,
-           dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Linear radiance (N, 3) and tissue class (N,) at surface points lit from the camera."""
-    prm = scene.params
-    wall, tum = scene.components_mm(p)
-    is_tumour = tum < wall
-    n = torch.from_numpy(field_normals(scene.field, p.numpy())).to(torch.float32)
-    n = _bump(n, p, WaveNoise(int(prm["noise_seed"]) + 3, 1.6, 16), strength=0.9)
-    cos = (n * -dirs).sum(1).clamp_min(0.0)
-    albedo = _albedo(scene, p, is_tumour)
-    falloff = (REFERENCE_DISTANCE_MM / dist.clamp_min(1.0)) ** 2
-    spec = prm["specular"] * cos ** prm["shininess"]
-    shade = albedo * (0.92 * cos[:, None] + 0.06) + spec[:, None] * torch.tensor([1.0, 0.97, 0.92])
-    return shade * falloff[:, None], torch.where(is_tumour, 2, 1).to(torch.uint8)
 
 
 def _expose(view: AirwayScene, radiance: torch.Tensor, cos_field: torch.Tensor) -> np.ndarray:

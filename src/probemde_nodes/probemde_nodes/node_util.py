@@ -13,7 +13,7 @@ from typing import Any, Callable
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -23,7 +23,7 @@ from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
            "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics",
-           "OK", "WARN", "ERROR", "run_node"]
+           "OK", "WARN", "ERROR", "run_node", "run_nodes"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -183,23 +183,40 @@ def stop_with_parent() -> bool:
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node until Ctrl-C or an external shutdown, then shut down cleanly (ros2/examples style)."""
+    return run_nodes({"probemde": factory}, args)
+
+
+def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None = None) -> int:
+    """Build the nodes in order (name -> factory) and spin them in this process until Ctrl-C or an external
+    shutdown, then destroy them in reverse order. Several nodes share a MultiThreadedExecutor, as in a ROS 2
+    component container: each node's callbacks stay serialised (its default callback group), the nodes run
+    side by side (torch and the compiled field release the GIL)."""
     if not stop_with_parent():
         return 1
-    rclpy.init(args=args)
-    node = None
+    nodes: list[Node] = []
+    executor = None
+    building = "probemde"
     try:
-        node = factory()
-        rclpy.spin(node)
+        rclpy.init(args=args)           # inside: bad arguments (e.g. a params file rcl cannot parse) are one line
+        executor = SingleThreadedExecutor() if len(factories) == 1 else MultiThreadedExecutor(len(factories) + 1)
+        for building, factory in factories.items():
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        building = "probemde" if len(nodes) != 1 else nodes[0].get_name()
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a node that cannot start says why in one line, for the session to report
-        print(f"[{getattr(node, 'get_name', lambda: 'probemde')()}] fatal: {exc}", file=sys.stderr)
+        print(f"[{building}] fatal: {exc}", file=sys.stderr)
         return 1
     finally:
         # a second Ctrl-C (rclpy's handler and Python's both see one SIGINT; or a user pressing twice) must not
         # cut the shutdown short: the recorder finalises its bag in destroy_node
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
+        for node in reversed(nodes):
+            executor.remove_node(node)
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
     return 0

@@ -1,5 +1,6 @@
-"""The graph's nodes as child processes: their command lines, start-up with a log file each, and an
-orderly stop (SIGINT in reverse start order, SIGKILL after a timeout)."""
+"""The graph's nodes as child processes, each on its own or several composed in one (probemde_nodes.container):
+their command lines, start-up with a log file each, and an orderly stop (SIGINT in reverse start order, SIGKILL
+after a timeout)."""
 from __future__ import annotations
 
 import os
@@ -8,6 +9,8 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+import yaml
 
 from probemde_core.config import config_dir
 from probemde_core.contract import NODES, OPTIONAL_NODES
@@ -20,6 +23,12 @@ class NodeProcess:
     name: str
     popen: subprocess.Popen
     log_path: Path
+    composed: tuple[str, ...] = ()      # the nodes of a container, in build order
+
+    @property
+    def label(self) -> str:
+        """How messages name it: "node 'mde_server'", or "the container of probe_planner, mde_server"."""
+        return f"the container of {', '.join(self.composed)}" if self.composed else f"node '{self.name}'"
 
     def last_lines(self, n: int = 3) -> str:
         try:
@@ -54,11 +63,47 @@ def param_text(value) -> str:
     return str(value)
 
 
+def container_command(names: list[str], params: dict[str, dict], log_dir: Path) -> list[str]:
+    """The command line of a container running ``names`` (in that order): each node's config/<name>.yaml, then
+    ``params`` (node -> overrides) as one params file with a section per node, written to ``log_dir``."""
+    unknown = [n for n in names if n not in NODES + OPTIONAL_NODES]
+    if unknown:
+        raise ValueError(f"unknown node(s) {', '.join(unknown)} (expected {', '.join(NODES + OPTIONAL_NODES)})")
+    cmd = [sys.executable, "-m", "probemde_nodes.container", *names, "--ros-args"]
+    for name in names:
+        if (config_dir() / f"{name}.yaml").is_file():
+            cmd += ["--params-file", str(config_dir() / f"{name}.yaml")]
+    overrides = {n: {"ros__parameters": dict(params.get(n, {}))} for n in names if params.get(n)}
+    if overrides:
+        path = log_dir / "container_params.yaml"
+        path.write_text(yaml.dump(overrides, Dumper=_PlainDumper, sort_keys=False))
+        cmd += ["--params-file", str(path)]
+    return cmd
+
+
+class _PlainDumper(yaml.SafeDumper):
+    """YAML without anchors and aliases (rcl's params-file parser refuses them; nodes may share a list value)."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
 def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
-    log_path = log_dir / f"{name}.log"
+    """One node in its own process, logging to log_dir/<name>.log."""
+    return _start(name, node_command(name, params), log_dir / f"{name}.log")
+
+
+def start_container(names: list[str], params: dict[str, dict], log_dir: Path) -> NodeProcess:
+    """The nodes ``names`` composed in one process (built in that order), logging to log_dir/container.log."""
+    proc = _start("container", container_command(names, params, log_dir), log_dir / "container.log")
+    proc.composed = tuple(names)
+    return proc
+
+
+def _start(name: str, cmd: list[str], log_path: Path) -> NodeProcess:
     log = open(log_path, "w")
     env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid())}   # it stops when we die
-    popen = subprocess.Popen(node_command(name, params), stdout=log, stderr=subprocess.STDOUT, env=env,
+    popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                              start_new_session=True)   # Ctrl-C reaches us; we stop children in order
     log.close()
     return NodeProcess(name, popen, log_path)

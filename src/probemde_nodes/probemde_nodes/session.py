@@ -1,5 +1,5 @@
-"""The closed-loop session: start the node graph as separate processes (as `ros2 launch` would),
-watch it through a monitor node, print the metrics after every iteration, and shut everything down
+"""The closed-loop session: start the node graph (the torch nodes composed in one process, as a ROS 2 component
+container would run them; or every node in its own process, as `ros2 launch` would), watch it through a monitor node, print the metrics after every iteration, and shut everything down
 cleanly - also on Ctrl-C or when a node dies - so the bag is always finalised.
 
 A blocking Python facade over the ROS graph, in the spirit of nav2_simple_commander.
@@ -30,10 +30,14 @@ from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
 from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
 from .node_util import STATUS_READER_QOS, recording_qos, topic_qos
-from .processes import NodeProcess, start_node, stop_nodes
+from .processes import NodeProcess, start_container, start_node, stop_nodes
 
-# the graph's nodes are contract.NODES: run_session starts the recorder, planner and arm, then the MDE server, then
-# the camera, each group once the previous one is discovered; stop_nodes stops them in reverse, the recorder last
+# the graph's nodes are contract.NODES: run_session starts the recorder (and the live view), then the rest composed in
+# one process (COMPOSED, built readers first); or, isolated, the recorder, planner and arm, then the MDE server, then
+# the camera, each group once the previous one is discovered. stop_nodes stops them in reverse, the recorder last
+
+#: the nodes that share one process unless the session is isolated: those that import torch, in build order
+COMPOSED = (PROBE_PLANNER, ARM_DRIVER, MDE_SERVER, SCENE_PUBLISHER)
 
 
 class SessionError(ProbeMDEError):
@@ -142,13 +146,21 @@ class SessionOptions:
     foxglove_port: int | None = None    # serve the live view (foxglove_view node) on this port
     camera_size: tuple[int, int] | None = None   # (width, height) of the simulated camera; None = its default
     output_resolution: str = "model"    # the MDE server's depth size: model | camera | WxH
+    isolate: bool = False               # every node in its own process (default: COMPOSED share one)
     extra_params: dict = field(default_factory=dict)
 
 
+def session_nodes(opts: SessionOptions) -> list[str]:
+    """The nodes the session starts: contract.NODES less the simulated camera / arm where external drivers
+    replace them, plus the live view when it has a port."""
+    wanted = [n for n in NODES if (n != SCENE_PUBLISHER or opts.sim_camera) and (n != ARM_DRIVER or opts.sim_arm)]
+    return wanted + ([FOXGLOVE_VIEW] if opts.foxglove_port else [])
+
+
 def depth_readers(opts: SessionOptions) -> list[str]:
-    """The session's nodes that read /probemde/depth: the server's first prediction waits for them."""
-    return [SESSION_RECORDER, PROBE_PLANNER, SESSION_MONITOR, *([ARM_DRIVER] if opts.sim_arm else []),
-            *([FOXGLOVE_VIEW] if opts.foxglove_port else [])]
+    """The session's nodes that read /probemde/depth (all but the server and the camera) and its monitor: the
+    server's first prediction waits for them."""
+    return [n for n in session_nodes(opts) if n not in (MDE_SERVER, SCENE_PUBLISHER)] + [SESSION_MONITOR]
 
 
 def node_params(opts: SessionOptions) -> dict[str, dict]:
@@ -200,12 +212,24 @@ def graph_ready(monitor: Node, names: list[str], ready_s: dict[str, float] | Non
     return ready
 
 
+def start_order(wanted: list[str], isolate: bool) -> list[tuple[list[str], bool]]:
+    """The waves of a session's start, each (nodes, composed in one process) and started once the last wave is
+    discovered: the readers of the server's outputs before the server, the server before the camera."""
+    if not isolate:
+        alone = [n for n in wanted if n not in COMPOSED]
+        together = [n for n in COMPOSED if n in wanted]
+        return [(group, composed) for group, composed in ((alone, False), (together, True)) if group]
+    waves = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
+             [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
+    return [(group, False) for group in waves if group]
+
+
 def check_running(procs: list[NodeProcess], deadline: float, opts: SessionOptions, doing: str = "") -> None:
     """SessionError if a node died or the session ran out of time."""
     dead = [p for p in procs if p.popen.poll() is not None]
     if dead:
         p = dead[0]
-        raise SessionError(f"node '{p.name}' exited with code {p.popen.returncode}: {p.last_lines()} "
+        raise SessionError(f"{p.label} exited with code {p.popen.returncode}: {p.last_lines()} "
                            f"(log: {p.log_path})")
     if time.monotonic() > deadline:
         what = f" ({doing})" if doing else ""
@@ -224,8 +248,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         raise ProbeMDEError(f"bag '{opts.bag}' already exists; choose another --bag or remove it")
     opts.log_dir.mkdir(parents=True, exist_ok=True)
     opts.bag.parent.mkdir(parents=True, exist_ok=True)
-    wanted = [n for n in NODES if (n != SCENE_PUBLISHER or opts.sim_camera) and (n != ARM_DRIVER or opts.sim_arm)]
-    wanted += [FOXGLOVE_VIEW] if opts.foxglove_port else []
+    wanted = session_nodes(opts)
     params = node_params(opts)
     # Ctrl-C only sets a flag, turned into KeyboardInterrupt between spins: raised inside rclpy it can leave
     # half-built tasks whose __del__ prints a traceback
@@ -254,12 +277,13 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         # the recorder, misses the first prediction or the first targets for want of a matched writer. The server
         # also holds its first prediction until its readers are matched (first_readers), whatever the timing.
         # (All nodes at once started in ~8 s but a bag once missed the planner's first batch of targets.)
-        order = [[n for n in wanted if n not in (MDE_SERVER, SCENE_PUBLISHER)],
-                 [n for n in wanted if n == MDE_SERVER], [n for n in wanted if n == SCENE_PUBLISHER]]
+        # Composed, the recorder comes first and the container builds its nodes in that order.
         ready_s: dict[str, float] = {}
-        for group in order:
-            for name in group:
-                procs.append(start_node(name, params[name], opts.log_dir))
+        for group, composed in start_order(wanted, opts.isolate):
+            if composed:
+                procs.append(start_container(group, params, opts.log_dir))
+            else:
+                procs.extend(start_node(name, params[name], opts.log_dir) for name in group)
             while not graph_ready(monitor, group, ready_s, time.perf_counter() - t_start):
                 spin(0.05)
                 check_running(procs, deadline, opts, f"waiting for {', '.join(group)} to start")
@@ -282,7 +306,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
                 while all(p.popen.poll() is None for p in procs):
                     spin(0.2)
                 dead = next(p for p in procs if p.popen.poll() is not None)
-                timing["node_died"] = (f"node '{dead.name}' exited with code {dead.popen.returncode} while the graph "
+                timing["node_died"] = (f"{dead.label} exited with code {dead.popen.returncode} while the graph "
                                        f"was kept alive: {dead.last_lines()} (log: {dead.log_path})")
             except SessionInterrupted:            # the normal end of --keep-alive: results are complete
                 pass

@@ -7,6 +7,7 @@ Jacobian is the chain's geometric Jacobian times that derivative (chain rule).
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -78,6 +79,27 @@ class IKResult:
     error_m: np.ndarray
 
 
+def serial_chain(urdf: bytes, end_link: str, root_link: str) -> pk.SerialChain:
+    """pytorch_kinematics' SerialChain root_link -> end_link of a URDF, built without its quadratic copy.
+
+    SerialChain deep-copies each ancestor frame with its whole subtree, then replaces the copy's children: for
+    our ~40-frame arms that was 1.1 s of 1.3 s per arm (most of a session's start-up). The frames of the chain
+    built here are private, so each one copies without its children (link and joint still deep-copied); the
+    result is the same chain.
+    """
+    tree = pk.build_chain_from_urdf(urdf)
+
+    def without_children(frame, memo):
+        return pk.frame.Frame(frame.name, copy.deepcopy(frame.link, memo), copy.deepcopy(frame.joint, memo))
+
+    stack = [tree._root]
+    while stack:
+        frame = stack.pop()
+        frame.__deepcopy__ = lambda memo, f=frame: without_children(f, memo)   # copy.deepcopy looks it up here
+        stack.extend(frame.children)
+    return pk.SerialChain(tree, end_link, root_link)
+
+
 class ArmKinematics:
     """One arm's URDF chain (camera_optical -> [prefix]probe_tip) with actuator-space FK, Jacobian and IK."""
 
@@ -92,8 +114,7 @@ class ArmKinematics:
             raise ProbeMDEError(f"arm URDF '{path}' does not match {cfg.source}; regenerate it with "
                                 "python -m probemde_core.arm")
         tip, base, p = tip_link(cfg), base_link(cfg), cfg.link_prefix
-        chain = pk.build_serial_chain_from_urdf(data, end_link_name=tip, root_link_name=CAMERA_LINK)
-        self.chain = chain.to(dtype=DTYPE)
+        self.chain = serial_chain(data, tip, CAMERA_LINK).to(dtype=DTYPE)
         names = self.chain.get_joint_parameter_names()
         ours = joint_names(cfg)
         if sorted(names) != sorted(ours):

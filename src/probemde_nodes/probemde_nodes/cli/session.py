@@ -67,6 +67,10 @@ def register(sub) -> None:
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
     p.add_argument("--no-sim-camera", action="store_true",
                    help="do not start the simulated camera: an external driver publishes /camera/*")
+    p.add_argument("--isolate", action="store_true",
+                   help="run every node in its own process, as ros2 launch would (default: the planner, arm "
+                        "driver, MDE server and camera share one process, as in a ROS 2 component container, "
+                        "which starts about twice as fast; the recorder and live view always run alone)")
     p.add_argument("--timeout", type=positive_float, default=600.0, help="give up after this many seconds")
     p.set_defaults(func=run)
 
@@ -125,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
                           exhaustive_batch=args.exhaustive_batch, arms=args.arms, min_gain=args.min_gain,
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
-                          output_resolution=args.output_resolution)
+                          output_resolution=args.output_resolution, isolate=args.isolate)
     if args.exhaustive:
         print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")
