@@ -10,6 +10,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+#: the simulated endoscope's horizontal field of view [deg] (scenes, datasets, the camera node)
+DEFAULT_FOV_DEG = 85.0
+
 
 def rescale_uv(uv: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
     """(N, 2) pixel coordinates (u, v) of an image of ``from_size`` (W, H) on a ``to_size`` grid of the same view

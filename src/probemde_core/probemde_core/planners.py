@@ -39,17 +39,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .contract import PLANNER_NAMES
 from .errors import ProbeMDEError
 from .lookahead import LookaheadPlanner
 from .planner_base import _away_from, _BasePlanner, _distance_px, _pixels_of, free_pixels, spaced_indices
 from .prediction import Prediction
 from .svgd import run_svgd
 
-#: every planner: the paper's five (random, greedy_variance, stein_variance, greedy_gradient, probemde), the
-#: uncertainty-free coverage baselines (spaced_random, farthest_point) and lookahead (beyond the paper,
-#: lookahead.py), in report order
-PLANNER_NAMES = ("random", "spaced_random", "farthest_point", "greedy_variance", "stein_variance", "greedy_gradient",
-                 "probemde", "lookahead")
 
 __all__ = ["PLANNER_NAMES", "Planner", "make_planner", "free_pixels", "DensityField", "RandomPlanner",
            "SpacedRandomPlanner", "FarthestPointPlanner", "GreedyPlanner", "SteinPlanner", "LookaheadPlanner",

@@ -17,12 +17,11 @@ import numpy as np
 import torch
 
 from .airway_field import FieldParams, field_components, field_sdf, pack_field
-from .camera import PinholeCamera
+from .camera import DEFAULT_FOV_DEG, PinholeCamera
 from .errors import SceneError
 from .render import Frame, render_frame
 
 SCENE_VERSION = 1
-DEFAULT_FOV_DEG = 85.0
 MM = 1e-3
 
 

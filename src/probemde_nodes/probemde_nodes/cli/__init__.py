@@ -25,7 +25,9 @@ def _module_names() -> list[str]:
     return [n for n in ORDER if n in found] + sorted(found - set(ORDER))
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; given the command line, only the named subcommand's module is imported (the others pull in
+    torch and friends, seconds before a --help or an argument error could be printed)."""
     parser = argparse.ArgumentParser(
         prog="probemde",
         description="ProbeMDE: uncertainty-guided active proprioception for monocular depth estimation.",
@@ -33,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"probemde {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in _module_names():
+    names = _module_names()
+    command = next((a for a in argv or [] if not a.startswith("-")), None)
+    for name in [command] if command in names else names:
         # 'import' is a Python keyword, so that module is import_.py
         mod = importlib.import_module(f"{__name__}.{name}_" if name == "import" else f"{__name__}.{name}")
         mod.register(sub)
@@ -41,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planners import PLANNER_NAMES
+from probemde_core.contract import PLANNER_NAMES
 
 from .common import add_json_option, non_negative_float, non_negative_int, positive_int, progress, seed_range
 

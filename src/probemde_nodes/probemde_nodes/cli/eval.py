@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from probemde_core.contract import PLANNER_NAMES
 from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation import assemble_bag
 from probemde_core.io_utils import atomic_write, write_json
-from probemde_core.planners import PLANNER_NAMES
 from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc
 
 from .common import non_negative_int, positive_int, progress

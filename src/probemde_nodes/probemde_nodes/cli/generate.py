@@ -5,9 +5,8 @@ import argparse
 import time
 from pathlib import Path
 
-from probemde_core.datagen import generate_dataset
+from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import write_json
-from probemde_core.scene import DEFAULT_FOV_DEG
 
 from .common import add_json_option, field_of_view, positive_int, progress, resolution, seed
 
@@ -32,6 +31,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.datagen import generate_dataset      # torch and the compiled field: only when run
+
     t0 = time.perf_counter()
 
     def track(it, total):

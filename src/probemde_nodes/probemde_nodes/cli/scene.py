@@ -7,10 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from probemde_core.errors import ProbeMDEError
+from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import atomic_write, ensure_writable_dir, read_json, write_json
-from probemde_core.render import render_frame
-from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
-from probemde_core.viz import colorize_depth, save_png, scene_preview
 
 from .common import add_json_option, field_of_view, non_negative_int, positive_int, progress, resolution, seed
 
@@ -37,6 +35,10 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.render import render_frame          # torch and the compiled field: only when run
+    from probemde_core.scene import AirwayScene
+    from probemde_core.viz import colorize_depth, save_png, scene_preview
+
     out = ensure_writable_dir(args.out)
     if args.from_json is not None:
         scenes = [AirwayScene.from_dict(read_json(args.from_json, "scene description"))]

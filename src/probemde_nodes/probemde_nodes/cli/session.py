@@ -6,10 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from probemde_core.benchmark_figures import plot_scene_figure
-from probemde_core.io_utils import write_json
-from probemde_core.planners import PLANNER_NAMES
-from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
+from probemde_core.contract import PLANNER_NAMES
 
 from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
 
@@ -17,8 +14,9 @@ from .common import non_negative_float, non_negative_int, positive_float, positi
 def register(sub) -> None:
     p = sub.add_parser(
         "session", help="run a closed-loop probing session over ROS 2",
-        description="Start the ProbeMDE node graph as separate processes (scene publisher, MDE ensemble server, "
-                    "SVGD probe planner, arm driver, session recorder), run the probing loop on one scene, print "
+        description="Start the ProbeMDE node graph (scene publisher, MDE ensemble server, SVGD probe planner, "
+                    "arm driver, session recorder; the first four composed in one process unless --isolate), "
+                    "run the probing loop on one scene, print "
                     "the eight metrics after every iteration, record every topic to an MCAP bag and draw the "
                     "paper's Fig. 4. ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the "
                     "environment. Ctrl-C, SIGTERM and SIGHUP stop every node, finalise the bag and write the "
@@ -113,8 +111,11 @@ def output_resolution(text: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
+    from probemde_core.benchmark_figures import plot_scene_figure
     from probemde_core.config import demo_seeds
     from probemde_core.ensemble import arm_touch_weights
+    from probemde_core.io_utils import write_json
+    from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
     if args.seed is None:
         args.seed = demo_seeds()[0]
