@@ -42,7 +42,8 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
         depth = []
         node.create_subscription(Image, TOPICS["depth"], depth.append, topic_qos(TOPICS["depth"]))
         read_until(proc, lambda lines: bool(lines) and "graph kept alive" in lines[-1])   # the loop is done
-        assert graph.wait_for(lambda: len(node_processes(proc.pid)) == SESSION_PROCESSES and depth, 120), "no depth within 120 s"
+        assert graph.wait_for(lambda: len(node_processes(proc.pid)) == SESSION_PROCESSES and depth, 120), \
+            "no depth within 120 s"
         topics: dict[str, str] = {}
         assert graph.wait_for(lambda: topics.update(subscribed_topics(node)) or len(topics) >= 6, 60), topics
         # one real message of each subscribed topic, as the base the mutants are made from

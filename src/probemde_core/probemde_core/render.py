@@ -8,8 +8,8 @@ noise. Everything is deterministic given the scene's seed and view.
 
 This module owns ``Frame`` and all rendering (``render_frame``, ``render_views``); it reads the scene only
 through its public distance field (``AirwayScene.field``, traced and shaded in one pass per ray by
-``shading.trace_and_shade``: airway_field's sphere tracer, then the shading) and its parameters, and never imports scene.py at run time (``AirwayScene.render``
-calls ``render_frame``: one direction, no cycle).
+``shading.trace_and_shade``: airway_field's sphere tracer, then the shading) and its parameters, and never
+imports scene.py at run time (``AirwayScene.render`` calls ``render_frame``: one direction, no cycle).
 """
 from __future__ import annotations
 

@@ -18,9 +18,10 @@ from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PROBE
 from .node_util import run_nodes
 
 #: node name -> (module under probemde_nodes.nodes, its Node class)
-NODE_CLASSES = {SESSION_RECORDER: ("session_recorder", "SessionRecorder"), PROBE_PLANNER: ("probe_planner", "ProbePlanner"),
-                ARM_DRIVER: ("arm_driver", "ArmDriver"), MDE_SERVER: ("mde_server", "MDEServer"),
-                SCENE_PUBLISHER: ("scene_publisher", "ScenePublisher"), FOXGLOVE_VIEW: ("foxglove_view", "FoxgloveView")}
+NODE_CLASSES = {SESSION_RECORDER: ("session_recorder", "SessionRecorder"),
+                PROBE_PLANNER: ("probe_planner", "ProbePlanner"), ARM_DRIVER: ("arm_driver", "ArmDriver"),
+                MDE_SERVER: ("mde_server", "MDEServer"), SCENE_PUBLISHER: ("scene_publisher", "ScenePublisher"),
+                FOXGLOVE_VIEW: ("foxglove_view", "FoxgloveView")}
 
 
 def node_factory(name: str):

@@ -1,6 +1,7 @@
 """The closed-loop session: start the node graph (the torch nodes composed in one process, as a ROS 2 component
-container would run them; or every node in its own process, as `ros2 launch` would), watch it through a monitor node, print the metrics after every iteration, and shut everything down
-cleanly - also on Ctrl-C or when a node dies - so the bag is always finalised.
+container would run them; or every node in its own process, as `ros2 launch` would), watch it through a monitor
+node, print the metrics after every iteration, and shut everything down cleanly - also on Ctrl-C or when a node
+dies - so the bag is always finalised.
 
 A blocking Python facade over the ROS graph, in the spirit of nav2_simple_commander.
 """
