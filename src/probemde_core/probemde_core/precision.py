@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import warnings
 
-import torch
-
 #: Accepted precisions: 'auto' (bf16 where native, else fp32), 'fp32', 'bf16'.
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -19,6 +17,8 @@ __all__ = ["PRECISIONS", "native_bf16", "resolve_precision"]
 
 def native_bf16(device: str | torch.device = "cpu") -> bool:
     """True if ``device`` runs bf16 convolutions natively (oneDNN's check on CPU; CUDA's on a GPU)."""
+    import torch                     # here: the settings that name a precision load without torch
+
     dev = torch.device(device)
     if dev.type == "cuda":
         return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
@@ -38,6 +38,8 @@ def resolve_precision(requested: str | None, device: str | torch.device = "cpu")
     if value == "auto":
         return "bf16" if native_bf16(device) else "fp32"
     if value == "bf16" and not native_bf16(device):
+        import torch
+
         warnings.warn(f"bf16 was asked for, but {torch.device(device).type} here has no native bf16: expect it to be "
                       "many times slower than fp32 (use precision 'auto' or 'fp32')", RuntimeWarning, stacklevel=2)
     return value

@@ -13,11 +13,23 @@
 - ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult, and ``ArmTouch``, the arms as a touch sensor.
 - ``world``: ``ArmWorld``, the benchmark's world whose touches are arm probes.
 """
+from importlib import import_module
+
 from .config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
-from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
-from .kinematics import ArmKinematics, IKResult, actuators_to_joints, arm_kinematics
-from .probe import STATUSES, ArmTouch, ProbeResult, SimulatedArm, ground_truth_depth, probe
-from .workspace import Workspace, arm_workspace, assign_arms, reachability_mask
+
+#: the exports that need torch / pytorch_kinematics, imported on first use: ``probemde_core.arm.config`` (and a
+#: CLI that only parses --arms) stays light
+_LAZY = {**dict.fromkeys(("CapacitanceSensor", "contact_signal_pf", "detect_contact"), "contact"),
+         **dict.fromkeys(("ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics"), "kinematics"),
+         **dict.fromkeys(("STATUSES", "ArmTouch", "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe"),
+                         "probe"),
+         **dict.fromkeys(("Workspace", "arm_workspace", "assign_arms", "reachability_mask"), "workspace")}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["ArmConfig", "DEFAULT_ARMS", "load_arm_config", "load_arm_configs", "assign_arms",
            "CapacitanceSensor", "contact_signal_pf", "detect_contact",

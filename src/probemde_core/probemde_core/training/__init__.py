@@ -28,15 +28,23 @@ Modules: :mod:`.profile` (settings), :mod:`.batches` (data, sparse sets, depth s
 """
 from __future__ import annotations
 
-from .baseline import RGB_ONLY, RGB_ONLY_SEED_OFFSET, rgb_only_splits
-from .batches import SparseBank, _Split, _to_split, load_training_data
-from .distributed import Dist, init_distributed
-from .loop import train_model
+from importlib import import_module
+
 from .profile import (PROFILES, TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings, load_profile,
                       settings_from_profile)
-from .report import log_validation_metrics, validation_metrics
-from .resume import STATE_FORMAT
-from .run import train
+
+#: the exports that need torch, imported on first use (the profiles and settings above do not)
+_LAZY = {"RGB_ONLY": "baseline", "RGB_ONLY_SEED_OFFSET": "baseline", "rgb_only_splits": "baseline",
+         "SparseBank": "batches", "_Split": "batches", "_to_split": "batches", "load_training_data": "batches",
+         "Dist": "distributed", "init_distributed": "distributed", "train_model": "loop",
+         "log_validation_metrics": "report", "validation_metrics": "report", "STATE_FORMAT": "resume",
+         "train": "run"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "PROFILES", "RGB_ONLY", "RGB_ONLY_SEED_OFFSET", "STATE_FORMAT", "TRAIN_SETS_SEED_OFFSET", "VAL_SETS_SEED_OFFSET",

@@ -7,9 +7,7 @@ from pathlib import Path
 
 from probemde_core.contract import PLANNER_NAMES
 from probemde_core.errors import ProbeMDEError
-from probemde_core.evaluation import assemble_bag
 from probemde_core.io_utils import atomic_write, write_json
-from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc
 
 from .common import non_negative_int, positive_int, progress
 
@@ -55,6 +53,9 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.evaluation import assemble_bag       # numpy, scipy: only when run
+    from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc
+
     if args.protocol == "exhaustive":
         return run_exhaustive_protocol(args)
     given = [f"--{k.replace('_', '-')}" for k in EXHAUSTIVE_ONLY if getattr(args, k) is not None]

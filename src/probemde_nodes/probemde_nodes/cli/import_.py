@@ -5,7 +5,6 @@ import argparse
 import math
 from pathlib import Path
 
-from probemde_core.datagen import import_rgbd
 from probemde_core.io_utils import write_json
 
 from .common import add_json_option, field_of_view, positive_float, progress, resolution
@@ -45,6 +44,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.datagen import import_rgbd          # torch and the compiled field: only when run
+
     def track(it, total):
         return progress(it, total=total, desc="importing", unit="frame")
 

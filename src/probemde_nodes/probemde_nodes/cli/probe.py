@@ -7,11 +7,8 @@ import math
 import numpy as np
 
 from probemde_core.arm.config import ARM_SELECTIONS, arm_selection, load_arm_configs
-from probemde_core.arm.probe import ArmTouch
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
 
 from .common import add_json_option, non_negative_int, progress, resolution
 
@@ -53,6 +50,10 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.arm.probe import ArmTouch              # torch, the arm model, the renderer: only when run
+    from probemde_core.render import render_frame
+    from probemde_core.scene import AirwayScene
+
     width, height = args.resolution
     scene = AirwayScene.from_seed(args.seed, args.view)
     camera = scene.camera(width, height)          # the intrinsics render_frame(scene, width, height) uses

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from probemde_core.io_utils import write_json
-from probemde_core.training import PROFILES, settings_from_profile, train
+from probemde_core.training import PROFILES, settings_from_profile
 from probemde_core.training.profile import load_touch_noise
 
 from .common import add_json_option, positive_int, progress
@@ -62,6 +62,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.training import train                 # torch: only when run
+
     settings = settings_from_profile(
         args.profile, epochs=args.epochs, members=args.members, batch_size=args.batch_size,
         max_frames=args.max_frames, seed=args.seed, precision=args.precision, device=args.device,
