@@ -196,3 +196,18 @@ def test_a_node_dying_under_keep_alive_is_reported_with_a_non_zero_exit(tmp_path
     assert "Traceback" not in err and "scene_publisher" in err and "while the graph was kept alive" in err, err
     doc = json.loads((tmp_path / "session.json").read_text())   # the results were complete: they are kept
     assert [e["probes"] for e in doc["results"]["probemde"]] == [0, 5]
+
+
+def test_the_recorder_starts_before_the_composed_nodes_and_isolated_nodes_start_in_waves():
+    from probemde_nodes.session import start_order
+
+    wanted = ["session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver", "foxglove_view"]
+    assert start_order(wanted, isolate=False) == [
+        (["session_recorder", "foxglove_view"], False),
+        (["probe_planner", "arm_driver", "mde_server", "scene_publisher"], True)]   # readers built first
+    assert start_order(wanted, isolate=True) == [
+        (["session_recorder", "probe_planner", "arm_driver", "foxglove_view"], False), (["mde_server"], False),
+        (["scene_publisher"], False)]
+    # an external camera and arm: no empty wave, the server still composed with the planner
+    assert start_order(["session_recorder", "mde_server", "probe_planner"], isolate=False) == [
+        (["session_recorder"], False), (["probe_planner", "mde_server"], True)]
