@@ -4,6 +4,7 @@ import pytest
 
 from probemde_core import benchmark as bm
 from probemde_core.arm.ordering import start_rotations, travel_order
+from probemde_core.arm.probe import STATUSES
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble
@@ -46,6 +47,11 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
         new_contacts = run.contacts[it] - run.contacts[it - 1]
         assert 4 <= new_attempts <= 4 * 3 and new_attempts - new_contacts == run.failed_touches[it - 1]
         assert new_contacts == 4 or new_attempts > 4         # a short iteration had its failures re-planned
+    # every attempt is accounted for by how it ended; contacts are the outcome 'contact' (one may land outside the
+    # image and give no depth, so at least as many as the contacts kept)
+    assert sum(run.outcomes.values()) == run.probes[-1] and set(run.outcomes) <= set(STATUSES)
+    assert run.outcomes.get("contact", 0) >= run.contacts[-1]
+    assert sum(run.outcomes.values()) - run.outcomes.get("contact", 0) <= sum(run.failed_touches)
     other = ArmWorld(seed=1)                                 # a fresh arm per strategy: same seed, same draws
     again = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=other, retries=2)
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 import warnings
 import zlib
+from collections import Counter
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -172,6 +173,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 run.probing_s.append(float(touchers[n].simulated_s))
             record = loop.history[-1]
             run.failed_touches.append(record.failures)
+            if hasattr(touchers[n], "results"):              # a sensor that says why each probe ended (the arm)
+                run.outcomes = dict(Counter(r.status for r in touchers[n].results))
             run.pixels.append(record.pixels)
             run.probes.append(loop.attempts)
             run.contacts.append(loop.contacts)

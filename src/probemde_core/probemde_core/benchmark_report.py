@@ -135,6 +135,10 @@ def timing_table(doc: dict[str, Any]) -> str:
         if attempts and contacts:
             lines.append("\nAttempts / contacts per scene at the end (mean): " + ", ".join(
                 f"{LABELS.get(k, k)} {attempts[k][-1]:.1f} / {contacts[k][-1]:.1f}" for k in attempts if k in contacts))
+    outcomes = doc.get("outcomes") or {}
+    if outcomes:
+        lines.append("\nHow the probes ended (all scenes): " + "; ".join(
+            f"{LABELS.get(k, k)} " + ", ".join(f"{o} {c}" for o, c in sorted(v.items())) for k, v in outcomes.items()))
     single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
     if single is not None:
         lines.append(f"\nOne unbatched ensemble prediction with its gradient (the 0-probe one): median "

@@ -40,6 +40,8 @@ class StrategyRun:
     predictions: list[Prediction] = field(default_factory=list)  # only when kept (figures)
     uncertainty: list[dict] = field(default_factory=list)      # uncertainty_metrics, per entry of metrics
     u_total: list[float] = field(default_factory=list)          # Prediction.u_total (m^2), per entry of metrics
+    outcomes: dict[str, int] = field(default_factory=dict)     # probe outcome -> count, for a sensor that
+                                                                # reports them (the arm: contact, unreachable, ...)
     stop_reason: str | None = None      # 'gain' or 'epsilon' when the loop stopped before the budget
     stopped_at: int | None = None       # iterations done when it stopped (later entries repeat the last)
 
@@ -166,6 +168,15 @@ class BenchmarkResult:
         return {n: int(sum(sum(s.runs[n].failed_touches) for s in self.scenes)) for n in self.strategies
                 if n != NO_SPARSE}
 
+    def outcomes(self) -> dict[str, dict[str, int]]:
+        """Per strategy whose sensor reports why each probe ended (the arm): probes per outcome, all scenes."""
+        out: dict[str, dict[str, int]] = {}
+        for n in self.strategies:
+            for s in self.scenes:
+                for outcome, count in (s.runs[n].outcomes if n != NO_SPARSE else {}).items():
+                    out.setdefault(n, {})[outcome] = out.get(n, {}).get(outcome, 0) + int(count)
+        return out
+
     def uncertainty(self) -> dict:
         """Per planner strategy: uncertainty quality per probe count across scenes, and whether U_total fell.
 
@@ -199,12 +210,13 @@ class BenchmarkResult:
                 for s in self.scenes]
 
     def to_json(self, include_per_scene: bool = True) -> dict:
-        """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "probing_seconds",
-        "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
+        """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "outcomes",
+        "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
-               "probing_seconds": self.probing_seconds(), "uncertainty": self.uncertainty(), "stops": self.stops()}
+               "outcomes": self.outcomes(), "probing_seconds": self.probing_seconds(),
+               "uncertainty": self.uncertainty(), "stops": self.stops()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}
                                 for s in self.strategies}
