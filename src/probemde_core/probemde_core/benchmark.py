@@ -173,8 +173,6 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 run.probing_s.append(float(touchers[n].simulated_s))
             record = loop.history[-1]
             run.failed_touches.append(record.failures)
-            if hasattr(touchers[n], "results"):              # a sensor that says why each probe ended (the arm)
-                run.outcomes = dict(Counter(r.status for r in touchers[n].results))
             run.pixels.append(record.pixels)
             run.probes.append(loop.attempts)
             run.contacts.append(loop.contacts)
@@ -194,6 +192,9 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             if keep_arrays:
                 run.predictions.append(p)
             current[n] = p
+    for n in names:
+        if hasattr(touchers[n], "results"):                  # a sensor that says why each probe ended (the arm)
+            result.runs[n].outcomes = dict(Counter(r.status for r in touchers[n].results))
     return result
 
 

@@ -3,6 +3,7 @@ JSON form (``results``, ``paired``, ``timing``, ``uncertainty``); the Markdown a
 that JSON by the report modules (benchmark_report, benchmark_figures)."""
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -170,12 +171,9 @@ class BenchmarkResult:
 
     def outcomes(self) -> dict[str, dict[str, int]]:
         """Per strategy whose sensor reports why each probe ended (the arm): probes per outcome, all scenes."""
-        out: dict[str, dict[str, int]] = {}
-        for n in self.strategies:
-            for s in self.scenes:
-                for outcome, count in (s.runs[n].outcomes if n != NO_SPARSE else {}).items():
-                    out.setdefault(n, {})[outcome] = out.get(n, {}).get(outcome, 0) + int(count)
-        return out
+        totals = {n: sum((Counter(s.runs[n].outcomes) for s in self.scenes), Counter())
+                  for n in self.strategies if n != NO_SPARSE}
+        return {n: dict(t) for n, t in totals.items() if t}
 
     def uncertainty(self) -> dict:
         """Per planner strategy: uncertainty quality per probe count across scenes, and whether U_total fell.

@@ -17,19 +17,16 @@ from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PROBE
 
 from .node_util import run_nodes
 
-#: node name -> (module under probemde_nodes.nodes, its Node class)
-NODE_CLASSES = {SESSION_RECORDER: ("session_recorder", "SessionRecorder"),
-                PROBE_PLANNER: ("probe_planner", "ProbePlanner"), ARM_DRIVER: ("arm_driver", "ArmDriver"),
-                MDE_SERVER: ("mde_server", "MDEServer"), SCENE_PUBLISHER: ("scene_publisher", "ScenePublisher"),
-                FOXGLOVE_VIEW: ("foxglove_view", "FoxgloveView")}
+#: node name -> its Node class in the module probemde_nodes.nodes.<name>
+NODE_CLASSES = {SESSION_RECORDER: "SessionRecorder", PROBE_PLANNER: "ProbePlanner", ARM_DRIVER: "ArmDriver",
+                MDE_SERVER: "MDEServer", SCENE_PUBLISHER: "ScenePublisher", FOXGLOVE_VIEW: "FoxgloveView"}
 
 
 def node_factory(name: str):
     """The Node class of one of the graph's nodes (imported on demand)."""
     if name not in NODE_CLASSES:
         raise ValueError(f"unknown node '{name}' (expected one of {', '.join(NODE_CLASSES)})")
-    module, cls = NODE_CLASSES[name]
-    return getattr(importlib.import_module(f"probemde_nodes.nodes.{module}"), cls)
+    return getattr(importlib.import_module(f"probemde_nodes.nodes.{name}"), NODE_CLASSES[name])
 
 
 def main(argv: list[str] | None = None) -> int:
