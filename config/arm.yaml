@@ -72,6 +72,11 @@ sensor:
   threshold_pf: 1.0                # detection threshold above the tared baseline
   debounce_samples: 5              # consecutive samples above threshold to confirm contact (25 ms)
   tare_samples: 20                 # samples averaged at home, in free space, to tare the baseline
+  # Calibrated depth offset, subtracted from every sensed depth (the sensed point moves back along its camera
+  # ray): the tissue gives way by indentation_m before contact registers, so raw touches read deep. Calibrated
+  # on training scenes, whose geometry is known as a phantom's would be: python -m bench.touch_noise (the median
+  # error of raw touches).
+  depth_offset_m: 0.00041          # calibrated 2026-12-20: +0.406 mm (265 contacts, training scenes 0-19)
 
 encoder:
   # Motor encoder / transmission repeatability reflected at the tube base.

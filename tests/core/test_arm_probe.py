@@ -76,7 +76,8 @@ def test_probing_reachable_pixels_gives_contact_with_small_error(world, mask, cf
 
 
 def test_perfect_arm_measures_the_indented_surface(world, mask):
-    """Without model or encoder errors the only error left is the tissue indentation before detection."""
+    """Without model or encoder errors the only error left is the tissue indentation before detection; the
+    reported depth is the tip's less the sensor's calibrated offset, on the tip's own pixel."""
     scene, frame = world
     cfg = load_arm_config().replace(**{"model_error.curvature_rel_std": 0.0, "model_error.base_offset_std_m": 0.0,
                                        "model_error.base_rotation_std_deg": 0.0, "encoder.rotation_std_rad": 0.0,
@@ -85,11 +86,14 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
     for px in pick(mask, 3, seed=5):
         r = probe(scene, frame.camera, px, arm=arm)
         assert r.status == "contact"
-        assert np.allclose(r.sensed_point_m, r.true_contact_m, atol=1e-6)   # samples interpolate FK nodes
+        assert np.allclose(r.sensed_tip_m, r.true_contact_m, atol=1e-6)    # samples interpolate FK nodes
         sd = scene.signed_distance(r.true_contact_m[None])[0]
         lo, hi = cfg.sensor.indentation_m - 1e-4, cfg.sensor.indentation_m + 1e-4
         assert lo < -sd < hi
-        assert 0 <= r.error_m < 0.002                    # indentation biases depths deep, never shallow
+        assert 0 <= r.error_m + cfg.sensor.depth_offset_m < 0.002   # the raw tip reads deep, never shallow
+        assert r.depth_m == pytest.approx(r.sensed_tip_m[2] - cfg.sensor.depth_offset_m, abs=1e-12)
+        tip_uv, _ = frame.camera.project(r.sensed_tip_m[None])
+        assert np.allclose(tip_uv[0], r.measured_uv, atol=1e-9)
 
 
 #: probes per arm the safety property test draws: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all):

@@ -60,6 +60,7 @@ class SensorConfig:
     threshold_pf: float
     debounce_samples: int
     tare_samples: int
+    depth_offset_m: float
 
 
 @dataclass(frozen=True)
@@ -393,6 +394,8 @@ def validate(cfg: ArmConfig) -> None:
          "sensor contact_step_pf and transition_width_m must be positive, indentation_m >= 0")
     need(s.noise_std_pf >= 0 and s.noise_clip_sigma > 0 and s.drift_rate_pf_s >= 0, "sensor noise/drift must be >= 0")
     need(s.debounce_samples >= 1 and s.tare_samples >= 1, "sensor debounce_samples and tare_samples must be >= 1")
+    need(0 <= s.depth_offset_m < cfg.probing.min_depth_m,
+         "sensor.depth_offset_m must be >= 0 and below probing.min_depth_m")
     noise = 2.0 * s.noise_std_pf * s.noise_clip_sigma
     drift = s.drift_rate_pf_s * cfg.probing.max_duration_s
     need(0 < s.threshold_pf - noise - drift and s.threshold_pf + noise + drift < s.contact_step_pf,

@@ -63,7 +63,8 @@ class ProbeResult:
     arm: str = ""
     measured_uv: tuple[float, float] | None = None
     depth_m: float = math.nan
-    sensed_point_m: np.ndarray | None = None
+    sensed_point_m: np.ndarray | None = None     # the touched surface: sensed_tip_m less the sensor's depth offset
+    sensed_tip_m: np.ndarray | None = None       # the tip, from the kinematics of the measured joints
     true_contact_m: np.ndarray | None = None
     gt_depth_m: float = math.nan
     duration_s: float = 0.0
@@ -216,6 +217,14 @@ def ground_truth_depth(scene, camera: PinholeCamera, pixel_uv: Sequence[float], 
         else:
             hi = mid
     return float(0.5 * (lo + hi) * d[2])
+
+
+def surface_point_m(tip_m: np.ndarray, depth_offset_m: float) -> np.ndarray:
+    """The touched surface point (3,) a sensed tip position (3,) in camera_optical stands for: ``depth_offset_m``
+    nearer the lens along the tip's own camera ray (same pixel), the sensor's calibrated offset for the tissue's
+    indentation before contact registers (config sensor.depth_offset_m)."""
+    tip = np.asarray(tip_m, dtype=np.float64)
+    return tip * (1.0 - depth_offset_m / tip[2]) if tip[2] > depth_offset_m else tip
 
 
 class _Trace:
@@ -632,7 +641,8 @@ class _ProbeRun:
     def _measure_contact(self) -> None:
         """The sensed point from noisy encoder readings at the contact sample, re-projected to (u, v, depth).
 
-        A contact felt on the approach is a real touch, but not of this pixel's ray: reported unreachable.
+        The sensor's calibrated depth offset is taken off (``surface_point_m``). A contact felt on the approach is
+        a real touch, but not of this pixel's ray: reported unreachable.
         """
         arm, res = self.arm, self.result
         c = detect_contact(res.signal_pf, self.tare_pf, self.cfg.sensor).contact
@@ -644,9 +654,9 @@ class _ProbeRun:
                              else "is nearer than the arm can bend to)"))
             return
         measured = arm.read_encoders(res.actuators[c], self.rng)
-        sensed = arm.nominal_tip(measured)[0]
-        uv_m, z = self.camera.project(sensed[None])
-        res.sensed_point_m = sensed
+        res.sensed_tip_m = arm.nominal_tip(measured)[0]
+        res.sensed_point_m = surface_point_m(res.sensed_tip_m, self.cfg.sensor.depth_offset_m)
+        uv_m, z = self.camera.project(res.sensed_point_m[None])
         res.measured_uv = (float(uv_m[0, 0]), float(uv_m[0, 1]))
         res.depth_m = float(z[0])
         res.gt_depth_m = ground_truth_depth(self.scene, self.camera, uv_m[0]) if np.isfinite(uv_m).all() else math.nan
