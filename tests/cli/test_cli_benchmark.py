@@ -98,4 +98,6 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     assert doc["stops"] == {"random": {"scenes": 1, "mean_iterations": 1.0, "reasons": ["gain"]}}
     assert "Stopped before the budget: Random Selection on 1 scene(s)" in md
     assert sum(doc["outcomes"]["random"].values()) == 3      # how each of the 3 attempts ended (contact, ...)
-    assert "How the probes ended (all scenes): Random Selection " in md
+    assert "How the probes ended (all scenes; " in md
+    stops = doc["safety_stops"].get("random", {})          # safety stops by what they prevented, if any
+    assert sum(stops.values()) == doc["outcomes"]["random"].get("safety_stop", 0)

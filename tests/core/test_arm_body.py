@@ -122,7 +122,7 @@ def test_the_body_guard_stops_probes_that_would_press_the_tubes_into_tissue(val_
     guarded.see(frame.depth)
     guarded(px)
     stops = [r for r in guarded.results if "tube body" in r.reason]
-    assert stops and all(r.status == "safety_stop" for r in stops)
+    assert stops and all(r.status == "safety_stop" and r.safety_stop == "body" for r in stops)
     worst_free = max(r.max_body_penetration_m for r in free.results)
     worst_guarded = max(r.max_body_penetration_m for r in guarded.results)
     assert worst_guarded < worst_free

@@ -298,6 +298,11 @@ def test_config_errors_name_the_problem(cfg):
     d["sensor"]["threshold_pf"] = 0.1          # noise + drift could fake a contact in free space
     with pytest.raises(ProbeMDEError, match="threshold_pf"):
         arm_config_from_dict(d)
+    for bad in (-1e-4, 0.002):                 # a negative offset, or one that would move a touch behind the lens
+        d = to_dict(cfg)
+        d["sensor"]["depth_offset_m"] = bad
+        with pytest.raises(ProbeMDEError, match="depth_offset_m"):
+            arm_config_from_dict(d)
     assert arm_config_from_dict(to_dict(cfg)) == cfg
 
 

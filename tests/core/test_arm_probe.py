@@ -83,9 +83,12 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
                                        "model_error.base_rotation_std_deg": 0.0, "encoder.rotation_std_rad": 0.0,
                                        "encoder.translation_std_m": 0.0})
     arm = SimulatedArm(cfg, np.random.default_rng(2))
+    raw, reported = [], []
     for px in pick(mask, 3, seed=5):
         r = probe(scene, frame.camera, px, arm=arm)
         assert r.status == "contact"
+        raw.append(r.error_m + cfg.sensor.depth_offset_m)
+        reported.append(r.error_m)
         assert np.allclose(r.sensed_tip_m, r.true_contact_m, atol=1e-6)    # samples interpolate FK nodes
         sd = scene.signed_distance(r.true_contact_m[None])[0]
         lo, hi = cfg.sensor.indentation_m - 1e-4, cfg.sensor.indentation_m + 1e-4
@@ -94,6 +97,7 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
         assert r.depth_m == pytest.approx(r.sensed_tip_m[2] - cfg.sensor.depth_offset_m, abs=1e-12)
         tip_uv, _ = frame.camera.project(r.sensed_tip_m[None])
         assert np.allclose(tip_uv[0], r.measured_uv, atol=1e-9)
+    assert np.mean(np.abs(reported)) < np.mean(raw)      # the offset brings the touches nearer the surface
 
 
 #: probes per arm the safety property test draws: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all):
@@ -173,7 +177,7 @@ def test_flaky_sensor_triggers_the_safety_stop(world, mask):
     bad = dataclasses.replace(cfg, sensor=dataclasses.replace(cfg.sensor, debounce_samples=10_000))
     scene, frame = world
     r = probe(scene, frame.camera, pick(mask, 1, seed=7)[0], arm=SimulatedArm(bad, np.random.default_rng(3)))
-    assert r.status == "safety_stop"
+    assert r.status == "safety_stop" and r.safety_stop == "tip"
     crossing = detect_contact(r.signal_pf, r.tare_pf, cfg.sensor).first_crossing
     assert crossing >= 0
     advanced = path_length_from(r.commanded_tip_m, crossing)[-1]

@@ -4,7 +4,7 @@ import pytest
 
 from probemde_core import benchmark as bm
 from probemde_core.arm.ordering import start_rotations, travel_order
-from probemde_core.arm.probe import STATUSES
+from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble
@@ -52,6 +52,9 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     assert sum(run.outcomes.values()) == run.probes[-1] and set(run.outcomes) <= set(STATUSES)
     assert run.outcomes.get("contact", 0) >= run.contacts[-1]
     assert sum(run.outcomes.values()) - run.outcomes.get("contact", 0) <= sum(run.failed_touches)
+    # and every safety stop by what it prevented
+    assert sum(run.safety_stops.values()) == run.outcomes.get("safety_stop", 0)
+    assert set(run.safety_stops) <= set(SAFETY_STOPS)
     other = ArmWorld(seed=1)                                 # a fresh arm per strategy: same seed, same draws
     again = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=other, retries=2)
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)

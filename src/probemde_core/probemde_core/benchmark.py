@@ -195,6 +195,8 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
     for n in names:
         if hasattr(touchers[n], "results"):                  # a sensor that says why each probe ended (the arm)
             result.runs[n].outcomes = dict(Counter(r.status for r in touchers[n].results))
+            result.runs[n].safety_stops = dict(Counter(r.safety_stop for r in touchers[n].results
+                                                       if r.status == "safety_stop"))
     return result
 
 

@@ -135,10 +135,15 @@ def timing_table(doc: dict[str, Any]) -> str:
         if attempts and contacts:
             lines.append("\nAttempts / contacts per scene at the end (mean): " + ", ".join(
                 f"{LABELS.get(k, k)} {attempts[k][-1]:.1f} / {contacts[k][-1]:.1f}" for k in attempts if k in contacts))
-    outcomes = doc.get("outcomes") or {}
+    outcomes, stops = doc.get("outcomes") or {}, doc.get("safety_stops") or {}
     if outcomes:
-        lines.append("\nHow the probes ended (all scenes): " + "; ".join(
-            f"{LABELS.get(k, k)} " + ", ".join(f"{o} {c}" for o, c in sorted(v.items())) for k, v in outcomes.items()))
+        def ended(strategy: str, outcome: str, count: int) -> str:
+            kinds = stops.get(strategy, {}) if outcome == "safety_stop" else {}
+            return f"{outcome} {count}" + (" (" + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())) + ")"
+                                           if kinds else "")
+        lines.append("\nHow the probes ended (all scenes; a safety stop prevented a tip or a tube body from pressing "
+                     "past its limit): " + "; ".join(f"{LABELS.get(k, k)} " + ", ".join(
+                         ended(k, o, c) for o, c in sorted(v.items())) for k, v in outcomes.items()))
     single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
     if single is not None:
         lines.append(f"\nOne unbatched ensemble prediction with its gradient (the 0-probe one): median "

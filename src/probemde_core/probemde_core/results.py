@@ -43,6 +43,8 @@ class StrategyRun:
     u_total: list[float] = field(default_factory=list)          # Prediction.u_total (m^2), per entry of metrics
     outcomes: dict[str, int] = field(default_factory=dict)     # probe outcome -> count, for a sensor that
                                                                 # reports them (the arm: contact, unreachable, ...)
+    safety_stops: dict[str, int] = field(default_factory=dict)  # of those, safety stops by what they prevented
+                                                                # (the arm: 'tip' or 'body', probe.SAFETY_STOPS)
     stop_reason: str | None = None      # 'gain' or 'epsilon' when the loop stopped before the budget
     stopped_at: int | None = None       # iterations done when it stopped (later entries repeat the last)
 
@@ -171,7 +173,15 @@ class BenchmarkResult:
 
     def outcomes(self) -> dict[str, dict[str, int]]:
         """Per strategy whose sensor reports why each probe ended (the arm): probes per outcome, all scenes."""
-        totals = {n: sum((Counter(s.runs[n].outcomes) for s in self.scenes), Counter())
+        return self._counts("outcomes")
+
+    def safety_stops(self) -> dict[str, dict[str, int]]:
+        """Per strategy whose sensor says what its safety stops prevented (the arm): stops per kind, all scenes."""
+        return self._counts("safety_stops")
+
+    def _counts(self, attr: str) -> dict[str, dict[str, int]]:
+        """A per-run count (StrategyRun.<attr>) totalled over scenes per strategy; strategies without any left out."""
+        totals = {n: sum((Counter(getattr(s.runs[n], attr)) for s in self.scenes), Counter())
                   for n in self.strategies if n != NO_SPARSE}
         return {n: dict(t) for n, t in totals.items() if t}
 
@@ -209,11 +219,12 @@ class BenchmarkResult:
 
     def to_json(self, include_per_scene: bool = True) -> dict:
         """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "outcomes",
-        "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
+        "safety_stops", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
-               "outcomes": self.outcomes(), "probing_seconds": self.probing_seconds(),
+               "outcomes": self.outcomes(), "safety_stops": self.safety_stops(),
+               "probing_seconds": self.probing_seconds(),
                "uncertainty": self.uncertainty(), "stops": self.stops()}
         if include_per_scene:
             doc["per_scene"] = {s: {"seeds": [sc.seed for sc in self.scenes], "metrics": self.per_scene(s)}

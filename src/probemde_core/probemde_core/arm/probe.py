@@ -29,6 +29,8 @@ from .ordering import check_order, start_rotations, travel_order
 from .workspace import ArmConfigs, Workspace, arm_workspace, as_configs, assign_arms, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
+#: what a safety stop prevented: the tip pressing past its limit, or a tube body pressing into the known tissue
+SAFETY_STOPS = ("tip", "body")
 #: where a probe's slow trace starts: 'standoff' (probing.standoff_m in front of the predicted surface, once a depth
 #: map was seen) or 'ray' (the ray's first reachable point)
 APPROACHES = ("standoff", "ray")
@@ -60,6 +62,7 @@ class ProbeResult:
     pixel: tuple[float, float]
     status: str
     reason: str = ""
+    safety_stop: str = ""                        # one of SAFETY_STOPS when status is 'safety_stop'
     arm: str = ""
     measured_uv: tuple[float, float] | None = None
     depth_m: float = math.nan
@@ -237,7 +240,7 @@ class _Trace:
         self.free_to_m = 0.0                # how far along the ray the tip has gone without contact
         self.map_wrong = False              # whether the tip crossed where the tissue model says tissue is
         self.a, self.p_nom, self.p_true, self.sd, self.sig, self.time = [], [], [], [], [], []
-        self.outcome: tuple[str, str, int] | None = None     # (status, reason, last sample index)
+        self.outcome: tuple[str, str, int, str] | None = None   # (status, reason, last sample index, safety stop)
         self.n_samples = 0
         self._approach_spans: list[tuple[int, int]] = []
 
@@ -264,13 +267,14 @@ class _Trace:
             stop = advance_stop_index(np.concatenate(self.p_nom), det.first_crossing, cfg)
             confirm = det.contact + cfg.sensor.debounce_samples - 1 if det.contact >= 0 else None
             if confirm is not None and (stop is None or confirm <= stop):
-                self.outcome = ("contact", "", confirm)
+                self.outcome = ("contact", "", confirm, "")
             elif stop is not None:
                 self.outcome = ("safety_stop", "contact not confirmed within "
-                                f"{cfg.safety.max_advance_after_crossing_m * 1e3:.2f} mm of the first crossing", stop)
+                                f"{cfg.safety.max_advance_after_crossing_m * 1e3:.2f} mm of the first crossing", stop,
+                                "tip")
         if self.outcome is None and self.t > cfg.probing.max_duration_s:
             last = int(np.searchsorted(np.concatenate(self.time), cfg.probing.max_duration_s))
-            self.outcome = ("no_contact", f"timed out after {cfg.probing.max_duration_s:.0f} s", min(last, n - 1))
+            self.outcome = ("no_contact", f"timed out after {cfg.probing.max_duration_s:.0f} s", min(last, n - 1), "")
         if self.tissue is not None and len(a):
             self._check_body(a, p_nom, first)
 
@@ -298,7 +302,7 @@ class _Trace:
         stop = first + (int(idx[k - 1]) if k > 0 else -1)
         if self.outcome is None or stop < self.outcome[2]:
             self.outcome = ("safety_stop", f"the tube body would press {pen[k] * 1e3:.2f} mm into tissue (the "
-                            f"controller's limit: {limit * 1e3:.2f} mm)", stop)
+                            f"controller's limit: {limit * 1e3:.2f} mm)", stop, "body")
 
     def arrays(self, end: int | None) -> list[np.ndarray]:
         """Actuators, nominal and real tips, signed distances, signals, times; up to sample ``end`` if given."""
@@ -623,7 +627,7 @@ class _ProbeRun:
         if self.trace.outcome is None:
             self._classify_ray_end()
             return
-        res.status, res.reason, _ = self.trace.outcome
+        res.status, res.reason, _, res.safety_stop = self.trace.outcome
         if res.status == "contact":
             self._measure_contact()
 
