@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from probemde_core.arm.probe import STATUSES
+from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
 from probemde_core.config import split_seed_ranges
 from probemde_nodes.cli import main
 
@@ -20,9 +20,10 @@ def test_cli_probe_writes_the_documented_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert list(data) == ["probes"] and len(data["probes"]) == 2
     for p in data["probes"]:
-        assert set(p) == {"pixel", "arm", "status", "depth_m", "gt_depth_m", "error_m", "duration_s",
+        assert set(p) == {"pixel", "arm", "status", "safety_stop", "depth_m", "gt_depth_m", "error_m", "duration_s",
                           "max_penetration_m", "max_body_penetration_m"}
         assert p["status"] in STATUSES and p["arm"] in ("right", "left")
+        assert (p["safety_stop"] in SAFETY_STOPS) == (p["status"] == "safety_stop")
     assert data["probes"][0]["pixel"] == [20.0, 20.0]
     assert "pixel (20, 20)" in capsys.readouterr().out
 

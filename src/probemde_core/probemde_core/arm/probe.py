@@ -92,6 +92,7 @@ class ProbeResult:
         """The per-probe record of ``probemde probe --json`` (docs/ARCHITECTURE.md); null where undefined."""
         f = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
         return {"pixel": [float(self.pixel[0]), float(self.pixel[1])], "arm": self.arm, "status": self.status,
+                "safety_stop": self.safety_stop or None,
                 "depth_m": f(self.depth_m), "gt_depth_m": f(self.gt_depth_m), "error_m": f(self.error_m),
                 "duration_s": float(self.duration_s), "max_penetration_m": float(self.max_penetration_m),
                 "max_body_penetration_m": float(self.max_body_penetration_m)}
