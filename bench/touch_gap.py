@@ -31,6 +31,7 @@ from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
 
@@ -50,14 +51,10 @@ class ReachWorld(GroundTruthWorld):
     def toucher(self, frame, strategy: str):
         rng = np.random.default_rng([self.seed, zlib.crc32(strategy.encode()),
                                      zlib.crc32(np.ascontiguousarray(frame.depth).tobytes())])
-        noise = self.noise
 
         def touch(pixels: np.ndarray) -> np.ndarray:
             out = ground_truth_touch(frame, pixels)
-            if noise:
-                n = len(out)
-                slip = rng.random(n) < noise["slip_probability"]
-                out[:, 2] += noise["bias_m"] + rng.normal(size=n) * np.where(slip, noise["slip_std_m"], noise["std_m"])
+            out[:, 2] += touch_noise_m(len(out), self.noise, rng).numpy()     # the trainer's draw of the same model
             return out
         return touch
 
@@ -112,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             runs = [s.runs[n] for s in res.scenes]
             a0, a1 = (np.mean([r.metrics[i]["abs_rel"] for r in runs]) for i in (0, -1))
             r0, r1 = (1e3 * np.mean([r.metrics[i]["rmse"] for r in runs]) for i in (0, -1))
-            contacts = np.mean([r.contacts[-1] if r.contacts else 25 for r in runs])
+            contacts = np.mean([r.contacts[-1] for r in runs])
             print(f"| {name} | {n} | {a0:.4f} → {a1:.4f} | {100 * (a1 / a0 - 1):+.1f} % | {r0:.2f} → {r1:.2f} | "
                   f"{contacts:.1f} | {wall:.0f} |", flush=True)
     print(f"reproduce: python -m bench.touch_gap --seeds {lo}:{hi} --strategies {args.strategies} "

@@ -32,10 +32,10 @@ from probemde_core.scene import AirwayScene
 SLIP_SPREADS = 4.0
 
 
-def measure(scenes: int, probes: int, resolution: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
+def measure(cfgs: tuple, scenes: int, probes: int, resolution: int,
+            seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
     """Per-contact depth errors (m) at the re-projected grid pixel, raw (the tip's depth) and after the sensor's
-    configured depth offset, and the number of probes attempted."""
-    cfgs = load_arm_configs()
+    configured depth offset, and the number of probes attempted, with the arms ``cfgs``."""
     first = split_seed_ranges()["train"][0]
     rng = np.random.default_rng(seed)
     raw, measured, attempts = [], [], 0
@@ -78,11 +78,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resolution", type=int, default=64)
     p.add_argument("--write", type=Path, default=None, metavar="YAML", help="write the fitted config here")
     args = p.parse_args(argv)
-    raw, errors, attempts = measure(args.scenes, args.probes, args.resolution)
+    cfgs = load_arm_configs()
+    raw, errors, attempts = measure(cfgs, args.scenes, args.probes, args.resolution)
     if not len(errors):
         print("no contact: nothing to fit")
         return 1
-    offset = load_arm_configs()[0].sensor.depth_offset_m
+    offset = cfgs[0].sensor.depth_offset_m
     model = fit(errors)
     cmd = (f"python -m bench.touch_noise --scenes {args.scenes} --probes {args.probes} "
            f"--resolution {args.resolution}")
