@@ -13,7 +13,8 @@ The same validation scenes, planners and budget (5 x 5 targets) under touch sens
 * ``arm_raw``: the simulated arms with the sensor's depth offset set to 0 (the raw tip depth);
 * ``arm``: the simulated arms as shipped (`probemde benchmark --probe arm`, the offset taken off).
 
-The ensemble is the one that reads arm touches (ensemble.arm_touch_weights). Prints AbsRel and RMSE at 0 and
+The ensemble is the one that reads arm touches (ensemble.arm_touch_weights); every world but ``ideal`` plans with
+the planner options for arm touches (planners.ARM_TOUCH_OPTIONS). Prints AbsRel and RMSE at 0 and
 after the budget, per world and strategy, and the command.
 """
 from __future__ import annotations
@@ -31,6 +32,7 @@ from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.planners import arm_touch_options
 from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
@@ -102,8 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in worlds:
         world = make_world(name, cfgs, raw_noise)
         t0 = time.perf_counter()
+        options = {} if name == "ideal" else {n: arm_touch_options(n) for n in strategies if arm_touch_options(n)}
         res = bm.run_benchmark(ensemble, seeds, strategies=strategies, world=world, split="val",
-                               retries=args.retries if name.startswith("arm") else 0)
+                               retries=args.retries if name.startswith("arm") else 0, planner_config=options)
         wall = time.perf_counter() - t0
         for n in strategies:
             runs = [s.runs[n] for s in res.scenes]

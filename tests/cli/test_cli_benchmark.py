@@ -84,18 +84,19 @@ def test_cli_bad_arguments_exit_2(capsys):
 def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights, tmp_path):
     out = tmp_path / "arm"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
-               "--per-iteration", "3", "--strategies", "random", "--probe", "arm", "--arm-order", "given",
+               "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
                "--min-gain", "1.0", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
     # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration
     assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0, 3.0]
+    assert doc["config"]["planner_config"]["lookahead"] == {"relative": True}   # the option chosen for arm touches
     assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
     seconds = doc["probing_seconds"]["random"]["mean"]
     assert seconds[0] == 0.0 and seconds[1] > 1.0 and seconds[2] == seconds[1]   # probes take simulated seconds
     md = (out / "b.md").read_text()
     assert "Probing cost" in md and doc["config"]["min_gain_m2_per_s"] == 1.0
-    assert doc["stops"] == {"random": {"scenes": 1, "mean_iterations": 1.0, "reasons": ["gain"]}}
+    assert doc["stops"]["random"] == {"scenes": 1, "mean_iterations": 1.0, "reasons": ["gain"]}
     assert "Stopped before the budget: Random Selection on 1 scene(s)" in md
     assert sum(doc["outcomes"]["random"].values()) == 3      # how each of the 3 attempts ended (contact, ...)
     assert "How the probes ended (all scenes; " in md

@@ -60,6 +60,21 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)
 
 
+
+def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented():
+    # the tiny test ensemble's depth keeps the tube bodies clear; the shipped arm-touch ensemble's does not on this
+    # scene (validation: about a third of the arm's attempts end in a body stop), so the counts are not vacuous
+    ens = Ensemble.load("noise_aware", precision="fp32")
+    seed = split_seed_ranges()["test"][0] + 1
+    scene = bm.run_scene(ens, seed, {"random": bm.make_planner("random")}, iterations=2, per_iteration=4,
+                         world=ArmWorld(seed=1), retries=2)
+    run = scene.runs["random"]
+    assert run.outcomes.get("safety_stop", 0) >= 3, run.outcomes
+    assert sum(run.safety_stops.values()) == run.outcomes["safety_stop"]
+    assert set(run.safety_stops) <= set(SAFETY_STOPS) and run.safety_stops.get("body", 0) >= 1
+    assert sum(run.outcomes.values()) == run.probes[-1], "every stop is an attempt in the budget"
+    assert run.contacts[-1] == len(run.sparse_points) >= 4
+
 def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_arm_least_rotation_first(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
     planners = {"random": bm.make_planner("random")}

@@ -1,5 +1,5 @@
 """The look-ahead planner on a tiny real ensemble and a rendered test scene: the planner rules, the exclusion
-radius, that its scores are the ensemble's hallucinated U_total, and how the benchmark and the live loop give it
+radius, that its scores are the ensemble's hallucinated (relative) U, and how the benchmark and the live loop give it
 its ensemble and inputs. No rclpy."""
 import numpy as np
 import pytest
@@ -69,7 +69,7 @@ def test_picks_are_free_distinct_allowed_deterministic_and_spaced(ens, scene, to
     assert pairwise.min() > r_px
 
 
-def test_scores_are_the_hallucinated_u_total_and_picks_beat_the_rejected(ens, scene, touched):
+def test_scores_are_the_hallucinated_uncertainty_and_picks_beat_the_rejected(ens, scene, touched):
     frame, allowed = scene
     pred, measured = touched
     planner = make_planner("lookahead", ensemble=ens, candidates=8, hallucination="members")
@@ -86,9 +86,14 @@ def test_scores_are_the_hallucinated_u_total_and_picks_beat_the_rejected(ens, sc
     direct = np.mean([ens.predict(frame.rgb, np.vstack([pred.sparse_points, [u, v, member[v, u]]])).u_total
                       for member in pred.members])
     np.testing.assert_allclose(scores[rejected[0]], direct, rtol=1e-5)
-    mean = make_planner("lookahead", ensemble=ens)                # the default: one touch at the mean depth
-    direct = ens.predict(frame.rgb, np.vstack([pred.sparse_points, [u, v, pred.depth[v, u]]])).u_total
-    np.testing.assert_allclose(mean.score(pred, [[u, v]]), [direct], rtol=1e-5)
+    # the default: one touch at the mean depth, scored by U_total; relative: by the mean of variance / depth^2
+    after = ens.predict(frame.rgb, np.vstack([pred.sparse_points, [u, v, pred.depth[v, u]]]))
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens).score(pred, [[u, v]]), [after.u_total],
+                               rtol=1e-5)
+    relative = np.mean(after.variance.astype(np.float64) / after.depth.astype(np.float64) ** 2)
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens, relative=True).score(pred, [[u, v]]),
+                               [relative], rtol=1e-5)
+    assert relative > 100 * after.u_total, "depths of centimetres: the relative variance is the larger number"
 
 
 def test_members_missing_from_the_prediction_are_predicted_again(ens, scene, touched):
@@ -105,7 +110,7 @@ def test_members_missing_from_the_prediction_are_predicted_again(ens, scene, tou
 def test_rescoring_and_the_free_objective_keep_the_rules(ens, scene, touched):
     _, allowed = scene
     pred, measured = touched
-    for kw in (dict(rescore=3), dict(objective="u_free", candidates=6)):
+    for kw in (dict(rescore=3), dict(objective="u_free", candidates=6), dict(objective="u_free", relative=True)):
         px = make_planner("lookahead", ensemble=ens, **kw).select(pred, measured, 4, np.random.default_rng(0),
                                                                    mask=allowed)
         assert allowed[px[:, 1], px[:, 0]].all() and not measured[px[:, 1], px[:, 0]].any()
@@ -155,6 +160,7 @@ def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene):
     loop, _ = live_loop(settings, pred, cam, np.random.default_rng(0), ens)
     targets = loop.next_targets(with_inputs(pred, loop))
     assert targets.shape == (3, 2) and loop.planner.ensemble is ens
+    assert loop.planner.relative and not make_planner("lookahead").relative, "the session's touches are the arm's"
     loop.record(np.array([[10.0, 20.0, 0.04]]))                          # a contact on the 32 x 32 grid
     given = with_inputs(pred, loop).sparse_points                        # ... on the camera image's grid
     np.testing.assert_allclose(given, [[20.5, 40.5, 0.04]])

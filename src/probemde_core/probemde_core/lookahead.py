@@ -10,6 +10,9 @@ the free pixels only). All candidates run as one batched ``Ensemble.predict_batc
 Picks are the lowest scores, each kept ``exclusion_radius`` from the earlier picks (halving as above); with
 ``rescore`` > 0 the best ``rescore`` remaining candidates are re-scored after every pick with the picks so far
 touched too (lazy greedy on the reduction of U_total), which costs ``rescore`` more forwards per pick.
+With ``relative`` the objective is taken over the relative variance, variance / depth² (to first order the
+variance of ln depth; what an ensemble with ``uncertainty='log_depth'`` already gives): the paper's U in m² is
+dominated by the far lumen, and chasing it made the arm's touches worsen RMSE (docs/BENCHMARKS.md).
 
 Cost per iteration: (candidates + rescore * (n - 1)) forward passes, times K members with 'members'.
 The ensemble comes from the constructor or ``bind``; the benchmark, the exhaustive protocol and the planner
@@ -41,6 +44,8 @@ class LookaheadPlanner(_BasePlanner):
     Defaults: candidates=16, hallucination='mean', objective='u_total', rescore=0, exclusion_radius=0.15 (image
     units, as the SVGD planners): the best AbsRel at 25 probes on validation scenes 100000-100029 among the
     variants within ~10x ProbeMDE's planning time (16 forwards per iteration; 'members' costs K times more).
+    relative=False with ideal touches (relative was 6.5 % worse on validation); the arm's touches take
+    planners.ARM_TOUCH_OPTIONS (relative=True: RMSE then stays at the coverage designs', not +9 %).
     ``last_candidates`` (C, 2) and ``last_scores`` (C,) keep the pool and its first scores of the last select.
     """
 
@@ -48,7 +53,7 @@ class LookaheadPlanner(_BasePlanner):
 
     def __init__(self, mask: np.ndarray | None = None, *, ensemble: Any = None, candidates: int = 16,
                  exclusion_radius: float = 0.15, hallucination: str = "mean", objective: str = "u_total",
-                 rescore: int = 0):
+                 rescore: int = 0, relative: bool = False):
         super().__init__(mask)
         if int(candidates) < 1:
             raise ProbeMDEError(f"candidates must be >= 1, got {candidates}")
@@ -62,6 +67,7 @@ class LookaheadPlanner(_BasePlanner):
             raise ProbeMDEError(f"rescore must be >= 0, got {rescore}")
         self.candidates, self.exclusion_radius = int(candidates), float(exclusion_radius)
         self.hallucination, self.objective, self.rescore = hallucination, objective, int(rescore)
+        self.relative = bool(relative)
         self.ensemble = None
         if ensemble is not None:
             self.bind(ensemble)
@@ -124,22 +130,31 @@ class LookaheadPlanner(_BasePlanner):
         cand, fixed = touches(pixels), touches(given)
         sets = [np.concatenate([base, fixed[k], cand[k, i:i + 1]]) for k in range(m) for i in range(c)]
         preds = self.ensemble.predict_batch([rgb] * len(sets), sets, gradient=False)
-        if self.objective == "u_total":
-            u = np.array([p.u_total for p in preds])
-        else:
+        region = None
+        if self.objective == "u_free":
             region = np.ones(np.shape(prediction.depth), dtype=bool) if free is None else np.asarray(free, dtype=bool)
             if preds[0].variance.shape != region.shape:
                 raise ProbeMDEError(f"objective u_free needs the ensemble's grid {preds[0].variance.shape} to be "
                                     f"the prediction's {region.shape}")
-            u = np.array([float(np.mean(p.variance[region], dtype=np.float64)) if region.any() else p.u_total
-                          for p in preds])
+        u = np.array([self._objective_of(p, region) for p in preds])
         return u.reshape(m, c).mean(axis=0)
+
+    def _objective_of(self, prediction: Prediction, region: np.ndarray | None) -> float:
+        """The objective of one prediction: the mean of its (relative) variance over ``region`` (None: all)."""
+        if self.relative and getattr(self.ensemble, "uncertainty", "depth") == "depth":
+            depth = np.asarray(prediction.depth, dtype=np.float64)
+            variance = np.asarray(prediction.variance, dtype=np.float64) / np.maximum(depth * depth, 1e-12)
+        elif region is None:
+            return float(prediction.u_total)
+        else:
+            variance = np.asarray(prediction.variance, dtype=np.float64)
+        if region is None or not region.any():
+            return float(np.mean(variance))
+        return float(np.mean(variance[region]))
 
     def _objective_now(self, prediction: Prediction, free: np.ndarray) -> float:
         """The objective of ``prediction`` itself (no hallucinated touch), so scores become reductions."""
-        if self.objective == "u_total" or not free.any():
-            return float(prediction.u_total)
-        return float(np.mean(np.asarray(prediction.variance, dtype=np.float64)[free]))
+        return self._objective_of(prediction, free if self.objective == "u_free" else None)
 
     # ------------------------------------------------------------------ selection
 

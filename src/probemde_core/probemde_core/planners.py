@@ -49,7 +49,7 @@ from .svgd import run_svgd
 
 __all__ = ["PLANNER_NAMES", "Planner", "make_planner", "free_pixels", "DensityField", "RandomPlanner",
            "SpacedRandomPlanner", "FarthestPointPlanner", "GreedyPlanner", "SteinPlanner", "LookaheadPlanner",
-           "planner_options", "needs_ensemble"]
+           "planner_options", "needs_ensemble", "ARM_TOUCH_OPTIONS", "arm_touch_options"]
 
 
 class Planner(Protocol):
@@ -333,6 +333,17 @@ class SteinPlanner(_BasePlanner):
         r = np.clip(np.rint(uv).astype(np.int64), 0, [free.shape[1] - 1, free.shape[0] - 1])
         priority = field.p[r[:, 1], r[:, 0]]
         return _snap_to_free(uv, free, priority)
+
+
+#: planner options for touches the simulated or real arms measure (`probemde benchmark --probe arm`, the live
+#: session), chosen on validation scenes with the arms (docs/BENCHMARKS.md); ideal touches keep the defaults
+ARM_TOUCH_OPTIONS: dict[str, dict] = {"lookahead": {"relative": True}}
+
+
+def arm_touch_options(name: str) -> dict:
+    """``make_planner(name, ...)`` options for arm touches (ARM_TOUCH_OPTIONS; empty for most planners)."""
+    _entry(name)
+    return dict(ARM_TOUCH_OPTIONS.get(name, {}))
 
 
 #: name -> (class, the arguments that make it that planner); one entry per PLANNER_NAMES

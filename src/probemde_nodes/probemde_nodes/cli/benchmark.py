@@ -95,7 +95,8 @@ def register(subparsers) -> None:
     p.add_argument("--probe", choices=("gt", "arm"), default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
-                        "failed probes count as attempts, not contacts)")
+                        "failed probes count as attempts, not contacts; the noise-aware ensemble and the planner "
+                        "options for arm touches, e.g. lookahead.relative=true, unless given)")
     p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default="predicted",
                    help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
                         "system must) or from the true depth (optimistic)")
@@ -127,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.config import split_seed_ranges
     from probemde_core.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
+    from probemde_core.planners import arm_touch_options
 
     if args.seeds is None:
         lo, hi = split_seed_ranges()[args.split]
@@ -143,6 +145,10 @@ def run(args: argparse.Namespace) -> int:
         if strategy not in strategies or strategy == bm.NO_SPARSE:
             raise ProbeMDEError(f"--planner-option for '{strategy}', which is not a benchmarked planner")
         planner_config.setdefault(strategy, {})[option] = value
+    if args.probe == "arm":                  # the options chosen for arm touches, under the user's own
+        for n in strategies:
+            if n != bm.NO_SPARSE and arm_touch_options(n):
+                planner_config[n] = {**arm_touch_options(n), **planner_config.get(n, {})}
     for path in (args.json, args.markdown, args.figure):
         if path is not None:
             ensure_writable_dir(path.parent if str(path.parent) else ".")
