@@ -32,7 +32,7 @@ from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble, arm_touch_weights
-from probemde_core.planners import arm_touch_options
+from probemde_core.planners import with_arm_touch_options
 from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in worlds:
         world = make_world(name, cfgs, raw_noise)
         t0 = time.perf_counter()
-        options = {} if name == "ideal" else {n: arm_touch_options(n) for n in strategies if arm_touch_options(n)}
+        options = {} if name == "ideal" else with_arm_touch_options({}, strategies)
         res = bm.run_benchmark(ensemble, seeds, strategies=strategies, world=world, split="val",
                                retries=args.retries if name.startswith("arm") else 0, planner_config=options)
         wall = time.perf_counter() - t0

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planners import PLANNER_NAMES, free_pixels, make_planner, planner_options
+from probemde_core.planners import (ARM_TOUCH_OPTIONS, PLANNER_NAMES, arm_touch_options, free_pixels, make_planner,
+                                   planner_options, with_arm_touch_options)
 from probemde_core.prediction import Prediction
 
 from helpers import tiny_ensemble
@@ -281,3 +282,16 @@ def test_too_many_points_and_shape_mismatch(tiny):
             make_planner(name, mask=np.ones((4, 5), bool)).select(pred, None, 1, np.random.default_rng(0))
         with pytest.raises(ProbeMDEError, match=">= 0"):
             make_planner(name).select(pred, None, -1, np.random.default_rng(0))
+
+
+def test_arm_touch_options_go_under_the_users_own():
+    assert arm_touch_options("lookahead") == {"relative": True} and arm_touch_options("probemde") == {}
+    for name, options in ARM_TOUCH_OPTIONS.items():          # every option is one its planner takes
+        assert set(options) <= set(planner_options(name))
+    given = {"lookahead": {"candidates": 8}, "probemde": {"step_size": 0.02}}
+    merged = with_arm_touch_options(given, ["random", "lookahead", "probemde", "no_sparse"])
+    assert merged == {"lookahead": {"relative": True, "candidates": 8}, "probemde": {"step_size": 0.02}}
+    assert given == {"lookahead": {"candidates": 8}, "probemde": {"step_size": 0.02}}, "the input is not changed"
+    assert with_arm_touch_options({"lookahead": {"relative": False}}, ["lookahead"])["lookahead"] == {"relative": False}
+    with pytest.raises(ProbeMDEError, match="unknown planner"):
+        arm_touch_options("best")

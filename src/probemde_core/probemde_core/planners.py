@@ -32,7 +32,7 @@ choosing first.
 from __future__ import annotations
 
 import inspect
-from typing import Protocol
+from typing import Iterable, Protocol
 
 import cv2
 import numpy as np
@@ -49,7 +49,8 @@ from .svgd import run_svgd
 
 __all__ = ["PLANNER_NAMES", "Planner", "make_planner", "free_pixels", "DensityField", "RandomPlanner",
            "SpacedRandomPlanner", "FarthestPointPlanner", "GreedyPlanner", "SteinPlanner", "LookaheadPlanner",
-           "planner_options", "needs_ensemble", "ARM_TOUCH_OPTIONS", "arm_touch_options"]
+           "planner_options", "needs_ensemble", "ARM_TOUCH_OPTIONS", "arm_touch_options",
+           "with_arm_touch_options"]
 
 
 class Planner(Protocol):
@@ -344,6 +345,15 @@ def arm_touch_options(name: str) -> dict:
     """``make_planner(name, ...)`` options for arm touches (ARM_TOUCH_OPTIONS; empty for most planners)."""
     _entry(name)
     return dict(ARM_TOUCH_OPTIONS.get(name, {}))
+
+
+def with_arm_touch_options(planner_config: dict[str, dict], strategies: Iterable[str]) -> dict[str, dict]:
+    """``planner_config`` (strategy -> options) with each planner's arm-touch options under the ones it gives."""
+    out = {n: dict(o) for n, o in planner_config.items()}
+    for n in strategies:
+        if n in PLANNER_NAMES and arm_touch_options(n):
+            out[n] = {**arm_touch_options(n), **out.get(n, {})}
+    return out
 
 
 #: name -> (class, the arguments that make it that planner); one entry per PLANNER_NAMES

@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.config import split_seed_ranges
     from probemde_core.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
-    from probemde_core.planners import arm_touch_options
+    from probemde_core.planners import with_arm_touch_options
 
     if args.seeds is None:
         lo, hi = split_seed_ranges()[args.split]
@@ -146,9 +146,7 @@ def run(args: argparse.Namespace) -> int:
             raise ProbeMDEError(f"--planner-option for '{strategy}', which is not a benchmarked planner")
         planner_config.setdefault(strategy, {})[option] = value
     if args.probe == "arm":                  # the options chosen for arm touches, under the user's own
-        for n in strategies:
-            if n != bm.NO_SPARSE and arm_touch_options(n):
-                planner_config[n] = {**arm_touch_options(n), **planner_config.get(n, {})}
+        planner_config = with_arm_touch_options(planner_config, strategies)
     for path in (args.json, args.markdown, args.figure):
         if path is not None:
             ensure_writable_dir(path.parent if str(path.parent) else ".")
