@@ -40,6 +40,14 @@ def graph():
     g.close()
 
 
+def _with_info(got: dict) -> tuple | None:
+    """A received depth image and the camera_info of its stamp, once both arrived (each topic's first message may
+    be of another frame: the subscriptions match at different times)."""
+    infos = {cv.stamp_ns(i.header.stamp): i for i in got["info"]}
+    return next(((d, infos[cv.stamp_ns(d.header.stamp)]) for d in got["depth"] if cv.stamp_ns(d.header.stamp) in infos),
+                None)
+
+
 def test_independent_subscriber_receives_depth_and_camera_info(graph, weights, tmp_path):
     procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0"),
              start_node("mde_server", tmp_path, f"weights:={weights}")]
@@ -48,13 +56,12 @@ def test_independent_subscriber_receives_depth_and_camera_info(graph, weights, t
         node = graph.node("other_stack")           # written as another stack would: plain rclpy, default QoS depth 10
         node.create_subscription(Image, "/probemde/depth", got["depth"].append, 10)
         node.create_subscription(CameraInfo, "/probemde/camera_info", got["info"].append, 10)
-        assert graph.wait_for(lambda: got["depth"] and got["info"], 90, procs), "no depth within 90 s"
-        msg = got["depth"][0]
+        assert graph.wait_for(lambda: _with_info(got) is not None, 90, procs), "no depth and its camera_info in 90 s"
+        msg, info = _with_info(got)
         assert msg.encoding == "32FC1" and msg.header.frame_id == "camera_optical"
         depth = cv.image_to_numpy(msg, "32FC1")
         assert depth.shape == (RES, RES) and np.isfinite(depth).all()
         assert 0.001 < depth.min() and depth.max() < 1.0, "plausible depths in metres"
-        info = next(i for i in got["info"] if cv.stamp_ns(i.header.stamp) == cv.stamp_ns(msg.header.stamp))
         assert (info.width, info.height) == (RES, RES) and info.header.frame_id == "camera_optical"
     finally:
         stop(*procs)
@@ -276,12 +283,13 @@ def test_depth_comes_at_the_cameras_size_and_the_planner_still_plans_on_the_ense
         node.create_subscription(CameraInfo, "/probemde/camera_info", got["info"].append, 10)
         node.create_subscription(CameraInfo, "/camera/camera_info", got["camera"].append, qos_profile_sensor_data)
         node.create_subscription(PointCloud2, "/probemde/probe_targets", got["targets"].append, COMMAND_QOS)
-        assert graph.wait_for(lambda: all(got.values()), 120, procs), {k: len(v) for k, v in got.items()}
+        assert graph.wait_for(lambda: all(got.values()) and _with_info(got) is not None, 120, procs), \
+            {k: len(v) for k, v in got.items()}
         depth = cv.image_to_numpy(got["depth"][0], "32FC1")
         assert depth.shape == (40, 48) and np.isfinite(depth).all() and depth.min() > 0
         assert cv.image_to_numpy(got["variance"][0], "32FC1").shape == (40, 48)
         assert cv.image_to_numpy(got["gradient"][0], "32FC1").shape == (RES, RES)
-        info = next(i for i in got["info"] if cv.stamp_ns(i.header.stamp) == cv.stamp_ns(got["depth"][0].header.stamp))
+        info = _with_info(got)[1]
         assert cv.camera_from_info(info) == cv.camera_from_info(got["camera"][0])   # the camera's own intrinsics
         uv = cv.cloud_to_numpy(got["targets"][0], ("u", "v"))
         assert len(uv["u"]) == 5 and uv["u"].max() < RES and uv["v"].max() < RES
