@@ -59,8 +59,8 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     first, last = entries[0]["mean"], entries[-1]["mean"]
     assert last["abs_rel"] < first["abs_rel"] and last["rmse"] < first["rmse"], (first, last)
     contacts = [e["measurements"] for e in entries]
-    # the contacts only accumulate, and the arms touch a fifth of the targets at least (9 of the 25 on this scene
-    # since the sensor's depth offset, 12 before: the others stop for safety or are unreachable, none re-planned)
+    # the contacts only accumulate, and the arms touch a fifth of the targets at least (14 of the 25 on this scene
+    # with the context heads, 9-12 before: the others stop for safety or are unreachable, none re-planned)
     assert contacts[0] == 0 and all(b >= a for a, b in zip(contacts, contacts[1:])) and contacts[-1] >= 5, contacts
     counts = read_bag(Path(doc["bag"]))
     for topic in ("/camera/image_raw", "/sim/depth_ground_truth", "/probemde/depth", "/probemde/variance",

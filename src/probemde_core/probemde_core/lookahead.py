@@ -141,16 +141,13 @@ class LookaheadPlanner(_BasePlanner):
 
     def _objective_of(self, prediction: Prediction, region: np.ndarray | None) -> float:
         """The objective of one prediction: the mean of its (relative) variance over ``region`` (None: all)."""
-        if self.relative and getattr(self.ensemble, "uncertainty", "depth") == "depth":
-            depth = np.asarray(prediction.depth, dtype=np.float64)
-            variance = np.asarray(prediction.variance, dtype=np.float64) / np.maximum(depth * depth, 1e-12)
-        elif region is None:
+        relative = self.relative and getattr(self.ensemble, "uncertainty", "depth") == "depth"
+        if not relative and region is None:
             return float(prediction.u_total)
-        else:
-            variance = np.asarray(prediction.variance, dtype=np.float64)
-        if region is None or not region.any():
-            return float(np.mean(variance))
-        return float(np.mean(variance[region]))
+        variance = np.asarray(prediction.variance, dtype=np.float64)
+        if relative:
+            variance = variance / np.maximum(np.asarray(prediction.depth, dtype=np.float64) ** 2, 1e-12)
+        return float(np.mean(variance if region is None or not region.any() else variance[region]))
 
     def _objective_now(self, prediction: Prediction, free: np.ndarray) -> float:
         """The objective of ``prediction`` itself (no hallucinated touch), so scores become reductions."""
