@@ -2,6 +2,7 @@
 
     python -m bench.touch_gap [--seeds 100000:100008] [--strategies random,spaced_random] [--retries 2]
                               [--worlds ideal,reach,reach_bias,reach_spread,reach_noise,arm_raw,arm]
+                              [--planner-option lookahead.candidates=32] [--json gap.json]
 
 The same validation scenes, planners and budget (5 x 5 targets) under touch sensors that add one cause at a time:
 
@@ -14,16 +15,20 @@ The same validation scenes, planners and budget (5 x 5 targets) under touch sens
 * ``arm``: the simulated arms as shipped (`probemde benchmark --probe arm`, the offset taken off).
 
 The ensemble is the one that reads arm touches (ensemble.arm_touch_weights); every world but ``ideal`` plans with
-the planner options for arm touches (planners.ARM_TOUCH_OPTIONS). Prints AbsRel and RMSE at 0 and
-after the budget, per world and strategy, and the command.
+the planner options for arm touches (planners.ARM_TOUCH_OPTIONS), under any ``--planner-option``. Prints AbsRel and
+RMSE at 0 and after the budget, per world and strategy, each strategy's paired difference from the first one
+listed, and the command; ``--json`` keeps the per-scene metrics, so that runs of planner variants on the same scenes
+can be paired.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import platform
 import time
 import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -33,9 +38,11 @@ from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble, arm_touch_weights
 from probemde_core.planners import with_arm_touch_options
+from probemde_core.stats import json_clean, paired_comparison
 from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
+from probemde_nodes.cli.benchmark import planner_option
 
 WORLDS = ("ideal", "reach", "reach_bias", "reach_spread", "reach_noise", "arm_raw", "arm")
 
@@ -86,6 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strategies", default="random,spaced_random")
     p.add_argument("--worlds", default=",".join(WORLDS))
     p.add_argument("--retries", type=int, default=2, help="re-plans per iteration for the arm worlds (default 2)")
+    p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
+                   help="a planner option over the arm-touch ones, e.g. lookahead.candidates=32 (repeatable)")
+    p.add_argument("--json", type=Path, default=None, help="write the per-scene metrics of every world and strategy")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     seeds, strategies = list(range(lo, hi)), args.strategies.split(",")
@@ -101,10 +111,15 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * raw_noise['slip_probability']:.1f} %; sensor depth offset {1e3 * offset:.3f} mm")
     print("| world | strategy | AbsRel 0 → end | change | RMSE mm 0 → end | contacts | s |")
     print("|---|---|---:|---:|---:|---:|---:|")
+    given: dict[str, dict] = {}
+    for strategy, option, value in args.planner_option:
+        given.setdefault(strategy, {})[option] = value
+    per_scene: dict[str, dict[str, list]] = {}
     for name in worlds:
         world = make_world(name, cfgs, raw_noise)
         t0 = time.perf_counter()
-        options = {} if name == "ideal" else with_arm_touch_options({}, strategies)
+        options = {k: dict(v) for k, v in given.items()} if name == "ideal" else with_arm_touch_options(given,
+                                                                                                       strategies)
         res = bm.run_benchmark(ensemble, seeds, strategies=strategies, world=world, split="val",
                                retries=args.retries if name.startswith("arm") else 0, planner_config=options)
         wall = time.perf_counter() - t0
@@ -115,8 +130,25 @@ def main(argv: list[str] | None = None) -> int:
             contacts = np.mean([r.contacts[-1] for r in runs])
             print(f"| {name} | {n} | {a0:.4f} → {a1:.4f} | {100 * (a1 / a0 - 1):+.1f} % | {r0:.2f} → {r1:.2f} | "
                   f"{contacts:.1f} | {wall:.0f} |", flush=True)
-    print(f"reproduce: python -m bench.touch_gap --seeds {lo}:{hi} --strategies {args.strategies} "
-          f"--worlds {args.worlds} --retries {args.retries}")
+        per_scene[name] = {n: [s.runs[n].metrics[-1] for s in res.scenes] for n in strategies}
+    for name in worlds:
+        first = strategies[0]
+        for n in strategies[1:]:
+            paired = paired_comparison(per_scene[name][n], per_scene[name][first])
+            parts = []
+            for key, label in (("abs_rel", "AbsRel"), ("rmse", "RMSE")):
+                base = np.mean([m[key] for m in per_scene[name][first]])
+                c = paired[key]
+                p_t = "n/a" if c["p_ttest"] is None else f"{c['p_ttest']:.3f}"
+                parts.append(f"{label} {100 * c['mean_difference'] / base:+.1f} % (p {p_t})")
+            print(f"{name}: {n} - {first} at the end: {', '.join(parts)}")
+    options = "".join(f" --planner-option {s}.{o}={json.dumps(v)}" for s, o, v in args.planner_option)
+    command = (f"python -m bench.touch_gap --seeds {lo}:{hi} --strategies {args.strategies} --worlds {args.worlds} "
+               f"--retries {args.retries}{options}" + (f" --json {args.json}" if args.json else ""))
+    if args.json:
+        args.json.write_text(json.dumps(json_clean({"seeds": seeds, "command": command, "per_scene": per_scene}),
+                                        indent=1))
+    print(f"reproduce: {command}")
     return 0
 
 

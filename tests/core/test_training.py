@@ -294,6 +294,16 @@ def test_init_from_starts_every_model_from_a_trained_one_at_another_resolution(d
     assert settings_from_profile("standard_si").resolution == (128, 128)
 
 
+def test_the_standard_profile_has_four_stages_at_128_and_resolutions_must_fit_them():
+    s = settings_from_profile("standard")
+    assert s.resolution == (128, 128) and s.widths == [16, 32, 64, 128]
+    assert s.heteroscedastic and s.variance_head == "context" and s.calibrate
+    with pytest.raises(ProbeMDEError, match="multiple of 16 .4 poolings"):
+        settings_from_profile("standard", resolution=(120, 120))
+    with pytest.raises(ProbeMDEError, match="model widths must be 3 or 4"):
+        settings_from_profile("cpu", widths=[8, 16])
+
+
 def test_paper_profile_and_cpu_si_keep_the_scale_invariant_ensemble():
     for name in ("paper", "cpu_si"):
         s = settings_from_profile(name)

@@ -18,6 +18,30 @@ def test_paper_widths_reach_h_over_8_with_256_channels_and_output_log_depth():
     assert m.lift.out_channels == 16 and m.enc1.in_channels == 3 + 16
 
 
+def test_a_fourth_stage_reaches_h_over_16_and_keeps_the_paper_layers_names():
+    m = DepthUNet((4, 8, 8, 16), log_variance_head=True, log_variance_context=True).eval()
+    seen = {}
+    m.up4.register_forward_hook(lambda mod, inp, out: seen.update(bottom=inp[0].shape))
+    x, s = torch.rand(2, 3, 32, 48), -torch.ones(2, 1, 32, 48)
+    s[:, :, 5, 7] = 4.0
+    log_depth, log_var = m(x, s, with_log_variance=True)
+    assert log_depth.shape == log_var.shape == (2, 1, 32, 48)
+    assert seen["bottom"] == (2, 16, 2, 3)                   # H/16 x W/16, widths[-1] channels
+    three = {n for n, _ in DepthUNet((4, 8, 8)).named_children()}
+    assert three <= {n for n, _ in m.named_children()}       # enc1..3, up1..3, dec1..3, lift, head: the paper's
+    assert m.dec4.out_channels == 8 and m.dec1.out_channels == 4
+    assert build_unet(m.architecture()).widths == (4, 8, 8, 16)
+    with pytest.raises(ValueError, match="multiple of 16"):
+        m(torch.rand(1, 3, 24, 32), -torch.ones(1, 1, 24, 32))
+    with pytest.raises(ValueError, match="widths must be 3 or 4"):
+        DepthUNet((4, 8, 8, 16, 32))
+    members = [m]
+    torch.manual_seed(1)
+    members.append(DepthUNet((4, 8, 8, 16), log_variance_head=True, log_variance_context=True).eval())
+    with torch.no_grad():
+        _assert_grouped_matches_members(members, x, s)
+
+
 def test_head_bias_sets_initial_log_depth_and_sparse_input_matters():
     torch.manual_seed(0)
     m = DepthUNet((4, 8, 8), init_log_depth=-3.0)

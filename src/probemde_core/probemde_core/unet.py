@@ -1,8 +1,8 @@
 """The paper's sparse-conditioned U-Net (Fig. 2): RGB + sparse-depth map S -> log-depth (log metres).
 
     S (B,1,H,W) --conv--> lifted S (16 ch) --+-- concat RGB (normalised inside) --> encoder
-    encoder: 3 x (conv 3x3, ReLU, max-pool 2)  -> H/8 x W/8 with widths[-1] channels (256 at `paper`)
-    decoder: 3 x (transposed conv 2x2 stride 2, concat skip, conv 3x3 + ReLU)   -> H x W
+    encoder: N x (conv 3x3, ReLU, max-pool 2)  -> H/2^N x W/2^N with widths[-1] channels (N = 3, 256 at `paper`)
+    decoder: N x (transposed conv 2x2 stride 2, concat skip, conv 3x3 + ReLU)   -> H x W
     head:    concat lifted S again, final conv 3x3 -> log depth
     (optional, beyond the paper) a variance head, conv 3x3 + ReLU + conv 3x3 on the same features, detached
     -> log variance of ln depth (heteroscedastic members, as in deep ensembles); detached, so the depth path
@@ -11,9 +11,11 @@
     within 1/32, 1/12, 1/5 of the image width), through one more, dilated, conv: a wider view of what makes
     an error large
 
-Widths come from the profile (``widths``: channels of the three encoder stages). Inputs: ``rgb``
+Widths come from the profile (``widths``: channels of the encoder stages; the paper has three, a fourth
+(beyond the paper) keeps the receptive field's share of the image at twice the resolution). Inputs: ``rgb``
 float in [0, 1] (B, 3, H, W) and ``sparse`` (B, 1, H, W) encoded as in :mod:`probemde_core.sparse`.
-H and W must be multiples of 8.
+H and W must be multiples of 2^N. Stage i (1 = full resolution) has layers enc{i}, up{i}, dec{i}; a three-stage
+network has exactly the paper's layers and names.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ from typing import Sequence
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+from .training.profile import STAGES
 
 #: Range the log-variance head's output is clamped to: ln-depth std from 0.03 % to 740 %.
 LOG_VARIANCE_RANGE = (-16.0, 4.0)
@@ -49,27 +53,29 @@ class DepthUNet(nn.Module):
         if int(convs_per_stage) < 1:
             raise ValueError(f"convs_per_stage must be >= 1, got {convs_per_stage}")
         self.convs_per_stage = int(convs_per_stage)
-        if len(widths) != 3 or any(int(w) <= 0 for w in widths):
-            raise ValueError(f"widths must be three positive channel counts, got {list(widths)}")
-        w1, w2, w3 = (int(w) for w in widths)
-        self.widths = (w1, w2, w3)
+        if len(widths) not in STAGES or any(int(w) <= 0 for w in widths):
+            raise ValueError(f"widths must be {' or '.join(map(str, STAGES))} positive channel counts, got "
+                             f"{list(widths)}")
+        self.widths = tuple(int(w) for w in widths)
+        w1, w2 = self.widths[:2]
         self.sparse_channels = int(sparse_channels)
         self.register_buffer("rgb_mean", torch.tensor(DEFAULT_RGB_MEAN).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor(DEFAULT_RGB_STD).view(1, 3, 1, 1))
         c = self.sparse_channels
         self.lift = nn.Conv2d(1, c, 3, padding=1)
-        self.enc1 = nn.Conv2d(3 + c, w1, 3, padding=1)
-        self.enc2 = nn.Conv2d(w1, w2, 3, padding=1)
-        self.enc3 = nn.Conv2d(w2, w3, 3, padding=1)
-        self.up3 = nn.ConvTranspose2d(w3, w3, 2, stride=2)
-        self.dec3 = nn.Conv2d(w3 + w3, w2, 3, padding=1)
-        self.up2 = nn.ConvTranspose2d(w2, w2, 2, stride=2)
-        self.dec2 = nn.Conv2d(w2 + w2, w1, 3, padding=1)
-        self.up1 = nn.ConvTranspose2d(w1, w1, 2, stride=2)
-        self.dec1 = nn.Conv2d(w1 + w1, w1, 3, padding=1)
+        n = len(self.widths)
+        # registered in the paper network's order: enc1..encN, then upN, decN, ..., up1, dec1
+        for i, (w_in, w) in enumerate(zip((3 + c,) + self.widths[:-1], self.widths), start=1):
+            setattr(self, f"enc{i}", nn.Conv2d(w_in, w, 3, padding=1))
+        for i in range(n, 0, -1):
+            w, w_out = self.widths[i - 1], self.widths[max(i - 2, 0)]
+            setattr(self, f"up{i}", nn.ConvTranspose2d(w, w, 2, stride=2))
+            setattr(self, f"dec{i}", nn.Conv2d(w + w, w_out, 3, padding=1))
         self.head = nn.Conv2d(w1 + c, 1, 3, padding=1)
         # optional extra conv + ReLU per stage (the original U-Net has two): name_2, name_3, ...
-        for name, width in (("enc1", w1), ("enc2", w2), ("enc3", w3), ("dec3", w2), ("dec2", w1), ("dec1", w1)):
+        stages = [(f"enc{i}", w) for i, w in enumerate(self.widths, start=1)] + \
+                 [(f"dec{i}", self.widths[max(i - 2, 0)]) for i in range(n, 0, -1)]
+        for name, width in stages:
             for j in range(2, self.convs_per_stage + 1):
                 setattr(self, f"{name}_{j}", nn.Conv2d(width, width, 3, padding=1))
         if self.has_log_variance:        # created last: the depth path's initialisation is the paper network's
@@ -103,16 +109,17 @@ class DepthUNet(nn.Module):
 
     def _body(self, rgb: torch.Tensor, sparse: torch.Tensor,
               with_log_variance: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-        _check_size(rgb, sparse)
+        _check_size(rgb, sparse, 2 ** len(self.widths))
         x = self._normalise(rgb)
         s = self._lift(sparse)
-        e1 = self._stage("enc1", self._cat(x, s))                            # H
-        e2 = self._stage("enc2", F.max_pool2d(e1, 2))                        # H/2
-        e3 = self._stage("enc3", F.max_pool2d(e2, 2))                        # H/4
-        bottom = F.max_pool2d(e3, 2)                                         # H/8, widths[-1] channels
-        d3 = self._stage("dec3", self._cat(self.up3(bottom), e3))            # H/4
-        d2 = self._stage("dec2", self._cat(self.up2(d3), e2))                # H/2
-        d1 = self._stage("dec1", self._cat(self.up1(d2), e1))                # H
+        skips = [self._stage("enc1", self._cat(x, s))]                     # H
+        for i in range(2, len(self.widths) + 1):                             # H/2, H/4, ...
+            skips.append(self._stage(f"enc{i}", F.max_pool2d(skips[-1], 2)))
+        d = F.max_pool2d(skips[-1], 2)                                       # H/2^N, widths[-1] channels
+        decoded = {}
+        for i in range(len(self.widths), 0, -1):                             # ..., H/2, H
+            d = decoded[i] = self._stage(f"dec{i}", self._cat(getattr(self, f"up{i}")(d), skips[i - 1]))
+        d1, d2, d3 = decoded[1], decoded[2], decoded[3]
         h = self._cat(d1, s)
         # the 1-channel head always runs in float32: bf16 log-depth would quantise depth by ~1.6 %
         with torch.autocast(device_type=h.device.type, enabled=False):
@@ -171,13 +178,14 @@ def _full(x: torch.Tensor) -> torch.Tensor:
     return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
 
 
-def _check_size(rgb: torch.Tensor, sparse: torch.Tensor) -> None:
+def _check_size(rgb: torch.Tensor, sparse: torch.Tensor, multiple: int = 8) -> None:
     if rgb.ndim != 4 or rgb.shape[1] != 3:
         raise ValueError(f"rgb must be (B, 3, H, W), got {tuple(rgb.shape)}")
     if sparse.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
         raise ValueError(f"sparse map must be (B, 1, H, W) = {(rgb.shape[0], 1, *rgb.shape[2:])}, got {tuple(sparse.shape)}")
-    if rgb.shape[2] % 8 or rgb.shape[3] % 8:
-        raise ValueError(f"image size {rgb.shape[3]}x{rgb.shape[2]} must be a multiple of 8 (three 2x poolings)")
+    if rgb.shape[2] % multiple or rgb.shape[3] % multiple:
+        raise ValueError(f"image size {rgb.shape[3]}x{rgb.shape[2]} must be a multiple of {multiple} "
+                         f"({multiple.bit_length() - 1} 2x poolings)")
 
 
 def build_unet(architecture: dict) -> DepthUNet:
@@ -202,7 +210,6 @@ class GroupedUNet(DepthUNet):
     exactly as separately run networks would; autocast (bf16) applies to it like to any module.
     """
 
-    _TRANSPOSED = ("up3", "up2", "up1")
 
     def __init__(self, members: Sequence[DepthUNet]):
         if not members:
@@ -219,9 +226,10 @@ class GroupedUNet(DepthUNet):
         self.log_variance_context = members[0].log_variance_context
         self.register_buffer("rgb_mean", torch.cat([m.rgb_mean.reshape(1, 1, 3, 1, 1) for m in members], 1))
         self.register_buffer("rgb_std", torch.cat([m.rgb_std.reshape(1, 1, 3, 1, 1) for m in members], 1))
-        for name in members[0].conv_names() + list(self._TRANSPOSED):
+        transposed = [f"up{i}" for i in range(len(self.widths), 0, -1)]
+        for name in members[0].conv_names() + transposed:
             ref = getattr(members[0], name)
-            cls = nn.ConvTranspose2d if name in self._TRANSPOSED else nn.Conv2d
+            cls = nn.ConvTranspose2d if name in transposed else nn.Conv2d
             layer = cls(ref.in_channels * self.k, ref.out_channels * self.k, ref.kernel_size,
                         stride=ref.stride, padding=ref.padding, dilation=ref.dilation, groups=self.k,
                         dtype=ref.weight.dtype)

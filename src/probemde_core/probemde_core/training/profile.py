@@ -8,7 +8,11 @@ from ..config import load_yaml
 from ..errors import ProbeMDEError
 from ..precision import PRECISIONS
 
-PROFILES = ("cpu", "cpu_si", "standard_si", "paper")
+#: Encoder stages a network may have (unet.DepthUNet): the paper's three, or four (beyond the paper: a network at
+#: twice the resolution whose receptive field covers as much of the image as the three-stage one's)
+STAGES = (3, 4)
+
+PROFILES = ("cpu", "cpu_si", "standard", "standard_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
 TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET = 2000, 3000
 
@@ -111,8 +115,13 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         precision=str(t.get("precision", "fp32")), seed=int(t.get("seed", 0)),
         sparse_encoding=str(p["model"].get("sparse_encoding", "linear")))
     s = replace(s, **{k: v for k, v in overrides.items() if v is not None})
-    if s.resolution[0] % 8 or s.resolution[1] % 8:
-        raise ProbeMDEError(f"resolution {s.resolution[0]}x{s.resolution[1]} must be a multiple of 8 (3 poolings)")
+    if len(s.widths) not in STAGES or min(s.widths) < 1:
+        raise ProbeMDEError(f"model widths must be {' or '.join(map(str, STAGES))} positive channel counts (one per "
+                            f"encoder stage), got {s.widths}")
+    multiple = 2 ** len(s.widths)
+    if s.resolution[0] % multiple or s.resolution[1] % multiple:
+        raise ProbeMDEError(f"resolution {s.resolution[0]}x{s.resolution[1]} must be a multiple of {multiple} "
+                            f"({len(s.widths)} poolings)")
     if s.sparse_encoding not in ("linear", "log"):
         raise ProbeMDEError(f"sparse depth encoding must be linear or log, got '{s.sparse_encoding}'")
     if s.variance_head not in VARIANCE_HEADS:

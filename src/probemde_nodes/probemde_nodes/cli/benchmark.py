@@ -34,7 +34,7 @@ def _strategies(text: str) -> list[str]:
     return names
 
 
-def _planner_option(text: str) -> tuple[str, str, object]:
+def planner_option(text: str) -> tuple[str, str, object]:
     """'probemde.step_size=0.02' -> ('probemde', 'step_size', 0.02)."""
     try:
         key, value = text.split("=", 1)
@@ -67,7 +67,7 @@ def register(subparsers) -> None:
                    help="probe points added per iteration (default 5, as in the paper)")
     p.add_argument("--strategies", metavar="LIST", type=_strategies, default=list(STRATEGIES),
                    help=f"comma-separated strategies (default all: {','.join(STRATEGIES)})")
-    p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=_planner_option, action="append", default=[],
+    p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="set a planner option, e.g. probemde.step_size=0.02 (repeatable; VALUE parsed as JSON)")
     p.add_argument("--generator-seed", metavar="N", type=non_negative_int, default=0,
                    help="seed of the planners' random generators (default 0)")
