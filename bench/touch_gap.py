@@ -14,11 +14,11 @@ The same validation scenes, planners and budget (5 x 5 targets) under touch sens
 * ``arm_raw``: the simulated arms with the sensor's depth offset set to 0 (the raw tip depth);
 * ``arm``: the simulated arms as shipped (`probemde benchmark --probe arm`, the offset taken off).
 
-The ensemble is the one that reads arm touches (ensemble.arm_touch_weights); every world but ``ideal`` plans with
-the planner options for arm touches (planners.ARM_TOUCH_OPTIONS), under any ``--planner-option``. Prints AbsRel and
-RMSE at 0 and after the budget, per world and strategy, each strategy's paired difference from the first one
-listed, and the command; ``--json`` keeps the per-scene metrics, so that runs of planner variants on the same scenes
-can be paired.
+The ensemble is the one that reads arm touches (ensemble.arm_touch_weights; ``--weights`` another); every world but
+``ideal`` plans with the planner options for arm touches (planners.ARM_TOUCH_OPTIONS), under any
+``--planner-option``. Prints AbsRel and RMSE at 0 and after the budget, per world and strategy, each strategy's
+paired difference from the first one listed, and the command; ``--json`` keeps the per-scene metrics, so that runs
+of planner variants on the same scenes can be paired.
 """
 from __future__ import annotations
 
@@ -96,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="a planner option over the arm-touch ones, e.g. lookahead.candidates=32 (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="write the per-scene metrics of every world and strategy")
+    p.add_argument("--weights", default=None, help="ensemble directory or shipped name (default: the one that reads "
+                   "arm touches, ensemble.arm_touch_weights())")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     seeds, strategies = list(range(lo, hi)), args.strategies.split(",")
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     offset = cfgs[0].sensor.depth_offset_m
     noise = load_touch_noise("touch_noise.yaml")
     raw_noise = dict(noise, bias_m=float(noise["bias_m"]) + offset)
-    ensemble = Ensemble.load(arm_touch_weights())
+    ensemble = Ensemble.load(args.weights or arm_touch_weights())
     print(f"{len(seeds)} validation scenes {lo}-{hi - 1}, {ensemble.resolution[0]}x{ensemble.resolution[1]}, "
           f"{platform.machine()} CPU, {datetime.date.today().isoformat()}; raw touch noise: bias "
           f"{1e3 * raw_noise['bias_m']:.3f} mm, spread {1e3 * raw_noise['std_m']:.3f} mm, slips "
@@ -144,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {n} - {first} at the end: {', '.join(parts)}")
     options = "".join(f" --planner-option {s}.{o}={json.dumps(v)}" for s, o, v in args.planner_option)
     command = (f"python -m bench.touch_gap --seeds {lo}:{hi} --strategies {args.strategies} --worlds {args.worlds} "
-               f"--retries {args.retries}{options}" + (f" --json {args.json}" if args.json else ""))
+               f"--retries {args.retries}{options}" + (f" --weights {args.weights}" if args.weights else "")
+               + (f" --json {args.json}" if args.json else ""))
     if args.json:
         args.json.write_text(json.dumps(json_clean({"seeds": seeds, "command": command, "per_scene": per_scene}),
                                         indent=1))

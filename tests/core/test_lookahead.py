@@ -117,6 +117,17 @@ def test_rescoring_and_the_free_objective_keep_the_rules(ens, scene, touched):
         assert len({tuple(p) for p in px.tolist()}) == 4
 
 
+def test_a_farthest_point_pool_is_the_farthest_point_design_and_picks_come_from_it(ens, scene, touched):
+    _, allowed = scene
+    pred, measured = touched
+    planner = make_planner("lookahead", ensemble=ens, pool="farthest", candidates=8)
+    px = planner.select(pred, measured, 4, np.random.default_rng(0), mask=allowed)
+    design = make_planner("farthest_point").select(pred, measured, 8, np.random.default_rng(1), mask=allowed)
+    np.testing.assert_array_equal(planner.last_candidates, design)          # no draw: the generator plays no part
+    assert {tuple(p) for p in px.tolist()} <= {tuple(p) for p in design.tolist()}
+    assert len({tuple(p) for p in px.tolist()}) == 4
+
+
 def test_clear_errors_without_an_ensemble_or_the_inputs(ens, touched):
     pred, measured = touched
     with pytest.raises(ProbeMDEError, match="no ensemble.*bind"):
@@ -125,7 +136,7 @@ def test_clear_errors_without_an_ensemble_or_the_inputs(ens, touched):
     with pytest.raises(ProbeMDEError, match="Prediction.rgb"):
         make_planner("lookahead", ensemble=ens).select(bare, measured, 2, np.random.default_rng(0))
     for kw in (dict(candidates=0), dict(hallucination="median"), dict(objective="rmse"), dict(rescore=-1),
-               dict(exclusion_radius=-1.0), dict(ensemble="weights/")):
+               dict(exclusion_radius=-1.0), dict(ensemble="weights/"), dict(pool="grid")):
         with pytest.raises(ProbeMDEError):
             make_planner("lookahead", **kw)
     assert planner_needs_ensemble("lookahead") and not planner_needs_ensemble("probemde")

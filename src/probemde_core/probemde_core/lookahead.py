@@ -2,7 +2,8 @@
 
 ProbeMDE follows dU_total/dS, a first-order signal; this planner asks the ensemble directly. It draws a
 pool of ``candidates`` free pixels spaced like ``spaced_random`` (uniform among free pixels farther than
-``exclusion_radius`` from every measured pixel and earlier candidate; the radius halves when none is left),
+``exclusion_radius`` from every measured pixel and earlier candidate; the radius halves when none is left;
+``pool='farthest'``: the first ``candidates`` of a farthest-point design, as ``farthest_point`` picks them),
 hallucinates a touch at each -- at the ensemble mean depth there ('mean') or once per member at that member's
 own depth, averaged ('members', the expectation under the ensemble's spread) -- and scores it by the U_total
 the ensemble predicts with that touch added to the sparse set (``objective='u_total'``; 'u_free': mean U over
@@ -27,15 +28,17 @@ import numpy as np
 
 from .ensemble import scale_points
 from .errors import ProbeMDEError
-from .planner_base import _away_from, _BasePlanner, _distance_px, _pixels_of, spaced_indices
+from .planner_base import _BasePlanner, farthest_points, spaced_indices, spaced_points
 from .prediction import Prediction
 
-__all__ = ["LookaheadPlanner", "HALLUCINATIONS", "OBJECTIVES"]
+__all__ = ["LookaheadPlanner", "HALLUCINATIONS", "OBJECTIVES", "POOLS"]
 
 #: how a hallucinated touch gets its depth: the ensemble mean, or each member's own depth (one touch per member)
 HALLUCINATIONS = ("mean", "members")
 #: what a candidate is scored by after its hallucinated touch: U_total, or the mean U over the free pixels
 OBJECTIVES = ("u_total", "u_free")
+#: how the candidates are drawn: spaced random (spaced_random's rule) or a farthest-point design (farthest_point's)
+POOLS = ("spaced", "farthest")
 
 
 class LookaheadPlanner(_BasePlanner):
@@ -53,7 +56,7 @@ class LookaheadPlanner(_BasePlanner):
 
     def __init__(self, mask: np.ndarray | None = None, *, ensemble: Any = None, candidates: int = 16,
                  exclusion_radius: float = 0.15, hallucination: str = "mean", objective: str = "u_total",
-                 rescore: int = 0, relative: bool = False):
+                 rescore: int = 0, relative: bool = False, pool: str = "spaced"):
         super().__init__(mask)
         if int(candidates) < 1:
             raise ProbeMDEError(f"candidates must be >= 1, got {candidates}")
@@ -65,9 +68,11 @@ class LookaheadPlanner(_BasePlanner):
             raise ProbeMDEError(f"objective must be one of {', '.join(OBJECTIVES)}, got '{objective}'")
         if int(rescore) < 0:
             raise ProbeMDEError(f"rescore must be >= 0, got {rescore}")
+        if pool not in POOLS:
+            raise ProbeMDEError(f"pool must be one of {', '.join(POOLS)}, got '{pool}'")
         self.candidates, self.exclusion_radius = int(candidates), float(exclusion_radius)
         self.hallucination, self.objective, self.rescore = hallucination, objective, int(rescore)
-        self.relative = bool(relative)
+        self.relative, self.pool = bool(relative), pool
         self.ensemble = None
         if ensemble is not None:
             self.bind(ensemble)
@@ -157,16 +162,11 @@ class LookaheadPlanner(_BasePlanner):
 
     def _pool(self, free: np.ndarray, measured: np.ndarray, size: int, radius_px: float,
               generator: np.random.Generator) -> np.ndarray:
-        """(size, 2) candidates: spaced random among the free pixels (SpacedRandomPlanner's rule)."""
-        distance = _distance_px(measured)
-        avail = free.copy()
-        out = np.empty((size, 2), dtype=np.int64)
-        for i in range(size):
-            idx = spaced_indices(avail, distance, radius_px)
-            out[i] = _pixels_of(generator.choice(idx, size=1), free.shape[1])[0]
-            avail[out[i, 1], out[i, 0]] = False
-            distance = _away_from(distance, out[i])
-        return out
+        """(size, 2) candidates: spaced random among the free pixels (SpacedRandomPlanner's rule), or with
+        pool='farthest' a farthest-point design (FarthestPointPlanner's)."""
+        if self.pool == "farthest":
+            return farthest_points(free, measured, size)
+        return spaced_points(free, measured, size, radius_px, generator)
 
     def _select(self, prediction, free, n, generator, measured):
         self._check(prediction)

@@ -45,6 +45,41 @@ def _away_from(distance: np.ndarray, pixel: np.ndarray) -> np.ndarray:
     return np.minimum(distance, np.hypot(uu - pixel[0], vv - pixel[1]))
 
 
+def spaced_points(free: np.ndarray, measured: np.ndarray, n: int, radius_px: float,
+                  generator: np.random.Generator) -> np.ndarray:
+    """(n, 2) pixels (u, v) drawn one by one uniformly among the free pixels farther than ``radius_px`` from every
+    measured pixel and earlier pick (spaced_indices: the radius halves while none is)."""
+    distance = _distance_px(measured)
+    out = np.empty((n, 2), dtype=np.int64)
+    avail = np.asarray(free, dtype=bool).copy()
+    for i in range(n):                       # n picks (5 per iteration), each vectorised over the image
+        idx = spaced_indices(avail, distance, radius_px)
+        out[i] = _pixels_of(generator.choice(idx, size=1), avail.shape[1])[0]
+        avail[out[i, 1], out[i, 0]] = False
+        distance = _away_from(distance, out[i])
+    return out
+
+
+def farthest_points(free: np.ndarray, measured: np.ndarray, n: int) -> np.ndarray:
+    """(n, 2) pixels (u, v) of a farthest-point (maximin) design over ``free``: each the free pixel farthest from
+    every measured pixel and earlier pick; with nothing measured the first is the free pixel nearest the centroid
+    of the free pixels. Ties: raster order."""
+    distance = _distance_px(measured)
+    out = np.empty((n, 2), dtype=np.int64)
+    avail = np.asarray(free, dtype=bool).copy()
+    for i in range(n):
+        idx = np.flatnonzero(avail)
+        if np.isinf(distance).all():
+            uv = _pixels_of(idx, avail.shape[1]).astype(np.float64)
+            score = -np.hypot(*(uv - uv.mean(axis=0)).T)
+        else:
+            score = distance.reshape(-1)[idx]
+        out[i] = _pixels_of(idx[[int(np.argmax(score))]], avail.shape[1])[0]
+        avail[out[i, 1], out[i, 0]] = False
+        distance = _away_from(distance, out[i])
+    return out
+
+
 def spaced_indices(avail: np.ndarray, distance: np.ndarray, radius_px: float) -> np.ndarray:
     """Flat indices of the available entries farther than ``radius_px`` from everything measured or picked;
     the radius halves (then drops to 0) while none is, so some available entry always qualifies."""

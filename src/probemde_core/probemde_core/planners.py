@@ -42,7 +42,7 @@ import torch.nn.functional as F
 from .contract import PLANNER_NAMES
 from .errors import ProbeMDEError
 from .lookahead import LookaheadPlanner
-from .planner_base import _away_from, _BasePlanner, _distance_px, _pixels_of, free_pixels, spaced_indices
+from .planner_base import _BasePlanner, _distance_px, _pixels_of, farthest_points, free_pixels, spaced_points
 from .prediction import Prediction
 from .svgd import run_svgd
 
@@ -89,16 +89,7 @@ class SpacedRandomPlanner(_BasePlanner):
         self.exclusion_radius = float(exclusion_radius)
 
     def _select(self, prediction, free, n, generator, measured):
-        radius_px = self.exclusion_radius * (max(free.shape) - 1)
-        distance = _distance_px(measured)
-        out = np.empty((n, 2), dtype=np.int64)
-        avail = free.copy()
-        for i in range(n):                       # n picks (5 per iteration), each vectorised over the image
-            idx = spaced_indices(avail, distance, radius_px)
-            out[i] = _pixels_of(generator.choice(idx, size=1), free.shape[1])[0]
-            avail[out[i, 1], out[i, 0]] = False
-            distance = _away_from(distance, out[i])
-        return out
+        return spaced_points(free, measured, n, self.exclusion_radius * (max(free.shape) - 1), generator)
 
 
 class FarthestPointPlanner(_BasePlanner):
@@ -109,20 +100,7 @@ class FarthestPointPlanner(_BasePlanner):
     name = "farthest_point"
 
     def _select(self, prediction, free, n, generator, measured):
-        distance = _distance_px(measured)
-        out = np.empty((n, 2), dtype=np.int64)
-        avail = free.copy()
-        for i in range(n):
-            idx = np.flatnonzero(avail)
-            if np.isinf(distance).all():
-                uv = _pixels_of(idx, free.shape[1]).astype(np.float64)
-                score = -np.hypot(*(uv - uv.mean(axis=0)).T)
-            else:
-                score = distance.reshape(-1)[idx]
-            out[i] = _pixels_of(idx[[int(np.argmax(score))]], free.shape[1])[0]
-            avail[out[i, 1], out[i, 0]] = False
-            distance = _away_from(distance, out[i])
-        return out
+        return farthest_points(free, measured, n)
 
 
 class GreedyPlanner(_BasePlanner):
