@@ -6,9 +6,9 @@ over all valid pixels and within 2 px of a depth discontinuity (adjacent gt dept
 or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
 Also the time of one upsampling at common camera sizes. ``--native DIR`` adds an ensemble that predicts at the
 camera's size itself (e.g. the 128x128 standard profile, with --size 128): is a finer network better than
-upsampling the 64x64 one?
+upsampling the 64x64 one? ``--weights DIR`` replaces the shipped default as the upsampled ensemble.
 
-    python -m bench.upsample [--seeds A:B] [--size N] [--native DIR]
+    python -m bench.upsample [--seeds A:B] [--size N] [--native DIR] [--weights DIR]
 """
 from __future__ import annotations
 
@@ -58,9 +58,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=256, help="camera image size N (NxN, default: 256)")
     p.add_argument("--native", metavar="DIR", default=None,
                    help="also an ensemble that predicts at the camera's size (its resolution must be NxN)")
+    p.add_argument("--weights", metavar="DIR", default=None,
+                   help="the ensemble that is upsampled (default: the shipped default), e.g. a one-member snapshot "
+                        "(python -m bench.training_snapshot) to compare with a one-member --native")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
-    ens = Ensemble.load(None)
+    ens = Ensemble.load(args.weights)
     native = Ensemble.load(args.native) if args.native else None
     if native is not None and native.resolution != (args.size, args.size):
         p.error(f"--native ensemble is {native.resolution[0]}x{native.resolution[1]}, not {args.size}x{args.size}")
@@ -111,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             guided_upsample(maps, rgb, (w, h))
         print(f"  {w}x{h}: {(time.perf_counter() - t0) / 3 * 1e3:.0f} ms")
     print(f"reproduce: python -m bench.upsample --seeds {args.seeds} --size {size}"
-          + (f" --native {args.native}" if args.native else ""))
+          + (f" --weights {args.weights}" if args.weights else "") + (f" --native {args.native}" if args.native else ""))
     return 0
 
 

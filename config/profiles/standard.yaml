@@ -1,7 +1,8 @@
 # Standard profile (issue 15, beyond the paper): 128x128 with a fourth encoder stage, so the receptive field covers
 # the same share of the image as the 64x64 `cpu` network's (a three-stage network at 128x128, fine-tuned from the
-# 64x64 members, was worse than upsampling them: docs/BENCHMARKS.md). The cpu recipe otherwise. Trained on one
-# CPU core in the background, resumable (re-run the same command):
+# 64x64 members, was worse than upsampling them: docs/BENCHMARKS.md). The cpu recipe otherwise. On one core of a
+# 2-core AMD EPYC, ~1000 s per epoch and model (6 epochs x 3 members + the RGB-only model: ~6.7 h), so it trains
+# in the background, resumably (re-run the same command):
 #     probemde generate --out data/standard --scenes 500 --views 4 --resolution 128
 #     probemde train --data data/standard --out out/standard --profile standard --threads 1
 name: standard

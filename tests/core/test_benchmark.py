@@ -75,12 +75,13 @@ def result(weights, frames):
 
 
 def test_json_structure_and_probe_counts(result):
-    res, _ = result
+    res, ens = result
     doc = json.loads(json.dumps(res.to_json(), allow_nan=False))  # strict JSON
     assert set(doc) >= {"config", "results", "paired", "timing"}
     assert list(doc["results"]) == list(bm.STRATEGY_NAMES)
     assert doc["config"]["seeds"] == [SEEDS[0], SEEDS[-1] + 1] and doc["config"]["split"] == "test"
     assert doc["config"]["units"] == "metres"
+    assert doc["config"]["precision"] == ens.precision in ("fp32", "bf16")   # what 'auto' resolved to here
     assert len(doc["results"]["no_sparse"]) == 1 and doc["results"]["no_sparse"][0]["probes"] == 0
     for name in PLANNER_NAMES:
         entries = doc["results"][name]

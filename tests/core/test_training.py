@@ -16,6 +16,7 @@ from probemde_core import dataset as ds
 from probemde_core.checkpoint import load_tensors
 from probemde_core.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import CheckpointError, DatasetError, ProbeMDEError
+from probemde_core.precision import resolve_precision
 from probemde_core.training import PROFILES, TrainSettings, settings_from_profile, train
 
 RES = 32
@@ -78,6 +79,7 @@ def test_trains_members_and_rgb_only_keeping_best_validation_weights(data, tmp_p
         assert cfg["val_loss"] == m["best_val_loss"] and cfg["epoch"] == m["best_epoch"]
         assert cfg["data_manifest_hash"] == ds.manifest_hash(ds.read_manifest(data))
         assert cfg["resolution"] == [RES, RES] and cfg["depth_encoding"]["unobserved"] == -1.0
+        assert cfg["precision_used"] == resolve_precision(tiny_settings().precision, "cpu")   # what 'auto' became
     cfgs = [json.loads((out / f"member_{k}.json").read_text()) for k in (0, 1)]
     assert [c["seed"] for c in cfgs] == [7, 8]
     w0, w1 = _weights(out, "member_0"), _weights(out, "member_1")

@@ -253,6 +253,7 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
               "planner_config": {n: json_clean(planner_config.get(n, {})) for n in planners},
               "ensemble": getattr(ensemble, "config", {}).get("directory"),
               "ensemble_members": getattr(ensemble, "size", None),
+              "precision": getattr(ensemble, "precision", None),           # what 'auto' resolved to on this machine
               "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
               **({"retries": int(retries)} if retries else {}),
               **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}

@@ -15,6 +15,7 @@ from ..errors import ProbeMDEError
 from ..dataset import manifest_hash
 from ..ensemble import resolve_ensemble_dir
 from ..io_utils import ensure_writable_dir, write_json
+from ..precision import resolve_precision
 from ..sparse import depth_encoding
 from ..unet import DepthUNet, count_parameters
 from .baseline import RGB_ONLY, RGB_ONLY_SEED_OFFSET, rgb_only_splits
@@ -73,7 +74,8 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
     train_split, val_split = _to_split(train_arr, train_sets, enc), _to_split(val_arr, val_sets, enc)
     base_info = {"profile": settings.profile, "resolution": list(settings.resolution), "depth_encoding": enc,
                  "data_manifest_hash": manifest_hash(manifest), "data_dir": str(data_dir),
-                 "train_frames": len(train_arr), "val_frames": len(val_arr), "settings": settings.run_key()}
+                 "train_frames": len(train_arr), "val_frames": len(val_arr), "settings": settings.run_key(),
+                 "precision_used": resolve_precision(settings.precision, device)}   # what 'auto' meant on this machine
     models = [(f"member_{k}", settings.seed + k) for k in range(settings.members)]
     rgb_only = RGB_ONLY if settings.rgb_only else None
     if settings.rgb_only and settings.heads_on:
