@@ -1,7 +1,9 @@
-"""A look at an ensemble before its training ends: its first K members as an ensemble directory that the
-benchmarks load (``Ensemble.load``), each the finished member if there is one, else the best weights so far of
-the member in training (its resume state). Also cuts a finished ensemble down to K members, so a one-member
-snapshot can be compared with one member of another ensemble. A tool for watching a long run, never a model to ship.
+"""Snapshot the first K members of a training run (or an ensemble) as an ensemble directory the benchmarks load.
+
+Each member is the finished one if there is one, else the best weights so far of the member in training (its
+resume state); a finished ensemble is cut down to K members, so a one-member snapshot can be compared with one
+member of another ensemble (``bench.upsample --weights A --native B``). A tool for watching a long run, never a
+model to ship. ``--to`` must be new, empty, or an earlier snapshot (it is replaced).
 
     python -m bench.training_snapshot --train out/standard --to /tmp/standard_m1 [--members 1]
     python -m bench.training_snapshot --train src/probemde_core/probemde_core/weights/default --to /tmp/default_m1
@@ -44,8 +46,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.members < 1:
         p.error("--members must be >= 1")
-    shutil.rmtree(args.to, ignore_errors=True)
-    args.to.mkdir(parents=True)
+    if args.to.exists() and any(args.to.iterdir()):
+        index = args.to / "ensemble.json"
+        if not (index.is_file() and "snapshot_of" in json.loads(index.read_text())):
+            p.error(f"--to {args.to} exists and is not an earlier snapshot: choose a new directory")
+        shutil.rmtree(args.to)
+    args.to.mkdir(parents=True, exist_ok=True)
     names, configs = [], []
     for k in range(args.members):
         name = f"member_{k}"
