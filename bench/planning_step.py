@@ -1,7 +1,8 @@
 """One planning step (K=3 members forward + dU_total/dS) of the paper-size network (widths 64-128-256) at 256x256
 and 512x512, by execution path, in one run: the bf16 per-member loop (the default on the AMX machine until
-precision ``auto``), fp32 loop (the default here), grouped members, channels_last, and ``torch.compile``; and the
-fraction of this CPU's floor each reaches (conv FLOPs of the step over the FLOP/s of a large fp32 matmul).
+precision ``auto``), fp32 loop (the default here), grouped members, channels_last, and ``torch.compile`` (on a CPU
+with native bf16 also the bf16 loop with channels_last and compiled); and the fraction of this CPU's floor each
+reaches (conv FLOPs of the step over the FLOP/s of a large fp32 matmul).
 
     python -m bench.planning_step [--sizes 256,512] [--repeats 3] [--bf16-up-to 256] [--no-compile]
 """
@@ -16,6 +17,7 @@ from torch import nn
 
 from bench.ensemble import _timeit
 from probemde_core.ensemble import Ensemble
+from probemde_core.precision import native_bf16
 from probemde_core.sparse import DEPTH_ENCODING
 from probemde_core.unet import DepthUNet
 
@@ -60,19 +62,24 @@ def conv_flops(model: nn.Module, rgb: torch.Tensor, sparse: torch.Tensor) -> flo
 
 def variants(members: list[DepthUNet], cfg: dict, compile_members: bool) -> dict:
     """label -> a factory of the Ensemble for that execution path (built when measured)."""
-    def channels_last():
-        return Ensemble([m.to(memory_format=torch.channels_last) for m in _copies(members)], cfg, precision="fp32",
-                        batched="loop")
+    def channels_last(precision: str):
+        return lambda: Ensemble([m.to(memory_format=torch.channels_last) for m in _copies(members)], cfg,
+                                precision=precision, batched="loop")
 
-    def compiled():
-        return Ensemble([torch.compile(m) for m in _copies(members)], cfg, precision="fp32", batched="loop")
+    def compiled(precision: str):
+        return lambda: Ensemble([torch.compile(m) for m in _copies(members)], cfg, precision=precision,
+                                batched="loop")
 
     out = {"bf16 loop": lambda: Ensemble(members, cfg, precision="bf16", batched="loop"),
            "fp32 loop": lambda: Ensemble(members, cfg, precision="fp32", batched="loop"),
            "fp32 grouped": lambda: Ensemble(members, cfg, precision="fp32", batched="grouped"),
-           "fp32 loop, channels_last": channels_last}
+           "fp32 loop, channels_last": channels_last("fp32")}
     if compile_members:
-        out["fp32 loop, torch.compile"] = compiled
+        out["fp32 loop, torch.compile"] = compiled("fp32")
+    if native_bf16("cpu"):              # where bf16 is native, its own faster layouts are the ones to try
+        out["bf16 loop, channels_last"] = channels_last("bf16")
+        if compile_members:
+            out["bf16 loop, torch.compile"] = compiled("bf16")
     return out
 
 
