@@ -63,17 +63,18 @@ def conv_flops(model: nn.Module, rgb: torch.Tensor, sparse: torch.Tensor) -> flo
 def variants(members: list[DepthUNet], cfg: dict, compile_members: bool) -> dict:
     """label -> a factory of the Ensemble for that execution path (built when measured)."""
     def channels_last(precision: str):
-        return lambda: Ensemble([m.to(memory_format=torch.channels_last) for m in _copies(members)], cfg,
-                                precision=precision, batched="loop")
+        return lambda: Ensemble(_copies(members), cfg, precision=precision, batched="loop", channels_last=True)
 
     def compiled(precision: str):
         return lambda: Ensemble([torch.compile(m) for m in _copies(members)], cfg, precision=precision,
-                                batched="loop")
+                                batched="loop", channels_last=False)
 
-    out = {"bf16 loop": lambda: Ensemble(members, cfg, precision="bf16", batched="loop"),
-           "fp32 loop": lambda: Ensemble(members, cfg, precision="fp32", batched="loop"),
-           "fp32 grouped": lambda: Ensemble(members, cfg, precision="fp32", batched="grouped"),
+    # the plain paths as they ran before the Ensemble took channels_last by itself at this size (the 1x rows)
+    out = {"bf16 loop": lambda: Ensemble(members, cfg, precision="bf16", batched="loop", channels_last=False),
+           "fp32 loop": lambda: Ensemble(members, cfg, precision="fp32", batched="loop", channels_last=False),
+           "fp32 grouped": lambda: Ensemble(members, cfg, precision="fp32", batched="grouped", channels_last=False),
            "fp32 loop, channels_last": channels_last("fp32")}
+    out["the default (precision auto, channels_last from 256 px)"] = lambda: Ensemble(_copies(members), cfg)
     if compile_members:
         out["fp32 loop, torch.compile"] = compiled("fp32")
     if native_bf16("cpu"):              # where bf16 is native, its own faster layouts are the ones to try

@@ -112,6 +112,22 @@ def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path
     np.testing.assert_allclose(no_grad.depth, ref.depth, rtol=1e-5)
 
 
+def test_large_images_run_channels_last_on_a_cpu_with_the_same_outputs(tmp_path):
+    from probemde_core.ensemble import CHANNELS_LAST_FROM_PX
+    size = CHANNELS_LAST_FROM_PX
+    d = _write(tmp_path, _members(2), resolution=(size, size), rgb_only=False)
+    auto, plain = Ensemble.load(d, precision="fp32"), Ensemble.load(d, precision="fp32", channels_last=False)
+    assert auto.channels_last and not plain.channels_last
+    assert auto.members[0].enc1.weight.is_contiguous(memory_format=torch.channels_last)
+    assert not Ensemble.load(_write(tmp_path / "small", _members(2), rgb_only=False)).channels_last   # 24x16
+    rng = np.random.default_rng(1)
+    rgb = (rng.random((size, size, 3)) * 255).astype(np.uint8)
+    pts = np.array([[30.0, 40.0, 0.04], [200.2, 110.7, 0.07]])
+    a, b = auto.predict(rgb, pts), plain.predict(rgb, pts)
+    np.testing.assert_allclose(a.depth, b.depth, rtol=1e-5)
+    np.testing.assert_allclose(a.gradient, b.gradient, rtol=1e-3, atol=1e-4 * np.abs(b.gradient).max())
+
+
 def test_images_of_another_size_are_resized_and_points_scaled(tmp_path, scene):
     ens = Ensemble.load(_write(tmp_path, _members()), precision="fp32")
     rgb, pts = scene

@@ -44,6 +44,10 @@ DEFAULT_PRECISION = "auto"
 #: or "vmap". Measured on the 2-core CPU (bench.ensemble): the loop is fastest in fp32 at 64x64 and
 #: at 512x512 (grouped 0.84x / 0.69x, vmap 0.85x / 0.87x of its speed), so the loop is the default.
 DEFAULT_BATCHED = "loop"
+#: On a CPU, members whose images are at least this many pixels on the short side run in channels_last memory
+#: format: the paper-size planning step at 256x256 and 512x512 was 1.4-1.6x faster so, in fp32 and in bf16
+#: (docs/BENCHMARKS.md, "Planning step"); below it nothing was measured, and the shipped 64x64 path stays as it was.
+CHANNELS_LAST_FROM_PX = 256
 
 
 def default_weights_dir() -> Path:
@@ -174,7 +178,8 @@ class Ensemble:
 
     def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
                  precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
-                 variance_scale: float | dict | None = None):
+                 variance_scale: float | dict | None = None, channels_last: bool | None = None):
+        """``channels_last``: run the members in that memory format (None: on a CPU from CHANNELS_LAST_FROM_PX)."""
         if not members:
             raise ValueError("an ensemble needs at least one member")
         if uncertainty not in UNCERTAINTIES:
@@ -183,7 +188,13 @@ class Ensemble:
         self.config = dict(config)
         self.device = torch.device(device)
         self.precision = resolve_precision(precision or DEFAULT_PRECISION, self.device)   # 'fp32' or 'bf16'
-        self.members = [m.eval().requires_grad_(False) for m in members]
+        w, h = self.config["resolution"]
+        self._resolution = (int(w), int(h))
+        if channels_last is None:
+            channels_last = self.device.type == "cpu" and min(self._resolution) >= CHANNELS_LAST_FROM_PX
+        self.channels_last = bool(channels_last)
+        fmt = torch.channels_last if self.channels_last else torch.contiguous_format
+        self.members = [m.eval().requires_grad_(False).to(memory_format=fmt) for m in members]
         self.heteroscedastic = all(getattr(m, "has_log_variance", False) for m in self.members)
         scale = self.config.get("variance_scale", 1.0) if variance_scale is None else variance_scale
         try:
@@ -191,14 +202,12 @@ class Ensemble:
         except ProbeMDEError as exc:
             raise ValueError(str(exc)) from None
         self._runner = _Runner(self.members, DEFAULT_BATCHED if batched is None else batched).to(self.device)
-        w, h = self.config["resolution"]
-        self._resolution = (int(w), int(h))
         self.encoding = dict(self.config["depth_encoding"])
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
              precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
-             variance_scale: float | dict | None = None) -> "Ensemble":
+             variance_scale: float | dict | None = None, channels_last: bool | None = None) -> "Ensemble":
         """Load an ensemble directory (``None`` = the shipped default, or a name in SHIPPED_ENSEMBLES); CheckpointError
         if absent or broken.
 
@@ -217,7 +226,7 @@ class Ensemble:
             raise CheckpointError(str(exc)) from None
         return cls(members, {**configs[0], "directory": str(d), "member_configs": configs, "variance_scale": scale},
                    device=device, precision=precision, batched=batched, uncertainty=uncertainty,
-                   variance_scale=variance_scale)
+                   variance_scale=variance_scale, channels_last=channels_last)
 
     @property
     def resolution(self) -> tuple[int, int]:
