@@ -2,7 +2,7 @@
 
     python -m bench.touch_gap [--seeds 100000:100008] [--strategies random,spaced_random] [--retries 2]
                               [--worlds ideal,reach,reach_bias,reach_spread,reach_noise,arm_raw,arm]
-                              [--planner-option lookahead.candidates=32] [--json gap.json]
+                              [--planner-option lookahead.candidates=32] [--weights DIR] [--json gap.json]
 
 The same validation scenes, planners and budget (5 x 5 targets) under touch sensors that add one cause at a time:
 
