@@ -60,7 +60,6 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)
 
 
-
 def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented():
     # the tiny test ensemble's depth keeps the tube bodies clear; the shipped arm-touch ensemble's does not on this
     # scene (validation: about a third of the arm's attempts end in a body stop), so the counts are not vacuous
@@ -74,6 +73,7 @@ def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented()
     assert set(run.safety_stops) <= set(SAFETY_STOPS) and run.safety_stops.get("body", 0) >= 1
     assert sum(run.outcomes.values()) == run.probes[-1], "every stop is an attempt in the budget"
     assert run.contacts[-1] == len(run.sparse_points) >= 4
+
 
 def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_arm_least_rotation_first(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))

@@ -210,7 +210,6 @@ class GroupedUNet(DepthUNet):
     exactly as separately run networks would; autocast (bf16) applies to it like to any module.
     """
 
-
     def __init__(self, members: Sequence[DepthUNet]):
         if not members:
             raise ValueError("GroupedUNet needs at least one member")
