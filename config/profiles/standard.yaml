@@ -2,9 +2,10 @@
 # the same share of the image as the 64x64 `cpu` network's (a three-stage network at 128x128, fine-tuned from the
 # 64x64 members, was worse than upsampling them: docs/BENCHMARKS.md). The cpu recipe otherwise. On one core of a
 # 2-core AMD EPYC, ~1000 s per epoch and model (6 epochs x 3 members + the RGB-only model: ~6.7 h), so it trains
-# in the background, resumably (re-run the same command):
+# in the background, resumably (re-run the same command), or one process per core with --models (then once without):
 #     probemde generate --out data/standard --scenes 500 --views 4 --resolution 128
 #     probemde train --data data/standard --out out/standard --profile standard --threads 1
+#     (two cores: add --models member_0,member_1 on one and --models member_2,rgb_only on the other)
 name: standard
 resolution: [128, 128]
 model:

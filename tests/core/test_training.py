@@ -139,6 +139,24 @@ def test_interrupted_run_resumes_to_identical_weights(data, tmp_path):
     assert len(list((resumed / "resume").glob("member_0.e*.safetensors"))) == 1
 
 
+def test_models_trained_apart_then_joined_equal_one_run(data, tmp_path):
+    s = tiny_settings(members=2, rgb_only=False, epochs=1)
+    straight = tmp_path / "straight"
+    train(data, straight, s, log=_quiet)
+    apart = tmp_path / "apart"
+    msgs = []
+    part = train(data, apart, replace(s, only=("member_1",)), log=msgs.append)
+    assert part["partial"] and [m["model"] for m in part["models"]] == ["member_1"]
+    assert not (apart / "ensemble.json").exists() and not (apart / "member_0.safetensors").exists()
+    assert any("without --models" in m for m in msgs)
+    whole = train(data, apart, s, log=_quiet)                     # trains member_0, finds member_1 done
+    assert not whole.get("partial") and (apart / "ensemble.json").is_file()
+    for name in ("member_0", "member_1"):
+        torch.testing.assert_close(_weights(apart, name), _weights(straight, name), rtol=0, atol=0)
+    with pytest.raises(ProbeMDEError, match="member_5 not among this run's models"):
+        train(data, apart, replace(s, only=("member_5",)), log=_quiet)
+
+
 def test_resume_with_other_settings_is_refused(data, tmp_path):
     s = tiny_settings(members=1, rgb_only=False, epochs=1)
     train(data, tmp_path, s, log=_quiet)

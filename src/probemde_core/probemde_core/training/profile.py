@@ -54,11 +54,13 @@ class TrainSettings:
     max_frames: int | None = None
     device: str = "auto"
     threads: int | None = None
+    only: tuple[str, ...] | None = None   # train just these of the run's models (e.g. one per core or machine);
+                                          # the ensemble index is written by a run that covers all of them
 
     def run_key(self) -> dict:
         """What must match to resume a model's state (epochs, device and member count may change)."""
         d = asdict(self)
-        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate"):
+        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate", "only"):
             d.pop(k)
         d["resolution"] = list(self.resolution)
         return d

@@ -42,6 +42,10 @@ def register(sub) -> None:
     p.add_argument("--threads", type=positive_int, default=None, metavar="N",
                    help="CPU threads for torch (default: torch's choice)")
     p.add_argument("--no-rgb-only", action="store_true", help="skip the RGB-only baseline model")
+    p.add_argument("--models", type=_model_names, default=None, metavar="NAMES",
+                   help="train only these of the run's models, comma-separated (member_0 ... member_<K-1>, "
+                        "rgb_only), e.g. one process per core into the same --out; the ensemble is written by the "
+                        "same command without --models afterwards, which skips the finished models")
     p.add_argument("--heads-on", metavar="DIR", default=None,
                    help="keep the members of this ensemble (a directory, or a shipped name such as cpu_si) frozen "
                         "and train only their variance heads (profiles with heteroscedastic: true); its RGB-only "
@@ -70,16 +74,24 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads, rgb_only=False if args.no_rgb_only else None,
         touch_noise=None if args.touch_noise is None else load_touch_noise(
             None if args.touch_noise == "none" else args.touch_noise),
-        heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head)
+        heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0
     for m in result["models"]:
         print(f"{m['model']}: best val loss {m['best_val_loss']:.5f} at epoch {m['best_epoch']}")
-    print(f"ensemble written to {args.out} ({result['train_seconds']:.0f} s of training)")
+    if not result.get("partial"):
+        print(f"ensemble written to {args.out} ({result['train_seconds']:.0f} s of training)")
     if args.json:
         write_json(args.json, result)
     return 0
+
+
+def _model_names(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("expected model names such as member_1,rgb_only")
+    return names
 
 
 def _is_rank0() -> bool:
