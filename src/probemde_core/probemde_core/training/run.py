@@ -128,7 +128,8 @@ def _check_only(settings: TrainSettings) -> None:
     """ProbeMDEError when --models names a model this run does not have."""
     if settings.only is None:
         return
-    names = [f"member_{k}" for k in range(settings.members)] + ([RGB_ONLY] if settings.rgb_only else [])
+    trains_rgb_only = settings.rgb_only and not settings.heads_on          # --heads-on copies it instead
+    names = [f"member_{k}" for k in range(settings.members)] + ([RGB_ONLY] if trains_rgb_only else [])
     unknown = sorted(set(settings.only) - set(names))
     if unknown:
         raise ProbeMDEError(f"--models: {', '.join(unknown)} not among this run's models ({', '.join(names)})")
