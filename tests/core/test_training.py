@@ -157,6 +157,15 @@ def test_models_trained_apart_then_joined_equal_one_run(data, tmp_path):
         train(data, apart, replace(s, only=("member_5",)), log=_quiet)
 
 
+def test_channels_last_training_equals_contiguous_up_to_rounding(data, tmp_path):
+    s = tiny_settings(members=1, rgb_only=False, epochs=1)
+    fast = train(data, tmp_path / "cl", s, log=_quiet)
+    plain = train(data, tmp_path / "plain", replace(s, channels_last=False), log=_quiet)
+    assert fast["models"][0]["best_val_loss"] == pytest.approx(plain["models"][0]["best_val_loss"], rel=1e-5)
+    torch.testing.assert_close(_weights(tmp_path / "cl", "member_0"), _weights(tmp_path / "plain", "member_0"),
+                               rtol=0, atol=1e-6)
+
+
 def test_resume_with_other_settings_is_refused(data, tmp_path):
     s = tiny_settings(members=1, rgb_only=False, epochs=1)
     train(data, tmp_path, s, log=_quiet)

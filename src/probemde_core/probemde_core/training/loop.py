@@ -41,15 +41,26 @@ def _loss(outputs, gt: torch.Tensor, nll_weight: torch.Tensor | None = None) -> 
     return scale_invariant_loss_per_image(log_depth, gt) + nll
 
 
+def _layout(settings: TrainSettings) -> torch.memory_format:
+    """The memory format the model and its image inputs are trained in."""
+    return torch.channels_last if settings.channels_last else torch.contiguous_format
+
+
+def _inputs(split: _Split, samples: np.ndarray, device: torch.device, layout: torch.memory_format):
+    """(rgb, S, gt) of ``samples``, the network's inputs in ``layout``."""
+    rgb, s, gt = split.batch(samples, device)
+    return rgb.contiguous(memory_format=layout), s.contiguous(memory_format=layout), gt
+
+
 def _evaluate(model: torch.nn.Module, split: _Split, ids: np.ndarray, batch: int, d: Dist, device: torch.device,
-              heteroscedastic: bool) -> float:
+              heteroscedastic: bool, layout: torch.memory_format = torch.contiguous_format) -> float:
     """Mean per-sample training loss over ``ids`` (shared across ranks), fp32."""
     model.eval()
     total, count = 0.0, 0.0
     mine = ids[d.rank::d.world]
     with torch.no_grad():
         for i in range(0, len(mine), batch):
-            rgb, s, gt = split.batch(mine[i:i + batch], device)
+            rgb, s, gt = _inputs(split, mine[i:i + batch], device, layout)
             per = _loss(_forward(model, rgb, s, heteroscedastic), gt)
             total += float(per.sum())
             count += len(per)
@@ -112,7 +123,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
         _init_onto(model, resolve_ensemble_dir(settings.init_from) / name)
     if settings.heads_on and heteroscedastic:
         _freeze_onto(model, resolve_ensemble_dir(settings.heads_on) / name, settings)
-    model.to(device)
+    layout = _layout(settings)
+    model.to(device, memory_format=layout)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=settings.lr)
     history: list[dict] = []
     start, best_val, best_epoch = 0, math.inf, -1
@@ -142,7 +154,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
         net.train()
         for gb in batches:
             mine = gb[d.rank::d.world]
-            rgb, s, gt = train.batch(mine, device)
+            rgb, s, gt = _inputs(train, mine, device, layout)
             with autocast:
                 outputs = _forward(net, rgb, s, heteroscedastic)
             # the variance head learns the error at the true scale only: a depth stretch is absent at test time
@@ -161,7 +173,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
             bar.close()
         total, count = d.all_sum([total, float(count)])
         train_loss = total / max(count, 1.0)
-        val_loss = _evaluate(model, val, val_ids, max(settings.batch_size, 8), d, device, heteroscedastic)
+        val_loss = _evaluate(model, val, val_ids, max(settings.batch_size, 8), d, device, heteroscedastic, layout)
         if not math.isfinite(train_loss):
             raise ProbeMDEError(f"{name}: training diverged (loss {train_loss}) in epoch {epoch + 1}")
         improved = val_loss < best_val

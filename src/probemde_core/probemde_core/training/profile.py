@@ -54,13 +54,15 @@ class TrainSettings:
     max_frames: int | None = None
     device: str = "auto"
     threads: int | None = None
+    channels_last: bool = True        # train in the channels_last layout: 1.3x faster steps on a 2-core CPU at 64
+                                      # and 128 px (docs/BENCHMARKS.md); the same arithmetic up to rounding
     only: tuple[str, ...] | None = None   # train just these of the run's models (e.g. one per core or machine);
                                           # the ensemble index is written by a run that covers all of them
 
     def run_key(self) -> dict:
         """What must match to resume a model's state (epochs, device and member count may change)."""
         d = asdict(self)
-        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate", "only"):
+        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate", "only", "channels_last"):
             d.pop(k)
         d["resolution"] = list(self.resolution)
         return d
