@@ -84,11 +84,27 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
         rgb_only = _copy_rgb_only(resolve_ensemble_dir(settings.heads_on), out, d)
     elif settings.rgb_only:
         models.append((RGB_ONLY, settings.seed + RGB_ONLY_SEED_OFFSET))
+
+    def fit(selected: list[tuple[str, int]]) -> list[dict]:
+        """Train (or resume) each (name, seed) in order; their summaries."""
+        done = []
+        for name, seed in selected:
+            if name == RGB_ONLY:
+                tr, va, ids = rgb_only_splits(train_arr, val_arr, settings, enc)
+            else:
+                tr, va, ids = train_split, val_split, val_ids
+            done.append(train_model(name, seed, tr, va, ids, settings, stats, out, d, device, progress, say, base_info))
+        return done
+
     if settings.only is not None and set(settings.only) != {name for name, _ in models}:
-        return _train_only([(n, s) for n, s in models if n in settings.only], settings, train_arr, val_arr,
-                           train_split, val_split, val_ids, enc, stats, out, d, device, progress, say, base_info)
-    summaries = _train_each(models, settings, train_arr, val_arr, train_split, val_split, val_ids, enc, stats, out, d,
-                            device, progress, say, base_info)
+        # some of the models only (--models): no index, calibration or validation until all are trained
+        summaries = fit([(name, seed) for name, seed in models if name in settings.only])
+        say(f"trained {', '.join(settings.only)} only: run the same command without --models once the other "
+            "models are trained too, to write the ensemble (finished models are not trained again)")
+        return {"profile": settings.profile, "resolution": list(settings.resolution), "models": summaries,
+                "partial": True, "data_manifest_hash": base_info["data_manifest_hash"],
+                "train_seconds": float(sum(s["train_seconds"] for s in summaries)), "world_size": d.world}
+    summaries = fit(models)
     result = {"profile": settings.profile, "resolution": list(settings.resolution), "parameters_per_model":
               count_parameters(DepthUNet(settings.widths, settings.sparse_channels,
                                          **settings.unet_options(settings.heteroscedastic))),
@@ -134,27 +150,3 @@ def _check_only(settings: TrainSettings) -> None:
     if unknown:
         raise ProbeMDEError(f"--models: {', '.join(unknown)} not among this run's models ({', '.join(names)})")
 
-
-def _train_each(models, settings, train_arr, val_arr, train_split, val_split, val_ids, enc, stats, out, d, device,
-                progress, say, base_info) -> list[dict]:
-    """Train (or resume) each (name, seed) in order; their summaries."""
-    summaries = []
-    for name, seed in models:
-        if name == RGB_ONLY:
-            tr, va, ids = rgb_only_splits(train_arr, val_arr, settings, enc)
-        else:
-            tr, va, ids = train_split, val_split, val_ids
-        summaries.append(train_model(name, seed, tr, va, ids, settings, stats, out, d, device, progress, say, base_info))
-    return summaries
-
-
-def _train_only(models, settings, train_arr, val_arr, train_split, val_split, val_ids, enc, stats, out, d, device,
-                progress, say, base_info) -> dict:
-    """Train a subset of the run's models (--models); no index, calibration or validation until all are done."""
-    summaries = _train_each(models, settings, train_arr, val_arr, train_split, val_split, val_ids, enc, stats, out, d,
-                            device, progress, say, base_info)
-    say(f"trained {', '.join(n for n, _ in models)} only: run the same command without --models once the other "
-        "models are trained too, to write the ensemble (finished models are not trained again)")
-    return {"profile": settings.profile, "resolution": list(settings.resolution), "models": summaries,
-            "partial": True, "data_manifest_hash": base_info["data_manifest_hash"],
-            "train_seconds": float(sum(s["train_seconds"] for s in summaries)), "world_size": d.world}
