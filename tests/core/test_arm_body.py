@@ -3,9 +3,9 @@ body guard (issue 13, "whole-arm safety"). The property test over random probes 
 import numpy as np
 import pytest
 
-from probemde_core.arm import arcs
+from probemde_core.arm import arcs, workspace
 from probemde_core.arm.body import (DepthMapTissue, body_axis, body_penetration_m, carved_penetration_m,
-                                    controller_limit_m)
+                                    controller_limit_m, decisive_distance_m, seen_tissue)
 from probemde_core.arm.config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
 from probemde_core.arm.probe import ArmTouch
@@ -40,6 +40,31 @@ def test_depth_map_tissue_of_a_flat_wall_is_its_signed_distance():
     assert np.isinf(DepthMapTissue(cam, np.full((48, 48), np.nan)).signed_distance(pts)).all()
     with pytest.raises(ValueError, match="does not match"):
         DepthMapTissue(cam, np.ones((10, 10)))
+
+
+def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(monkeypatch):
+    cfgs = load_arm_configs()
+    frame = render_frame(AirwayScene.from_seed(VAL_SEEDS[0]), 48, 48)
+    depth = np.asarray(frame.depth, dtype=np.float64)
+    full, capped = DepthMapTissue(frame.camera, depth), seen_tissue(frame.camera, depth, cfgs)
+    cap = decisive_distance_m(cfgs)
+    assert capped.far_m == cap < full.far_m
+    for cfg in cfgs:
+        kin = arm_kinematics(cfg)
+        a = np.random.default_rng(1).uniform(kin.lower.numpy(), kin.upper.numpy(), (400, 4))
+        points, radius = arcs.body_axis_camera(cfg, a)
+        pen_full, pen_capped = body_penetration_m(points, radius, full), body_penetration_m(points, radius, capped)
+        for limit in (controller_limit_m(cfg), cfg.safety.max_body_penetration_m):
+            np.testing.assert_array_equal(pen_full > limit, pen_capped > limit)
+        assert (pen_full > controller_limit_m(cfg)).any() and (pen_full <= controller_limit_m(cfg)).any()
+        tips = points[:, -1]
+        sd_full, sd_capped = full.signed_distance(tips), capped.signed_distance(tips)
+        np.testing.assert_array_equal(sd_full < -cfg.safety.max_penetration_m, sd_capped < -cfg.safety.max_penetration_m)
+        near = np.abs(sd_full) < cap
+        np.testing.assert_array_equal(sd_full[near], sd_capped[near])      # below the cap, the same distances
+    capped_mask = reachability_mask(frame.camera, depth, cfgs)
+    monkeypatch.setattr(workspace, "seen_tissue", lambda camera, d, _cfgs: DepthMapTissue(camera, d))   # uncapped
+    np.testing.assert_array_equal(reachability_mask(frame.camera, depth, cfgs), capped_mask)
 
 
 def test_body_axis_runs_from_the_channel_exit_to_the_inner_tube_end_and_the_closed_form_agrees():

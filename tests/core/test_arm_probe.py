@@ -14,7 +14,7 @@ from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_con
 from probemde_core.arm.contact import detect_contact
 from probemde_core.arm.probe import STATUSES, ArmTouch, SimulatedArm, probe
 from probemde_core.arm.safety import path_length_from
-from probemde_core.arm.workspace import arm_workspace, assign_arms, reachability_mask
+from probemde_core.arm.workspace import arm_workspace, assign_arms, predicted_reachability_mask, reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
 from probemde_core.render import render_frame
@@ -59,6 +59,21 @@ def test_reachability_mask_shape_and_edge_cases(world, mask, cfg):
     assert not reachability_mask(frame.camera, depth, cfg).any()
     with pytest.raises(ValueError):
         reachability_mask(frame.camera, frame.depth[:-1], cfg)
+
+
+def test_a_reach_margin_keeps_the_pixels_reached_in_the_mean_and_in_a_shallower_wall(world):
+    scene, frame = world
+    cfgs = load_arm_configs()
+    depth = np.asarray(frame.depth, dtype=np.float64)
+    std = np.full_like(depth, 0.5e-3)                                  # 0.5 mm everywhere
+    mean_only = reachability_mask(frame.camera, depth, cfgs)
+    np.testing.assert_array_equal(predicted_reachability_mask(frame.camera, depth, std ** 2, cfgs), mean_only)
+    margin = predicted_reachability_mask(frame.camera, depth, std ** 2, cfgs, margin_std=2.0)
+    np.testing.assert_array_equal(margin, mean_only & reachability_mask(frame.camera, depth - 1e-3, cfgs))
+    assert margin.sum() < mean_only.sum() and margin.any()             # stricter, not empty
+    np.testing.assert_array_equal(predicted_reachability_mask(frame.camera, depth, 0 * std, cfgs, 2.0), mean_only)
+    with pytest.raises(ProbeMDEError, match="needs the predicted variance"):
+        predicted_reachability_mask(frame.camera, depth, None, cfgs, margin_std=1.0)
 
 
 def test_probing_reachable_pixels_gives_contact_with_small_error(world, mask, cfg):

@@ -5,6 +5,7 @@ import pytest
 from probemde_core import benchmark as bm
 from probemde_core.arm.ordering import start_rotations, travel_order
 from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
+from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
 from probemde_core.ensemble import Ensemble
@@ -58,6 +59,24 @@ def test_arm_planning_from_predicted_depth_with_retries_counts_attempts_and_cont
     other = ArmWorld(seed=1)                                 # a fresh arm per strategy: same seed, same draws
     again = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=4, world=other, retries=2)
     np.testing.assert_array_equal(again.runs["random"].sparse_points, run.sparse_points)
+
+
+def test_a_reach_margin_keeps_every_target_reachable_in_the_shallower_prediction_too():
+    ens = Ensemble.load("noise_aware", precision="fp32")      # the tiny test ensemble's depth is out of reach
+    with pytest.raises(ProbeMDEError, match="margin_std must be >= 0"):
+        ArmWorld(margin_std=-1.0)
+    arm = ArmWorld(seed=1, margin_std=1.0)
+    frame = arm.render(SEED, 64, 64)
+    prediction = ens.predict(frame.rgb, np.zeros((0, 3)), gradient=False)
+    mean_only = ArmWorld(seed=1).allowed(frame)(prediction)
+    shallower = prediction.depth - np.sqrt(prediction.variance)
+    expected = mean_only & reachability_mask(frame.camera, shallower.astype(np.float64))
+    np.testing.assert_array_equal(arm.allowed(frame)(prediction), expected)
+    assert expected.sum() < mean_only.sum()
+    scene = bm.run_scene(ens, SEED, {"random": bm.make_planner("random")}, iterations=1, per_iteration=4,
+                         world=arm, keep_arrays=True)
+    px = scene.runs["random"].pixels[0]
+    assert expected[px[:, 1], px[:, 0]].all(), "the first targets lie in the stricter mask of the first prediction"
 
 
 def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented():

@@ -23,7 +23,8 @@ _LAZY = {**dict.fromkeys(("CapacitanceSensor", "contact_signal_pf", "detect_cont
          **dict.fromkeys(("ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics"), "kinematics"),
          **dict.fromkeys(("STATUSES", "ArmTouch", "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe"),
                          "probe"),
-         **dict.fromkeys(("Workspace", "arm_workspace", "assign_arms", "reachability_mask"), "workspace")}
+         **dict.fromkeys(("Workspace", "arm_workspace", "assign_arms", "reachability_mask",
+                             "predicted_reachability_mask"), "workspace")}
 
 
 def __getattr__(name: str):
@@ -35,4 +36,4 @@ __all__ = ["ArmConfig", "DEFAULT_ARMS", "load_arm_config", "load_arm_configs", "
            "CapacitanceSensor", "contact_signal_pf", "detect_contact",
            "ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics", "STATUSES", "ArmTouch",
            "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe", "Workspace",
-           "arm_workspace", "reachability_mask"]
+           "arm_workspace", "reachability_mask", "predicted_reachability_mask"]

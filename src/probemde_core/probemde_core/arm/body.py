@@ -8,7 +8,7 @@ depth map (a prediction), as an approximate signed distance.
 """
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -72,18 +72,40 @@ def carved_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tis
     return (r - np.maximum(sd, free)).max(axis=1)
 
 
+def decisive_distance_m(cfgs: Sequence[ArmConfig]) -> float:
+    """The largest |signed distance| (m) that can decide a check of these arms in a tissue map: a tube surface of
+    radius r at distance d presses r - d, so distances beyond max(r - limit, limit) and the tip's limit never
+    change a verdict; a quarter millimetre more, for rounding. A DepthMapTissue capped there is ~3x faster."""
+    out = 0.0
+    for c in cfgs:
+        limit = controller_limit_m(c)
+        radius = max(c.outer.outer_diameter_m, c.inner.outer_diameter_m) / 2.0
+        out = max(out, radius - limit, limit, c.safety.max_body_penetration_m, c.safety.max_penetration_m)
+    return out + 0.25e-3
+
+
+def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmConfig]) -> "DepthMapTissue":
+    """The tissue a depth map shows to these arms' controllers and reach masks (distances capped where no check
+    of theirs needs them)."""
+    return DepthMapTissue(camera, depth_m, far_m=decisive_distance_m(cfgs))
+
+
 class DepthMapTissue:
     """The tissue surface a depth map shows, as an approximate signed distance (m) in camera_optical.
 
     Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
     distance); a point is inside (negative) when it projects into the image behind the surface there. What the
     camera does not see (outside the view, behind occluders) counts as free: the check is only as good as the map.
-    Distances beyond FAR_M are reported as FAR_M (no body check needs them; the search is much faster).
+    Distances beyond ``far_m`` (default FAR_M) are reported as ``far_m``: the search is much faster, and the arms'
+    checks need far less (``seen_tissue``).
     """
 
     FAR_M = 0.005
 
-    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray):
+    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray, far_m: float = FAR_M):
+        if not far_m > 0:
+            raise ValueError(f"far_m must be positive, got {far_m}")
+        self.far_m = float(far_m)
         depth = np.asarray(depth_m, dtype=np.float64)
         if depth.shape != (camera.height, camera.width):
             raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
@@ -105,8 +127,8 @@ class DepthMapTissue:
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         if self._tree is None:
             return np.full(len(p), np.inf)
-        dist, _ = self._tree.query(p, distance_upper_bound=self.FAR_M)
-        dist = np.minimum(dist, self.FAR_M)
+        dist, _ = self._tree.query(p, distance_upper_bound=self.far_m)
+        dist = np.minimum(dist, self.far_m)
         front = p[:, 2] > 1e-9
         uv = np.full((len(p), 2), -1.0)
         uv[front], _ = self.camera.project(p[front])

@@ -21,7 +21,8 @@ import torch
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig, load_arm_config
-from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m
+from .body import (DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m,
+                   seen_tissue)
 from .contact import CapacitanceSensor, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, penetration_m, within_joint_limits
@@ -724,7 +725,7 @@ class ArmTouch:
         """Check the tube bodies against the surface of this depth map (H, W) (m, e.g. the planner's prediction;
         any resolution of the camera's view) from now on."""
         d = np.asarray(depth_m, dtype=np.float64)
-        self.tissue = DepthMapTissue(self.camera.scaled(d.shape[1], d.shape[0]), d)
+        self.tissue = seen_tissue(self.camera.scaled(d.shape[1], d.shape[0]), d, self.cfgs)
 
     @property
     def arm(self) -> SimulatedArm:

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from . import arcs
-from .body import DepthMapTissue, Tissue, body_penetration_m, controller_limit_m
+from .body import DepthMapTissue, Tissue, body_penetration_m, controller_limit_m, seen_tissue
 from .config import ArmConfig, load_arm_configs
 
 
@@ -239,7 +239,7 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
     v, u = np.mgrid[0:camera.height, 0:camera.width]
     dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
     t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
-    tissue = DepthMapTissue(camera, depth) if body else None
+    tissue = seen_tissue(camera, depth, cfgs) if body else None
     out = np.zeros(len(dirs), dtype=bool)
     for c in cfgs:
         valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= c.probing.max_range_m) & ~out
@@ -252,6 +252,21 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
                 covered[covered] = body_clear(c, dirs[hit] * _stop_range_m(c, t_s[hit])[:, None], tissue)
             out[idx] = covered
     return out.reshape(camera.height, camera.width)
+
+
+def predicted_reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, variance_m2: np.ndarray | None = None,
+                                cfg: ArmConfigs | None = None, margin_std: float = 0.0) -> np.ndarray:
+    """reachability_mask in a predicted depth, and with ``margin_std`` > 0 also in that depth made ``margin_std``
+    predicted standard deviations shallower: a wall nearer than predicted is what stops a tube body, so the
+    planners keep to pixels an arm reaches either way (bench.reach_precision measures the trade)."""
+    mask = reachability_mask(camera, depth_m, cfg)
+    if margin_std > 0.0:
+        if variance_m2 is None:
+            raise ProbeMDEError("a reach margin in predicted standard deviations needs the predicted variance")
+        shallower = np.asarray(depth_m, dtype=np.float64) - float(margin_std) * np.sqrt(
+            np.maximum(np.asarray(variance_m2, dtype=np.float64), 0.0))
+        mask &= reachability_mask(camera, shallower, cfg)
+    return mask
 
 
 def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | None = None,

@@ -7,6 +7,8 @@ Every strategy gets fresh simulated arms (their own model errors and tube state)
 scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
 against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering);
 ``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth.
+``margin_std`` > 0 keeps the predicted mask to pixels also reached in the depth that many predicted standard
+deviations shallower (workspace.predicted_reachability_mask).
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
 from .ordering import check_order
 from .probe import ArmTouch, check_approach
-from .workspace import ArmConfigs, as_configs, reachability_mask
+from .workspace import ArmConfigs, as_configs, predicted_reachability_mask, reachability_mask
 
 
 class ArmWorld:
@@ -34,13 +36,16 @@ class ArmWorld:
     name = "arm_touch"
 
     def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
-                 order: str = "travel", approach: str = "standoff"):
+                 order: str = "travel", approach: str = "standoff", margin_std: float = 0.0):
+        if not margin_std >= 0.0:
+            raise ProbeMDEError(f"margin_std must be >= 0, got {margin_std}")
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
         self.order, self.approach = check_order(order), check_approach(approach)
         self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from
+        self.margin_std = float(margin_std)
         self._scenes: dict[int, tuple[Any, AirwayScene]] = {}     # id(frame) -> (frame, scene), one at a time
 
     def render(self, seed: int, width: int, height: int) -> Any:
@@ -53,7 +58,8 @@ class ArmWorld:
         """Pixels whose ray an arm can trace to the surface: per prediction, from its depth (default), or
         valid pixels reachable in the scene's true depth."""
         if self.mask_from == "predicted":
-            return lambda prediction: reachability_mask(frame.camera, prediction.depth, self.cfgs)
+            return lambda prediction: predicted_reachability_mask(frame.camera, prediction.depth, prediction.variance,
+                                                                  self.cfgs, self.margin_std)
         return valid_depth(frame) & reachability_mask(frame.camera, np.asarray(frame.depth, dtype=np.float64),
                                                       self.cfgs)
 

@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from probemde_core.arm.body import DepthMapTissue
+from probemde_core.arm.body import DepthMapTissue, seen_tissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
@@ -142,7 +142,7 @@ class ArmDriver(Node):
     def tissue(self) -> DepthMapTissue:
         """The latest predicted depth as the tissue the tube bodies are checked against (once ready())."""
         h, w = self.depth.shape
-        return DepthMapTissue(self.camera.scaled(w, h), self.depth)
+        return seen_tissue(self.camera.scaled(w, h), self.depth, self.cfgs)
 
     def on_targets(self, msg: PointCloud2) -> None:
         if not self.ready():
