@@ -85,14 +85,14 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     out = tmp_path / "arm"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
-               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
     # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration
     assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0, 3.0]
     assert doc["config"]["planner_config"]["lookahead"] == {"relative": True}   # the option chosen for arm touches
     assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
-    assert doc["config"]["arm_margin_std"] == 0.5
+    assert doc["config"]["arm_margin_std"] == 0.5 and doc["config"]["arm_stop_depths"] is True
     seconds = doc["probing_seconds"]["random"]["mean"]
     assert seconds[0] == 0.0 and seconds[1] > 1.0 and seconds[2] == seconds[1]   # probes take simulated seconds
     md = (out / "b.md").read_text()

@@ -326,3 +326,25 @@ def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world
     assert np.isfinite(deep_rows).all(1).sum() >= ok.sum() - 1                        # the retry still touches
     with pytest.raises(ProbeMDEError, match="approach must be one of standoff, ray"):
         ArmTouch(scene, frame.camera, approach="fast")
+
+
+def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world, mask):
+    scene, frame = world
+    px = np.asarray(pick(mask, 10, seed=3), dtype=np.float64)
+    shallow = np.asarray(frame.depth, dtype=np.float64) - 2e-3         # a prediction 2 mm too shallow: body stops
+    rows = {}
+    for stop_depths in (False, True):
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(6), stop_depths=stop_depths)
+        touch.see(shallow)
+        rows[stop_depths] = (touch(px), touch.results)
+    (plain, results), (with_stops, again) = rows[False], rows[True]
+    assert [r.status for r in results] == [r.status for r in again]   # the same probes; only the rows differ
+    by_pixel = {tuple(r.pixel): r for r in results}
+    stops = [i for i, p in enumerate(px) if by_pixel[tuple(p)].status == "safety_stop"]
+    assert stops, [r.status for r in results]
+    for i in stops:
+        assert np.isnan(plain[i]).all()
+        u, v, depth = with_stops[i]
+        assert (u, v) == tuple(px[i]) and shallow[int(v), int(u)] < depth < frame.depth[int(v), int(u)] + 1e-3
+    others = [i for i in range(len(px)) if i not in stops]
+    np.testing.assert_array_equal(plain[others], with_stops[others])

@@ -708,12 +708,15 @@ class ArmTouch:
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
     APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
     controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
-    (predicted) depth map before each batch, as the benchmark and the arm driver do.
+    (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
+    gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
-                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff"):
+                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
+                 stop_depths: bool = False):
         self.scene, self.camera = scene, camera
+        self.stop_depths = bool(stop_depths)
         self.order, self.approach = check_order(order), check_approach(approach)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
@@ -765,4 +768,6 @@ class ArmTouch:
             if res.status == "contact" and res.measured_uv is not None and \
                     self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
                 out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)
+            elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
+                out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
         return out

@@ -8,7 +8,8 @@ scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give
 against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering);
 ``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth.
 ``margin_std`` > 0 keeps the predicted mask to pixels also reached in the depth that many predicted standard
-deviations shallower (workspace.predicted_reachability_mask).
+deviations shallower (workspace.predicted_reachability_mask). ``stop_depths``: a safety stop gives the depth
+the tip stopped at, on its pixel, as a touch (the surface lies at least that deep; an experiment, off by default).
 """
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ class ArmWorld:
     name = "arm_touch"
 
     def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
-                 order: str = "travel", approach: str = "standoff", margin_std: float = 0.0):
+                 order: str = "travel", approach: str = "standoff", margin_std: float = 0.0,
+                 stop_depths: bool = False):
         if not margin_std >= 0.0:
             raise ProbeMDEError(f"margin_std must be >= 0, got {margin_std}")
         if mask_from not in ("predicted", "ground_truth"):
@@ -46,6 +48,7 @@ class ArmWorld:
         self.seed = int(seed)
         self.mask_from = mask_from
         self.margin_std = float(margin_std)
+        self.stop_depths = bool(stop_depths)
         self._scenes: dict[int, tuple[Any, AirwayScene]] = {}     # id(frame) -> (frame, scene), one at a time
 
     def render(self, seed: int, width: int, height: int) -> Any:
@@ -66,4 +69,5 @@ class ArmWorld:
     def toucher(self, frame: Any, strategy: str) -> Toucher:
         scene = self._scenes[id(frame)][1]
         rng = np.random.default_rng([self.seed, int(scene.params["seed"]), zlib.crc32(strategy.encode())])
-        return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach)
+        return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach,
+                        stop_depths=self.stop_depths)

@@ -103,6 +103,9 @@ def register(subparsers) -> None:
     p.add_argument("--arm-margin-std", metavar="K", type=non_negative_float, default=0.0,
                    help="with --probe arm and the predicted mask: keep only pixels an arm also reaches in the "
                         "predicted depth made K predicted standard deviations shallower (default 0: the mean alone)")
+    p.add_argument("--arm-stop-depths", action="store_true",
+                   help="with --probe arm: a probe that ends in a safety stop gives the depth its tip stopped at as "
+                        "a touch (the surface lies at least that deep; an experiment: counted as a contact)")
     p.add_argument("--arm-order", choices=("travel", "given"), default="travel",
                    help="with --probe arm: probe each batch in the order that turns the tubes least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
@@ -173,14 +176,15 @@ def run(args: argparse.Namespace) -> int:
 
         world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
                          mask_from=args.arm_mask, order=args.arm_order, approach=args.arm_approach,
-                         margin_std=args.arm_margin_std)
+                         margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
         extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arm_approach": args.arm_approach, "arms": args.arms,
-                                               "arm_margin_std": args.arm_margin_std}
+                                               "arm_margin_std": args.arm_margin_std,
+                                               "arm_stop_depths": args.arm_stop_depths}
                                               if args.probe == "arm" else {})},
         world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain)
     doc = result.to_json()

@@ -1,0 +1,90 @@
+"""Where the arms' probes fail against how wrong the prediction was there: is a tube-body safety stop a probe
+whose true surface lies deeper than the predicted one (the tip goes on past it and drags the tubes into the
+predicted walls), shallower, or neither?
+
+    python -m bench.stop_causes [--seeds 100000:100012] [--targets 25] [--weights DIR]
+
+Per validation scene: the arm ensemble's prediction from the image alone, ``--targets`` random pixels of its
+reach mask (both arms, tube-body check), probed once each by fresh simulated arms that check their bodies against
+that prediction (as the benchmark's first iteration). For every probe: how it ended and the depth error
+gt - predicted at its pixel (positive: the surface is deeper than predicted). Pooled over the scenes.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+
+import numpy as np
+
+from probemde_core.arm.world import ArmWorld
+from probemde_core.ensemble import Ensemble, arm_touch_weights
+
+#: (stop depth - predicted, gt - stop depth) of every safety stop, in m along z (filled by scene_probes)
+STOP_DEPTHS: list[tuple[float, float]] = []
+#: |gt - predicted| above this counts as a wrong prediction at the pixel (m)
+WRONG_M = 0.5e-3
+
+
+def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int) -> list[tuple[str, float, float]]:
+    """(outcome, gt - predicted depth at the pixel in m, the same in predicted std) for each probe of one scene."""
+    w, h = ensemble.resolution
+    frame = world.render(seed, w, h)
+    prediction = ensemble.predict(np.asarray(frame.rgb), np.zeros((0, 3)), gradient=False)
+    v, u = np.nonzero(world.allowed(frame)(prediction))
+    if not len(u):
+        return []
+    pick = np.random.default_rng(seed).choice(len(u), size=min(targets, len(u)), replace=False)
+    touch = world.toucher(frame, "stop_causes")
+    touch.see(prediction.depth)
+    touch(np.stack([u[pick], v[pick]], axis=1).astype(np.float64))
+    gt = np.asarray(frame.depth, dtype=np.float64)
+    std = np.sqrt(np.asarray(prediction.variance, dtype=np.float64))
+    out = []
+    for r in touch.results:
+        col, row = int(round(r.pixel[0])), int(round(r.pixel[1]))
+        name = f"safety_stop ({r.safety_stop})" if r.status == "safety_stop" else r.status
+        error = float(gt[row, col] - prediction.depth[row, col])
+        out.append((name, error, error / float(std[row, col])))
+        if r.status == "safety_stop" and len(r.tip_path_m) and r.ray_m is not None:
+            z = float(np.asarray(r.tip_path_m)[-1] @ np.asarray(r.ray_m)) * float(np.asarray(r.ray_m)[2])
+            STOP_DEPTHS.append((z - float(prediction.depth[row, col]), gt[row, col] - z))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="100000:100012", help="validation scene seeds lo:hi (default 100000:100012)")
+    p.add_argument("--targets", type=int, default=25, help="random reachable targets per scene (default 25)")
+    p.add_argument("--weights", default=None, help="ensemble (default: the one that reads arm touches)")
+    a = p.parse_args(argv)
+    lo, hi = (int(x) for x in a.seeds.split(":"))
+    ensemble = Ensemble.load(a.weights or arm_touch_weights())
+    world = ArmWorld(seed=0)
+    rows = [r for seed in range(lo, hi) for r in scene_probes(ensemble, world, seed, a.targets)]
+    w, h = ensemble.resolution
+    print(f"{hi - lo} validation scenes {lo}-{hi - 1}, {a.targets} random targets each from the predicted reach, "
+          f"{w}x{h}, both arms, body check; {platform.machine()} CPU, {datetime.date.today().isoformat()}")
+    print("| outcome | probes | gt − predicted, median mm | 10–90 % mm | deeper by > 0.5 mm | shallower by > 0.5 mm "
+          "| in predicted std, median | 10–90 % |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name in sorted({n for n, *_ in rows}):
+        e = np.asarray([x for n, x, _ in rows if n == name]) * 1e3
+        z = np.asarray([x for n, _, x in rows if n == name])
+        lo10, hi90 = np.percentile(e, [10, 90])
+        z10, z90 = np.percentile(z, [10, 90])
+        print(f"| {name} | {len(e)} | {np.median(e):+.2f} | {lo10:+.2f} to {hi90:+.2f} | "
+              f"{100 * np.mean(e > WRONG_M * 1e3):.0f} % | {100 * np.mean(e < -WRONG_M * 1e3):.0f} % | "
+              f"{np.median(z):+.2f} | {z10:+.2f} to {z90:+.2f} |")
+    if STOP_DEPTHS:
+        past, short = (np.asarray(x) * 1e3 for x in zip(*STOP_DEPTHS))
+        print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm (10-90 % {np.percentile(past, 10):+.2f}"
+              f" to {np.percentile(past, 90):+.2f}) past the predicted surface, {np.median(short):.2f} mm "
+              f"({np.percentile(short, 10):+.2f} to {np.percentile(short, 90):+.2f}) short of the true one (z)")
+    print(f"command: python -m bench.stop_causes --seeds {a.seeds} --targets {a.targets}"
+          + (f" --weights {a.weights}" if a.weights else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
