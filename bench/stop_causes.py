@@ -20,27 +20,27 @@ import numpy as np
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble, arm_touch_weights
 
-#: (stop depth - predicted, gt - stop depth) of every safety stop, in m along z (filled by scene_probes)
-STOP_DEPTHS: list[tuple[float, float]] = []
 #: |gt - predicted| above this counts as a wrong prediction at the pixel (m)
 WRONG_M = 0.5e-3
 
 
-def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int) -> list[tuple[str, float, float]]:
-    """(outcome, gt - predicted depth at the pixel in m, the same in predicted std) for each probe of one scene."""
+def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int
+                 ) -> tuple[list[tuple[str, float, float]], list[tuple[float, float]]]:
+    """(outcome, gt - predicted depth at the pixel in m, the same in predicted std) for each probe of one scene,
+    and (true tip's z at the stop - predicted, gt - that z) in m for each safety stop."""
     w, h = ensemble.resolution
     frame = world.render(seed, w, h)
     prediction = ensemble.predict(np.asarray(frame.rgb), np.zeros((0, 3)), gradient=False)
     v, u = np.nonzero(world.allowed(frame)(prediction))
     if not len(u):
-        return []
+        return [], []
     pick = np.random.default_rng(seed).choice(len(u), size=min(targets, len(u)), replace=False)
     touch = world.toucher(frame, "stop_causes")
     touch.see(prediction.depth)
     touch(np.stack([u[pick], v[pick]], axis=1).astype(np.float64))
     gt = np.asarray(frame.depth, dtype=np.float64)
     std = np.sqrt(np.asarray(prediction.variance, dtype=np.float64))
-    out = []
+    out, stops = [], []
     for r in touch.results:
         col, row = int(round(r.pixel[0])), int(round(r.pixel[1]))
         name = f"safety_stop ({r.safety_stop})" if r.status == "safety_stop" else r.status
@@ -48,8 +48,8 @@ def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int) -> list[tup
         out.append((name, error, error / float(std[row, col])))
         if r.status == "safety_stop" and len(r.tip_path_m) and r.ray_m is not None:
             z = float(np.asarray(r.tip_path_m)[-1] @ np.asarray(r.ray_m)) * float(np.asarray(r.ray_m)[2])
-            STOP_DEPTHS.append((z - float(prediction.depth[row, col]), gt[row, col] - z))
-    return out
+            stops.append((z - float(prediction.depth[row, col]), gt[row, col] - z))
+    return out, stops
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,7 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = (int(x) for x in a.seeds.split(":"))
     ensemble = Ensemble.load(a.weights or arm_touch_weights())
     world = ArmWorld(seed=0)
-    rows = [r for seed in range(lo, hi) for r in scene_probes(ensemble, world, seed, a.targets)]
+    rows, stop_gaps = [], []
+    for seed in range(lo, hi):
+        probes, stops = scene_probes(ensemble, world, seed, a.targets)
+        rows += probes
+        stop_gaps += stops
     w, h = ensemble.resolution
     print(f"{hi - lo} validation scenes {lo}-{hi - 1}, {a.targets} random targets each from the predicted reach, "
           f"{w}x{h}, both arms, body check; {platform.machine()} CPU, {datetime.date.today().isoformat()}")
@@ -76,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {len(e)} | {np.median(e):+.2f} | {lo10:+.2f} to {hi90:+.2f} | "
               f"{100 * np.mean(e > WRONG_M * 1e3):.0f} % | {100 * np.mean(e < -WRONG_M * 1e3):.0f} % | "
               f"{np.median(z):+.2f} | {z10:+.2f} to {z90:+.2f} |")
-    if STOP_DEPTHS:
-        past, short = (np.asarray(x) * 1e3 for x in zip(*STOP_DEPTHS))
+    if stop_gaps:
+        past, short = (np.asarray(x) * 1e3 for x in zip(*stop_gaps))
         print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm (10-90 % {np.percentile(past, 10):+.2f}"
               f" to {np.percentile(past, 90):+.2f}) past the predicted surface, {np.median(short):.2f} mm "
               f"({np.percentile(short, 10):+.2f} to {np.percentile(short, 90):+.2f}) short of the true one (z)")

@@ -257,8 +257,9 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
 def predicted_reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, variance_m2: np.ndarray | None = None,
                                 cfg: ArmConfigs | None = None, margin_std: float = 0.0) -> np.ndarray:
     """reachability_mask in a predicted depth, and with ``margin_std`` > 0 also in that depth made ``margin_std``
-    predicted standard deviations shallower: a wall nearer than predicted is what stops a tube body, so the
-    planners keep to pixels an arm reaches either way (bench.reach_precision measures the trade)."""
+    predicted standard deviations shallower: tissue nearer than predicted makes a pixel unreachable (it is felt on
+    the approach), so the planners keep to pixels an arm reaches either way (bench.reach_precision measures the
+    trade; it does not prevent the tube-body stops, whose surface lies deeper than predicted: bench.stop_causes)."""
     mask = reachability_mask(camera, depth_m, cfg)
     if margin_std > 0.0:
         if variance_m2 is None:

@@ -149,4 +149,3 @@ def _check_only(settings: TrainSettings) -> None:
     unknown = sorted(set(settings.only) - set(names))
     if unknown:
         raise ProbeMDEError(f"--models: {', '.join(unknown)} not among this run's models ({', '.join(names)})")
-
