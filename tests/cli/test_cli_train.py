@@ -1,4 +1,5 @@
-"""`probemde train` from the command line: a missing dataset or an unknown model is one line, not a traceback.
+"""`probemde train` from the command line: a missing dataset, an unknown model or a bad option is one line, not a
+traceback.
 
 Training itself (no CLI) is tested in tests/core/test_training.py."""
 import pytest
@@ -21,3 +22,11 @@ def test_cli_train_names_an_unknown_model_before_loading_data(tmp_path, capsys):
         main(args + ["--models", " , "])
     assert exc.value.code == 2
     assert "expected model names" in capsys.readouterr().err
+
+
+def test_cli_train_refuses_a_negative_save_interval(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o"), "--save-every", "-5"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--save-every" in err and "Traceback" not in err

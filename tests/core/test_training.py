@@ -139,6 +139,27 @@ def test_interrupted_run_resumes_to_identical_weights(data, tmp_path):
     assert len(list((resumed / "resume").glob("member_0.e*.safetensors"))) == 1
 
 
+def test_a_run_killed_within_an_epoch_resumes_there_to_identical_weights(data, tmp_path):
+    s = tiny_settings(members=1, rgb_only=False, epochs=2)
+    straight = train(data, tmp_path / "straight", s, log=_quiet)
+    resumed = tmp_path / "resumed"
+    every_batch = replace(s, save_every_s=1e-9)          # a state after every batch (default: every 600 s)
+    batches_per_epoch = 8 * 3 // 4
+    _Interrupt.count = 0
+    with pytest.raises(KeyboardInterrupt):               # dies at the 4th batch of epoch 2, before its state
+        train(data, resumed, every_batch, progress=_Interrupt(batches_per_epoch + 4), log=_quiet)
+    state = json.loads((resumed / "resume" / "member_0.json").read_text())
+    assert (state["epoch"], state["batches"]) == (1, 3) and state["partial"]["samples"] == 3 * 4
+    msgs = []
+    again = train(data, resumed, every_batch, log=msgs.append)
+    assert any("resuming in epoch 2 after batch 3" in m for m in msgs)
+    torch.testing.assert_close(_weights(resumed, "member_0"), _weights(tmp_path / "straight", "member_0"),
+                               rtol=0, atol=0)
+    losses = [[h["train_loss"] for h in r["models"][0]["history"]] for r in (straight, again)]
+    assert losses[0] == losses[1]                        # epoch 2's loss includes the batches before the kill
+    assert [p.name for p in (resumed / "resume").glob("member_0.*.safetensors")] == ["member_0.e2.safetensors"]
+
+
 def test_models_trained_apart_then_joined_equal_one_run(data, tmp_path):
     s = tiny_settings(members=2, rgb_only=False, epochs=1)
     straight = tmp_path / "straight"

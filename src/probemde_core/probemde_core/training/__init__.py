@@ -13,10 +13,12 @@ Output directory::
     member_<k>.safetensors / .json     kept weights + config of member k
     rgb_only.safetensors / .json       the "No Sparse Ground-Truth" model
     training_log.json                  per-epoch train / val loss of every model
-    resume/<model>.json + .e<N>.safetensors   per-epoch state (model, Adam, best weights)
+    resume/<model>.json + .e<N>[.b<M>].safetensors   state after N epochs [and M batches of the next]
+                                       (model, Adam, best weights)
 
-After every epoch the state is written atomically (tensors first, then the JSON that points at
-them), so an interrupted run resumes from its last finished epoch with identical results.
+After every epoch, and within one every ``save_every_s`` of training (single-process runs), the
+state is written atomically (tensors first, then the JSON that points at them), so an interrupted
+run resumes where that state was written with identical results.
 
 Distributed: under ``torchrun`` (WORLD_SIZE > 1) each global batch is split across ranks and the
 per-image losses are weighted so that DistributedDataParallel's gradient average equals the

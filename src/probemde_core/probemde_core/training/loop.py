@@ -128,6 +128,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=settings.lr)
     history: list[dict] = []
     start, best_val, best_epoch = 0, math.inf, -1
+    done, partial = 0, {}                          # batches of epoch start + 1 already trained (a mid-epoch state)
     best = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if state is not None:
         t = state["_tensors"]
@@ -136,23 +137,33 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
         _load_optimizer(opt, t, state["optimizer"])
         start, best_val, best_epoch = int(state["epoch"]), float(state["best_val_loss"]), int(state["best_epoch"])
         history = list(state["history"])
+        done, partial = int(state.get("batches", 0)), dict(state.get("partial", {}))
         if start < settings.epochs:
-            log(f"{name}: resuming after epoch {start} (best val {best_val:.5f} at epoch {best_epoch})")
+            where = f"in epoch {start + 1} after batch {done}" if done else f"after epoch {start}"
+            log(f"{name}: resuming {where} (best val {best_val:.5f} at epoch {best_epoch})")
     net = model
     if d.active:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
     autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16)
                 if resolve_precision(settings.precision, device) == "bf16" else nullcontext())
     n_samples = len(train.bank)
+    # within-epoch states need no collective: single-process runs only (DDP epochs are short)
+    save_every_s = settings.save_every_s if d.world == 1 else 0.0
     for epoch in range(start, settings.epochs):
-        t0 = time.perf_counter()
+        skip = done if epoch == start else 0
+        earlier_s = float(partial.get("seconds", 0.0)) if skip else 0.0
+        t0 = last_save = time.perf_counter()
         order = np.random.default_rng([seed, epoch]).permutation(n_samples)
         batches = _batches(order, settings.batch_size, d.world)
         bar = progress(total=len(batches), desc=f"{name} epoch {epoch + 1}/{settings.epochs}", unit="batch") \
             if (progress and d.is_main) else None
         total, count = 0.0, 0
+        if skip and d.is_main:
+            total, count = float(partial.get("loss_sum", 0.0)), int(partial.get("samples", 0))
+        if bar is not None and skip:
+            bar.update(skip)
         net.train()
-        for gb in batches:
+        for b, gb in enumerate(batches[skip:], start=skip + 1):
             mine = gb[d.rank::d.world]
             rgb, s, gt = _inputs(train, mine, device, layout)
             with autocast:
@@ -169,6 +180,13 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{total / count:.4f}")
+            now = time.perf_counter()
+            if save_every_s > 0 and now - last_save >= save_every_s and b < len(batches):
+                _save_state(out, name, epoch, model, opt, best,
+                            {"run_key": run_key, "best_val_loss": best_val, "best_epoch": best_epoch,
+                             "history": history}, batches=b,
+                            partial={"loss_sum": total, "samples": count, "seconds": earlier_s + now - t0})
+                last_save = time.perf_counter()
         if bar is not None:
             bar.close()
         total, count = d.all_sum([total, float(count)])
@@ -180,7 +198,7 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
         if improved:
             best_val, best_epoch = val_loss, epoch + 1
             best = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        secs = time.perf_counter() - t0
+        secs = earlier_s + time.perf_counter() - t0
         history.append({"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss, "seconds": secs,
                         "samples": int(count)})
         log(f"{name} epoch {epoch + 1}/{settings.epochs}: train {train_loss:.5f}  val {val_loss:.5f}"

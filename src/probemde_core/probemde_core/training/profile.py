@@ -58,11 +58,14 @@ class TrainSettings:
                                       # 64 and 128 px, epochs ~1.1x (docs/BENCHMARKS.md); equal up to rounding
     only: tuple[str, ...] | None = None   # train just these of the run's models (e.g. one per core or machine);
                                           # the ensemble index is written by a run that covers all of them
+    save_every_s: float = 600.0       # also write the resumable state within an epoch this often (s of training;
+                                      # 0: after epochs only), so a killed long epoch loses at most this much
 
     def run_key(self) -> dict:
         """What must match to resume a model's state (epochs, device and member count may change)."""
         d = asdict(self)
-        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate", "only", "channels_last"):
+        for k in ("epochs", "device", "members", "rgb_only", "threads", "calibrate", "only", "channels_last",
+                  "save_every_s"):
             d.pop(k)
         d["resolution"] = list(self.resolution)
         return d

@@ -1,4 +1,5 @@
-"""Resumable per-model state: model, Adam and best weights written atomically after every epoch."""
+"""Resumable per-model state: model, Adam and best weights written atomically after every epoch (and, with
+``batches`` > 0, within one: the batches of the next epoch already trained and their running loss)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -30,16 +31,19 @@ def _state_paths(out: Path, name: str) -> Path:
 
 
 def _save_state(out: Path, name: str, epoch: int, model: DepthUNet, opt: torch.optim.Optimizer,
-                best: dict[str, torch.Tensor], info: dict) -> None:
-    """Atomically record the state after ``epoch`` finished epochs: tensors first, then the JSON."""
+                best: dict[str, torch.Tensor], info: dict, batches: int = 0, partial: dict | None = None) -> None:
+    """Atomically record the state after ``epoch`` finished epochs and ``batches`` batches of the next (with
+    ``partial``: its running loss sum, sample count and seconds so far): tensors first, then the JSON."""
     opt_t, opt_meta = _optimizer_tensors(opt)
     tensors = {**{f"model.{k}": v for k, v in model.state_dict().items()},
                **{f"best.{k}": v for k, v in best.items()}, **opt_t}
-    weights = out / "resume" / f"{name}.e{epoch}.safetensors"
+    weights = out / "resume" / (f"{name}.e{epoch}.b{batches}.safetensors" if batches else
+                                f"{name}.e{epoch}.safetensors")
     save_tensors(weights, tensors)
     js = _state_paths(out, name)
     old = read_json(js).get("tensors") if js.is_file() else None
-    write_json(js, {"format": STATE_FORMAT, "model": name, "epoch": epoch, "tensors": weights.name,
+    within = {"batches": int(batches), "partial": dict(partial or {})} if batches else {}
+    write_json(js, {"format": STATE_FORMAT, "model": name, "epoch": epoch, **within, "tensors": weights.name,
                     "tensors_sha256": file_sha256(weights), "optimizer": opt_meta, **info})
     if old and old != weights.name:
         (out / "resume" / old).unlink(missing_ok=True)

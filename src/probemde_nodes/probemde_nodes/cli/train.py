@@ -8,7 +8,7 @@ from probemde_core.io_utils import write_json
 from probemde_core.training import PROFILES, settings_from_profile
 from probemde_core.training.profile import load_touch_noise
 
-from .common import add_json_option, positive_int, progress
+from .common import add_json_option, non_negative_float, positive_int, progress
 
 
 def register(sub) -> None:
@@ -17,8 +17,9 @@ def register(sub) -> None:
         description="Train K ensemble members (different seeds, same data) and the RGB-only 'No Sparse "
                     "Ground-Truth' model on a dataset from `probemde generate` / `probemde import`, keeping "
                     "each model's weights of the epoch with the lowest validation loss. Re-running the same "
-                    "command resumes after the last finished epoch. Runs under torchrun for several "
-                    "processes/GPUs (DistributedDataParallel; the global batch is split across ranks).",
+                    "command resumes where it stopped (after the last epoch, or within one: --save-every). "
+                    "Runs under torchrun for several processes/GPUs (DistributedDataParallel; the global batch "
+                    "is split across ranks).",
         epilog="Example: probemde train --data data/cpu --out out/ensemble --profile cpu")
     p.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset directory (with manifest.json)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
@@ -42,6 +43,9 @@ def register(sub) -> None:
     p.add_argument("--threads", type=positive_int, default=None, metavar="N",
                    help="CPU threads for torch (default: torch's choice)")
     p.add_argument("--no-rgb-only", action="store_true", help="skip the RGB-only baseline model")
+    p.add_argument("--save-every", type=non_negative_float, default=None, metavar="SECONDS",
+                   help="also write the resumable state within an epoch every SECONDS of training, so a killed "
+                        "run loses at most that much (default 600; 0: after whole epochs only; one process only)")
     p.add_argument("--models", type=_model_names, default=None, metavar="NAMES",
                    help="train only these of the run's models, comma-separated (member_0 ... member_<K-1>, "
                         "rgb_only), e.g. one process per core into the same --out; the ensemble is written by the "
@@ -74,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads, rgb_only=False if args.no_rgb_only else None,
         touch_noise=None if args.touch_noise is None else load_touch_noise(
             None if args.touch_noise == "none" else args.touch_noise),
-        heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models)
+        heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models,
+        save_every_s=args.save_every)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0
