@@ -153,6 +153,7 @@ def test_a_run_killed_within_an_epoch_resumes_there_to_identical_weights(data, t
     msgs = []
     again = train(data, resumed, every_batch, log=msgs.append)
     assert any("resuming in epoch 2 after batch 3" in m for m in msgs)
+    assert any("epoch 2/2: state saved after batch 5/6" in m for m in msgs)   # said in the log
     torch.testing.assert_close(_weights(resumed, "member_0"), _weights(tmp_path / "straight", "member_0"),
                                rtol=0, atol=0)
     losses = [[h["train_loss"] for h in r["models"][0]["history"]] for r in (straight, again)]

@@ -186,6 +186,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
                             {"run_key": run_key, "best_val_loss": best_val, "best_epoch": best_epoch,
                              "history": history}, batches=b,
                             partial={"loss_sum": total, "samples": count, "seconds": earlier_s + now - t0})
+                log(f"{name} epoch {epoch + 1}/{settings.epochs}: state saved after batch {b}/{len(batches)} "
+                    f"(train {total / max(count, 1):.5f} so far)")
                 last_save = time.perf_counter()
         if bar is not None:
             bar.close()
