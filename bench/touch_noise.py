@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from probemde_core.arm.config import load_arm_configs
-from probemde_core.arm.probe import ArmTouch
+from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.render import render_frame

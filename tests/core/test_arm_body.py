@@ -8,7 +8,7 @@ from probemde_core.arm.body import (DepthMapTissue, body_axis, body_penetration_
                                     controller_limit_m, decisive_distance_m, seen_tissue)
 from probemde_core.arm.config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
-from probemde_core.arm.probe import ArmTouch
+from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from probemde_core.arm.body import DepthMapTissue, body_penetration_m
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import detect_contact
-from probemde_core.arm.probe import STATUSES, ArmTouch, SimulatedArm, probe
+from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
+from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.safety import path_length_from
 from probemde_core.arm.workspace import arm_workspace, assign_arms, predicted_reachability_mask, reachability_mask
 from probemde_core.config import split_seed_ranges

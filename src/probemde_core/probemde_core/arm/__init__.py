@@ -10,7 +10,8 @@
   union over arms), ``assign_arms`` (which arm a target goes to).
 - ``contact``: capacitance signal and threshold + debounce detection.
 - ``safety``: penetration stop and joint-limit checks.
-- ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult, and ``ArmTouch``, the arms as a touch sensor.
+- ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult (the controller and the simulated arm).
+- ``touch``: ``ArmTouch``, the arms as a touch sensor (targets to arms, batches in travel order).
 - ``world``: ``ArmWorld``, the benchmark's world whose touches are arm probes.
 """
 from importlib import import_module
@@ -21,8 +22,8 @@ from .config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
 #: CLI that only parses --arms) stays light
 _LAZY = {**dict.fromkeys(("CapacitanceSensor", "contact_signal_pf", "detect_contact"), "contact"),
          **dict.fromkeys(("ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics"), "kinematics"),
-         **dict.fromkeys(("STATUSES", "ArmTouch", "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe"),
-                         "probe"),
+         **dict.fromkeys(("STATUSES", "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe"), "probe"),
+         "ArmTouch": "touch",
          **dict.fromkeys(("Workspace", "arm_workspace", "assign_arms", "reachability_mask",
                              "predicted_reachability_mask"), "workspace")}
 

@@ -21,13 +21,11 @@ import torch
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig, load_arm_config
-from .body import (DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m,
-                   seen_tissue)
+from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m
 from .contact import CapacitanceSensor, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, penetration_m, within_joint_limits
-from .ordering import check_order, start_rotations, travel_order
-from .workspace import ArmConfigs, Workspace, arm_workspace, as_configs, assign_arms, ray_samples_m, wrap_angle
+from .workspace import Workspace, arm_workspace, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 #: what a safety stop prevented: the tip pressing past its limit, or a tube body pressing into the known tissue
@@ -666,108 +664,3 @@ class _ProbeRun:
         res.measured_uv = (float(uv_m[0, 0]), float(uv_m[0, 1]))
         res.depth_m = float(z[0])
         res.gt_depth_m = ground_truth_depth(self.scene, self.camera, uv_m[0]) if np.isfinite(uv_m).all() else math.nan
-
-
-def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray,
-                assigned: np.ndarray) -> np.ndarray:
-    """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
-    targets in the order that turns its tubes least from where they are (arm.ordering)."""
-    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-    order: list[int] = []
-    for k, arm in enumerate(arms):
-        mine = np.nonzero(np.asarray(assigned) == k)[0]
-        if len(mine) > 1:
-            cand = start_rotations(arm.ws, camera, px[mine], arm.cfg)
-            mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
-        order.extend(mine.tolist())
-    return np.asarray(order, dtype=np.int64)
-
-
-def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                   order: str = "travel") -> np.ndarray:
-    """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
-    ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
-    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-    if check_order(order) == "given" or len(px) < 2:
-        return np.arange(len(px))
-    return batch_order(arms, camera, px, assigned)
-
-
-class ArmTouch:
-    """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
-    on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
-
-    Built from (scene, camera, arm config(s), rng): ``cfg`` is one ArmConfig, a sequence (one SimulatedArm each,
-    with its own model errors and tube state, drawn from ``rng`` in order), or None for every arm of the system
-    (config.DEFAULT_ARMS: right and left). Each pixel goes to an arm that reaches its ray
-    (workspace.assign_arms). The arms probe one after another, never at once, so ``simulated_s`` is the sum of
-    every probe's duration. A row holds the re-projected measured pixel and depth on contact, NaN on any failure
-    (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
-    ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
-    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
-    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
-    APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
-    controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
-    (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
-    gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.
-    """
-
-    def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
-                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
-                 stop_depths: bool = False):
-        self.scene, self.camera = scene, camera
-        self.stop_depths = bool(stop_depths)
-        self.order, self.approach = check_order(order), check_approach(approach)
-        self.rng = rng if rng is not None else np.random.default_rng()
-        self.cfgs = as_configs(cfg)
-        self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
-        self.results: list[ProbeResult] = []
-        self.tissue: Tissue | None = None
-
-    def see(self, depth_m: np.ndarray) -> None:
-        """Check the tube bodies against the surface of this depth map (H, W) (m, e.g. the planner's prediction;
-        any resolution of the camera's view) from now on."""
-        d = np.asarray(depth_m, dtype=np.float64)
-        self.tissue = seen_tissue(self.camera.scaled(d.shape[1], d.shape[0]), d, self.cfgs)
-
-    @property
-    def arm(self) -> SimulatedArm:
-        """The first arm (the only one when built from one config)."""
-        return self.arms[0]
-
-    @property
-    def simulated_s(self) -> float:
-        """Simulated seconds of probing so far (every probe's duration, failed ones included; arms in turn)."""
-        return float(sum(r.duration_s for r in self.results))
-
-    def assign(self, pixels: np.ndarray) -> np.ndarray:
-        """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms): after ``see``, one
-        whose run covers the seen depth there with its body clear, where there is one."""
-        return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs,
-                           tissue=self.tissue)
-
-    def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
-        """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
-                              self.order)
-
-    def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
-        """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
-        k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
-        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach)
-        self.results.append(res)
-        return res
-
-    def __call__(self, pixels: np.ndarray) -> np.ndarray:
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        out = np.full((len(px), 3), np.nan)
-        assigned = self.assign(px)
-        for i in self.visiting_order(px, assigned):
-            res = self.probe_pixel(px[i], int(assigned[i]))
-            if res.status == "contact" and res.measured_uv is not None and \
-                    self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
-                out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)
-            elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
-                out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
-        return out

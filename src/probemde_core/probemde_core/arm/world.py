@@ -24,7 +24,8 @@ from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
 from .ordering import check_order
-from .probe import ArmTouch, check_approach
+from .probe import check_approach
+from .touch import ArmTouch
 from .workspace import ArmConfigs, as_configs, predicted_reachability_mask, reachability_mask
 
 

@@ -50,7 +50,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.arm.probe import ArmTouch              # torch, the arm model, the renderer: only when run
+    from probemde_core.arm.touch import ArmTouch              # torch, the arm model, the renderer: only when run
     from probemde_core.render import render_frame
     from probemde_core.scene import AirwayScene
 

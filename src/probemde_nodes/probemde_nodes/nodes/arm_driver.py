@@ -27,7 +27,8 @@ from probemde_core.arm.body import DepthMapTissue, seen_tissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import SimulatedArm, check_approach, probe_target, visiting_order
+from probemde_core.arm.probe import SimulatedArm, check_approach, probe_target
+from probemde_core.arm.touch import visiting_order
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus

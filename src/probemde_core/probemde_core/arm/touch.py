@@ -1,0 +1,119 @@
+"""The simulated arms as a touch sensor (the ``world.Toucher`` the benchmark's ``--probe arm`` mode and the
+sessions use): each pixel sent to an arm that reaches it, batches visited in the order that turns the tubes
+least, one ``probe_target`` per pixel."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..camera import PinholeCamera
+from .body import Tissue, seen_tissue
+from .ordering import check_order, start_rotations, travel_order
+from .probe import ProbeResult, SimulatedArm, check_approach, probe_target
+from .workspace import ArmConfigs, as_configs, assign_arms
+
+
+def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray,
+                assigned: np.ndarray) -> np.ndarray:
+    """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
+    targets in the order that turns its tubes least from where they are (arm.ordering)."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    order: list[int] = []
+    for k, arm in enumerate(arms):
+        mine = np.nonzero(np.asarray(assigned) == k)[0]
+        if len(mine) > 1:
+            cand = start_rotations(arm.ws, camera, px[mine], arm.cfg)
+            mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
+        order.extend(mine.tolist())
+    return np.asarray(order, dtype=np.int64)
+
+
+def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
+                   order: str = "travel") -> np.ndarray:
+    """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
+    ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    if check_order(order) == "given" or len(px) < 2:
+        return np.arange(len(px))
+    return batch_order(arms, camera, px, assigned)
+
+
+class ArmTouch:
+    """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
+    on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
+
+    Built from (scene, camera, arm config(s), rng): ``cfg`` is one ArmConfig, a sequence (one SimulatedArm each,
+    with its own model errors and tube state, drawn from ``rng`` in order), or None for every arm of the system
+    (config.DEFAULT_ARMS: right and left). Each pixel goes to an arm that reaches its ray
+    (workspace.assign_arms). The arms probe one after another, never at once, so ``simulated_s`` is the sum of
+    every probe's duration. A row holds the re-projected measured pixel and depth on contact, NaN on any failure
+    (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
+    ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
+    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
+    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
+    APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
+    controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
+    (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
+    gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.
+    """
+
+    def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
+                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
+                 stop_depths: bool = False):
+        self.scene, self.camera = scene, camera
+        self.stop_depths = bool(stop_depths)
+        self.order, self.approach = check_order(order), check_approach(approach)
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.cfgs = as_configs(cfg)
+        self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
+        self.results: list[ProbeResult] = []
+        self.tissue: Tissue | None = None
+
+    def see(self, depth_m: np.ndarray) -> None:
+        """Check the tube bodies against the surface of this depth map (H, W) (m, e.g. the planner's prediction;
+        any resolution of the camera's view) from now on."""
+        d = np.asarray(depth_m, dtype=np.float64)
+        self.tissue = seen_tissue(self.camera.scaled(d.shape[1], d.shape[0]), d, self.cfgs)
+
+    @property
+    def arm(self) -> SimulatedArm:
+        """The first arm (the only one when built from one config)."""
+        return self.arms[0]
+
+    @property
+    def simulated_s(self) -> float:
+        """Simulated seconds of probing so far (every probe's duration, failed ones included; arms in turn)."""
+        return float(sum(r.duration_s for r in self.results))
+
+    def assign(self, pixels: np.ndarray) -> np.ndarray:
+        """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms): after ``see``, one
+        whose run covers the seen depth there with its body clear, where there is one."""
+        return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs,
+                           tissue=self.tissue)
+
+    def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
+        """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
+                              self.order)
+
+    def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
+        """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
+        k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
+        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach)
+        self.results.append(res)
+        return res
+
+    def __call__(self, pixels: np.ndarray) -> np.ndarray:
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        out = np.full((len(px), 3), np.nan)
+        assigned = self.assign(px)
+        for i in self.visiting_order(px, assigned):
+            res = self.probe_pixel(px[i], int(assigned[i]))
+            if res.status == "contact" and res.measured_uv is not None and \
+                    self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
+                out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)
+            elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
+                out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
+        return out
