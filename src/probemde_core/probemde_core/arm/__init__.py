@@ -22,7 +22,9 @@ from .config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
 #: CLI that only parses --arms) stays light
 _LAZY = {**dict.fromkeys(("CapacitanceSensor", "contact_signal_pf", "detect_contact"), "contact"),
          **dict.fromkeys(("ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics"), "kinematics"),
-         **dict.fromkeys(("STATUSES", "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe"), "probe"),
+         # not the function ``probe``: ``probemde_core.arm.probe`` is its module (probe.probe), or the name would
+         # mean the function before the module's first import and the module after it
+         **dict.fromkeys(("STATUSES", "ProbeResult", "SimulatedArm", "ground_truth_depth"), "probe"),
          "ArmTouch": "touch",
          **dict.fromkeys(("Workspace", "arm_workspace", "assign_arms", "reachability_mask",
                              "predicted_reachability_mask"), "workspace")}
@@ -36,5 +38,5 @@ def __getattr__(name: str):
 __all__ = ["ArmConfig", "DEFAULT_ARMS", "load_arm_config", "load_arm_configs", "assign_arms",
            "CapacitanceSensor", "contact_signal_pf", "detect_contact",
            "ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics", "STATUSES", "ArmTouch",
-           "ProbeResult", "SimulatedArm", "ground_truth_depth", "probe", "Workspace",
+           "ProbeResult", "SimulatedArm", "ground_truth_depth", "Workspace",
            "arm_workspace", "reachability_mask", "predicted_reachability_mask"]
