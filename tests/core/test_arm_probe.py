@@ -349,3 +349,13 @@ def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world
         assert (u, v) == tuple(px[i]) and shallow[int(v), int(u)] < depth < frame.depth[int(v), int(u)] + 1e-3
     others = [i for i in range(len(px)) if i not in stops]
     np.testing.assert_array_equal(plain[others], with_stops[others])
+
+
+def test_every_name_the_arm_package_exports_resolves_to_what_its_module_defines():
+    import importlib
+
+    import probemde_core.arm as arm
+    for name in arm.__all__:
+        value = getattr(arm, name)
+        home = importlib.import_module(value.__module__) if hasattr(value, "__module__") else arm
+        assert getattr(home, name) is value, name
