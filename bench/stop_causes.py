@@ -6,8 +6,9 @@ predicted walls), shallower, or neither?
 
 Per validation scene: the arm ensemble's prediction from the image alone, ``--targets`` random pixels of its
 reach mask (both arms, tube-body check), probed once each by fresh simulated arms that check their bodies against
-that prediction (as the benchmark's first iteration). For every probe: how it ended and the depth error
-gt - predicted at its pixel (positive: the surface is deeper than predicted). Pooled over the scenes.
+that prediction (as the benchmark's first iteration). For every probe: how it ended, the depth error
+gt - predicted at its pixel (positive: the surface is deeper than predicted) and how obliquely its ray meets the
+true surface (the angle to the surface normal). Pooled over the scenes.
 """
 from __future__ import annotations
 
@@ -22,12 +23,24 @@ from probemde_core.ensemble import Ensemble, arm_touch_weights
 
 #: |gt - predicted| above this counts as a wrong prediction at the pixel (m)
 WRONG_M = 0.5e-3
+#: finite-difference step for the true surface's normal (m)
+NORMAL_STEP_M = 2e-5
+
+
+def incidence_deg(scene, ray: np.ndarray, depth_m: float) -> float:
+    """Angle (degrees) between a unit camera ray and the true surface normal where it meets the surface at
+    ``depth_m`` along z: 0 head-on, near 90 grazing."""
+    p = ray * (depth_m / ray[2])
+    steps = np.eye(3) * NORMAL_STEP_M
+    grad = (scene.signed_distance(p + steps) - scene.signed_distance(p - steps)) / (2 * NORMAL_STEP_M)
+    cos = abs(float(grad @ ray)) / max(float(np.linalg.norm(grad)), 1e-12)
+    return float(np.degrees(np.arccos(min(cos, 1.0))))
 
 
 def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int
-                 ) -> tuple[list[tuple[str, float, float]], list[tuple[float, float]]]:
-    """(outcome, gt - predicted depth at the pixel in m, the same in predicted std) for each probe of one scene,
-    and (true tip's z at the stop - predicted, gt - that z) in m for each safety stop."""
+                 ) -> tuple[list[tuple[str, float, float, float]], list[tuple[float, float]]]:
+    """(outcome, gt - predicted depth at the pixel in m, the same in predicted std, incidence in degrees) for
+    each probe of one scene, and (true tip's z at the stop - predicted, gt - that z) in m for each safety stop."""
     w, h = ensemble.resolution
     frame = world.render(seed, w, h)
     prediction = ensemble.predict(np.asarray(frame.rgb), np.zeros((0, 3)), gradient=False)
@@ -45,7 +58,9 @@ def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int
         col, row = int(round(r.pixel[0])), int(round(r.pixel[1]))
         name = f"safety_stop ({r.safety_stop})" if r.status == "safety_stop" else r.status
         error = float(gt[row, col] - prediction.depth[row, col])
-        out.append((name, error, error / float(std[row, col])))
+        angle = incidence_deg(touch.scene, np.asarray(r.ray_m), float(gt[row, col])) \
+            if r.ray_m is not None and np.isfinite(gt[row, col]) else np.nan
+        out.append((name, error, error / float(std[row, col]), angle))
         if r.status == "safety_stop" and len(r.tip_path_m) and r.ray_m is not None:
             z = float(np.asarray(r.tip_path_m)[-1] @ np.asarray(r.ray_m)) * float(np.asarray(r.ray_m)[2])
             stops.append((z - float(prediction.depth[row, col]), gt[row, col] - z))
@@ -70,16 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{hi - lo} validation scenes {lo}-{hi - 1}, {a.targets} random targets each from the predicted reach, "
           f"{w}x{h}, both arms, body check; {platform.machine()} CPU, {datetime.date.today().isoformat()}")
     print("| outcome | probes | gt − predicted, median mm | 10–90 % mm | deeper by > 0.5 mm | shallower by > 0.5 mm "
-          "| in predicted std, median | 10–90 % |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| in predicted std, median | 10–90 % | incidence, median | 10–90 % |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in sorted({n for n, *_ in rows}):
-        e = np.asarray([x for n, x, _ in rows if n == name]) * 1e3
-        z = np.asarray([x for n, _, x in rows if n == name])
+        e = np.asarray([x for n, x, _, _ in rows if n == name]) * 1e3
+        z = np.asarray([x for n, _, x, _ in rows if n == name])
+        angle = np.asarray([x for n, _, _, x in rows if n == name])
         lo10, hi90 = np.percentile(e, [10, 90])
         z10, z90 = np.percentile(z, [10, 90])
+        a10, a50, a90 = np.nanpercentile(angle, [10, 50, 90]) if np.isfinite(angle).any() else (np.nan,) * 3
         print(f"| {name} | {len(e)} | {np.median(e):+.2f} | {lo10:+.2f} to {hi90:+.2f} | "
               f"{100 * np.mean(e > WRONG_M * 1e3):.0f} % | {100 * np.mean(e < -WRONG_M * 1e3):.0f} % | "
-              f"{np.median(z):+.2f} | {z10:+.2f} to {z90:+.2f} |")
+              f"{np.median(z):+.2f} | {z10:+.2f} to {z90:+.2f} | {a50:.0f}° | {a10:.0f}–{a90:.0f}° |")
     if stop_gaps:
         past, short = (np.asarray(x) * 1e3 for x in zip(*stop_gaps))
         print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm (10-90 % {np.percentile(past, 10):+.2f}"
