@@ -2,7 +2,7 @@
 whose true surface lies deeper than the predicted one (the tip goes on past it and drags the tubes into the
 predicted walls), shallower, or neither?
 
-    python -m bench.stop_causes [--seeds 100000:100012] [--targets 25] [--weights DIR]
+    python -m bench.stop_causes [--seeds 100000:100012] [--targets 25] [--weights DIR] [--figure PNG]
 
 Per validation scene: the arm ensemble's prediction from the image alone, ``--targets`` random pixels of its
 reach mask (both arms, tube-body check), probed once each by fresh simulated arms that check their bodies against
@@ -67,11 +67,40 @@ def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int
     return out, stops
 
 
+def save_figure(rows: list[tuple[str, float, float, float]], path: str, title: str) -> None:
+    """Histograms of gt - predicted depth (mm) at the probed pixels, one per outcome, on a shared axis (clipped to
+    the pooled 1st-99th percentile, so the outer bins hold the tails)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    names = sorted({n for n, *_ in rows}, key=lambda n: (n != "contact", n))
+    errors = {n: np.asarray([x for m, x, *_ in rows if m == n]) * 1e3 for n in names}
+    lo, hi = np.percentile(np.concatenate(list(errors.values())), [1, 99])
+    bins = np.linspace(lo, hi, 41)
+    fig, axes = plt.subplots(len(names), 1, figsize=(6.4, 1.6 * len(names) + 0.8), sharex=True)
+    for ax, n in zip(np.atleast_1d(axes), names):
+        e = errors[n]
+        colour = "tab:blue" if n == "contact" else "tab:red" if n.startswith("safety_stop") else "tab:orange"
+        ax.hist(np.clip(e, lo, hi), bins=bins, color=colour, alpha=0.8)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.axvline(float(np.median(e)), color="k", ls="--", lw=0.8)
+        ax.set_ylabel("probes")
+        ax.set_title(f"{n}: {len(e)} probes, median {np.median(e):+.2f} mm", fontsize=9, loc="left")
+    np.atleast_1d(axes)[-1].set_xlabel("true − predicted depth at the probed pixel (mm; > 0: deeper than predicted)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="100000:100012", help="validation scene seeds lo:hi (default 100000:100012)")
     p.add_argument("--targets", type=int, default=25, help="random reachable targets per scene (default 25)")
     p.add_argument("--weights", default=None, help="ensemble (default: the one that reads arm touches)")
+    p.add_argument("--figure", default=None, metavar="PNG", help="also write the error histograms per outcome here")
     a = p.parse_args(argv)
     lo, hi = (int(x) for x in a.seeds.split(":"))
     ensemble = Ensemble.load(a.weights or arm_touch_weights())
@@ -102,8 +131,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm (10-90 % {np.percentile(past, 10):+.2f}"
               f" to {np.percentile(past, 90):+.2f}) past the predicted surface, {np.median(short):.2f} mm "
               f"({np.percentile(short, 10):+.2f} to {np.percentile(short, 90):+.2f}) short of the true one (z)")
+    if a.figure:
+        save_figure(rows, a.figure, f"{hi - lo} validation scenes {lo}-{hi - 1}, {a.targets} random targets each\n"
+                                    f"in the predicted reach, both arms, {w}x{h}; dashed: median")
+        print(f"figure: {a.figure}")
     print(f"command: python -m bench.stop_causes --seeds {a.seeds} --targets {a.targets}"
-          + (f" --weights {a.weights}" if a.weights else ""))
+          + (f" --weights {a.weights}" if a.weights else "") + (f" --figure {a.figure}" if a.figure else ""))
     return 0
 
 
