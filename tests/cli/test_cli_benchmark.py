@@ -57,6 +57,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     (["--strategies", "random", "--figure", "F.png"], "--figure-strategy probemde is not among"),
     (["--planner-option", "probemde.stepsize=0.1", "--iterations", "1"], "no option stepsize"),
     (["--strategies", "random", "--min-gain", "1e-9"], "--min-gain needs probing times"),
+    (["--strategies", "random", "--arm-stop-depths", "--arms", "left"], "--arm-stop-depths, --arms: arm options"),
 ])
 def test_cli_user_errors(weights, tmp_path, capsys, argv, message):
     argv = [a.replace("F.png", str(tmp_path / "f.png")) for a in argv]

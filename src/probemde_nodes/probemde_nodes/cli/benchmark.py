@@ -160,6 +160,12 @@ def run(args: argparse.Namespace) -> int:
         ensure_writable_dir(args.plots)
     if args.min_gain and args.probe != "arm":
         raise ProbeMDEError("--min-gain needs probing times: use it with --probe arm")
+    arm_only = [flag for flag, changed in (
+        ("--arm-mask", args.arm_mask != "predicted"), ("--arm-margin-std", args.arm_margin_std != 0.0),
+        ("--arm-stop-depths", args.arm_stop_depths), ("--arm-order", args.arm_order != "travel"),
+        ("--arm-approach", args.arm_approach != "standoff"), ("--arms", args.arms != "both")) if changed]
+    if arm_only and args.probe != "arm":
+        raise ProbeMDEError(f"{', '.join(arm_only)}: arm options, which need --probe arm (the touches are ideal now)")
     if args.weights is None and args.probe == "arm":
         args.weights = arm_touch_weights()
 
