@@ -52,7 +52,7 @@ class ArmTouch:
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
     ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
-    APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
+    probe.APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
     controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
     (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
     gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.

@@ -48,6 +48,11 @@ def planner_option(text: str) -> tuple[str, str, object]:
     return strategy.strip(), option.strip(), parsed
 
 
+#: the options that act with --probe arm only, and their defaults (a changed one without it is an error)
+ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": 0.0, "arm_stop_depths": False, "arm_order": "travel",
+                "arm_approach": "standoff", "arms": "both"}
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -97,23 +102,23 @@ def register(subparsers) -> None:
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
                         "failed probes count as attempts, not contacts; the noise-aware ensemble and the planner "
                         "options for arm touches, e.g. lookahead.relative=true, unless given)")
-    p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default="predicted",
+    p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default=ARM_DEFAULTS["arm_mask"],
                    help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
                         "system must) or from the true depth (optimistic)")
-    p.add_argument("--arm-margin-std", metavar="K", type=non_negative_float, default=0.0,
+    p.add_argument("--arm-margin-std", metavar="K", type=non_negative_float, default=ARM_DEFAULTS["arm_margin_std"],
                    help="with --probe arm and the predicted mask: keep only pixels an arm also reaches in the "
                         "predicted depth made K predicted standard deviations shallower (default 0: the mean alone)")
     p.add_argument("--arm-stop-depths", action="store_true",
                    help="with --probe arm: a probe that ends in a safety stop gives the depth its tip stopped at as "
                         "a touch (the surface lies at least that deep; an experiment: counted as a contact)")
-    p.add_argument("--arm-order", choices=("travel", "given"), default="travel",
+    p.add_argument("--arm-order", choices=("travel", "given"), default=ARM_DEFAULTS["arm_order"],
                    help="with --probe arm: probe each batch in the order that turns the tubes least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
-    p.add_argument("--arm-approach", choices=("standoff", "ray"), default="standoff",
+    p.add_argument("--arm-approach", choices=("standoff", "ray"), default=ARM_DEFAULTS["arm_approach"],
                    help="with --probe arm: start each probe's slow trace probing.standoff_m (config/arm.yaml) in "
                         "front of the predicted surface, the tubes extending there at approach speed (default), or "
                         "at the ray's first reachable point")
-    p.add_argument("--arms", choices=("right", "left", "both"), default="both",
+    p.add_argument("--arms", choices=("right", "left", "both"), default=ARM_DEFAULTS["arms"],
                    help="with --probe arm: which arm(s) of the Virtuoso system probe (default both: a pixel is "
                         "reachable if either arm reaches it, and goes to an arm that does)")
     p.add_argument("--retries", metavar="N", type=non_negative_int, default=0,
@@ -160,10 +165,7 @@ def run(args: argparse.Namespace) -> int:
         ensure_writable_dir(args.plots)
     if args.min_gain and args.probe != "arm":
         raise ProbeMDEError("--min-gain needs probing times: use it with --probe arm")
-    arm_only = [flag for flag, changed in (
-        ("--arm-mask", args.arm_mask != "predicted"), ("--arm-margin-std", args.arm_margin_std != 0.0),
-        ("--arm-stop-depths", args.arm_stop_depths), ("--arm-order", args.arm_order != "travel"),
-        ("--arm-approach", args.arm_approach != "standoff"), ("--arms", args.arms != "both")) if changed]
+    arm_only = ["--" + k.replace("_", "-") for k, default in ARM_DEFAULTS.items() if getattr(args, k) != default]
     if arm_only and args.probe != "arm":
         raise ProbeMDEError(f"{', '.join(arm_only)}: arm options, which need --probe arm (the touches are ideal now)")
     if args.weights is None and args.probe == "arm":
