@@ -116,6 +116,9 @@ probing:
   standoff_m: 0.003                # with a predicted depth (approach 'standoff'), the slow trace starts this far
                                    # along the ray in front of the predicted surface, not at the ray's first
                                    # reachable point: the tubes extend there at approach speed instead
+  transit_clearance_m: 0.001       # with transit 'direct', the tubes move from one probe to the next in one joint-
+                                   # space line only if the nominal tip and tube surfaces stay this far from the
+                                   # known tissue (or no nearer than at either end); else via the channel
 
 ik:
   iterations: 40                   # damped-least-squares iterations per solve

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from probemde_core.arm.body import DepthMapTissue, body_penetration_m
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
-from probemde_core.arm.contact import detect_contact
+from probemde_core.arm.contact import contact_signal_pf, detect_contact
 from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
 from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.safety import path_length_from
@@ -138,7 +138,35 @@ def test_probe_never_breaks_the_penetration_or_joint_limits(arm_file, seed, u, v
     scene = AirwayScene.from_seed(seed)
     camera = scene.camera(24, 24)
     arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
-    r = probe(scene, camera, (u, v), arm=arm, tissue=scene)
+    _assert_within_limits(probe(scene, camera, (u, v), arm=arm, tissue=scene), arm, scene)
+
+
+@pytest.mark.parametrize("arm_file", DEFAULT_ARMS)
+@settings(max_examples=max(PROPERTY_PROBES // 3, 2), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(TEST_SEEDS[0], TEST_SEEDS[0] + 50),
+       pixels=st.lists(st.tuples(st.floats(0, 23), st.floats(0, 23)), min_size=3, max_size=3),
+       arm_seed=st.integers(0, 10_000))
+def test_direct_transits_between_probes_never_break_the_limits(arm_file, seed, pixels, arm_seed):
+    """The same guarantee over a sequence of probes with transit 'direct': each starts where the last one parked
+    the arm, and its recorded path includes the move from there (the back-off retraces a recorded path)."""
+    cfg = _perfect(load_arm_config(arm_file))
+    scene = AirwayScene.from_seed(seed)
+    camera = scene.camera(24, 24)
+    arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
+    for uv in pixels:
+        start = arm.pose()
+        r = probe(scene, camera, uv, arm=arm, tissue=scene, transit="direct")
+        _assert_within_limits(r, arm, scene)
+        if len(r.actuators):                    # parked where the sensor reads free space (no tare in contact)
+            assert arm.parked is not None
+            rest_sd = scene.signed_distance(arm.true_tip(arm.parked))
+            assert contact_signal_pf(rest_sd, cfg.sensor)[0] < 0.5 * cfg.sensor.threshold_pf
+        else:
+            np.testing.assert_array_equal(arm.pose(), start)                    # nothing moved: still there
+
+
+def _assert_within_limits(r, arm, scene):
+    cfg = arm.cfg
     assert r.status in STATUSES and r.arm == cfg.name
     assert r.max_penetration_m <= cfg.safety.max_penetration_m
     assert r.max_body_penetration_m <= cfg.safety.max_body_penetration_m
@@ -327,6 +355,31 @@ def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world
     assert np.isfinite(deep_rows).all(1).sum() >= ok.sum() - 1                        # the retry still touches
     with pytest.raises(ProbeMDEError, match="approach must be one of standoff, ray"):
         ArmTouch(scene, frame.camera, approach="fast")
+
+
+def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_simulated_time(world, arm_masks):
+    """Transit 'direct': the arm parks where each trace began and reaches the next start by a partial retraction
+    and one joint-space line where that is clear of the seen tissue: the same surface in less simulated time."""
+    scene, frame = world
+    right, left = arm_masks
+    px = np.array(pick(right | left, 8, seed=7), dtype=np.float64)
+    runs = {}
+    for transit in ("channel", "direct"):
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(8), transit=transit)
+        touch.see(frame.depth)
+        runs[transit] = (touch(px), touch)
+    (rows, channel), (direct_rows, direct) = runs["channel"], runs["direct"]
+    assert all(arm.parked is None for arm in channel.arms)
+    assert any(arm.parked is not None and arm.parked[[1, 3]].max() > 0 for arm in direct.arms)
+    starts = [r.actuators[0] for r in direct.results if len(r.actuators)]
+    assert any(max(a[1], a[3]) > 0 for a in starts)       # some probe started outside the channel
+    ok = np.isfinite(rows).all(1) & np.isfinite(direct_rows).all(1)
+    assert ok.sum() >= 4
+    np.testing.assert_allclose(direct_rows[ok, 2], rows[ok, 2], atol=1e-3)             # the same surface
+    assert direct.simulated_s < 0.9 * channel.simulated_s
+    assert max(r.max_body_penetration_m for r in direct.results) <= load_arm_config().safety.max_body_penetration_m
+    with pytest.raises(ProbeMDEError, match="transit must be one of channel, direct"):
+        ArmTouch(scene, frame.camera, transit="teleport")
 
 
 def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world, mask):

@@ -219,7 +219,9 @@ class BenchmarkResult:
 
     def to_json(self, include_per_scene: bool = True) -> dict:
         """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "outcomes",
-        "safety_stops", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds."""
+        "safety_stops", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds. ``per_scene`` has,
+        per strategy, the scenes' metrics (and where measured their uncertainty, U_total, attempts, contacts and
+        simulated probing seconds) after each iteration, for paired comparisons of runs (bench.compare_runs)."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
@@ -233,4 +235,9 @@ class BenchmarkResult:
                 if s in doc["uncertainty"]["strategies"]:
                     doc["per_scene"][s]["uncertainty"] = self.per_scene_uncertainty(s)
                     doc["per_scene"][s]["u_total"] = [sc.runs[s].u_total for sc in self.scenes]
+                if s in doc["attempts"]:
+                    doc["per_scene"][s]["attempts"] = [sc.runs[s].probes for sc in self.scenes]
+                    doc["per_scene"][s]["contacts"] = [sc.runs[s].contacts for sc in self.scenes]
+                if s in doc["probing_seconds"]:
+                    doc["per_scene"][s]["probing_s"] = [sc.runs[s].probing_s for sc in self.scenes]
         return json_clean(doc)

@@ -93,6 +93,7 @@ class ProbingConfig:
     max_cross_track_m: float
     max_duration_s: float
     standoff_m: float
+    transit_clearance_m: float
 
 
 @dataclass(frozen=True)
@@ -420,6 +421,7 @@ def validate(cfg: ArmConfig) -> None:
     need(p.waypoint_spacing_m > 0 and p.max_cross_track_m > 0 and p.max_duration_s > 0,
          "probing spacing, cross-track and duration must be positive")
     need(0 <= p.standoff_m <= p.max_range_m, "probing.standoff_m must be in [0, max_range_m]")
+    need(0 <= p.transit_clearance_m <= 0.01, "probing.transit_clearance_m must be in [0, 0.01] m")
     need(cfg.ik.iterations >= 1 and cfg.ik.seeds >= 1 and cfg.ik.tolerance_m > 0 and cfg.ik.damping_m > 0
          and cfg.ik.length_scale_m > 0, "ik parameters must be positive")
     r = cfg.reachability

@@ -22,9 +22,9 @@ from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig, load_arm_config
 from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m
-from .contact import CapacitanceSensor, detect_contact
+from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
-from .safety import advance_stop_index, penetration_m, within_joint_limits
+from .safety import advance_stop_index, path_length_from, penetration_m, within_joint_limits
 from .workspace import Workspace, arm_workspace, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
@@ -33,6 +33,14 @@ SAFETY_STOPS = ("tip", "body")
 #: where a probe's slow trace starts: 'standoff' (probing.standoff_m in front of the predicted surface, once a depth
 #: map was seen) or 'ray' (the ray's first reachable point)
 APPROACHES = ("standoff", "ray")
+#: how the tubes get from one probe to the next: 'channel' (every probe ends retracted into the channel and the next
+#: extends from there) or 'direct' (a probe ends backed off along its own trace to where that trace started, and
+#: the next gets there by retracting only part of the way, then turning and extending at once, where that keeps
+#: clear of the known tissue; else via the channel)
+TRANSITS = ("channel", "direct")
+#: with transit 'direct': the fractions of the extensions retracted before the joint-space line to the next start,
+#: tried in this order (0: one line from pose to pose); the first clear one is taken
+TRANSIT_RETRACTIONS = (0.0, 0.25, 0.5, 0.75)
 
 
 def check_approach(approach: str) -> str:
@@ -41,9 +49,20 @@ def check_approach(approach: str) -> str:
         raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
     return approach
 
+
+def check_transit(transit: str) -> str:
+    """``transit`` if it is one of TRANSITS, else a ProbeMDEError naming the choices."""
+    if transit not in TRANSITS:
+        raise ProbeMDEError(f"transit must be one of {', '.join(TRANSITS)}, got '{transit}'")
+    return transit
+
 CHUNK_WAYPOINTS = 16        # waypoints solved per IK batch (8 mm at 0.5 mm spacing)
 SUBNODES = 10               # FK nodes per waypoint interval; control samples interpolate between them
 APPROACH_NODE_M = 1e-4      # FK node spacing (in extension) on the approach move
+APPROACH_NODE_RAD = 0.005   # FK node spacing (in tube rotation) on a direct move between probes
+CHECK_NODE_M = 2.5e-4       # pose spacing (extension) of the clearance check of a direct move
+CHECK_NODE_RAD = 0.02       # pose spacing (rotation) of that check (<= ~0.25 mm of tip motion at ~12 mm reach)
+BACKOFF_STRIDE = 10         # control samples per node when timing the back-off along a trace
 SEED_CANDIDATES = 8         # workspace-table seeds for the cold IK start
 START_TRIES = 4             # waypoints tried for the cold start before giving up
 LOOKAHEAD_WAYPOINTS = 8     # waypoints ahead a cold-start branch is checked over
@@ -116,6 +135,7 @@ class SimulatedArm:
         self._base = np.asarray(self.cfg.endoscope.arm_base_xyz_m, dtype=np.float64)
         self.lower, self.upper = self.kin.lower.numpy(), self.kin.upper.numpy()
         self.rotations = np.zeros(2)            # tube rotations now (the arm retracts but does not unwind)
+        self.parked: np.ndarray | None = None   # actuators where the arm rests between probes, None: retracted
 
     def nominal_tip(self, actuators: np.ndarray) -> np.ndarray:
         """Tip (B, 3) the controller believes in (URDF model)."""
@@ -150,6 +170,10 @@ class SimulatedArm:
         """Actuators of the retracted arm at the current tube rotations."""
         return np.array([self.rotations[0], 0.0, self.rotations[1], 0.0])
 
+    def pose(self) -> np.ndarray:
+        """Actuators the arm rests at now: parked after a 'direct' transit probe, else retracted (``home``)."""
+        return self.parked.copy() if self.parked is not None else self.home()
+
 
 def _motion_cost(a: np.ndarray, b: np.ndarray, cfg: ArmConfig) -> np.ndarray:
     """Seconds of motor motion between actuator vectors (broadcast), rotations wrapped."""
@@ -181,23 +205,40 @@ def _nearest_turn(home: np.ndarray, sols: np.ndarray, lower: np.ndarray, upper: 
     return out
 
 
+def _steps(nodes: np.ndarray, tip_nom: np.ndarray, tip_speed: float, cfg: ArmConfig) -> np.ndarray:
+    """Control periods (N-1,) between successive FK nodes at most ``tip_speed`` and the joint speeds apart."""
+    dt = cfg.control_dt_s
+    vmax = np.array([cfg.speeds.rotation_rad_s, cfg.speeds.translation_m_s] * 2)
+    dq = np.abs(np.diff(nodes, axis=0))
+    ds = np.linalg.norm(np.diff(tip_nom, axis=0), axis=1)
+    steps = np.maximum(np.ceil(np.maximum(ds / (tip_speed * dt), (dq / (vmax * dt)).max(axis=1)) - 1e-9), 1)
+    return steps.astype(np.int64)
+
+
 def _expand(nodes: np.ndarray, tip_nom: np.ndarray, tip_true: np.ndarray, tip_speed: float,
             cfg: ArmConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Control samples between FK nodes: at most ``tip_speed`` and the joint speeds per control period.
 
     Returns commanded actuators (T, 4), nominal and real tips (T, 3) for each sample after the first node.
     """
-    dt = cfg.control_dt_s
-    vmax = np.array([cfg.speeds.rotation_rad_s, cfg.speeds.translation_m_s] * 2)
-    dq = np.abs(np.diff(nodes, axis=0))
-    ds = np.linalg.norm(np.diff(tip_nom, axis=0), axis=1)
-    steps = np.maximum(np.ceil(np.maximum(ds / (tip_speed * dt), (dq / (vmax * dt)).max(axis=1)) - 1e-9), 1)
-    steps = steps.astype(np.int64)
+    steps = _steps(nodes, tip_nom, tip_speed, cfg)
     seg = np.repeat(np.arange(len(steps)), steps)
     offs = np.arange(steps.sum()) - np.repeat(np.cumsum(steps) - steps, steps)
     frac = ((offs + 1) / steps[seg])[:, None]
     lerp = lambda x: x[seg] + frac * (x[seg + 1] - x[seg])  # noqa: E731
     return lerp(nodes), lerp(tip_nom), lerp(tip_true)
+
+
+def _route_nodes(route: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
+    """Poses along joint-space lines through ``route`` (R, 4), at most ``step_m`` of extension and ``step_rad`` of
+    rotation apart; both ends kept."""
+    parts = [route[:1]]
+    for a, b in zip(route[:-1], route[1:]):
+        d = np.abs(b - a)
+        n = int(np.ceil(max(max(d[1], d[3]) / step_m, max(d[0], d[2]) / step_rad)))
+        if n > 0:
+            parts.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    return np.concatenate(parts)
 
 
 def ground_truth_depth(scene, camera: PinholeCamera, pixel_uv: Sequence[float], far_m: float = 0.15) -> float:
@@ -327,7 +368,7 @@ def _single_thread():
 
 def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None = None,
           rng: np.random.Generator | None = None, tissue: Tissue | None = None,
-          start_range_m: float | None = None) -> ProbeResult:
+          start_range_m: float | None = None, transit: str = "channel") -> ProbeResult:
     """Trace the camera ray through ``pixel`` (u, v) with the probe tip until contact; see ProbeResult.
 
     ``scene`` needs ``signed_distance((N, 3) camera_optical m)``; ``camera`` is the frame's PinholeCamera.
@@ -337,10 +378,11 @@ def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedAr
     body would press deeper than safety.max_body_penetration_m into it; None skips that check. The real body's
     penetration of the scene is measured either way (ProbeResult.max_body_penetration_m). ``start_range_m``: the
     slow trace starts no nearer than this along the ray (see ``standoff_range_m``); None: at its first reachable
-    point.
+    point. ``transit`` (TRANSITS): how the arm gets here from where the last probe left it and where it rests after
+    this one; 'direct' moves from probe to probe only where the nominal tubes keep clear of ``tissue``.
     """
     with _single_thread():
-        return _probe(scene, camera, pixel, arm, rng, tissue, start_range_m)
+        return _probe(scene, camera, pixel, arm, rng, tissue, start_range_m, check_transit(transit))
 
 
 def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | None, cfg: ArmConfig) -> float | None:
@@ -356,27 +398,28 @@ def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tiss
 
 
 def probe_target(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm, rng: np.random.Generator,
-                 tissue: Tissue | None = None, approach: str = "standoff") -> ProbeResult:
+                 tissue: Tissue | None = None, approach: str = "standoff", transit: str = "channel") -> ProbeResult:
     """One target as the benchmark and the arm driver probe it: with approach 'standoff' and a depth map, the trace
     starts in front of the predicted surface; if tissue is felt before the ray (the prediction was too deep), the
-    target is probed again from the ray's first reachable point, and both durations count."""
+    target is probed again from the ray's first reachable point, and both durations count. ``transit``: see probe."""
     start = standoff_range_m(camera, pixel, tissue, arm.cfg) if approach == "standoff" else None
-    res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, start_range_m=start)
+    res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, start_range_m=start, transit=transit)
     if start is not None and res.felt_on_approach:
         first_s = res.duration_s
-        res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue)
+        res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, transit=transit)
         res.duration_s += first_s
     return res
 
 
 def _probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None,
-           rng: np.random.Generator | None, tissue: Tissue | None, start_range_m: float | None) -> ProbeResult:
+           rng: np.random.Generator | None, tissue: Tissue | None, start_range_m: float | None,
+           transit: str) -> ProbeResult:
     """Check the pixel, pick the arm and noise rng, and run one probe (see _ProbeRun)."""
     wall0 = time.perf_counter()
     uv = _checked_pixel(camera, pixel)
     arm = arm if arm is not None else SimulatedArm(rng=rng)
     rng = rng if rng is not None else arm.rng
-    return _ProbeRun(scene, camera, uv, arm, rng, wall0, tissue, start_range_m).run()
+    return _ProbeRun(scene, camera, uv, arm, rng, wall0, tissue, start_range_m, transit).run()
 
 
 def _checked_pixel(camera: PinholeCamera, pixel: Sequence[float]) -> np.ndarray:
@@ -397,13 +440,14 @@ class _ProbeRun:
     the ray chunk by chunk (re-approaching on another IK branch at dead ends), then recording the path and
     classifying the outcome. ``pending`` holds the solved waypoints not yet driven; ``pending[0]`` is where
     the tip is, at ray waypoint ``chunk_start``; ``reached`` is the furthest waypoint driven to so far.
+    ``home`` is where the probe starts (the arm's ``pose``: retracted, or parked by the last 'direct' probe).
     """
 
     def __init__(self, scene, camera: PinholeCamera, uv: np.ndarray, arm: SimulatedArm,
                  rng: np.random.Generator, wall0_s: float, tissue: Tissue | None = None,
-                 start_range_m: float | None = None):
+                 start_range_m: float | None = None, transit: str = "channel"):
         self.scene, self.camera, self.uv, self.arm, self.rng = scene, camera, uv, arm, rng
-        self.tissue, self.start_range_m = tissue, start_range_m
+        self.tissue, self.start_range_m, self.transit = tissue, start_range_m, transit
         self.cfg = arm.cfg
         self.wall0_s = wall0_s
         self.ray = camera.rays(uv[None])[0]
@@ -411,12 +455,13 @@ class _ProbeRun:
                                   ray_m=self.ray)
         self.t_grid_m = ray_samples_m(self.cfg)
         self.last = -1                              # last ray waypoint inside the workspace
-        self.home = arm.home()
+        self.home = arm.pose()
         self.trace: _Trace | None = None
         self.tare_pf = math.nan
         self.prev = self.home                       # last solved waypoint the next chunk continues from
         self.pending = self.home[None]
         self.chunk_start = self.reached = self.reapproaches = 0
+        self.pre_s = 0.0                            # seconds spent before the tare (unparking)
 
     def run(self) -> ProbeResult:
         """Run the stages in order; a failure before the tip reaches the ray ends the probe with its reason."""
@@ -426,13 +471,15 @@ class _ProbeRun:
         if self.start_range_m is not None:         # start the slow trace near the predicted surface
             first = min(max(first, int(np.searchsorted(self.t_grid_m, self.start_range_m))), self.last)
         home_sd_m = float(self.scene.signed_distance(self.arm.true_tip(self.home))[0])
-        if home_sd_m <= 0:
+        if self.arm.parked is not None and self._reads_contact(home_sd_m):
+            home_sd_m = self._unpark()
+        if home_sd_m <= 0 and self.arm.parked is None:
             return self._fail("the retracted probe tip is already inside tissue (endoscope against the wall)")
         self._tare(home_sd_m)
         found = self._cold_start(first, self.home, None)
         if found is None:
             return self._fail("inverse kinematics found no solution for the start of the ray")
-        self._approach(self.home, *found)
+        self._approach(self.home, *found, between_probes=True)
         self._trace_ray()
         self._record_path()
         self._classify()
@@ -443,9 +490,27 @@ class _ProbeRun:
         self.result.reason = reason
         return self._done()
 
+    def _reads_contact(self, sd_m: float) -> bool:
+        """Whether the sensor at a tip signed distance ``sd_m`` reads half the threshold or more above its
+        baseline: a parked tip resting on tissue (a tip in the mucosa's give below that reads free, and tares)."""
+        c = self.cfg.sensor
+        return float(contact_signal_pf(np.array([sd_m]), c)[0]) >= 0.5 * c.threshold_pf
+
+    def _unpark(self) -> float:
+        """Retract a parked arm whose sensor reads contact into the channel (its seconds count) and start from
+        there; the tip's signed distance there."""
+        arm = self.arm
+        self.pre_s = max(self.home[1], self.home[3]) / self.cfg.speeds.translation_m_s
+        arm.parked = None
+        self.home = self.prev = arm.home()
+        self.pending = self.home[None]
+        return float(self.scene.signed_distance(arm.true_tip(self.home))[0])
+
     def _done(self) -> ProbeResult:
-        """Fill ground truth for a probe without contact (for the report) and the compute time."""
+        """Fill ground truth for a probe without contact (for the report), the time spent before the tare, and the
+        compute time."""
         res = self.result
+        res.duration_s += self.pre_s
         if res.status != "contact":
             res.gt_depth_m = ground_truth_depth(self.scene, self.camera, self.uv)
         res.compute_s = time.perf_counter() - self.wall0_s
@@ -496,10 +561,49 @@ class _ProbeRun:
             prefix = np.cumprod(look.success.reshape(len(starts), len(ahead)), axis=1).sum(1)
         return prefix
 
-    def _approach(self, a_from: np.ndarray, start: np.ndarray, j: int) -> None:
-        """Move from ``a_from`` onto the ray at waypoint j (``start``), which becomes the branch followed."""
-        self._move_to(a_from, start)
+    def _approach(self, a_from: np.ndarray, start: np.ndarray, j: int, between_probes: bool = False) -> None:
+        """Move from ``a_from`` onto the ray at waypoint j (``start``), which becomes the branch followed: with
+        transit 'direct', the move from where the last probe parked the arm takes a clear ``_transit_route`` if
+        there is one, else the channel's."""
+        route = self._transit_route(a_from, start) if between_probes and self.transit == "direct" else None
+        if route is not None:
+            self._move_along(route)
+        else:
+            self._move_to(a_from, start)
         self._start_branch(start, j)
+
+    def _transit_route(self, a_from: np.ndarray, a_to: np.ndarray) -> np.ndarray | None:
+        """Waypoints (3, 4) of the first TRANSIT_RETRACTIONS route from a parked ``a_from`` to ``a_to`` (retract
+        that fraction, then one joint-space line) that keeps clear of the known tissue; None if none does, without
+        a known tissue, or when the arm is retracted anyway."""
+        if self.tissue is None or max(a_from[1], a_from[3]) <= 0.0:
+            return None
+        for fraction in TRANSIT_RETRACTIONS:
+            pulled = a_from * np.array([1.0, 1.0 - fraction, 1.0, 1.0 - fraction])
+            route = np.stack([a_from, pulled, a_to])
+            if self._route_clear(route):
+                return route
+        return None
+
+    def _route_clear(self, route: np.ndarray) -> bool:
+        """Whether joint-space lines through ``route`` keep the nominal tip and tube bodies clear of the known
+        tissue: never nearer than probing.transit_clearance_m, or than they are at either end (poses the arm is
+        at or goes to anyway), and the bodies within the controller's limit."""
+        nodes = _route_nodes(route, CHECK_NODE_M, CHECK_NODE_RAD)
+        clearance = self.cfg.probing.transit_clearance_m
+        tip_sd = np.asarray(self.tissue.signed_distance(self.arm.nominal_tip(nodes)), dtype=np.float64)
+        body = body_penetration_m(*self.arm.nominal_body(nodes), self.tissue)
+        tip_ok = tip_sd >= min(clearance, tip_sd[0], tip_sd[-1]) - 1e-12
+        body_ok = body <= max(-clearance, body[0], body[-1]) + 1e-12
+        return bool(tip_ok.all() and body_ok.all() and body.max() <= controller_limit_m(self.cfg))
+
+    def _move_along(self, route: np.ndarray) -> None:
+        """Drive the tubes through ``route`` (joint-space lines, rotations and extensions at once)."""
+        arm = self.arm
+        nodes = _route_nodes(route, APPROACH_NODE_M, APPROACH_NODE_RAD)
+        a_s, pn_s, pt_s = _expand(nodes, arm.nominal_tip(nodes), arm.true_tip(nodes),
+                                  self.cfg.speeds.approach_speed_m_s, self.cfg)
+        self.trace.add(a_s, pn_s, pt_s, approach=True)
 
     def _move_to(self, a_from: np.ndarray, a_to: np.ndarray) -> None:
         """Retract to the channel, turn the tubes (the tip does not move while retracted), extend to a_to."""
@@ -617,9 +721,46 @@ class _ProbeRun:
             idx = np.unique(np.r_[np.arange(0, len(a), BODY_MEASURE_STRIDE), len(a) - 1])
             res.max_body_penetration_m = max(0.0, float(body_penetration_m(*arm.true_body(a[idx]), self.scene).max()))
         stop_a = a[-1] if len(a) else self.home
-        retract_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
-        res.duration_s = float((times[-1] if len(times) else 0.0) + retract_s)
-        arm.rotations = np.array([stop_a[0], stop_a[2]])
+        if self.transit == "direct":
+            leave_s = self._park(a, p_nom, sig)
+        else:
+            leave_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
+            arm.parked, arm.rotations = None, np.array([stop_a[0], stop_a[2]])
+        res.duration_s = float((times[-1] if len(times) else 0.0) + leave_s)
+
+    def _park(self, a: np.ndarray, p_nom: np.ndarray, signal_pf: np.ndarray) -> float:
+        """Back the tubes off along the recorded path, at approach speed, to its last pose at least
+        probing.standoff_m of path before the tip first felt anything (before the stop if it never did) whose
+        nominal tip is probing.transit_clearance_m clear of the known tissue, or to the start pose if there is
+        none; park the arm there; the seconds it takes.
+
+        The way back is the way in, and every pose on it before the first threshold crossing was in free space."""
+        arm, cfg = self.arm, self.cfg
+        if not len(a):
+            arm.parked, arm.rotations = self.home.copy(), self.home[[0, 2]].copy()
+            return 0.0
+        felt = detect_contact(signal_pf, self.tare_pf, cfg.sensor).first_crossing
+        ref = felt if felt >= 0 else len(a) - 1
+        back = path_length_from(p_nom[::-1], len(a) - 1 - ref)[::-1]          # path from each sample to ref
+        far = np.nonzero((back >= cfg.probing.standoff_m) & (np.arange(len(a)) <= ref))[0]
+        if len(far) and self.tissue is not None:
+            clear = np.asarray(self.tissue.signed_distance(p_nom[far]), dtype=np.float64) \
+                >= cfg.probing.transit_clearance_m
+            far = far[clear]
+        elif self.tissue is None:
+            far = far[:0]
+        if len(far):
+            first = int(far[-1])
+            path, tips = a[first:], p_nom[first:]
+        else:
+            first = 0
+            path = np.concatenate([self.home[None], a])
+            tips = np.concatenate([arm.nominal_tip(self.home), p_nom])
+        park = path[0]
+        idx = np.unique(np.r_[np.arange(0, len(path), BACKOFF_STRIDE), len(path) - 1])
+        steps = _steps(path[idx][::-1], tips[idx][::-1], cfg.speeds.approach_speed_m_s, cfg)
+        arm.parked, arm.rotations = park.copy(), park[[0, 2]].copy()
+        return float(steps.sum() * cfg.control_dt_s) if len(idx) > 1 else 0.0
 
     def _classify(self) -> None:
         """Status and reason from the trace's outcome (or from where the ray ended); measure on contact."""

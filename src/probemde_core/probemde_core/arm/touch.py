@@ -10,7 +10,7 @@ import numpy as np
 from ..camera import PinholeCamera
 from .body import Tissue, seen_tissue
 from .ordering import check_order, start_rotations, travel_order
-from .probe import ProbeResult, SimulatedArm, check_approach, probe_target
+from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target
 from .workspace import ArmConfigs, as_configs, assign_arms
 
 
@@ -52,7 +52,8 @@ class ArmTouch:
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
     ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
-    probe.APPROACHES (the standoff needs a depth map from ``see``). ``tissue`` is what the
+    probe.APPROACHES (the standoff needs a depth map from ``see``). ``transit``: how the tubes get from one probe to
+    the next (probe.TRANSITS; 'direct' needs the depth map too). ``tissue`` is what the
     controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
     (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
     gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.
@@ -60,10 +61,10 @@ class ArmTouch:
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
                  rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
-                 stop_depths: bool = False):
+                 stop_depths: bool = False, transit: str = "channel"):
         self.scene, self.camera = scene, camera
         self.stop_depths = bool(stop_depths)
-        self.order, self.approach = check_order(order), check_approach(approach)
+        self.order, self.approach, self.transit = check_order(order), check_approach(approach), check_transit(transit)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
@@ -101,7 +102,8 @@ class ArmTouch:
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
         k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
-        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach)
+        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach,
+                           self.transit)
         self.results.append(res)
         return res
 

@@ -6,7 +6,8 @@ arms (the default) that is the union of what each reaches, and each target goes 
 Every strategy gets fresh simulated arms (their own model errors and tube state), seeded by (generator seed,
 scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
 against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering);
-``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth.
+``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth;
+``transit`` how the tubes get from one probe to the next (probe.TRANSITS).
 ``margin_std`` > 0 keeps the predicted mask to pixels also reached in the depth that many predicted standard
 deviations shallower (workspace.predicted_reachability_mask). ``stop_depths``: a safety stop gives the depth
 the tip stopped at, on its pixel, as a touch (the surface lies at least that deep; an experiment, off by default).
@@ -24,7 +25,7 @@ from ..render import render_frame
 from ..scene import AirwayScene
 from ..world import Toucher, valid_depth
 from .ordering import check_order
-from .probe import check_approach
+from .probe import check_approach, check_transit
 from .touch import ArmTouch
 from .workspace import ArmConfigs, as_configs, predicted_reachability_mask, reachability_mask
 
@@ -39,12 +40,12 @@ class ArmWorld:
 
     def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
                  order: str = "travel", approach: str = "standoff", margin_std: float = 0.0,
-                 stop_depths: bool = False):
+                 stop_depths: bool = False, transit: str = "channel"):
         if not margin_std >= 0.0:
             raise ProbeMDEError(f"margin_std must be >= 0, got {margin_std}")
         if mask_from not in ("predicted", "ground_truth"):
             raise ProbeMDEError(f"mask_from must be 'predicted' or 'ground_truth', got '{mask_from}'")
-        self.order, self.approach = check_order(order), check_approach(approach)
+        self.order, self.approach, self.transit = check_order(order), check_approach(approach), check_transit(transit)
         self.cfgs = as_configs(cfg)
         self.seed = int(seed)
         self.mask_from = mask_from
@@ -71,4 +72,4 @@ class ArmWorld:
         scene = self._scenes[id(frame)][1]
         rng = np.random.default_rng([self.seed, int(scene.params["seed"]), zlib.crc32(strategy.encode())])
         return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach,
-                        stop_depths=self.stop_depths)
+                        stop_depths=self.stop_depths, transit=self.transit)

@@ -50,7 +50,7 @@ def planner_option(text: str) -> tuple[str, str, object]:
 
 #: the options that act with --probe arm only, and their defaults (a changed one without it is an error)
 ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": 0.0, "arm_stop_depths": False, "arm_order": "travel",
-                "arm_approach": "standoff", "arms": "both"}
+                "arm_approach": "standoff", "arm_transit": "channel", "arms": "both"}
 
 
 def register(subparsers) -> None:
@@ -118,6 +118,11 @@ def register(subparsers) -> None:
                    help="with --probe arm: start each probe's slow trace probing.standoff_m (config/arm.yaml) in "
                         "front of the predicted surface, the tubes extending there at approach speed (default), or "
                         "at the ray's first reachable point")
+    p.add_argument("--arm-transit", choices=("channel", "direct"), default=ARM_DEFAULTS["arm_transit"],
+                   help="with --probe arm: how the tubes get from one probe to the next: retracted into the channel "
+                        "and extended again (default), or 'direct': backed off along the last trace and moved in "
+                        "one joint-space line wherever that keeps probing.transit_clearance_m from the predicted "
+                        "tissue (else via the channel)")
     p.add_argument("--arms", choices=("right", "left", "both"), default=ARM_DEFAULTS["arms"],
                    help="with --probe arm: which arm(s) of the Virtuoso system probe (default both: a pixel is "
                         "reachable if either arm reaches it, and goes to an arm that does)")
@@ -184,13 +189,14 @@ def run(args: argparse.Namespace) -> int:
 
         world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
                          mask_from=args.arm_mask, order=args.arm_order, approach=args.arm_approach,
-                         margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths)
+                         margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths, transit=args.arm_transit)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
         extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arm_approach": args.arm_approach, "arms": args.arms,
+                                               "arm_transit": args.arm_transit,
                                                "arm_margin_std": args.arm_margin_std,
                                                "arm_stop_depths": args.arm_stop_depths}
                                               if args.probe == "arm" else {})},

@@ -27,7 +27,7 @@ from probemde_core.arm.body import DepthMapTissue, seen_tissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import SimulatedArm, check_approach, probe_target
+from probemde_core.arm.probe import SimulatedArm, check_approach, check_transit, probe_target
 from probemde_core.arm.touch import visiting_order
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
 from probemde_core.arm.workspace import assign_arms
@@ -56,6 +56,10 @@ class ArmDriver(Node):
                                 "'standoff' (probing.standoff_m in front of the latest predicted depth, as the "
                                 "benchmark) or 'ray' (the ray's first reachable point)")
         check_approach(self.approach)          # "approach must be one of standoff, ray": the parameter probe_approach
+        self.transit = declare(self, "probe_transit", "channel", "how the tubes get from one probe to the next: "
+                               "'channel' (retracted in between) or 'direct' (a partial retraction and one joint-space "
+                               "line where that keeps clear of the latest predicted depth, as benchmark --arm-transit)")
+        check_transit(self.transit)            # "transit must be one of channel, direct": the parameter probe_transit
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
@@ -170,7 +174,8 @@ class ArmDriver(Node):
         self.fault, self.last_batch = None, Counter()
         for pixel, k in zip(pixels[order], assigned[order]):
             try:
-                result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach)
+                result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach,
+                                      self.transit)
             except ProbeMDEError as exc:      # the arm model refused: report it, answer with what was measured
                 self.fault = str(exc)
                 self.get_logger().error(f"probe of pixel {pixel.round(1).tolist()} failed: {exc}")
