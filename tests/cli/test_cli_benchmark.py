@@ -58,7 +58,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     (["--planner-option", "probemde.stepsize=0.1", "--iterations", "1"], "no option stepsize"),
     (["--strategies", "random", "--min-gain", "1e-9"], "--min-gain needs probing times"),
     (["--strategies", "random", "--arm-stop-depths", "--arms", "left"], "--arm-stop-depths, --arms: arm options"),
-    (["--strategies", "random", "--arm-transit", "direct"], "--arm-transit: arm options"),
+    (["--strategies", "random", "--arm-transit", "channel"], "--arm-transit: arm options"),
 ])
 def test_cli_user_errors(weights, tmp_path, capsys, argv, message):
     argv = [a.replace("F.png", str(tmp_path / "f.png")) for a in argv]
@@ -87,7 +87,7 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     out = tmp_path / "arm"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
-               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "direct", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "channel", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
     # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration
@@ -95,7 +95,7 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     assert doc["config"]["planner_config"]["lookahead"] == {"relative": True}   # the option chosen for arm touches
     assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
     assert doc["config"]["arm_margin_std"] == 0.5 and doc["config"]["arm_stop_depths"] is True
-    assert doc["config"]["arm_transit"] == "direct"
+    assert doc["config"]["arm_transit"] == "channel"
     seconds = doc["probing_seconds"]["random"]["mean"]
     assert seconds[0] == 0.0 and seconds[1] > 1.0 and seconds[2] == seconds[1]   # probes take simulated seconds
     scene = doc["per_scene"]["random"]                      # one scene: its own figures are the means

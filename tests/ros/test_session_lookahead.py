@@ -1,5 +1,6 @@
 """`probemde session --strategy lookahead` over real DDS: the planner node loads the session's ensemble (the one
-the MDE server gets), keeps the camera images by stamp and plans with hallucinated touches. The planner itself
+the MDE server gets), keeps the camera images by stamp and plans with hallucinated touches; the arm driver
+retracts into the channel between probes (the 'channel' transit, not the default). The planner itself
 is tested without ROS in tests/core/test_lookahead.py."""
 import json
 import os
@@ -27,12 +28,13 @@ def test_session_with_the_lookahead_planner(tmp_path):
     out = tmp_path / "session"
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
            "--weights", str(weights), "--strategy", "lookahead", "--iterations", "1", "--per-iteration", "3",
-           "--timeout", "300"]
+           "--arm-transit", "channel", "--timeout", "300"]
     proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"},
                           timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]
     doc = json.loads((out / "session.json").read_text())
     assert doc["config"]["strategy"] == "lookahead" and doc["config"]["stopped_by"] == "budget"
+    assert doc["config"]["arm_transit"] == "channel"             # the arm driver's probe_transit parameter
     entries = doc["results"]["lookahead"]
     # (the 0-probe row is missing when the monitor joined after the camera's first frame; see test_exhaustive_session)
     assert entries[-1]["probes"] == 3

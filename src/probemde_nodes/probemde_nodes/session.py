@@ -142,6 +142,7 @@ class SessionOptions:
     exhaustive_batch: int = 25
     timeout_s: float = 600.0
     arms: str = "both"                  # right | left | both: the arms that probe, and whose reach is planned for
+    arm_transit: str = "direct"         # direct | channel: how the simulated arms get from probe to probe
     min_gain: float = 0.0               # the planner's gain stop [m^2/s]; 0 = off
     retries: int = 0
     foxglove_port: int | None = None    # serve the live view (foxglove_view node) on this port
@@ -178,7 +179,7 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
                         "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
                         **({"weights": opts.weights} if opts.weights else {})},   # lookahead predicts with them too
-        ARM_DRIVER: {"seed": opts.seed, "arm_configs": arms},
+        ARM_DRIVER: {"seed": opts.seed, "arm_configs": arms, "probe_transit": opts.arm_transit},
         FOXGLOVE_VIEW: {"port": int(opts.foxglove_port or 0)},
     }
     for name, extra in opts.extra_params.items():

@@ -40,7 +40,7 @@ class ArmWorld:
 
     def __init__(self, cfg: ArmConfigs | None = None, seed: int = 0, mask_from: str = "predicted",
                  order: str = "travel", approach: str = "standoff", margin_std: float = 0.0,
-                 stop_depths: bool = False, transit: str = "channel"):
+                 stop_depths: bool = False, transit: str = "direct"):
         if not margin_std >= 0.0:
             raise ProbeMDEError(f"margin_std must be >= 0, got {margin_std}")
         if mask_from not in ("predicted", "ground_truth"):

@@ -50,7 +50,7 @@ def planner_option(text: str) -> tuple[str, str, object]:
 
 #: the options that act with --probe arm only, and their defaults (a changed one without it is an error)
 ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": 0.0, "arm_stop_depths": False, "arm_order": "travel",
-                "arm_approach": "standoff", "arm_transit": "channel", "arms": "both"}
+                "arm_approach": "standoff", "arm_transit": "direct", "arms": "both"}
 
 
 def register(subparsers) -> None:
@@ -119,10 +119,10 @@ def register(subparsers) -> None:
                         "front of the predicted surface, the tubes extending there at approach speed (default), or "
                         "at the ray's first reachable point")
     p.add_argument("--arm-transit", choices=("channel", "direct"), default=ARM_DEFAULTS["arm_transit"],
-                   help="with --probe arm: how the tubes get from one probe to the next: retracted into the channel "
-                        "and extended again (default), or 'direct': backed off along the last trace and moved in "
-                        "one joint-space line wherever that keeps probing.transit_clearance_m from the predicted "
-                        "tissue (else via the channel)")
+                   help="with --probe arm: how the tubes get from one probe to the next: 'direct' (default): backed "
+                        "off along the last trace, then a partial retraction and one joint-space line wherever that "
+                        "keeps probing.transit_clearance_m from the predicted tissue (else via the channel), or "
+                        "'channel': retracted into the channel and extended again after every probe")
     p.add_argument("--arms", choices=("right", "left", "both"), default=ARM_DEFAULTS["arms"],
                    help="with --probe arm: which arm(s) of the Virtuoso system probe (default both: a pixel is "
                         "reachable if either arm reaches it, and goes to an arm that does)")

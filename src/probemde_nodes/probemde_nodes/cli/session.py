@@ -36,6 +36,10 @@ def register(sub) -> None:
     p.add_argument("--arms", choices=("right", "left", "both"), default="both",
                    help="which arm(s) of the Virtuoso system probe and which reach the planner plans for "
                         "(default: both)")
+    p.add_argument("--arm-transit", choices=("direct", "channel"), default="direct",
+                   help="how the simulated arms get from one probe to the next: 'direct' (default), a partial "
+                        "retraction and one joint-space line wherever that keeps clear of the predicted depth, or "
+                        "'channel', retracted into the channel after every probe (as benchmark --arm-transit)")
     p.add_argument("--weights", default=None,
                    help="ensemble weights directory or shipped name (default: noise_aware, the shipped ensemble for "
                         "arm touches, trained on arm-like noisy touches; 'default' is the one for exact touches)")
@@ -128,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
-                          exhaustive_batch=args.exhaustive_batch, arms=args.arms, min_gain=args.min_gain,
+                          exhaustive_batch=args.exhaustive_batch, arms=args.arms, arm_transit=args.arm_transit,
+                          min_gain=args.min_gain,
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
                           output_resolution=args.output_resolution, isolate=args.isolate)
     if args.exhaustive:
@@ -151,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
     assembler = monitor.assembler
     config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
-              "arms": args.arms, "retries": args.retries, "min_gain_m2_per_s": args.min_gain,
+              "arms": args.arms, "arm_transit": args.arm_transit, "retries": args.retries,
+              "min_gain_m2_per_s": args.min_gain,
               "camera_size": list(args.camera_size) if args.camera_size else None,
               "output_resolution": args.output_resolution,
               "timing": timing, "wall_s": time.perf_counter() - t0,

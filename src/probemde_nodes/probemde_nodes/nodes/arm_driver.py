@@ -56,9 +56,9 @@ class ArmDriver(Node):
                                 "'standoff' (probing.standoff_m in front of the latest predicted depth, as the "
                                 "benchmark) or 'ray' (the ray's first reachable point)")
         check_approach(self.approach)          # "approach must be one of standoff, ray": the parameter probe_approach
-        self.transit = declare(self, "probe_transit", "channel", "how the tubes get from one probe to the next: "
-                               "'channel' (retracted in between) or 'direct' (a partial retraction and one joint-space "
-                               "line where that keeps clear of the latest predicted depth, as benchmark --arm-transit)")
+        self.transit = declare(self, "probe_transit", "direct", "how the tubes get from one probe to the next: "
+                               "'direct' (a partial retraction and one joint-space line where that keeps clear of the "
+                               "latest predicted depth, as the benchmark) or 'channel' (retracted in between)")
         check_transit(self.transit)            # "transit must be one of channel, direct": the parameter probe_transit
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
