@@ -61,7 +61,8 @@ def table(result: dict, label_a: str, label_b: str) -> str:
         for k, r in per.items():
             scale, unit = (1e3, " mm") if k == "rmse" else (1.0, "")
             rows.append(f"| {s} | {k}{unit} | {r['a'] * scale:.4g} | {r['b'] * scale:.4g} | "
-                        f"{r['diff'] * scale:+.4g} ± {r['ci95'] * scale:.3g} | {r['p']:.3g} | {100 * r['rel']:+.1f} % |")
+                        f"{r['diff'] * scale:+.4g} ± {r['ci95'] * scale:.3g} | {r['p']:.3g} | "
+                        f"{100 * r['rel']:+.1f} % |")
     return "\n".join(rows)
 
 

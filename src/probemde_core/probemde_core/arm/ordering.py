@@ -1,10 +1,12 @@
 """Cost-aware probe order (beyond the paper, which defines a touch cost but does not use it): visit a batch's
 targets so that the tubes turn as little as possible between probes.
 
-Every probe starts and ends retracted in the channel, so the extensions cost the same in any order; what the order
-changes is how far the two tube rotations travel from one probe's stop to the next probe's start (the arm keeps
-its rotations between probes). Each target's start rotations are estimated from the workspace table's seeds at
-the first reachable point of its ray (no IK), and the batch is visited greedily, nearest rotation first.
+With transit 'channel' every probe starts and ends retracted in the channel, so the extensions cost the same in any
+order; what the order changes is how far the two tube rotations travel from one probe's stop to the next probe's
+start (the arm keeps its rotations between probes). With transit 'direct' (probe.TRANSITS) the arm moves from a
+parked pose, and the rotations (1 rad/s) still set most of a move's time next to a few millimetres of extension.
+Each target's start rotations are estimated from the workspace table's seeds at the first reachable point of its
+ray (no IK), and the batch is visited greedily, nearest rotation first.
 """
 from __future__ import annotations
 

@@ -53,10 +53,11 @@ class ArmTouch:
     ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
     probe.APPROACHES (the standoff needs a depth map from ``see``). ``transit``: how the tubes get from one probe to
-    the next (probe.TRANSITS; 'direct', the default, moves without the channel only where a seen depth map is clear). ``tissue`` is what the
-    controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets it to the surface of a
-    (predicted) depth map before each batch, as the benchmark and the arm driver do. ``stop_depths``: a safety stop
-    gives the asked pixel and the z its nominal tip stopped at (the surface lies deeper) instead of a NaN row.
+    the next (probe.TRANSITS; 'direct', the default, moves without the channel only where a seen depth map is
+    clear). ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets
+    it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do.
+    ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
+    deeper) instead of a NaN row.
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
