@@ -34,9 +34,9 @@ SAFETY_STOPS = ("tip", "body")
 #: map was seen) or 'ray' (the ray's first reachable point)
 APPROACHES = ("standoff", "ray")
 #: how the tubes get from one probe to the next: 'channel' (every probe ends retracted into the channel and the next
-#: extends from there) or 'direct' (a probe ends backed off along its own trace to where that trace started, and
-#: the next gets there by retracting only part of the way, then turning and extending at once, where that keeps
-#: clear of the known tissue; else via the channel)
+#: extends from there) or 'direct' (a probe ends backed off along its own path to a parked pose clear of the tissue,
+#: see _ProbeRun._park, and the next gets to its start by retracting only part of the way, then turning and
+#: extending at once, where that keeps clear of the known tissue; else via the channel)
 TRANSITS = ("channel", "direct")
 #: with transit 'direct': the fractions of the extensions retracted before the joint-space line to the next start,
 #: tried in this order (0: one line from pose to pose); the first clear one is taken
