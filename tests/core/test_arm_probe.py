@@ -396,10 +396,16 @@ def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world
     by_pixel = {tuple(r.pixel): r for r in results}
     stops = [i for i, p in enumerate(px) if by_pixel[tuple(p)].status == "safety_stop"]
     assert stops, [r.status for r in results]
+    cfg = load_arm_config()
+    limit_m = cfg.safety.max_penetration_m
     for i in stops:
         assert np.isnan(plain[i]).all()
         u, v, depth = with_stops[i]
-        assert (u, v) == tuple(px[i]) and shallow[int(v), int(u)] < depth < frame.depth[int(v), int(u)] + 1e-3
+        stop = by_pixel[tuple(px[i])]
+        assert (u, v) == tuple(px[i]) and depth == stop.commanded_tip_m[-1][2]
+        assert depth > shallow[int(v), int(u)] - cfg.probing.standoff_m        # past where the slow trace began
+        # the surface lies at least that deep: the real tip there is not in tissue beyond the limit
+        assert float(scene.signed_distance(stop.tip_path_m[-1:])[0]) >= -limit_m
     others = [i for i in range(len(px)) if i not in stops]
     np.testing.assert_array_equal(plain[others], with_stops[others])
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from probemde_core import benchmark as bm
-from probemde_core.arm.ordering import start_rotations, travel_order
+from probemde_core.arm.ordering import start_poses, travel_order
 from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
@@ -94,7 +94,7 @@ def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented()
     assert run.contacts[-1] == len(run.sparse_points) >= 4
 
 
-def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_arm_least_rotation_first(tmp_path):
+def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_arm_least_motion_first(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
     planners = {"random": bm.make_planner("random")}
     runs, touchers = {}, {}
@@ -112,10 +112,12 @@ def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_a
     order, assigned = travel.visiting_order(px), travel.assign(px)
     assert sorted(order.tolist()) == list(range(len(px)))
     assert np.all(np.diff(assigned[order]) >= 0), "arm by arm, the right arm first"
-    for k, arm in enumerate(travel.arms):                    # each arm's targets: least tube rotation first
+    for k, arm in enumerate(travel.arms):                    # each arm's targets: least motion first
         mine = np.nonzero(assigned == k)[0]
-        cand = start_rotations(arm.ws, travel.camera, px[mine], arm.cfg)
-        np.testing.assert_array_equal(order[assigned[order] == k], mine[travel_order(arm.rotations, cand, arm.cfg)])
+        points, seeds = start_poses(arm.ws, travel.camera, px[mine], arm.cfg)    # nothing seen: no standoff
+        pose = arm.pose()
+        expected = travel_order(pose, arm.nominal_tip(pose)[0], points, seeds, arm.cfg, travel.transit)
+        np.testing.assert_array_equal(order[assigned[order] == k], mine[expected])
     np.testing.assert_array_equal(touchers["given"].visiting_order(px), np.arange(len(px)))
 
 

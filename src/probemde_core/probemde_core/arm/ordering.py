@@ -1,23 +1,27 @@
 """Cost-aware probe order (beyond the paper, which defines a touch cost but does not use it): visit a batch's
-targets so that the tubes turn as little as possible between probes.
+targets in the order that moves the arm least between probes.
 
 With transit 'channel' every probe starts and ends retracted in the channel, so the extensions cost the same in any
 order; what the order changes is how far the two tube rotations travel from one probe's stop to the next probe's
-start (the arm keeps its rotations between probes). With transit 'direct' (probe.TRANSITS) the arm moves from a
-parked pose, and the rotations (1 rad/s) still set most of a move's time next to a few millimetres of extension.
-Each target's start rotations are estimated from the workspace table's seeds at the first reachable point of its
-ray (no IK), and the batch is visited greedily, nearest rotation first.
+start (the arm keeps its rotations between probes). With transit 'direct' (probe.TRANSITS) the arm parks near each
+probe's start and moves to the next start in one joint-space line: the move takes at least as long as its slowest
+joint and as the tip's straight distance at approach speed (``transit_seconds``). Each target's start (the point of
+its ray where the trace begins, and candidate actuators from the workspace table's seeds there; no IK) is estimated
+by ``start_poses``, and the tour through a batch is the cheapest of all orders for up to EXACT_TOUR_UP_TO targets,
+nearest first beyond.
 """
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig
-from .workspace import Workspace, ray_samples_m, wrap_angle
+from .workspace import Workspace, joint_seconds, ray_samples_m, wrap_angle
 
-#: How a batch of targets is probed: 'travel' (least tube rotation first, greedy) or 'given' (the planner's order).
+#: How a batch of targets is probed: 'travel' (least arm motion first) or 'given' (the planner's order).
 ORDERS = ("travel", "given")
 def check_order(order: str) -> str:
     """``order`` if it is one of ORDERS, else a ProbeMDEError naming the choices."""
@@ -26,8 +30,10 @@ def check_order(order: str) -> str:
     return order
 
 
-#: Workspace-table seeds per target whose rotations are candidates for its start.
+#: Workspace-table seeds per target whose actuators are candidates for its start.
 START_CANDIDATES = 8
+#: Tours through at most this many targets are searched exhaustively (7! = 5040 orders); longer ones greedily.
+EXACT_TOUR_UP_TO = 7
 
 
 def rotation_seconds(a: np.ndarray, b: np.ndarray, cfg: ArmConfig) -> np.ndarray:
@@ -36,36 +42,82 @@ def rotation_seconds(a: np.ndarray, b: np.ndarray, cfg: ArmConfig) -> np.ndarray
     return d.sum(-1) / cfg.speeds.rotation_rad_s
 
 
-def start_rotations(ws: Workspace, camera: PinholeCamera, pixels: np.ndarray, cfg: ArmConfig) -> np.ndarray:
-    """(n, START_CANDIDATES, 2) candidate (outer, inner) rotations at the start of each pixel's ray; NaN rows for a
-    ray without a reachable point."""
+def transit_seconds(a: np.ndarray, b: np.ndarray, tip_a_m: np.ndarray, tip_b_m: np.ndarray,
+                    cfg: ArmConfig) -> np.ndarray:
+    """Lower bound on the seconds of a joint-space line from actuators ``a`` to ``b`` (..., 4) whose tip goes from
+    ``tip_a_m`` to ``tip_b_m`` (..., 3): its slowest joint, or the tip's straight distance at approach speed."""
+    joints = joint_seconds(a, b, cfg).max(-1)
+    tip = np.linalg.norm(np.asarray(tip_b_m) - np.asarray(tip_a_m), axis=-1) / cfg.speeds.approach_speed_m_s
+    return np.maximum(joints, tip)
+
+
+def start_poses(ws: Workspace, camera: PinholeCamera, pixels: np.ndarray, cfg: ArmConfig,
+                start_ranges_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pixel's probe starts: points (n, 3) on its ray, at the first reachable waypoint or (where
+    ``start_ranges_m`` (n,) is finite, as with the standoff approach) the first at that range within the ray's
+    first reachable run; and (n, START_CANDIDATES, 4) candidate actuators there. NaN for a ray it cannot reach."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-    out = np.full((len(px), START_CANDIDATES, 2), np.nan)
+    points = np.full((len(px), 3), np.nan)
+    seeds = np.full((len(px), START_CANDIDATES, 4), np.nan)
     if not len(px):
-        return out
+        return points, seeds
     t = ray_samples_m(cfg)
     rays = camera.rays(px)
     reach = ws.ray_reachable(rays, t)
     hit = reach.any(axis=1)
+    first = np.argmax(reach, axis=1)
+    if start_ranges_m is not None:
+        idx = np.arange(len(t))
+        gap = (idx[None] >= first[:, None]) & ~reach
+        last = np.where(gap.any(axis=1), np.argmax(gap, axis=1) - 1, len(t) - 1)
+        rng = np.asarray(start_ranges_m, dtype=np.float64).reshape(-1)
+        at = np.searchsorted(t, np.where(np.isfinite(rng), rng, -np.inf))
+        first = np.minimum(np.maximum(first, at), last)
     if hit.any():
-        first = np.argmax(reach[hit], axis=1)
-        seeds = ws.seed_candidates(rays[hit] * t[first, None], START_CANDIDATES)          # (m, k, 4)
-        out[hit] = seeds[..., [0, 2]]
-    return out
+        points[hit] = rays[hit] * t[first[hit], None]
+        seeds[hit] = ws.seed_candidates(points[hit], START_CANDIDATES)
+    return points, seeds
 
 
-def travel_order(current: np.ndarray, candidates: np.ndarray, cfg: ArmConfig) -> np.ndarray:
-    """Visiting order (a permutation of n) of targets with candidate start rotations (n, k, 2), from the arm's
-    ``current`` (2,) rotations: nearest first, each target costing its cheapest candidate; unreachable targets last."""
-    n = len(candidates)
-    reachable = np.isfinite(candidates).all(axis=(1, 2))
-    left = [i for i in range(n) if reachable[i]]
-    order: list[int] = []
-    at = np.asarray(current, dtype=np.float64)
+def cheapest_tour(first_s: np.ndarray, between_s: np.ndarray) -> np.ndarray:
+    """Order (a permutation of n) visiting every target once that minimises ``first_s`` (n,) of the first target
+    plus ``between_s`` (n, n) [from, to] of each later move: every order up to EXACT_TOUR_UP_TO, else nearest first."""
+    n = len(first_s)
+    if n <= 1:
+        return np.arange(n, dtype=np.int64)
+    if n <= EXACT_TOUR_UP_TO:
+        tours = np.array(list(itertools.permutations(range(n))), dtype=np.int64)
+        cost = first_s[tours[:, 0]] + between_s[tours[:, :-1], tours[:, 1:]].sum(axis=1)
+        return tours[int(np.argmin(cost))]
+    order = [int(np.argmin(first_s))]
+    left = [i for i in range(n) if i != order[0]]
     while left:
-        cost = rotation_seconds(at[None, None], candidates[left], cfg)                     # (len(left), k)
-        best = int(np.argmin(cost.min(axis=1)))
-        i = left.pop(best)
-        at = candidates[i, int(np.argmin(cost[best]))]
-        order.append(i)
-    return np.array(order + [i for i in range(n) if not reachable[i]], dtype=np.int64)
+        order.append(left.pop(int(np.argmin(between_s[order[-1], left]))))
+    return np.asarray(order, dtype=np.int64)
+
+
+def travel_order(pose: np.ndarray, tip_m: np.ndarray, points_m: np.ndarray, seeds: np.ndarray, cfg: ArmConfig,
+                 transit: str = "channel") -> np.ndarray:
+    """Visiting order (a permutation of n) of targets starting at ``points_m`` (n, 3) with candidate actuators
+    ``seeds`` (n, k, 4) (``start_poses``), for an arm at actuators ``pose`` (4,) with its tip at ``tip_m`` (3,): the
+    cheapest tour in tube rotation (transit 'channel') or in ``transit_seconds`` from start to start (transit
+    'direct': the arm parks near each start; from the retracted arm the first move goes through the channel).
+    Each move costs its cheapest pair of candidates; unreachable targets come last."""
+    n = len(points_m)
+    reachable = np.nonzero(np.isfinite(seeds).all(axis=(1, 2)) & np.isfinite(points_m).all(axis=1))[0]
+    s, p = seeds[reachable], points_m[reachable]
+    pose = np.asarray(pose, dtype=np.float64)
+    if transit == "direct":
+        between = transit_seconds(s[:, None, :, None], s[None, :, None, :], p[:, None, None, None],
+                                  p[None, :, None, None], cfg).min(axis=(2, 3))
+        if max(pose[1], pose[3]) > 0.0:
+            first = transit_seconds(pose, s, tip_m, p[:, None], cfg).min(axis=1)
+        else:
+            first = (rotation_seconds(pose[[0, 2]], s[..., [0, 2]], cfg)
+                     + s[..., [1, 3]].max(-1) / cfg.speeds.translation_m_s).min(axis=1)
+    else:
+        rot = s[..., [0, 2]]
+        between = rotation_seconds(rot[:, None, :, None], rot[None, :, None, :], cfg).min(axis=(2, 3))
+        first = rotation_seconds(pose[[0, 2]], rot, cfg).min(axis=1)
+    tour = reachable[cheapest_tour(first, between)]
+    return np.concatenate([tour, np.setdiff1d(np.arange(n), reachable)]).astype(np.int64)

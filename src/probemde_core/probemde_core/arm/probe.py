@@ -25,7 +25,7 @@ from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_
 from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, path_length_from, penetration_m, within_joint_limits
-from .workspace import Workspace, arm_workspace, ray_samples_m, wrap_angle
+from .workspace import Workspace, arm_workspace, joint_seconds, ray_samples_m, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 #: what a safety stop prevented: the tip pressing past its limit, or a tube body pressing into the known tissue
@@ -177,10 +177,12 @@ class SimulatedArm:
 
 def _motion_cost(a: np.ndarray, b: np.ndarray, cfg: ArmConfig) -> np.ndarray:
     """Seconds of motor motion between actuator vectors (broadcast), rotations wrapped."""
-    d = np.abs(b - a)
-    d[..., 0], d[..., 2] = np.abs(wrap_angle(b[..., 0] - a[..., 0])), np.abs(wrap_angle(b[..., 2] - a[..., 2]))
-    v = np.array([cfg.speeds.rotation_rad_s, cfg.speeds.translation_m_s] * 2)
-    return (d / v).sum(-1)
+    return joint_seconds(a, b, cfg).sum(-1)
+
+
+def _retraction_s(actuators: np.ndarray, cfg: ArmConfig) -> float:
+    """Seconds to pull both tubes from ``actuators`` (4,) back into the channel at the translation speed."""
+    return float(max(actuators[1], actuators[3]) / cfg.speeds.translation_m_s)
 
 
 def _unwrap_from(prev: np.ndarray, sol: np.ndarray) -> np.ndarray:
@@ -500,7 +502,7 @@ class _ProbeRun:
         """Retract a parked arm whose sensor reads contact into the channel (its seconds count) and start from
         there; the tip's signed distance there."""
         arm = self.arm
-        self.pre_s = max(self.home[1], self.home[3]) / self.cfg.speeds.translation_m_s
+        self.pre_s = _retraction_s(self.home, self.cfg)
         arm.parked = None
         self.home = self.prev = arm.home()
         self.pending = self.home[None]
@@ -599,23 +601,22 @@ class _ProbeRun:
 
     def _move_along(self, route: np.ndarray) -> None:
         """Drive the tubes through ``route`` (joint-space lines, rotations and extensions at once)."""
-        arm = self.arm
-        nodes = _route_nodes(route, APPROACH_NODE_M, APPROACH_NODE_RAD)
-        a_s, pn_s, pt_s = _expand(nodes, arm.nominal_tip(nodes), arm.true_tip(nodes),
-                                  self.cfg.speeds.approach_speed_m_s, self.cfg)
-        self.trace.add(a_s, pn_s, pt_s, approach=True)
+        self._drive_approach(_route_nodes(route, APPROACH_NODE_M, APPROACH_NODE_RAD))
 
     def _move_to(self, a_from: np.ndarray, a_to: np.ndarray) -> None:
         """Retract to the channel, turn the tubes (the tip does not move while retracted), extend to a_to."""
-        arm, cfg = self.arm, self.cfg
         pulled = np.array([a_from[0], 0.0, a_from[2], 0.0])
         turned = np.array([a_to[0], 0.0, a_to[2], 0.0])
         n_in = int(np.ceil(max(a_from[1], a_from[3]) / APPROACH_NODE_M)) + 1
         n_out = int(np.ceil(max(a_to[1], a_to[3]) / APPROACH_NODE_M)) + 1
         f_in, f_out = np.linspace(0.0, 1.0, n_in)[:, None], np.linspace(0.0, 1.0, n_out)[:, None]
-        nodes = np.concatenate([a_from + f_in * (pulled - a_from), turned + f_out * (a_to - turned)])
+        self._drive_approach(np.concatenate([a_from + f_in * (pulled - a_from), turned + f_out * (a_to - turned)]))
+
+    def _drive_approach(self, nodes: np.ndarray) -> None:
+        """Drive the tubes through FK nodes (N, 4) at approach speed, the samples marked as the approach."""
+        arm = self.arm
         a_s, pn_s, pt_s = _expand(nodes, arm.nominal_tip(nodes), arm.true_tip(nodes),
-                                  cfg.speeds.approach_speed_m_s, cfg)
+                                  self.cfg.speeds.approach_speed_m_s, self.cfg)
         self.trace.add(a_s, pn_s, pt_s, approach=True)
 
     def _start_branch(self, start: np.ndarray, j: int) -> None:
@@ -724,7 +725,7 @@ class _ProbeRun:
         if self.transit == "direct":
             leave_s = self._park(a, p_nom, sig)
         else:
-            leave_s = max(stop_a[1], stop_a[3]) / cfg.speeds.translation_m_s
+            leave_s = _retraction_s(stop_a, cfg)
             arm.parked, arm.rotations = None, np.array([stop_a[0], stop_a[2]])
         res.duration_s = float((times[-1] if len(times) else 0.0) + leave_s)
 

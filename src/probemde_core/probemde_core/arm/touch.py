@@ -1,5 +1,5 @@
 """The simulated arms as a touch sensor (the ``world.Toucher`` the benchmark's ``--probe arm`` mode and the
-sessions use): each pixel sent to an arm that reaches it, batches visited in the order that turns the tubes
+sessions use): each pixel sent to an arm that reaches it, batches visited in the order that moves the arms
 least, one ``probe_target`` per pixel."""
 from __future__ import annotations
 
@@ -9,34 +9,41 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from .body import Tissue, seen_tissue
-from .ordering import check_order, start_rotations, travel_order
-from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target
+from .ordering import check_order, start_poses, travel_order
+from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target, standoff_range_m
 from .workspace import ArmConfigs, as_configs, assign_arms
 
 
-def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray,
-                assigned: np.ndarray) -> np.ndarray:
+def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
+                tissue: Tissue | None = None, approach: str = "standoff", transit: str = "channel") -> np.ndarray:
     """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
-    targets in the order that turns its tubes least from where they are (arm.ordering)."""
+    targets in the order that moves it least from where it is (arm.ordering), their starts where ``probe_target``
+    with this ``tissue``, ``approach`` and ``transit`` begins them."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     order: list[int] = []
     for k, arm in enumerate(arms):
         mine = np.nonzero(np.asarray(assigned) == k)[0]
         if len(mine) > 1:
-            cand = start_rotations(arm.ws, camera, px[mine], arm.cfg)
-            mine = mine[travel_order(arm.rotations, cand, arm.cfg)]
+            ranges = None
+            if approach == "standoff":
+                ranges = np.array([np.nan if (r := standoff_range_m(camera, p, tissue, arm.cfg)) is None else r
+                                   for p in px[mine]])
+            points, seeds = start_poses(arm.ws, camera, px[mine], arm.cfg, ranges)
+            pose = arm.pose()
+            mine = mine[travel_order(pose, arm.nominal_tip(pose)[0], points, seeds, arm.cfg, transit)]
         order.extend(mine.tolist())
     return np.asarray(order, dtype=np.int64)
 
 
 def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                   order: str = "travel") -> np.ndarray:
+                   order: str = "travel", tissue: Tissue | None = None, approach: str = "standoff",
+                   transit: str = "channel") -> np.ndarray:
     """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
     ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     if check_order(order) == "given" or len(px) < 2:
         return np.arange(len(px))
-    return batch_order(arms, camera, px, assigned)
+    return batch_order(arms, camera, px, assigned, tissue, approach, check_transit(transit))
 
 
 class ArmTouch:
@@ -50,7 +57,7 @@ class ArmTouch:
     every probe's duration. A row holds the re-projected measured pixel and depth on contact, NaN on any failure
     (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
-    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that turns its tubes least
+    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that moves it least
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
     probe.APPROACHES (the standoff needs a depth map from ``see``). ``transit``: how the tubes get from one probe to
     the next (probe.TRANSITS; 'direct', the default, moves without the channel only where a seen depth map is
@@ -98,7 +105,7 @@ class ArmTouch:
         """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
-                              self.order)
+                              self.order, self.tissue, self.approach, self.transit)
 
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""

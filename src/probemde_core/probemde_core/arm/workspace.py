@@ -26,6 +26,15 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
+def joint_seconds(a: np.ndarray, b: np.ndarray, cfg: ArmConfig) -> np.ndarray:
+    """Seconds (..., 4) each actuator needs from ``a`` to ``b`` (..., 4; broadcast) at its speed limit, the two
+    rotations the short way round."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    d = np.abs(b - a)
+    d[..., 0], d[..., 2] = np.abs(wrap_angle(b[..., 0] - a[..., 0])), np.abs(wrap_angle(b[..., 2] - a[..., 2]))
+    return d / np.array([cfg.speeds.rotation_rad_s, cfg.speeds.translation_m_s] * 2)
+
+
 class Workspace:
     """Reachable set and seed table of one arm configuration (build once; see ``arm_workspace``)."""
 

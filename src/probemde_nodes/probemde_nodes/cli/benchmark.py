@@ -112,7 +112,7 @@ def register(subparsers) -> None:
                    help="with --probe arm: a probe that ends in a safety stop gives the depth its tip stopped at as "
                         "a touch (the surface lies at least that deep; an experiment: counted as a contact)")
     p.add_argument("--arm-order", choices=("travel", "given"), default=ARM_DEFAULTS["arm_order"],
-                   help="with --probe arm: probe each batch in the order that turns the tubes least (default) or "
+                   help="with --probe arm: probe each batch in the order that moves the arms least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
     p.add_argument("--arm-approach", choices=("standoff", "ray"), default=ARM_DEFAULTS["arm_approach"],
                    help="with --probe arm: start each probe's slow trace probing.standoff_m (config/arm.yaml) in "

@@ -170,7 +170,8 @@ class ArmDriver(Node):
         pixels = uv[ok]
         tissue = self.tissue()
         assigned = assign_arms(self.camera, pixels, self.cfgs, tissue=tissue)
-        order = visiting_order(self.arms, self.camera, pixels, assigned, self.order)
+        order = visiting_order(self.arms, self.camera, pixels, assigned, self.order, tissue, self.approach,
+                               self.transit)
         self.fault, self.last_batch = None, Counter()
         for pixel, k in zip(pixels[order], assigned[order]):
             try:
