@@ -119,6 +119,9 @@ probing:
   transit_clearance_m: 0.001       # with transit 'direct', the tubes move from one probe to the next in one joint-
                                    # space line only if the nominal tip and tube surfaces stay this far from the
                                    # known tissue (or no nearer than at either end); else via the channel
+  park_backoff_m: 0.003            # with transit 'direct', a probe ends by backing off along its own path to a pose at
+                                   # least this much path before the tip first felt tissue (and transit_clearance_m
+                                   # clear of the known tissue), and parks there for the next probe
 
 ik:
   iterations: 40                   # damped-least-squares iterations per solve

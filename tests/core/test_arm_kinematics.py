@@ -303,6 +303,10 @@ def test_config_errors_name_the_problem(cfg):
         d["sensor"]["depth_offset_m"] = bad
         with pytest.raises(ProbeMDEError, match="depth_offset_m"):
             arm_config_from_dict(d)
+    d = to_dict(cfg)
+    d["probing"]["park_backoff_m"] = 0.0       # a parked tip would rest where it first felt tissue
+    with pytest.raises(ProbeMDEError, match="park_backoff_m"):
+        arm_config_from_dict(d)
     assert arm_config_from_dict(to_dict(cfg)) == cfg
 
 

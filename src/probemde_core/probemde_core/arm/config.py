@@ -94,6 +94,7 @@ class ProbingConfig:
     max_duration_s: float
     standoff_m: float
     transit_clearance_m: float
+    park_backoff_m: float
 
 
 @dataclass(frozen=True)
@@ -422,6 +423,7 @@ def validate(cfg: ArmConfig) -> None:
          "probing spacing, cross-track and duration must be positive")
     need(0 <= p.standoff_m <= p.max_range_m, "probing.standoff_m must be in [0, max_range_m]")
     need(0 <= p.transit_clearance_m <= 0.01, "probing.transit_clearance_m must be in [0, 0.01] m")
+    need(0 < p.park_backoff_m <= p.max_range_m, "probing.park_backoff_m must be in (0, max_range_m]")
     need(cfg.ik.iterations >= 1 and cfg.ik.seeds >= 1 and cfg.ik.tolerance_m > 0 and cfg.ik.damping_m > 0
          and cfg.ik.length_scale_m > 0, "ik parameters must be positive")
     r = cfg.reachability

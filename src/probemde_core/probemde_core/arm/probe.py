@@ -731,7 +731,7 @@ class _ProbeRun:
 
     def _park(self, a: np.ndarray, p_nom: np.ndarray, signal_pf: np.ndarray) -> float:
         """Back the tubes off along the recorded path, at approach speed, to its last pose at least
-        probing.standoff_m of path before the tip first felt anything (before the stop if it never did) whose
+        probing.park_backoff_m of path before the tip first felt anything (before the stop if it never did) whose
         nominal tip is probing.transit_clearance_m clear of the known tissue, or to the start pose if there is
         none; park the arm there; the seconds it takes.
 
@@ -743,7 +743,7 @@ class _ProbeRun:
         felt = detect_contact(signal_pf, self.tare_pf, cfg.sensor).first_crossing
         ref = felt if felt >= 0 else len(a) - 1
         back = path_length_from(p_nom[::-1], len(a) - 1 - ref)[::-1]          # path from each sample to ref
-        far = np.nonzero((back >= cfg.probing.standoff_m) & (np.arange(len(a)) <= ref))[0]
+        far = np.nonzero((back >= cfg.probing.park_backoff_m) & (np.arange(len(a)) <= ref))[0]
         if len(far) and self.tissue is not None:
             clear = np.asarray(self.tissue.signed_distance(p_nom[far]), dtype=np.float64) \
                 >= cfg.probing.transit_clearance_m
