@@ -75,8 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     records = run(args.scenes, args.strategy, args.arm_order, args.arm_transit)
-    split = np.array([phases(r)[:3] for r in records])
-    feats = np.array([f for f in (phases(r)[3] for r in records) if f is not None])
+    per_probe = [phases(r) for r in records]
+    split = np.array([ph[:3] for ph in per_probe])
+    feats = np.array([ph[3] for ph in per_probe if ph[3] is not None])
     total = split.sum()
     print(f"{platform.processor() or platform.machine()}; {args.scenes} validation scenes, {args.strategy}, "
           f"order {args.arm_order}, transit {args.arm_transit}: {len(records)} probes, "

@@ -19,7 +19,7 @@ import numpy as np
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig
-from .workspace import Workspace, joint_seconds, ray_samples_m, wrap_angle
+from .workspace import Workspace, joint_seconds, ray_samples_m, trace_start, wrap_angle
 
 #: How a batch of targets is probed: 'travel' (least arm motion first) or 'given' (the planner's order).
 ORDERS = ("travel", "given")
@@ -63,16 +63,10 @@ def start_poses(ws: Workspace, camera: PinholeCamera, pixels: np.ndarray, cfg: A
         return points, seeds
     t = ray_samples_m(cfg)
     rays = camera.rays(px)
-    reach = ws.ray_reachable(rays, t)
-    hit = reach.any(axis=1)
-    first = np.argmax(reach, axis=1)
+    first, last = ws.ray_runs(rays, t)
+    hit = first >= 0
     if start_ranges_m is not None:
-        idx = np.arange(len(t))
-        gap = (idx[None] >= first[:, None]) & ~reach
-        last = np.where(gap.any(axis=1), np.argmax(gap, axis=1) - 1, len(t) - 1)
-        rng = np.asarray(start_ranges_m, dtype=np.float64).reshape(-1)
-        at = np.searchsorted(t, np.where(np.isfinite(rng), rng, -np.inf))
-        first = np.minimum(np.maximum(first, at), last)
+        first = np.where(hit, trace_start(first, last, t, np.asarray(start_ranges_m).reshape(-1)), first)
     if hit.any():
         points[hit] = rays[hit] * t[first[hit], None]
         seeds[hit] = ws.seed_candidates(points[hit], START_CANDIDATES)

@@ -25,7 +25,7 @@ from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_
 from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, path_length_from, penetration_m, within_joint_limits
-from .workspace import Workspace, arm_workspace, joint_seconds, ray_samples_m, wrap_angle
+from .workspace import Workspace, arm_workspace, joint_seconds, ray_samples_m, trace_start, wrap_angle
 
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 #: what a safety stop prevented: the tip pressing past its limit, or a tube body pressing into the known tissue
@@ -471,7 +471,7 @@ class _ProbeRun:
         if first < 0:
             return self._fail("no point of the ray lies in the arm's workspace")
         if self.start_range_m is not None:         # start the slow trace near the predicted surface
-            first = min(max(first, int(np.searchsorted(self.t_grid_m, self.start_range_m))), self.last)
+            first = int(trace_start(first, self.last, self.t_grid_m, self.start_range_m))
         home_sd_m = float(self.scene.signed_distance(self.arm.true_tip(self.home))[0])
         if self.arm.parked is not None and self._reads_contact(home_sd_m):
             home_sd_m = self._unpark()

@@ -128,18 +128,28 @@ class Workspace:
             ok = ndimage.binary_opening(ok, structure=np.ones((1, n), bool))
         return ok
 
-    def ray_run(self, direction: np.ndarray, t: np.ndarray) -> tuple[int, int]:
-        """[first, last] indices of the first contiguous reachable run of ray points t * direction.
+    def ray_runs(self, directions: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[first, last] indices (N,) of the first contiguous reachable run of ray points t * direction per
+        direction (N, 3); -1 for both where no point of the ray is reachable."""
+        ok = self.ray_reachable(np.asarray(directions).reshape(-1, 3), np.asarray(t))
+        first = np.argmax(ok, axis=1)
+        gap = (np.arange(ok.shape[1])[None] >= first[:, None]) & ~ok
+        last = np.where(gap.any(axis=1), np.argmax(gap, axis=1) - 1, ok.shape[1] - 1)
+        hit = ok.any(axis=1)
+        return np.where(hit, first, -1), np.where(hit, last, -1)
 
-        (-1, -1) if no point of the ray is reachable.
-        """
-        ok = self.ray_reachable(np.asarray(direction)[None, :], np.asarray(t))[0]
-        if not ok.any():
-            return -1, -1
-        first = int(np.argmax(ok))
-        rest = ok[first:]
-        last = first + (int(np.argmin(rest)) - 1 if not rest.all() else len(rest) - 1)
-        return first, last
+    def ray_run(self, direction: np.ndarray, t: np.ndarray) -> tuple[int, int]:
+        """``ray_runs`` of one direction (3,), as ints."""
+        first, last = self.ray_runs(np.asarray(direction)[None, :], t)
+        return int(first[0]), int(last[0])
+
+
+def trace_start(first: np.ndarray, last: np.ndarray, t: np.ndarray, start_range_m: np.ndarray) -> np.ndarray:
+    """Index of the waypoint where a probe's slow trace starts in a reachable run [first, last] of waypoints ``t``
+    (m): the first at ``start_range_m`` or beyond (the standoff; NaN: the run's start), within the run."""
+    rng = np.asarray(start_range_m, dtype=np.float64)
+    at = np.searchsorted(t, np.where(np.isfinite(rng), rng, -np.inf))
+    return np.minimum(np.maximum(first, at), last)
 
 
 def ray_samples_m(cfg: ArmConfig) -> np.ndarray:
