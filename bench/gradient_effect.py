@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 from scipy import stats
 
-from bench.validation import validation_seeds
+from bench.validation import STUDY_WEIGHTS, validation_seeds
 from probemde_core.ensemble import Ensemble
 from probemde_core.planner_base import _away_from, _distance_px, spaced_indices
 from probemde_core.sparse import encode_depth
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--candidates", type=int, default=32)
     known, rest = ap.parse_known_args(argv)
     seeds = validation_seeds(__doc__, rest)
-    ens, world = Ensemble.load(), GroundTruthWorld()
+    ens, world = Ensemble.load(STUDY_WEIGHTS), GroundTruthWorld()
     w, h = ens.resolution
     sign_ok, lowered, rho_grad, rho_var, sign_h, rho_h = [], [], [], [], [], []
     for seed in seeds:

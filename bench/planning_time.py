@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from bench.validation import validation_seeds
+from bench.validation import STUDY_WEIGHTS, validation_seeds
 from probemde_core.ensemble import Ensemble
 from probemde_core.planners import make_planner
 from probemde_core.world import GroundTruthWorld
@@ -30,7 +30,7 @@ VARIANTS = {
 
 def main(argv: list[str] | None = None) -> int:
     seeds = validation_seeds(__doc__, argv, default="100000:100005")
-    ens, world = Ensemble.load(), GroundTruthWorld()
+    ens, world = Ensemble.load(STUDY_WEIGHTS), GroundTruthWorld()
     w, h = ens.resolution
     planners = {k: make_planner(name, **opts) for k, (name, opts) in VARIANTS.items()}
     for p in planners.values():

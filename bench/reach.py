@@ -97,11 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     cfgs = load_arm_configs()
     ensemble = None
     if not args.no_predicted:
+        from bench.validation import STUDY_WEIGHTS
         from probemde_core.ensemble import Ensemble
 
-        ensemble = Ensemble.load()
+        ensemble = Ensemble.load(STUDY_WEIGHTS)
         if tuple(ensemble.resolution) != (args.resolution, args.resolution):
-            ap.error(f"the shipped ensemble predicts at {ensemble.resolution}; use --resolution "
+            ap.error(f"the shipped '{STUDY_WEIGHTS}' ensemble predicts at {ensemble.resolution}; use --resolution "
                      f"{ensemble.resolution[0]} or --no-predicted")
     rows = []
     for seed in seeds:

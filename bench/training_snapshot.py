@@ -6,7 +6,7 @@ member of another ensemble (``bench.upsample --weights A --native B``). A tool f
 model to ship. ``--to`` must be new, empty, or an earlier snapshot (it is replaced).
 
     python -m bench.training_snapshot --train out/standard --to /tmp/standard_m1 [--members 1]
-    python -m bench.training_snapshot --train src/probemde_core/probemde_core/weights/default --to /tmp/default_m1
+    python -m bench.training_snapshot --train src/probemde_core/probemde_core/weights/cpu --to /tmp/cpu_m1
 """
 from __future__ import annotations
 

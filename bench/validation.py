@@ -8,6 +8,11 @@ from probemde_core.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 
 
+#: The ensemble these validation studies load: the shipped 64x64 `cpu` one, which their figures in
+#: docs/BENCHMARKS.md were measured with (the default until 2026-12-22, when the 128x128 `standard` took over).
+STUDY_WEIGHTS = "cpu"
+
+
 def validation_seeds(description: str, argv: list[str] | None, default: str = "100000:100024") -> range:
     """Parse ``--seeds A:B`` and check the range lies in the validation split (never tune on test)."""
     ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -26,8 +31,8 @@ def validation_seeds(description: str, argv: list[str] | None, default: str = "1
 
 
 def run_validation(planners: dict, seeds: range) -> tuple[Ensemble, dict[str, list[bm.StrategyRun]]]:
-    """The shipped ensemble, and every planner's run (5 x 5 ground-truth touches) on every scene."""
-    ens = Ensemble.load()
+    """The studies' ensemble (STUDY_WEIGHTS), and every planner's run (5 x 5 ground-truth touches) on every scene."""
+    ens = Ensemble.load(STUDY_WEIGHTS)
     runs = {k: [] for k in planners}
     for seed in seeds:
         scene = bm.run_scene(ens, seed, planners, 5, 5)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only, scale_points
+from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only, resolve_ensemble_dir, scale_points
 from probemde_core.errors import CheckpointError
 from probemde_core.prediction import Prediction
 from probemde_core.sparse import DEPTH_ENCODING, sparse_map
@@ -231,9 +231,13 @@ def test_paper_ensemble_has_no_aleatoric_part(tmp_path, scene):
 
 
 def test_shipped_ensembles_load_by_name():
+    default = Ensemble.load()
+    assert default.resolution == (128, 128) and default.heteroscedastic and default.size == 3
+    assert resolve_ensemble_dir("default") == resolve_ensemble_dir(None) == resolve_ensemble_dir("standard")
+    assert load_rgb_only().resolution == (128, 128)
     paper = Ensemble.load("cpu_si")
     assert paper.size == 3 and not paper.heteroscedastic and paper.variance_scale == 1.0
-    assert load_rgb_only("cpu_si").resolution == paper.resolution
+    assert load_rgb_only("cpu_si").resolution == paper.resolution == Ensemble.load("cpu").resolution == (64, 64)
     noisy = Ensemble.load("noise_aware")
     assert noisy.heteroscedastic and isinstance(noisy.variance_scale, dict) and noisy.resolution == paper.resolution
     with pytest.raises(CheckpointError, match="does not exist"):

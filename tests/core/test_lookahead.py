@@ -72,7 +72,7 @@ def test_picks_are_free_distinct_allowed_deterministic_and_spaced(ens, scene, to
 def test_scores_are_the_hallucinated_uncertainty_and_picks_beat_the_rejected(ens, scene, touched):
     frame, allowed = scene
     pred, measured = touched
-    planner = make_planner("lookahead", ensemble=ens, candidates=8, hallucination="members")
+    planner = make_planner("lookahead", ensemble=ens, candidates=8, hallucination="members", relative=False)
     px = planner.select(pred, measured, 3, np.random.default_rng(1), mask=allowed)
     pool, scores = planner.last_candidates, planner.last_scores
     assert len(pool) == 8 and np.ptp(scores) > 0
@@ -86,13 +86,13 @@ def test_scores_are_the_hallucinated_uncertainty_and_picks_beat_the_rejected(ens
     direct = np.mean([ens.predict(frame.rgb, np.vstack([pred.sparse_points, [u, v, member[v, u]]])).u_total
                       for member in pred.members])
     np.testing.assert_allclose(scores[rejected[0]], direct, rtol=1e-5)
-    # the default: one touch at the mean depth, scored by U_total; relative: by the mean of variance / depth^2
+    # one touch at the mean depth, scored by U_total (relative=False) or, the default, by the mean of
+    # variance / depth^2
     after = ens.predict(frame.rgb, np.vstack([pred.sparse_points, [u, v, pred.depth[v, u]]]))
-    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens).score(pred, [[u, v]]), [after.u_total],
-                               rtol=1e-5)
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens, relative=False).score(pred, [[u, v]]),
+                               [after.u_total], rtol=1e-5)
     relative = np.mean(after.variance.astype(np.float64) / after.depth.astype(np.float64) ** 2)
-    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens, relative=True).score(pred, [[u, v]]),
-                               [relative], rtol=1e-5)
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens).score(pred, [[u, v]]), [relative], rtol=1e-5)
     assert relative > 100 * after.u_total, "depths of centimetres: the relative variance is the larger number"
 
 
@@ -110,7 +110,7 @@ def test_members_missing_from_the_prediction_are_predicted_again(ens, scene, tou
 def test_rescoring_and_the_free_objective_keep_the_rules(ens, scene, touched):
     _, allowed = scene
     pred, measured = touched
-    for kw in (dict(rescore=3), dict(objective="u_free", candidates=6), dict(objective="u_free", relative=True)):
+    for kw in (dict(rescore=3), dict(objective="u_free", candidates=6), dict(objective="u_free", relative=False)):
         px = make_planner("lookahead", ensemble=ens, **kw).select(pred, measured, 4, np.random.default_rng(0),
                                                                    mask=allowed)
         assert allowed[px[:, 1], px[:, 0]].all() and not measured[px[:, 1], px[:, 0]].any()
@@ -171,7 +171,7 @@ def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene):
     loop, _ = live_loop(settings, pred, cam, np.random.default_rng(0), ens)
     targets = loop.next_targets(with_inputs(pred, loop))
     assert targets.shape == (3, 2) and loop.planner.ensemble is ens
-    assert loop.planner.relative and not make_planner("lookahead").relative, "the session's touches are the arm's"
+    assert loop.planner.relative, "the session's touches are the arm's: the arm-touch options apply"
     loop.record(np.array([[10.0, 20.0, 0.04]]))                          # a contact on the 32 x 32 grid
     given = with_inputs(pred, loop).sparse_points                        # ... on the camera image's grid
     np.testing.assert_allclose(given, [[20.5, 40.5, 0.04]])

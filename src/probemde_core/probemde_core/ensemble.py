@@ -1,7 +1,7 @@
 """The MDE ensemble at inference: mean depth, variance U, U_total and dU_total/dS (paper, Uncertainty Quantification).
 
 ``Ensemble.load(path)`` reads an ensemble directory written by ``probemde train`` (``None`` = the
-default shipped in ``probemde_core/weights/default``). ``predict(rgb, sparse_points)`` works at the
+default shipped in ``probemde_core/weights/standard``, 128x128). ``predict(rgb, sparse_points)`` works at the
 ensemble's resolution: an image of another size is resized to it (area filter when shrinking,
 bilinear when enlarging) and each point's (u, v) is mapped with the same pixel-centre convention as
 :meth:`PinholeCamera.scaled`, ``u' = (u + 0.5) * W_e / W - 0.5``; all outputs are (H_e, W_e).
@@ -31,8 +31,11 @@ from .precision import resolve_precision
 from .sparse import sparse_map
 from .unet import DepthUNet, GroupedUNet
 
+#: The shipped ensemble loaded when none is named (also by the name 'default'): the 128x128 `standard` profile
+#: since 2026-12-22 (it beat the 64x64 `cpu` ensemble, the default before, on held-out scenes: docs/MODEL_CARD.md).
+DEFAULT_ENSEMBLE = "standard"
 #: Where the shipped default ensemble lives (package data of probemde_core).
-DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / "default"
+DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / DEFAULT_ENSEMBLE
 #: Environment variable that overrides the default ensemble directory.
 WEIGHTS_ENV = "PROBEMDE_WEIGHTS"
 #: Inference precision used when none is asked for: 'auto', bf16 autocast where the hardware does bf16 natively
@@ -51,15 +54,16 @@ CHANNELS_LAST_FROM_PX = 256
 
 
 def default_weights_dir() -> Path:
-    """$PROBEMDE_WEIGHTS if set, else the package's shipped ``weights/default``."""
+    """$PROBEMDE_WEIGHTS if set, else the package's shipped default (DEFAULT_WEIGHTS_DIR)."""
     env = os.environ.get(WEIGHTS_ENV)
     return Path(env) if env else DEFAULT_WEIGHTS_DIR
 
 
-#: Ensembles shipped in the package, loadable by name: the default; the paper's recipe (K = 3, scale-invariant
-#: loss, U = the members' spread) at the cpu profile's size, for the reproduction of Table I; and noise_aware, the
-#: cpu profile trained on touches with the arm's measured noise (docs/MODEL_CARD.md).
-SHIPPED_ENSEMBLES = ("default", "cpu_si", "noise_aware")
+#: Ensembles shipped in the package, loadable by name (docs/MODEL_CARD.md): the default (`standard`, 128x128);
+#: `cpu`, the 64x64 one (the default until 2026-12-22); the paper's recipe (K = 3, scale-invariant loss, U = the
+#: members' spread) at the cpu profile's size, for the reproduction of Table I; and noise_aware, the cpu profile
+#: trained on touches with the arm's measured noise. 'default' names DEFAULT_ENSEMBLE.
+SHIPPED_ENSEMBLES = ("default", DEFAULT_ENSEMBLE, "cpu", "cpu_si", "noise_aware")
 #: The shipped ensemble for touches an arm measures (the session, `probemde benchmark --probe arm`): trained on
 #: touches with the simulated arm's measured noise, it beats the default there (docs/BENCHMARKS.md); the default
 #: stays the one for exact touches.
@@ -78,7 +82,7 @@ def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:
     if path is not None:
         p = Path(path)
         if str(path) in SHIPPED_ENSEMBLES and not p.exists():
-            return DEFAULT_WEIGHTS_DIR.parent / str(path)
+            return DEFAULT_WEIGHTS_DIR if str(path) == "default" else DEFAULT_WEIGHTS_DIR.parent / str(path)
         return p
     d = default_weights_dir()
     if not (d / "ensemble.json").is_file():

@@ -46,9 +46,10 @@ class LookaheadPlanner(_BasePlanner):
 
     Defaults: candidates=16, hallucination='mean', objective='u_total', rescore=0, exclusion_radius=0.15 (image
     units, as the SVGD planners): the best AbsRel at 25 probes on validation scenes 100000-100029 among the
-    variants within ~10x ProbeMDE's planning time (16 forwards per iteration; 'members' costs K times more).
-    relative=False with ideal touches (relative was 6.5 % worse on validation); the arm's touches take
-    planners.ARM_TOUCH_OPTIONS (relative=True: RMSE then stays at the coverage designs', not +9 %).
+    variants within ~10x ProbeMDE's planning time at 64x64 (16 forwards per iteration; 'members' costs K times
+    more). relative=True since the 128x128 default ensemble (2026-12-22; 50 validation scenes: -4.9 % AbsRel
+    against spaced_random, where U in m² gave -2.1 % and 32 candidates or 'u_free' did no better; with the 64x64
+    ensemble relative had been 6.5 % worse); the arms' touches pin it (planners.ARM_TOUCH_OPTIONS).
     ``last_candidates`` (C, 2) and ``last_scores`` (C,) keep the pool and its first scores of the last select.
     """
 
@@ -56,7 +57,7 @@ class LookaheadPlanner(_BasePlanner):
 
     def __init__(self, mask: np.ndarray | None = None, *, ensemble: Any = None, candidates: int = 16,
                  exclusion_radius: float = 0.15, hallucination: str = "mean", objective: str = "u_total",
-                 rescore: int = 0, relative: bool = False, pool: str = "spaced"):
+                 rescore: int = 0, relative: bool = True, pool: str = "spaced"):
         super().__init__(mask)
         if int(candidates) < 1:
             raise ProbeMDEError(f"candidates must be >= 1, got {candidates}")

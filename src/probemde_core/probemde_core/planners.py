@@ -315,7 +315,8 @@ class SteinPlanner(_BasePlanner):
 
 
 #: planner options for touches the simulated or real arms measure (`probemde benchmark --probe arm`, the live
-#: session), chosen on validation scenes with the arms (docs/BENCHMARKS.md); ideal touches keep the defaults
+#: session), chosen on validation scenes with the arms (docs/BENCHMARKS.md) and kept whatever the defaults for
+#: ideal touches are (look-ahead's relative objective became the default too on 2026-12-22)
 ARM_TOUCH_OPTIONS: dict[str, dict] = {"lookahead": {"relative": True}}
 
 

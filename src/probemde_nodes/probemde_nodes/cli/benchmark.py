@@ -57,8 +57,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
-                   help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' or "
-                        "'cpu_si' (the paper's recipe: K=3, scale-invariant loss) or 'noise_aware' (trained on arm-like "
+                   help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' "
+                        "(= 'standard', 128x128), 'cpu' (64x64, the default until 2026-12-22), 'cpu_si' (the paper's "
+                        "recipe at 64x64: K=3, scale-invariant loss) or 'noise_aware' (64x64, trained on arm-like "
                         "noisy touches; docs/MODEL_CARD.md) "
                         "(default: 'default' with --probe gt, 'noise_aware' with --probe arm)")
     p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,

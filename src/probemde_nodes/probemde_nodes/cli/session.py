@@ -42,7 +42,7 @@ def register(sub) -> None:
                         "'channel', retracted into the channel after every probe (as benchmark --arm-transit)")
     p.add_argument("--weights", default=None,
                    help="ensemble weights directory or shipped name (default: noise_aware, the shipped ensemble for "
-                        "arm touches, trained on arm-like noisy touches; 'default' is the one for exact touches)")
+                        "arm touches, trained on arm-like noisy touches; 'default', 128x128, is the one for exact touches)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
