@@ -2,8 +2,8 @@
 
 The shipped 64x64 `cpu` ensemble (the default until 2026-12-22) predicts from a camera image rendered at --size
 (default 256x256); its depth is brought to the camera's grid both ways and scored against the simulated ground
-truth at that size, over all valid pixels and within 2 px of a depth discontinuity (adjacent gt depths differing by > 5 %,
-or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
+truth at that size, over all valid pixels and within 2 px of a depth discontinuity (adjacent gt depths differing
+by > 5 %, or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
 Also the time of one upsampling at common camera sizes. ``--native DIR`` adds an ensemble that predicts at the
 camera's size itself (e.g. the 128x128 standard profile, with --size 128): is a finer network better than
 upsampling the 64x64 one? ``--weights DIR`` replaces `cpu` as the upsampled ensemble.
@@ -59,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--native", metavar="DIR", default=None,
                    help="also an ensemble that predicts at the camera's size (its resolution must be NxN)")
     p.add_argument("--weights", metavar="DIR", default="cpu",
-                   help="the ensemble that is upsampled (default: cpu, the shipped 64x64 one), e.g. a one-member snapshot "
-                        "(python -m bench.training_snapshot) to compare with a one-member --native")
+                   help="the ensemble that is upsampled (default: cpu, the shipped 64x64 one), e.g. a one-member "
+                        "snapshot (python -m bench.training_snapshot) to compare with a one-member --native")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     ens = Ensemble.load(args.weights)
@@ -114,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
             guided_upsample(maps, rgb, (w, h))
         print(f"  {w}x{h}: {(time.perf_counter() - t0) / 3 * 1e3:.0f} ms")
     print(f"reproduce: python -m bench.upsample --seeds {args.seeds} --size {size}"
-          + (f" --weights {args.weights}" if args.weights != "cpu" else "") + (f" --native {args.native}" if args.native else ""))
+          + (f" --weights {args.weights}" if args.weights != "cpu" else "")
+          + (f" --native {args.native}" if args.native else ""))
     return 0
 
 

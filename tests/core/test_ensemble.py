@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.ensemble import ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only, resolve_ensemble_dir, scale_points
+from probemde_core.ensemble import (ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only,
+                                    resolve_ensemble_dir, scale_points)
 from probemde_core.errors import CheckpointError
 from probemde_core.prediction import Prediction
 from probemde_core.sparse import DEPTH_ENCODING, sparse_map
