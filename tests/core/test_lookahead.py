@@ -4,6 +4,7 @@ its ensemble and inputs. No rclpy."""
 import numpy as np
 import pytest
 
+from probemde_core import planners
 from probemde_core.benchmark import run_scene
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
@@ -149,10 +150,12 @@ def test_the_benchmark_binds_its_ensemble(ens):
     assert run.probes == [0, 3] and len(run.metrics) == 2
 
 
-def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene):
+def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene, monkeypatch):
     frame, _ = scene
     rgb = np.repeat(np.repeat(frame.rgb, 2, axis=0), 2, axis=1)        # a 64 x 64 camera, the ensemble at 32
     settings = LiveLoopSettings(strategy="lookahead", iterations=1, per_iteration=3)
+    # an arm-touch option that differs from the planner's defaults, so the test sees whether the loop applies them
+    monkeypatch.setitem(planners.ARM_TOUCH_OPTIONS, "lookahead", {"relative": True, "candidates": 5})
     assert needs_ensemble(settings) and not needs_ensemble(LiveLoopSettings(strategy="lookahead",
                                                                             exhaustive_points=30))
     pending = PendingPredictions(rgb=True)
@@ -171,7 +174,8 @@ def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene):
     loop, _ = live_loop(settings, pred, cam, np.random.default_rng(0), ens)
     targets = loop.next_targets(with_inputs(pred, loop))
     assert targets.shape == (3, 2) and loop.planner.ensemble is ens
-    assert loop.planner.relative, "the session's touches are the arm's: the arm-touch options apply"
+    assert loop.planner.relative and loop.planner.candidates == 5 != make_planner("lookahead").candidates, \
+        "the session's touches are the arm's: the arm-touch options apply"
     loop.record(np.array([[10.0, 20.0, 0.04]]))                          # a contact on the 32 x 32 grid
     given = with_inputs(pred, loop).sparse_points                        # ... on the camera image's grid
     np.testing.assert_allclose(given, [[20.5, 40.5, 0.04]])
