@@ -3,6 +3,8 @@ nothing; options of the other protocol are refused. The bags hold real rclpy-ser
 
 The protocol's core is tested in tests/core/test_exhaustive.py, the end to end session in
 tests/ros/test_exhaustive_session.py."""
+import json
+
 import pytest
 
 from probemde_nodes.cli import main as cli_main
@@ -63,3 +65,22 @@ def test_an_unwritable_output_fails_before_the_replay(tmp_path, frame, weights, 
                    "--json", str(tmp_path / "ok.json"), "--figure", str(tmp_path / "file" / "fig.png")])
     assert rc == 2 and "is not a directory" in capsys.readouterr().err
     assert not (tmp_path / "ok.json").exists()
+
+
+def test_without_weights_the_replay_reads_the_contacts_with_the_arm_touch_ensemble(tmp_path, frame, weights,
+                                                                                   monkeypatch):
+    """Recorded contacts are an arm's touches: with no --weights the replay loads ensemble.ARM_TOUCH_WEIGHTS (here
+    the tiny 32x32 one; the 128x128 default would refuse the 32x32 recording) and plans with the arm-touch
+    options."""
+    from probemde_core import ensemble, planners
+    monkeypatch.delenv(ensemble.WEIGHTS_ENV, raising=False)
+    monkeypatch.setattr(ensemble, "ARM_TOUCH_WEIGHTS", str(weights))
+    monkeypatch.setattr(planners, "ARM_TOUCH_OPTIONS", {"lookahead": {"candidates": 8}})
+    bag = write_bag(tmp_path / "in.mcap", frame, hand_probes(frame, 40), session_res=(32, 32))
+    out = tmp_path / "r.json"
+    rc = cli_main(["eval", str(bag), "--protocol", "exhaustive", "--iterations", "1",
+                   "--strategies", "random,lookahead", "--json", str(out)])
+    assert rc == 0
+    config = json.loads(out.read_text())["config"]
+    assert config["weights"] == str(weights)
+    assert config["planner_options"] == {"lookahead": {"candidates": 8}}

@@ -37,8 +37,9 @@ def register(sub) -> None:
     g.add_argument("--strategies", default=None, metavar="LIST",
                    help=f"comma-separated strategies to replay (default: all of {','.join(PLANNER_NAMES)})")
     g.add_argument("--weights", default=None, metavar="DIR",
-                   help="ensemble weights directory (default: the shipped model); must be the profile "
-                        "(resolution) that recorded the bag")
+                   help="ensemble weights directory or shipped name (default: the shipped ensemble for arm "
+                        "touches, as `probemde session` records them, or $PROBEMDE_WEIGHTS); must be the "
+                        "profile (resolution) that recorded the bag")
     g.add_argument("--iterations", type=non_negative_int, default=None, help="iterations per strategy (default: 5)")
     g.add_argument("--per-iteration", type=positive_int, default=None,
                    help="probes added per iteration (default: 5)")
@@ -77,23 +78,26 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_exhaustive_protocol(args: argparse.Namespace) -> int:
-    from probemde_core.ensemble import Ensemble
+    from probemde_core.ensemble import Ensemble, arm_touch_weights
     from probemde_core.exhaustive import load_probe_set, resolve_exhaustive_strategies, run_exhaustive
     from probemde_core.exhaustive_report import check_writable, exhaustive_markdown, plot_exhaustive_figure
+    from probemde_core.planners import with_arm_touch_options
 
     names = resolve_exhaustive_strategies((args.strategies or ",".join(PLANNER_NAMES)).split(","))
     check_writable([args.json, args.markdown, args.figure])       # fail before the replay, not after it
     probe_set = load_probe_set(args.bag)
-    ensemble = Ensemble.load(args.weights or None)
+    weights = args.weights or arm_touch_weights()     # recorded contacts are an arm's touches, noise and all
+    planner_config = with_arm_touch_options({}, names)
+    ensemble = Ensemble.load(weights)
     figure_strategy = "probemde" if "probemde" in names else names[0]
     iterations = 5 if args.iterations is None else args.iterations
     per_iteration = args.per_iteration or 5
     print(f"bag {args.bag}: {len(probe_set)} recorded contacts; replaying {', '.join(names)} for {iterations} x "
           f"{per_iteration} probes")
     result = run_exhaustive(ensemble, probe_set, names, iterations, per_iteration, seed=args.seed or 0,
-                            keep_predictions=[figure_strategy] if args.figure else (),
+                            planner_config=planner_config, keep_predictions=[figure_strategy] if args.figure else (),
                             progress=lambda it: progress(it, total=iterations, desc="iterations"),
-                            extra_config={"weights": args.weights or "default"})
+                            extra_config={"weights": str(weights), "planner_options": planner_config})
     doc = result.to_json()
     report = exhaustive_markdown(doc)
     print(report)
