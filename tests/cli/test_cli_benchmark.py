@@ -29,7 +29,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     out = tmp_path / "out"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 2}",
                "--iterations", "2", "--per-iteration", "3", "--strategies", "no_sparse,random,probemde",
-               "--planner-option", "probemde.iterations=30", "--uncertainty", "log_depth",
+               "--planner-option", "probemde.iterations=30", "--uncertainty", "log_depth", "--jobs", "2",
                "--json", str(out / "b.json"),
                "--markdown", str(out / "b.md"), "--figure", str(out / "fig4.png"),
                "--figure-seed", str(SEEDS[0] + 5), "--plots", str(out / "plots")])
@@ -38,10 +38,11 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     assert list(doc["results"]) == ["no_sparse", "random", "probemde"]
     assert [e["probes"] for e in doc["results"]["probemde"]] == [0, 3, 6]
     assert doc["config"]["planner_config"]["probemde"] == {"iterations": 30}
-    assert doc["config"]["uncertainty"] == "log_depth"
+    assert doc["config"]["uncertainty"] == "log_depth" and doc["config"]["jobs"] == 2
     assert "Table" not in capsys.readouterr().err
     md = (out / "b.md").read_text()
     assert "RMSE (mm)" in md and "Uncertainty quality" in md and "delta method" in md
+    assert "Timing (2 scenes at a time, one process and torch thread each)" in md
     uq = doc["uncertainty"]
     assert list(uq["strategies"]) == ["random", "probemde"] and "delta method" in uq["variance"]
     assert [e["probes"] for e in uq["strategies"]["probemde"]["entries"]] == [0, 3, 6]
@@ -76,7 +77,8 @@ def test_cli_missing_weights_and_rgb_only(tmp_path, capsys):
 
 
 def test_cli_bad_arguments_exit_2(capsys):
-    for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"], ["--uncertainty", "m2"]):
+    for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"], ["--uncertainty", "m2"],
+                 ["--jobs", "0"]):
         with pytest.raises(SystemExit) as exc:
             _cli(["benchmark"] + argv)
         assert exc.value.code == 2

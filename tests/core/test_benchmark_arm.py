@@ -135,3 +135,29 @@ def test_gain_stop_ends_a_strategy_early_and_repeats_its_last_entry(tmp_path):
     assert len(run.planning_s) == 1, "a skipped iteration plans nothing"
     with pytest.raises(ProbeMDEError, match="probing times"):
         bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=3, min_gain_m2_per_s=1.0)   # exact touches
+
+
+def test_scenes_in_two_processes_give_the_numbers_of_one_process(tmp_path):
+    """--jobs: forked workers inherit the ensemble, planners and arm world; each scene's results (touches, metrics,
+    how the probes ended) equal a one-process, one-thread run's, in seed order."""
+    import torch
+    ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
+    seeds = [SEED, SEED + 1, SEED + 2]
+    kw = dict(iterations=2, per_iteration=3, strategies=["random", "lookahead"], retries=1,
+              planner_config={"lookahead": {"candidates": 4}})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        one = bm.run_benchmark(ens, seeds, world=ArmWorld(seed=1), **kw)
+    finally:
+        torch.set_num_threads(threads)
+    two = bm.run_benchmark(ens, seeds, world=ArmWorld(seed=1), jobs=2, **kw)
+    assert [s.seed for s in two.scenes] == seeds and two.config["jobs"] == 2
+    for a, b in zip(one.scenes, two.scenes):
+        for n in kw["strategies"]:
+            ra, rb = a.runs[n], b.runs[n]
+            np.testing.assert_array_equal(ra.sparse_points, rb.sparse_points)
+            assert ra.metrics == rb.metrics and ra.probes == rb.probes and ra.outcomes == rb.outcomes
+            assert ra.probing_s == rb.probing_s and ra.u_total == rb.u_total
+    assert sum(len(s.runs["random"].sparse_points) for s in two.scenes) > 0, "the arm touched something"
+

@@ -28,6 +28,7 @@ from .config import split_of_seed, split_seed_ranges
 from .errors import ProbeMDEError
 from .loop import ProbingLoop
 from .metrics import depth_metrics
+from .parallel import map_in_processes
 from .planners import PLANNER_NAMES, make_planner
 from .results import NO_SPARSE, REFERENCE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
@@ -216,12 +217,14 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
                   planner_config: dict[str, dict] | None = None, world: World | None = None,
                   split: str | None = "test", generator_seed: int = 0, keep_arrays_for: Iterable[int] = (),
                   progress: Callable[[Iterable], Iterable] | None = None, extra_config: dict | None = None,
-                  retries: int = 0, min_gain_m2_per_s: float = 0.0) -> BenchmarkResult:
+                  retries: int = 0, min_gain_m2_per_s: float = 0.0, jobs: int = 1) -> BenchmarkResult:
     """Run the benchmark over ``seeds`` (all in ``split``'s range unless split is None, which warns).
 
     ``planner_config`` maps a strategy to its ``make_planner`` options. ``rgb_only`` is the
     no-sparse baseline model (needed when 'no_sparse' is among ``strategies``). ``progress`` wraps
     the scene iterator (e.g. a tqdm bar). ``world`` renders and touches (default: ground truth).
+    ``jobs`` > 1 runs that many scenes at once in forked processes of one torch thread each
+    (``parallel.map_in_processes``): the numbers of a one-thread run, each scene's timings its own process's.
     """
     world = world if world is not None else GroundTruthWorld()
     seeds = [int(s) for s in seeds]
@@ -257,12 +260,14 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
               "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
               **({"retries": int(retries)} if retries else {}),
               **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}
-    scenes = []
+    if int(jobs) > 1:
+        config["jobs"] = int(jobs)
+
+    def scene(seed: int) -> SceneResult:
+        return run_scene(ensemble, seed, planners, iterations, per_iteration, world=world,
+                         rgb_only=rgb_only if NO_SPARSE in names else None, generator_seed=generator_seed,
+                         keep_arrays=seed in keep, retries=retries, min_gain_m2_per_s=min_gain_m2_per_s)
+
     t_all = time.perf_counter()
-    it: Iterable[int] = progress(seeds) if progress is not None else seeds
-    for seed in it:
-        scenes.append(run_scene(ensemble, seed, planners, iterations, per_iteration, world=world,
-                                rgb_only=rgb_only if NO_SPARSE in names else None,
-                                generator_seed=generator_seed, keep_arrays=seed in keep, retries=retries,
-                                min_gain_m2_per_s=min_gain_m2_per_s))
+    scenes = map_in_processes(scene, seeds, jobs, progress)
     return BenchmarkResult(config=config, strategies=names, scenes=scenes, wall_s=time.perf_counter() - t_all)

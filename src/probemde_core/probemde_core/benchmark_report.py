@@ -248,5 +248,7 @@ def markdown_report(doc: dict[str, Any]) -> str:
         parts += ["", "Probing cost: attempts and successful contacts per scene, the simulated seconds the arm "
                   "spent (tracing, approach, retraction and tube rotation, failed probes included; mean ± 95 % CI), "
                   "and the AbsRel reduction per simulated minute.", "", cost]
-    parts += ["", "Timing:", "", timing_table(doc), ""]
+    jobs = doc.get("config", {}).get("jobs")
+    parts += ["", f"Timing ({jobs} scenes at a time, one process and torch thread each):" if jobs else "Timing:", "",
+              timing_table(doc), ""]
     return "\n".join(parts)

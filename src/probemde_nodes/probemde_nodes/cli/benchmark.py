@@ -134,6 +134,11 @@ def register(subparsers) -> None:
                    help="with --probe arm: a strategy stops once its last iteration's fall of U_total per simulated "
                         "second of probing is below this many m^2/s; its later entries repeat its last (default 0, "
                         "off: every strategy spends the whole budget)")
+    p.add_argument("--jobs", metavar="N", type=positive_int, default=1,
+                   help="benchmark N scenes at once, each in its own process with one torch thread (default 1: "
+                        "one process, torch's threads). The numbers equal a one-process run with "
+                        "OMP_NUM_THREADS=1; each scene's timings are its own process's, so they are only "
+                        "comparable within one run")
     p.set_defaults(func=run)
 
 
@@ -201,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
                                                "arm_margin_std": args.arm_margin_std,
                                                "arm_stop_depths": args.arm_stop_depths}
                                               if args.probe == "arm" else {})},
-        world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain)
+        world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain, jobs=args.jobs)
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
