@@ -67,6 +67,23 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
     np.testing.assert_array_equal(reachability_mask(frame.camera, depth, cfgs), capped_mask)
 
 
+
+def test_the_cached_runs_of_every_pixel_are_each_rays_own_runs():
+    """The reach mask takes each pixel's first reachable run from a table per camera and arm: exact, because a
+    ray's run depends on the optics and the arm alone (not on the depth or on which other rays are traced)."""
+    cam = PinholeCamera.from_fov(40, 30, 85.0)
+    for cfg in load_arm_configs():
+        start, end = workspace.pixel_first_runs_m(cam, cfg)
+        assert workspace.pixel_first_runs_m(cam, cfg)[0] is start, "computed once per camera and arm"
+        assert not start.flags.writeable and np.isfinite(start).any()
+        px = np.random.default_rng(0).integers(0, [40, 30], (200, 2))
+        own_start, own_end = workspace.first_runs_m(cfg, cam.rays(px))
+        row_major = px[:, 1] * 40 + px[:, 0]
+        np.testing.assert_array_equal(start[row_major], own_start)
+        np.testing.assert_array_equal(end[row_major], own_end)
+        other = workspace.pixel_first_runs_m(cam.scaled(20, 15), cfg)[0]
+        assert other.shape == (300,), "another camera has its own table"
+
 def test_body_axis_runs_from_the_channel_exit_to_the_inner_tube_end_and_the_closed_form_agrees():
     for cfg in load_arm_configs():
         kin = arm_kinematics(cfg)

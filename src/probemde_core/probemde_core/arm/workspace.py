@@ -208,6 +208,24 @@ def first_runs_m(cfg: ArmConfig, directions: np.ndarray) -> tuple[np.ndarray, np
     return start, end
 
 
+@lru_cache(maxsize=16)
+def pixel_rays(camera: PinholeCamera) -> np.ndarray:
+    """Unit rays (H * W, 3) through every pixel of ``camera``, row-major (read-only; cached per camera)."""
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
+    dirs.flags.writeable = False
+    return dirs
+
+
+@lru_cache(maxsize=16)
+def pixel_first_runs_m(camera: PinholeCamera, cfg: ArmConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``first_runs_m`` of every pixel's ray (row-major, read-only): they depend on the optics and the arm, not on
+    the depth, so the reach mask computes them once per camera and arm (a third of its time at 128x128)."""
+    start, end = first_runs_m(cfg, pixel_rays(camera))
+    start.flags.writeable = end.flags.writeable = False
+    return start, end
+
+
 def _covers(cfg: ArmConfig, start: np.ndarray, end: np.ndarray, t_surface: np.ndarray) -> np.ndarray:
     """Whether runs [start, end] (m along the ray) reach surfaces at range t_surface with the depth margin."""
     margin = cfg.reachability.depth_margin_m
@@ -255,8 +273,7 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
-    v, u = np.mgrid[0:camera.height, 0:camera.width]
-    dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
+    dirs = pixel_rays(camera)
     t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
     tissue = seen_tissue(camera, depth, cfgs) if body else None
     out = np.zeros(len(dirs), dtype=bool)
@@ -264,7 +281,7 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
         valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= c.probing.max_range_m) & ~out
         idx = np.nonzero(valid)[0]
         if len(idx):
-            start, end = first_runs_m(c, dirs[idx])
+            start, end = (r[idx] for r in pixel_first_runs_m(camera, c))
             covered = _covers(c, start, end, t_s[idx])
             if tissue is not None:
                 hit = idx[covered]
