@@ -22,8 +22,10 @@ from probemde_core.arm.config import arm_selection, load_arm_configs
 from probemde_core.arm.probe import ProbeResult
 from probemde_core.arm.world import ArmWorld
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import Ensemble
 from probemde_core.planners import with_arm_touch_options
+
+from bench.validation import arm_study_weights
 
 ON_RAY_M = 3e-4          # a commanded tip this close to the target's ray is on it
 
@@ -61,7 +63,7 @@ def run(scenes: int, strategy: str, order: str, transit: str) -> list[ProbeResul
 
     world.toucher = keep
     first = split_seed_ranges()["val"][0]
-    bm.run_benchmark(Ensemble.load(arm_touch_weights()), list(range(first, first + scenes)), strategies=[strategy],
+    bm.run_benchmark(Ensemble.load(arm_study_weights()), list(range(first, first + scenes)), strategies=[strategy],
                      planner_config=with_arm_touch_options({}, [strategy]), world=world, split="val", retries=2)
     return [r for t in touchers for r in t.results]
 

@@ -23,8 +23,10 @@ import torch
 from probemde_core.arm import workspace
 from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import Ensemble
 from probemde_core.world import GroundTruthWorld
+
+from bench.validation import arm_study_weights
 
 
 def traced_per_call(camera, depth_m, cfgs, five_mm: bool = False) -> np.ndarray:
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(a.threads)
     lo, hi = (int(x) for x in a.seeds.split(":"))
     cfgs = load_arm_configs()
-    ensemble = Ensemble.load(arm_touch_weights())
+    ensemble = Ensemble.load(arm_study_weights())
     print(f"{hi - lo} validation scenes {lo}-{hi - 1}, both arms, body check; "
           f"{platform.processor() or platform.machine()}, {datetime.date.today().isoformat()}")
     print("| resolution | depth | today, median ms | traced per call, median ms | traced, 5 mm, median ms | "

@@ -20,8 +20,10 @@ import numpy as np
 
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import Ensemble
 from probemde_core.world import GroundTruthWorld
+
+from bench.validation import arm_study_weights
 
 SHALLOWER_STD = (0.5, 1.0)
 
@@ -57,10 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="100000:100020", help="validation scene seeds lo:hi (default 100000:100020)")
     p.add_argument("--touches", type=int, default=0, help="random ground-truth touches first (default 0)")
-    p.add_argument("--weights", default=None, help="ensemble (default: the one that reads arm touches)")
+    p.add_argument("--weights", default=None, help="ensemble (default: $PROBEMDE_WEIGHTS, "
+                   "else bench.validation.ARM_STUDY_WEIGHTS)")
     a = p.parse_args(argv)
     lo, hi = (int(x) for x in a.seeds.split(":"))
-    ensemble = Ensemble.load(a.weights or arm_touch_weights())
+    ensemble = Ensemble.load(arm_study_weights(a.weights))
     cfgs = load_arm_configs()
     counts: dict[str, list[tuple[int, int, int]]] = {}
     for seed in range(lo, hi):

@@ -19,7 +19,9 @@ import platform
 import numpy as np
 
 from probemde_core.arm.world import ArmWorld
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import Ensemble
+
+from bench.validation import arm_study_weights
 
 #: |gt - predicted| above this counts as a wrong prediction at the pixel (m)
 WRONG_M = 0.5e-3
@@ -99,11 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="100000:100012", help="validation scene seeds lo:hi (default 100000:100012)")
     p.add_argument("--targets", type=int, default=25, help="random reachable targets per scene (default 25)")
-    p.add_argument("--weights", default=None, help="ensemble (default: the one that reads arm touches)")
+    p.add_argument("--weights", default=None, help="ensemble (default: $PROBEMDE_WEIGHTS, "
+                   "else bench.validation.ARM_STUDY_WEIGHTS)")
     p.add_argument("--figure", default=None, metavar="PNG", help="also write the error histograms per outcome here")
     a = p.parse_args(argv)
     lo, hi = (int(x) for x in a.seeds.split(":"))
-    ensemble = Ensemble.load(a.weights or arm_touch_weights())
+    ensemble = Ensemble.load(arm_study_weights(a.weights))
     world = ArmWorld(seed=0)
     rows, stop_gaps = [], []
     for seed in range(lo, hi):

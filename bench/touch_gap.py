@@ -14,8 +14,8 @@ The same validation scenes, planners and budget (5 x 5 targets) under touch sens
 * ``arm_raw``: the simulated arms with the sensor's depth offset set to 0 (the raw tip depth);
 * ``arm``: the simulated arms as shipped (`probemde benchmark --probe arm`, the offset taken off).
 
-The ensemble is the one that reads arm touches (ensemble.arm_touch_weights; ``--weights`` another); every world but
-``ideal`` plans with the planner options for arm touches (planners.ARM_TOUCH_OPTIONS), under any
+The ensemble is the arm studies' (bench.validation.arm_study_weights: `noise_aware`; ``--weights`` another);
+every world but ``ideal`` plans with the planner options for arm touches (planners.ARM_TOUCH_OPTIONS), under any
 ``--planner-option``. Prints AbsRel and RMSE at 0 and after the budget, per world and strategy, each strategy's
 paired difference from the first one listed, and the command; ``--json`` keeps the per-scene metrics, so that runs
 of planner variants on the same scenes can be paired.
@@ -36,13 +36,15 @@ from probemde_core import benchmark as bm
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.arm.world import ArmWorld
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import Ensemble
 from probemde_core.planners import with_arm_touch_options
 from probemde_core.stats import json_clean, paired_comparison
 from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
 from probemde_core.world import GroundTruthWorld, ground_truth_touch
 from probemde_nodes.cli.benchmark import planner_option
+
+from bench.validation import arm_study_weights
 
 WORLDS = ("ideal", "reach", "reach_bias", "reach_spread", "reach_noise", "arm_raw", "arm")
 
@@ -96,8 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="a planner option over the arm-touch ones, e.g. lookahead.candidates=32 (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="write the per-scene metrics of every world and strategy")
-    p.add_argument("--weights", default=None, help="ensemble directory or shipped name (default: the one that reads "
-                   "arm touches, ensemble.arm_touch_weights())")
+    p.add_argument("--weights", default=None, help="ensemble directory or shipped name (default: $PROBEMDE_WEIGHTS, "
+                   "else bench.validation.ARM_STUDY_WEIGHTS, the 64x64 noise_aware its figures were measured with)")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     seeds, strategies = list(range(lo, hi)), args.strategies.split(",")
@@ -106,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     offset = cfgs[0].sensor.depth_offset_m
     noise = load_touch_noise("touch_noise.yaml")
     raw_noise = dict(noise, bias_m=float(noise["bias_m"]) + offset)
-    ensemble = Ensemble.load(args.weights or arm_touch_weights())
+    ensemble = Ensemble.load(arm_study_weights(args.weights))
     print(f"{len(seeds)} validation scenes {lo}-{hi - 1}, {ensemble.resolution[0]}x{ensemble.resolution[1]}, "
           f"{platform.machine()} CPU, {datetime.date.today().isoformat()}; raw touch noise: bias "
           f"{1e3 * raw_noise['bias_m']:.3f} mm, spread {1e3 * raw_noise['std_m']:.3f} mm, slips "

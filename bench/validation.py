@@ -2,15 +2,25 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from probemde_core import benchmark as bm
-from probemde_core.ensemble import Ensemble
+from probemde_core.ensemble import WEIGHTS_ENV, Ensemble
 from probemde_core.errors import ProbeMDEError
 
 
 #: The ensemble these validation studies load: the shipped 64x64 `cpu` one, which their figures in
 #: docs/BENCHMARKS.md were measured with (the default until 2026-12-22, when the 128x128 `standard` took over).
 STUDY_WEIGHTS = "cpu"
+#: The ensemble the arm studies (touch_gap, stop_causes, reach_precision, probe_phases, reach_mask_time) load when
+#: neither --weights nor $PROBEMDE_WEIGHTS names one: the shipped 64x64 `noise_aware`, which their figures in
+#: docs/BENCHMARKS.md were measured with, whatever ensemble.ARM_TOUCH_WEIGHTS names today.
+ARM_STUDY_WEIGHTS = "noise_aware"
+
+
+def arm_study_weights(given: str | None = None) -> str:
+    """``given`` (a --weights), else $PROBEMDE_WEIGHTS, else ARM_STUDY_WEIGHTS."""
+    return given or os.environ.get(WEIGHTS_ENV) or ARM_STUDY_WEIGHTS
 
 
 def validation_seeds(description: str, argv: list[str] | None, default: str = "100000:100024") -> range:
