@@ -178,7 +178,7 @@ def test_missing_default_and_mismatched_members_raise_clear_errors(tmp_path, mon
     assert Ensemble.load().size == 3
     assert arm_touch_weights() == str(d)              # the user's choice wins for arm touches too
     monkeypatch.delenv("PROBEMDE_WEIGHTS")
-    assert arm_touch_weights() == ARM_TOUCH_WEIGHTS == "noise_aware"
+    assert arm_touch_weights() == ARM_TOUCH_WEIGHTS == "standard_noise"
     # a member of another resolution does not belong to this ensemble
     save_checkpoint(d / "member_2", _members(1)[0], {"resolution": [32, 32], "depth_encoding": DEPTH_ENCODING})
     with pytest.raises(CheckpointError, match="member_2.json.*resolution"):
@@ -241,5 +241,8 @@ def test_shipped_ensembles_load_by_name():
     assert load_rgb_only("cpu_si").resolution == paper.resolution == Ensemble.load("cpu").resolution == (64, 64)
     noisy = Ensemble.load("noise_aware")
     assert noisy.heteroscedastic and isinstance(noisy.variance_scale, dict) and noisy.resolution == paper.resolution
+    arm = Ensemble.load(ARM_TOUCH_WEIGHTS)            # the default fine-tuned on the arm's touch noise
+    assert arm.resolution == default.resolution and arm.heteroscedastic and isinstance(arm.variance_scale, dict)
+    assert load_rgb_only(ARM_TOUCH_WEIGHTS).resolution == (128, 128)
     with pytest.raises(CheckpointError, match="does not exist"):
         Ensemble.load("cpu_nothing")

@@ -60,14 +60,15 @@ def default_weights_dir() -> Path:
 
 
 #: Ensembles shipped in the package, loadable by name (docs/MODEL_CARD.md): the default (`standard`, 128x128);
-#: `cpu`, the 64x64 one (the default until 2026-12-22); the paper's recipe (K = 3, scale-invariant loss, U = the
-#: members' spread) at the cpu profile's size, for the reproduction of Table I; and noise_aware, the cpu profile
-#: trained on touches with the arm's measured noise. 'default' names DEFAULT_ENSEMBLE.
-SHIPPED_ENSEMBLES = ("default", DEFAULT_ENSEMBLE, "cpu", "cpu_si", "noise_aware")
-#: The shipped ensemble for touches an arm measures (the session, `probemde benchmark --probe arm`): trained on
-#: touches with the simulated arm's measured noise, it beats the default there (docs/BENCHMARKS.md); the default
-#: stays the one for exact touches.
-ARM_TOUCH_WEIGHTS = "noise_aware"
+#: `standard_noise`, the default fine-tuned on touches with the arm's measured noise; `cpu`, the 64x64 one (the
+#: default until 2026-12-22); the paper's recipe (K = 3, scale-invariant loss, U = the members' spread) at the cpu
+#: profile's size, for the reproduction of Table I; and noise_aware, the cpu profile trained on touches with the
+#: arm's measured noise (the one for arm touches until 2026-12-22). 'default' names DEFAULT_ENSEMBLE.
+SHIPPED_ENSEMBLES = ("default", DEFAULT_ENSEMBLE, "standard_noise", "cpu", "cpu_si", "noise_aware")
+#: The shipped ensemble for touches an arm measures (the session, `probemde benchmark --probe arm`, the exhaustive
+#: replay): fine-tuned on touches with the simulated arm's measured noise, it beats the 64x64 noise_aware there
+#: (docs/BENCHMARKS.md); the default stays the one for exact touches.
+ARM_TOUCH_WEIGHTS = "standard_noise"
 
 
 def arm_touch_weights() -> str:

@@ -41,8 +41,9 @@ def register(sub) -> None:
                         "retraction and one joint-space line wherever that keeps clear of the predicted depth, or "
                         "'channel', retracted into the channel after every probe (as benchmark --arm-transit)")
     p.add_argument("--weights", default=None,
-                   help="ensemble weights directory or shipped name (default: noise_aware, the shipped ensemble for "
-                        "arm touches, trained on arm-like noisy touches; 'default', 128x128, is the one for exact touches)")
+                   help="ensemble weights directory or shipped name (default: standard_noise, the shipped ensemble "
+                        "for arm touches, 128x128, fine-tuned on arm-like noisy touches; 'default' is the one for "
+                        "exact touches)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
