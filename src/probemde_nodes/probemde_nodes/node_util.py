@@ -181,6 +181,11 @@ def stop_with_parent() -> bool:
     return True
 
 
+def _ignore_signal(signum: int, frame: object) -> None:
+    """A Python-level SIGINT handler that does nothing: an interrupt already pending when it is installed is
+    dropped silently (with SIG_IGN Python reports it as 'ignored due to race condition')."""
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node until Ctrl-C or an external shutdown, then shut down cleanly (ros2/examples style)."""
     return run_nodes({"probemde": factory}, args)
@@ -193,11 +198,22 @@ def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None =
     side by side (torch and the compiled field release the GIL)."""
     if not stop_with_parent():
         return 1
+    try:
+        return _spin_and_destroy(factories, args)
+    except KeyboardInterrupt:   # a SIGINT's late second interrupt (below); the nodes were still destroyed
+        return 0
+
+
+def _spin_and_destroy(factories: dict[str, Callable[[], Node]], args: list[str] | None) -> int:
+    """run_nodes' body. One SIGINT stops the spin twice over: rclpy shuts the context down (spin then raises
+    ExternalShutdownException, or RCLError if the context died while it built its wait set) and Python raises a
+    KeyboardInterrupt at whatever bytecode comes next -- possibly in the handlers below, or even a while later."""
     nodes: list[Node] = []
     executor = None
-    building = "probemde"
+    building, initialised = "probemde", False
     try:
         rclpy.init(args=args)           # inside: bad arguments (e.g. a params file rcl cannot parse) are one line
+        initialised = True
         executor = SingleThreadedExecutor() if len(factories) == 1 else MultiThreadedExecutor(len(factories) + 1)
         for building, factory in factories.items():
             nodes.append(factory())
@@ -207,12 +223,18 @@ def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None =
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a node that cannot start says why in one line, for the session to report
-        print(f"[{building}] fatal: {exc}", file=sys.stderr)
-        return 1
+        if not initialised or rclpy.ok():   # (not when a signal shut the context down under us: a stop)
+            print(f"[{building}] fatal: {exc}", file=sys.stderr)
+            return 1
     finally:
-        # a second Ctrl-C (rclpy's handler and Python's both see one SIGINT; or a user pressing twice) must not
-        # cut the shutdown short: the recorder finalises its bag in destroy_node
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # the interrupt still to come (or a user pressing Ctrl-C twice) must not cut the shutdown short -- the
+        # recorder finalises its bag in destroy_node: until the no-op handler is in place each one is caught
+        while True:
+            try:
+                signal.signal(signal.SIGINT, _ignore_signal)
+                break
+            except KeyboardInterrupt:
+                continue
         for node in reversed(nodes):
             executor.remove_node(node)
             node.destroy_node()
