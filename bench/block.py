@@ -2,7 +2,7 @@
 
 ``run`` benchmarks the seeds A:B chunk by chunk (``probemde benchmark ... --json DIR/chunk_A_B.json``, the
 arguments after ``--`` passed on); a chunk whose JSON exists is skipped, so a killed run (or the next session)
-goes on where it stopped. ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
+goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan). ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
 planner against each baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference with
 its 95 % CI and t-test p.
 
@@ -30,9 +30,31 @@ def chunk_paths(out: Path, lo: int, hi: int, size: int) -> list[tuple[int, int, 
     return [(a, min(a + size, hi), out / f"chunk_{a}_{min(a + size, hi)}.json") for a in range(lo, hi, size)]
 
 
+def _git(*cmd: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", *cmd], cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True)
+
+
+def check_plan(out: Path, plan: dict) -> None:
+    """Write the block's plan (seeds, chunk size, benchmark arguments, commit) on the first run; on a later one,
+    SystemExit unless the plan is the same and the code and configs (src/, config/) are the commit's."""
+    path = out / "block.json"
+    if not path.exists():
+        if _git("diff", "--quiet", "HEAD", "--", "src", "config").returncode != 0:
+            raise SystemExit("error: src/ or config/ differ from the commit: commit them before starting a block")
+        path.write_text(json.dumps({**plan, "commit": _git("rev-parse", "HEAD").stdout.strip()}, indent=1))
+        return
+    known = json.loads(path.read_text())
+    if {k: known.get(k) for k in plan} != plan:
+        raise SystemExit(f"error: {out} holds a block planned as {known}; this run asks for {plan}")
+    if _git("diff", "--quiet", known["commit"], "--", "src", "config").returncode != 0:
+        raise SystemExit(f"error: src/ or config/ changed since the block's commit {known['commit'][:7]}: "
+                         "its chunks would not be one configuration")
+
+
 def run(args: argparse.Namespace, passed: list[str]) -> int:
     lo, hi = (int(x) for x in args.seeds.split(":"))
     args.out.mkdir(parents=True, exist_ok=True)
+    check_plan(args.out, {"seeds": [lo, hi], "chunk": args.chunk, "benchmark_args": passed})
     chunks = chunk_paths(args.out, lo, hi, args.chunk)
     for i, (a, b, path) in enumerate(chunks):
         if path.exists():
