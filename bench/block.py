@@ -2,9 +2,9 @@
 
 ``run`` benchmarks the seeds A:B chunk by chunk (``probemde benchmark ... --json DIR/chunk_A_B.json``, the
 arguments after ``--`` passed on); a chunk whose JSON exists is skipped, so a killed run (or the next session)
-goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan). ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
-planner against each baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference with
-its 95 % CI and t-test p.
+goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan).
+``report`` joins the chunks' per-scene results, checks they were run alike, and prints the planner against each
+baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its 95 % CI and t-test p.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out out/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
