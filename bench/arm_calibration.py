@@ -6,7 +6,7 @@ with both arms on validation scenes with the raw variance (scale 1), groups the 
 scale per group after the first (calibration.fit_variance_scale, at the group's mean number of contacts; the
 scale without touches stays the shipped one) and prints the coverage
 within 1 and 1.96 std under the shipped table and under the fitted one. ``--check`` scores a table on other
-scenes instead of fitting one; ``--write`` stores the fitted table in the ensemble's index.
+scenes instead of fitting one.
 
     python -m bench.arm_calibration --seeds 100030:100060 --jobs 2 --json out/bench/arm_calibration.json
     python -m bench.arm_calibration --seeds 100060:100090 --jobs 2 --check out/bench/arm_calibration.json
@@ -25,7 +25,7 @@ import numpy as np
 from probemde_core import benchmark as bm
 from probemde_core.arm.world import ArmWorld
 from probemde_core.calibration import fit_variance_scale, scale_for_touches, standardised_errors
-from probemde_core.ensemble import Ensemble, arm_touch_weights, resolve_ensemble_dir
+from probemde_core.ensemble import Ensemble, arm_touch_weights
 from probemde_core.parallel import map_in_processes
 from probemde_core.planners import with_arm_touch_options
 from probemde_core.uncertainty_quality import depth_variance_m2
@@ -68,7 +68,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the fitted table and the coverage here")
     parser.add_argument("--check", type=Path, default=None, metavar="JSON",
                         help="score the table fitted in JSON (and the shipped one) on these scenes; fit nothing")
-    parser.add_argument("--write", action="store_true", help="store the fitted table in the ensemble's index")
     args = parser.parse_args(argv)
     seeds = validation_seeds("arm calibration", ["--seeds", args.seeds])          # never a test scene
     weights = args.weights or arm_touch_weights()
@@ -108,15 +107,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(doc, indent=1))
-    if args.write and args.check is None:
-        index = resolve_ensemble_dir(weights) / "ensemble.json"
-        meta = json.loads(index.read_text())
-        meta["variance_scale"] = fitted
-        meta["variance_scale_fitted_on"] = (f"val scenes {seeds.start}-{seeds.stop - 1}, both arms, "
-                                            f"{', '.join(strategies)}, {args.retries} re-plans "
-                                            "(python -m bench.arm_calibration)")
-        index.write_text(json.dumps(meta, indent=1) + "\n")
-        print(f"wrote the fitted table to {index}")
     return 0
 
 
