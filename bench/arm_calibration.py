@@ -39,8 +39,8 @@ Z_REPORTED = (1.0, 1.96)
 def scene_errors(ensemble: Ensemble, seed: int, strategies: list[str],
                  retries: int) -> list[tuple[int, int, np.ndarray]]:
     """(iteration, contacts, raw standardised errors) of every prediction of every strategy on scene ``seed``."""
-    planners = {n: bm.make_planner(n, **o) for n, o in with_arm_touch_options({}, strategies).items()}
-    planners.update({n: bm.make_planner(n) for n in strategies if n not in planners})
+    options = with_arm_touch_options({}, strategies)
+    planners = {n: bm.make_planner(n, **options.get(n, {})) for n in strategies}
     scene = bm.run_scene(ensemble, seed, planners, 5, 5, world=ArmWorld(), keep_arrays=True, retries=retries)
     space = getattr(ensemble, "uncertainty", "depth")
     out = []

@@ -17,11 +17,13 @@ from statistics import NormalDist
 
 import numpy as np
 
+from bench.compare_runs import end_values
+
 
 def final_metric(doc: dict, strategy: str, metric: str) -> np.ndarray:
-    """Per-scene ``metric`` after the last iteration of ``strategy`` (in the JSON's scene order)."""
+    """Per-scene ``metric`` after the last iteration of ``strategy`` (compare_runs.end_values, with a clear exit)."""
     try:
-        return np.array([scene[-1][metric] for scene in doc["per_scene"][strategy]["metrics"]], dtype=np.float64)
+        return end_values(doc, strategy, metric)
     except KeyError as exc:
         raise SystemExit(f"error: the benchmark JSON has no per-scene {exc.args[0]!r} "
                          f"(strategies: {', '.join(doc.get('per_scene', {}))})") from None
