@@ -6,9 +6,9 @@ goes on where it stopped, and only at the commit's code and configs (DIR/block.j
 ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the planner against each
 baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its 95 % CI and t-test p.
 
-    python -m bench.block run --seeds 200880:201350 --chunk 10 --out out/block470 -- --probe arm --retries 2 \
+    python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
-    python -m bench.block report out/block470 --planner lookahead --baselines spaced_random,farthest_point
+    python -m bench.block report runs/block470 --planner lookahead --baselines spaced_random,farthest_point
 """
 from __future__ import annotations
 
