@@ -4,7 +4,8 @@
                         [--json OUT]
 
 Over random reachable pixels (reachability mask from the ground-truth depth) of the first N scenes of the split
-(config/dataset.yaml; test by default), the tube-body check in force against the rendered depth unless --no-body: measured-depth error vs ground truth at the re-projected pixel (bias, std,
+(config/dataset.yaml; test by default), the tube-body check in force against the rendered depth unless --no-body:
+measured-depth error vs ground truth at the re-projected pixel (bias, std,
 95th percentile of |error|, mm), how often a mask-reachable probe makes contact, the fraction of the image
 the arm can reach, the mean simulated duration of one probe and the compute time per probe. The figure
 shows one probe: the arm inside the airway tracing a ray to contact, the image, and the sensor signal.

@@ -125,7 +125,8 @@ def accuracy(data_dir: str, weights: str, limit: int | None) -> dict:
         g32, g16 = out["fp32"][n].pop("_gradients"), out["bf16"][n].pop("_gradients")
         summary["fp32"][n], summary["bf16"][n] = out["fp32"][n], out["bf16"][n]
         summary["rel_diff"][n] = {k: abs(out["bf16"][n][k] / out["fp32"][n][k] - 1) for k in out["fp32"][n]}
-        summary["gradient_corr"][n] = float(np.mean([np.corrcoef(a.ravel(), b.ravel())[0, 1] for a, b in zip(g32, g16)]))
+        summary["gradient_corr"][n] = float(np.mean([np.corrcoef(a.ravel(), b.ravel())[0, 1]
+                                                     for a, b in zip(g32, g16)]))
     return summary
 
 
@@ -175,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         for n in ("0", "25"):
             worst = max(acc["rel_diff"][n].items(), key=lambda kv: kv[1])
             print(f"{n:>2} touches: AbsRel fp32 {acc['fp32'][n]['abs_rel']:.4f} bf16 {acc['bf16'][n]['abs_rel']:.4f}; "
-                  f"largest metric change {worst[0]} {worst[1] * 100:.2f} %; gradient corr {acc['gradient_corr'][n]:.4f}")
+                  f"largest metric change {worst[0]} {worst[1] * 100:.2f} %; "
+                  f"gradient corr {acc['gradient_corr'][n]:.4f}")
     print(f"\nreproduce: {report['command']}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

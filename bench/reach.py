@@ -6,8 +6,8 @@ Per scene (validation split, config/dataset.yaml), the share of the image's pixe
 the surface (arm.workspace.reachability_mask) for the right arm alone, the left arm alone and both (their union),
 judged in the ground-truth depth and, unless --no-predicted, in the shipped ensemble's depth predicted from the
 image alone (what a planner has before the first touch). Also: how often the arm a target is sent to
-(assign_arms, given that depth map as the tissue) is one that reaches it in the true depth, over the pixels of the union in the
-ground-truth depth and in the predicted depth (the targets a planner could choose). The tube-body check is in
+(assign_arms, given that depth map as the tissue) is one that reaches it in the true depth, over the pixels of the union
+in the ground-truth depth and in the predicted depth (the targets a planner could choose). The tube-body check is in
 force (a pixel counts only if the arm touches it with its body within the limit, arm/body.py) unless --no-body.
 """
 from __future__ import annotations

@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---:|---:|---:|")
     for name, rows in counts.items():
         c = np.asarray(rows, dtype=np.float64)
-        print(f"| {name} | {100 * c[:, 0].mean() / (w * h):.1f} % | {100 * c[:, 1].sum() / max(c[:, 0].sum(), 1):.1f} % "
+        print(f"| {name} | {100 * c[:, 0].mean() / (w * h):.1f} % "
+              f"| {100 * c[:, 1].sum() / max(c[:, 0].sum(), 1):.1f} % "
               f"| {100 * c[:, 1].sum() / max(c[:, 2].sum(), 1):.1f} % |")
     print(f"command: python -m bench.reach_precision --seeds {a.seeds} --touches {a.touches}"
           + (f" --weights {a.weights}" if a.weights else ""))

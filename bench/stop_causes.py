@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     w, h = ensemble.resolution
     print(f"{hi - lo} validation scenes {lo}-{hi - 1}, {a.targets} random targets each from the predicted reach, "
           f"{w}x{h}, both arms, body check; {platform.machine()} CPU, {datetime.date.today().isoformat()}")
-    print("| outcome | probes | gt − predicted, median mm | 10–90 % mm | deeper by > 0.5 mm | shallower by > 0.5 mm "
+    print("| outcome | probes | gt − predicted, median mm | 10–90 % mm | deeper by > 0.5 mm "
+          "| shallower by > 0.5 mm "
           "| in predicted std, median | 10–90 % | incidence, median | 10–90 % |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in sorted({n for n, *_ in rows}):
@@ -131,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{np.median(z):+.2f} | {z10:+.2f} to {z90:+.2f} | {a50:.0f}° | {a10:.0f}–{a90:.0f}° |")
     if stop_gaps:
         past, short = (np.asarray(x) * 1e3 for x in zip(*stop_gaps))
-        print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm (10-90 % {np.percentile(past, 10):+.2f}"
+        print(f"safety stops: the tip stopped a median {np.median(past):+.2f} mm "
+              f"(10-90 % {np.percentile(past, 10):+.2f}"
               f" to {np.percentile(past, 90):+.2f}) past the predicted surface, {np.median(short):.2f} mm "
               f"({np.percentile(short, 10):+.2f} to {np.percentile(short, 90):+.2f}) short of the true one (z)")
     if a.figure:

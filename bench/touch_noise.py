@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
           f"|error| p95 {1e3 * np.quantile(np.abs(errors), 0.95):.2f} mm")
     print(f"reproduce: {cmd}")
     if args.write is not None:
-        lines = ["# Touch noise of the simulated arm, measured (not chosen): the error of a contact's depth against the",
+        lines = ["# Touch noise of the simulated arm, measured (not chosen): "
+                 "the error of a contact's depth against the",
                  "# ground truth at the pixel it re-projects to, after the sensor's depth offset "
                  f"({1e3 * offset:.3f} mm, config/arm.yaml).",
                  "# `probemde train` adds noise drawn from it to the touched depths of training sparse sets",
@@ -105,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
                  f"# on {datetime.date.today().isoformat()}, {platform.machine()} CPU, from {len(errors)} contacts "
                  f"of {attempts} probes on training scenes (every arm, body check and standoff).",
                  f"bias_m: {model['bias_m']:.7f}            # median error left after the offset",
-                 f"std_m: {model['std_m']:.7f}             # robust spread (1.4826 MAD): calibration, curvature, encoders",
+                 f"std_m: {model['std_m']:.7f}             # robust spread (1.4826 MAD): "
+                 "calibration, curvature, encoders",
                  f"slip_probability: {model['slip_probability']:.4f}     # share of errors beyond "
                  f"{SLIP_SPREADS:g} spreads (occlusion edges)",
                  f"slip_std_m: {model['slip_std_m']:.7f}        # their spread around the bias"]

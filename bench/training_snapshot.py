@@ -41,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--train", type=Path, required=True,
                    help="a `probemde train --out` directory (finished or not) or an ensemble directory")
-    p.add_argument("--to", type=Path, required=True, help="ensemble directory to write: new, empty, or an earlier snapshot (replaced)")
+    p.add_argument("--to", type=Path, required=True,
+                   help="ensemble directory to write: new, empty, or an earlier snapshot (replaced)")
     p.add_argument("--members", type=int, default=1, help="how many members, member_0 first (default: 1)")
     args = p.parse_args(argv)
     if args.members < 1:

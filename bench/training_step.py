@@ -49,7 +49,8 @@ def step_seconds(profile: str, layout: str, bf16: bool, steps: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--profiles", default="cpu,standard", help="comma-separated training profiles (default: cpu,standard)")
+    p.add_argument("--profiles", default="cpu,standard",
+                   help="comma-separated training profiles (default: cpu,standard)")
     p.add_argument("--steps", type=int, default=6, help="timed steps per configuration (default: 6)")
     p.add_argument("--repeats", type=int, default=2, help="rounds over all configurations (default: 2)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")

@@ -27,7 +27,8 @@ from probemde_core.sparse import random_indices
 TOUCHES = (0, 25)
 PARTS = ("total", "epistemic", "aleatoric", "depth alone", "calibrated ceiling")
 #: the --extras cues and the weights c each is mixed in at
-EXTRAS = {"flip disagreement": (0.5, 1.0, 2.0, 4.0), "depth edges": (0.1, 0.3, 1.0), "distance to touch": (0.1, 0.2, 0.4)}
+EXTRAS = {"flip disagreement": (0.5, 1.0, 2.0, 4.0), "depth edges": (0.1, 0.3, 1.0),
+          "distance to touch": (0.1, 0.2, 0.4)}
 
 
 def _extras(ens, frame, points, pred, ok) -> dict[tuple[str, float], float]:

@@ -59,7 +59,8 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
         assert (pen_full > controller_limit_m(cfg)).any() and (pen_full <= controller_limit_m(cfg)).any()
         tips = points[:, -1]
         sd_full, sd_capped = full.signed_distance(tips), capped.signed_distance(tips)
-        np.testing.assert_array_equal(sd_full < -cfg.safety.max_penetration_m, sd_capped < -cfg.safety.max_penetration_m)
+        np.testing.assert_array_equal(sd_full < -cfg.safety.max_penetration_m,
+                                      sd_capped < -cfg.safety.max_penetration_m)
         near = np.abs(sd_full) < cap
         np.testing.assert_array_equal(sd_full[near], sd_capped[near])      # below the cap, the same distances
     capped_mask = reachability_mask(frame.camera, depth, cfgs)

@@ -134,7 +134,8 @@ def test_touched_pixels_get_exactly_their_ground_truth(result, frames, weights):
     assert [len(p) for p in ens.calls[0]] == [0]
     for it, call in enumerate(ens.calls[1:4], start=1):
         assert [len(p) for p in call] == [4 * it] * len(names)
-        np.testing.assert_array_equal(call[names.index("probemde")], res.scenes[0].runs["probemde"].sparse_points[:4 * it])
+        np.testing.assert_array_equal(call[names.index("probemde")],
+                                      res.scenes[0].runs["probemde"].sparse_points[:4 * it])
 
 
 def test_metrics_are_of_the_kept_predictions(result, frames):

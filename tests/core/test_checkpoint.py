@@ -98,7 +98,8 @@ def test_wrong_architecture_or_expectation_mismatch(saved):
     load_checkpoint(stem, expect={"resolution": (16, 16)})  # tuples and lists compare alike
 
 
-@pytest.mark.parametrize("text, msg", [("{not json", "not valid JSON"), ('{"format": "other"}', "not a ProbeMDE checkpoint"),
+@pytest.mark.parametrize("text, msg", [("{not json", "not valid JSON"),
+                                       ('{"format": "other"}', "not a ProbeMDE checkpoint"),
                                        ('{"format": "probemde-checkpoint", "version": 99}', "version 99"),
                                        ('{"format": "probemde-checkpoint", "version": 1}', "lacks")])
 def test_bad_config_files(saved, text, msg):

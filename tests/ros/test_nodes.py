@@ -177,7 +177,8 @@ def test_the_first_prediction_waits_for_the_named_readers(graph, weights, tmp_pa
 
         def waiting() -> bool:
             return any(st.level == DiagnosticStatus.WARN and "first prediction waits for" in st.message
-                       and "the readers of late_reader" in st.message for st in diagnostics_of(diagnostics, "mde_server"))
+                       and "the readers of late_reader" in st.message
+                       for st in diagnostics_of(diagnostics, "mde_server"))
 
         assert graph.wait_for(waiting, 120, procs), [st.message for st in diagnostics_of(diagnostics, "mde_server")]
         assert not arrivals, "published before its first reader was there"

@@ -44,7 +44,8 @@ class FieldParams(NamedTuple):
     branches: np.ndarray      # (2, 7): start (3), direction (3), |direction|^2
     tumours: np.ndarray       # (T, 19): centre (3), 1 / stretch (3), radius, amplitudes (4), phases (4),
                               # Lipschitz scale, sum of |amplitudes|, spare (2)
-    along: np.ndarray         # (M, 4): centreline x, y, radius and ring profile at z = ALONG_FROM_MM + m * ALONG_STEP_MM
+    along: np.ndarray         # (M, 4): centreline x, y, radius and ring profile
+                              # at z = ALONG_FROM_MM + m * ALONG_STEP_MM
 
 
 def pack_field(params: dict, bend: np.ndarray, branch_axes: list, tumours: np.ndarray, centres: np.ndarray

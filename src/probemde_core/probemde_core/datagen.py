@@ -223,7 +223,8 @@ def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: s
         if not (np.isfinite(depth) & (depth > 0)).any():        # nothing to train on, or a unit mistake
             raise DatasetError(f"'{depth_path.name}' has no valid depth (every pixel NaN, infinite or <= 0)")
         if bgr.shape[:2] != (src_h, src_w) or depth.shape != (src_h, src_w):
-            raise DatasetError(f"'{rgb_path.name}' / '{depth_path.name}' are not both {src_w}x{src_h} like the first pair")
+            raise DatasetError(f"'{rgb_path.name}' / '{depth_path.name}' are not both {src_w}x{src_h} "
+                               "like the first pair")
         if (width, height) != (src_w, src_h):
             bgr = cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
             depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)

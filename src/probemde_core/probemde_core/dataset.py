@@ -136,7 +136,8 @@ def read_manifest(root: str | os.PathLike) -> dict:
     if m.get("version") != VERSION:
         raise DatasetError(f"dataset '{root}' has format version {m.get('version')}, this ProbeMDE reads {VERSION}")
     if not m.get("complete", False):
-        raise DatasetError(f"dataset '{root}' is incomplete (an interrupted run?); re-run the same command to finish it")
+        raise DatasetError(f"dataset '{root}' is incomplete (an interrupted run?); "
+                           "re-run the same command to finish it")
     return m
 
 

@@ -279,13 +279,15 @@ class Ensemble:
         """Mean depth, variance U, U_total and dU_total/dS for one image and its touched points (u, v, depth_m)."""
         return self.predict_batch([rgb], [sparse_points], gradient=gradient)[0]
 
-    def predict_batch(self, rgbs: Sequence[np.ndarray], sparse_points: Sequence, gradient: bool = True) -> list[Prediction]:
+    def predict_batch(self, rgbs: Sequence[np.ndarray], sparse_points: Sequence,
+                      gradient: bool = True) -> list[Prediction]:
         """:meth:`predict` for several images in one pass (each with its own sparse set)."""
         if len(rgbs) != len(sparse_points):
             raise ValueError(f"{len(rgbs)} images but {len(sparse_points)} sparse sets")
         pairs = [self.inputs(r, p) for r, p in zip(rgbs, sparse_points)]
         dtype = next(self.members[0].parameters()).dtype
-        rgb_t = torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2).to(self.device, dtype).contiguous()
+        rgb_t = (torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2)
+                 .to(self.device, dtype).contiguous())
         s_t = torch.from_numpy(np.stack([p[1] for p in pairs]))[:, None].to(self.device, dtype)
         with torch.enable_grad() if gradient else torch.no_grad():
             s_t.requires_grad_(gradient)
@@ -315,7 +317,8 @@ class Ensemble:
 class RGBOnlyModel:
     """The paper's "No Sparse Ground-Truth" baseline: one network that never sees touched depths."""
 
-    def __init__(self, model: DepthUNet, config: dict, device: str | torch.device = "cpu", precision: str | None = None):
+    def __init__(self, model: DepthUNet, config: dict, device: str | torch.device = "cpu",
+                 precision: str | None = None):
         self.model = model.eval().requires_grad_(False)
         self.config = dict(config)
         self.device = torch.device(device)

@@ -20,7 +20,8 @@ REFERENCE = "probemde"
 UNCERTAINTY_GUIDED = ("greedy_variance", "stein_variance", "greedy_gradient", "probemde", "lookahead")
 UNCERTAINTY_FREE = ("random", "spaced_random", "farthest_point")
 
-__all__ = ["NO_SPARSE", "REFERENCE", "UNCERTAINTY_GUIDED", "UNCERTAINTY_FREE", "StrategyRun", "SceneResult", "BenchmarkResult"]
+__all__ = ["NO_SPARSE", "REFERENCE", "UNCERTAINTY_GUIDED", "UNCERTAINTY_FREE", "StrategyRun", "SceneResult",
+           "BenchmarkResult"]
 
 
 @dataclass

@@ -249,7 +249,8 @@ class AirwayScene:
                            1) if len(t) else np.zeros((0, 3))
         self._field = pack_field(p, self._bend, self._branch_axes, t, centres)
 
-    def components_mm(self, q: torch.Tensor | np.ndarray) -> tuple[torch.Tensor | np.ndarray, torch.Tensor | np.ndarray]:
+    def components_mm(self, q: torch.Tensor | np.ndarray) -> tuple[torch.Tensor | np.ndarray,
+                                                                   torch.Tensor | np.ndarray]:
         """Free-space distance (mm) to the airway wall and to the nearest tumour, for world points (N, 3) in mm
         (float32 tensors for a tensor, float64 arrays for an array)."""
         wall, tumour = field_components(self._field, _as_array(q))

@@ -182,7 +182,8 @@ def _check_size(rgb: torch.Tensor, sparse: torch.Tensor, multiple: int = 8) -> N
     if rgb.ndim != 4 or rgb.shape[1] != 3:
         raise ValueError(f"rgb must be (B, 3, H, W), got {tuple(rgb.shape)}")
     if sparse.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
-        raise ValueError(f"sparse map must be (B, 1, H, W) = {(rgb.shape[0], 1, *rgb.shape[2:])}, got {tuple(sparse.shape)}")
+        raise ValueError(f"sparse map must be (B, 1, H, W) = {(rgb.shape[0], 1, *rgb.shape[2:])}, "
+                         f"got {tuple(sparse.shape)}")
     if rgb.shape[2] % multiple or rgb.shape[3] % multiple:
         raise ValueError(f"image size {rgb.shape[3]}x{rgb.shape[2]} must be a multiple of {multiple} "
                          f"({multiple.bit_length() - 1} 2x poolings)")

@@ -52,7 +52,8 @@ def camera_from_info(msg: CameraInfo) -> PinholeCamera:
         raise ValueError(f"camera info has no valid size ({msg.width}x{msg.height})")
     fx, fy, cx, cy = k[0], k[4], k[2], k[5]
     if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
-        raise ValueError(f"camera info has no valid focal length / principal point (fx {fx}, fy {fy}, cx {cx}, cy {cy})")
+        raise ValueError("camera info has no valid focal length / principal point "
+                         f"(fx {fx}, fy {fy}, cx {cx}, cy {cy})")
     return PinholeCamera(int(msg.width), int(msg.height), fx, fy, cx, cy)
 
 

@@ -109,7 +109,8 @@ def declare_arm_configs(node: Node, purpose: str) -> list[str]:
     the older one-arm ``arm_config``, if set, replaces it."""
     from probemde_core.arm.config import DEFAULT_ARMS
 
-    configs = declare(node, "arm_configs", list(DEFAULT_ARMS), f"arm parameter files in config/, one per arm: {purpose}")
+    configs = declare(node, "arm_configs", list(DEFAULT_ARMS),
+                      f"arm parameter files in config/, one per arm: {purpose}")
     legacy = declare(node, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it replaces "
                      "arm_configs)")
     return [legacy] if legacy else list(configs)

@@ -387,7 +387,8 @@ def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedAr
         return _probe(scene, camera, pixel, arm, rng, tissue, start_range_m, check_transit(transit))
 
 
-def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | None, cfg: ArmConfig) -> float | None:
+def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | None,
+                     cfg: ArmConfig) -> float | None:
     """Where along the pixel's ray (m) the slow trace may start: probing.standoff_m in front of the surface a
     DepthMapTissue predicts there (the tubes get there at approach speed); None without a depth or a standoff."""
     if not isinstance(tissue, DepthMapTissue) or cfg.probing.standoff_m <= 0:

@@ -74,7 +74,8 @@ def _link(name: str, sphere_radius_m: float | None = None) -> str:
     """A link; with a radius, a sphere visual of the tube there (viewers draw the backbone's nodes as beads)."""
     if sphere_radius_m is None:
         return f'  <link name="{name}"/>\n'
-    return (f'  <link name="{name}">\n    <visual>\n      <geometry><sphere radius="{sphere_radius_m:.9g}"/></geometry>\n'
+    return (f'  <link name="{name}">\n    <visual>\n'
+            f'      <geometry><sphere radius="{sphere_radius_m:.9g}"/></geometry>\n'
             f'      <material name="nitinol"><color rgba="0.75 0.75 0.8 1"/></material>\n    </visual>\n  </link>\n')
 
 

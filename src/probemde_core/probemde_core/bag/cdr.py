@@ -18,7 +18,8 @@ def decode_cdr(type_name: str, data: bytes, definition: str | None = None) -> An
     name = normalize_type_name(type_name)
     if name not in store.fielddefs:
         if not definition:
-            raise BagError(f"unknown message type '{name}': not a ROS 2 Jazzy type and the bag has no definition for it")
+            raise BagError(f"unknown message type '{name}': not a ROS 2 Jazzy type "
+                           "and the bag has no definition for it")
         from rosbags.typesys import get_types_from_msg
         try:
             store.register(get_types_from_msg(definition, name))

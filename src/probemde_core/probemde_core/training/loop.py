@@ -143,7 +143,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
             log(f"{name}: resuming {where} (best val {best_val:.5f} at epoch {best_epoch})")
     net = model
     if d.active:
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        net = torch.nn.parallel.DistributedDataParallel(model,
+                                                        device_ids=[device.index] if device.type == "cuda" else None)
     autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16)
                 if resolve_precision(settings.precision, device) == "bf16" else nullcontext())
     n_samples = len(train.bank)
@@ -215,7 +216,8 @@ def train_model(name: str, seed: int, train: _Split, val: _Split, val_ids: np.nd
     if d.is_main:
         final = DepthUNet(settings.widths, settings.sparse_channels, **settings.unet_options(heteroscedastic))
         final.load_state_dict({k: v.cpu() for k, v in best.items()})
-        save_checkpoint(out / name, final, {**base_info, "model": name, "kind": "rgb_only" if name == RGB_ONLY else "member",
+        save_checkpoint(out / name, final, {**base_info, "model": name,
+                                            "kind": "rgb_only" if name == RGB_ONLY else "member",
                                             "seed": seed, "val_loss": best_val, "epoch": best_epoch})
     d.barrier()
     return summary

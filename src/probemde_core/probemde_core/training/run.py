@@ -62,7 +62,8 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
     d.barrier()
     train_arr, val_arr, manifest = load_training_data(data_dir, settings)
     stats = _split_stats(train_arr)
-    say(f"data: {len(train_arr)} train / {len(val_arr)} val frames at {settings.resolution[0]}x{settings.resolution[1]}, "
+    say(f"data: {len(train_arr)} train / {len(val_arr)} val frames "
+        f"at {settings.resolution[0]}x{settings.resolution[1]}, "
         f"{settings.sets_per_image} sparse sets per image; device {device}, {d.world} process(es)")
     train_sets = SparseBank(train_arr.depth, settings.sets_per_image, settings.empty_sets, settings.density,
                             settings.seed + TRAIN_SETS_SEED_OFFSET, stretch=settings.stretch,

@@ -218,7 +218,8 @@ class ArmDriver(Node):
         m.pose.orientation.w = 1.0
         m.color = ColorRGBA(r=0.1, g=0.9, b=0.2, a=1.0) if result.status == "contact" else \
             ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0)
-        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in result.tip_path_m[:: max(1, len(result.tip_path_m) // 50)]]
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                    for p in result.tip_path_m[:: max(1, len(result.tip_path_m) // 50)]]
         return m
 
     def publish_measurements(self, hdr) -> None:
