@@ -96,8 +96,8 @@ class DepthUNet(nn.Module):
             x = F.relu(getattr(self, f"{name}_{j}")(x))
         return x
 
-    def _cat(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return torch.cat([a, b], dim=1)
+    def _cat(self, *parts: torch.Tensor) -> torch.Tensor:
+        return torch.cat(parts, dim=1)
 
     def _normalise(self, rgb: torch.Tensor) -> torch.Tensor:
         return (rgb - self.rgb_mean) / self.rgb_std
@@ -132,7 +132,7 @@ class DepthUNet(nn.Module):
             if self.log_variance_context:
                 up = [F.interpolate(_full(x.detach()), size=v.shape[-2:], mode="bilinear", align_corners=False)
                       for x in (d2, d3)]
-                v = self._cat(self._cat(self._cat(v, up[0]), up[1]), self._touch_near(sparse))
+                v = self._cat(v, *up, self._touch_near(sparse))      # one copy, not one per part
             hidden = F.relu(self.log_variance_hidden(v))
             if self.log_variance_context:
                 hidden = F.relu(self.log_variance_hidden2(hidden))
@@ -239,10 +239,10 @@ class GroupedUNet(DepthUNet):
             setattr(self, name, layer)
         self.to(members[0].head.weight.dtype)
 
-    def _cat(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        """Concatenate channels member by member: (B, K*Ca) + (B, K*Cb) -> (B, K*(Ca+Cb))."""
-        n, _, h, w = a.shape
-        return torch.cat([a.reshape(n, self.k, -1, h, w), b.reshape(n, self.k, -1, h, w)], 2).reshape(n, -1, h, w)
+    def _cat(self, *parts: torch.Tensor) -> torch.Tensor:
+        """Concatenate channels member by member: (B, K*Ca) + (B, K*Cb) + ... -> (B, K*(Ca+Cb+...))."""
+        n, _, h, w = parts[0].shape
+        return torch.cat([p.reshape(n, self.k, -1, h, w) for p in parts], 2).reshape(n, -1, h, w)
 
     def _normalise(self, rgb: torch.Tensor) -> torch.Tensor:
         n, _, h, w = rgb.shape
