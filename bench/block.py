@@ -3,11 +3,13 @@
 ``run`` benchmarks the seeds A:B chunk by chunk (``probemde benchmark ... --json DIR/chunk_A_B.json``, the
 arguments after ``--`` passed on); a chunk whose JSON exists is skipped, so a killed run (or the next session)
 goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan).
-``report`` joins the chunks' per-scene results, checks they were run alike, and prints the planner against each
+``status`` counts the finished chunks without reading their results (a pre-registered block is not looked at
+before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the planner against each
 baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its 95 % CI and t-test p.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
+    python -m bench.block status runs/block470
     python -m bench.block report runs/block470 --planner lookahead --baselines spaced_random,farthest_point
 """
 from __future__ import annotations
@@ -72,6 +74,19 @@ def run(args: argparse.Namespace, passed: list[str]) -> int:
     return 0
 
 
+def status(args: argparse.Namespace) -> int:
+    path = args.out / "block.json"
+    if not path.exists():
+        raise SystemExit(f"error: no block in {args.out} (no block.json)")
+    plan = json.loads(path.read_text())
+    chunks = chunk_paths(args.out, *plan["seeds"], plan["chunk"])
+    done = [(a, b) for a, b, p in chunks if p.exists()]
+    print(f"{len(done)} of {len(chunks)} chunks finished in {args.out} (seeds {plan['seeds'][0]}:{plan['seeds'][1]}, "
+          f"commit {plan['commit'][:7]})" + (f"; next: {next(f'{a}:{b}' for a, b, p in chunks if not p.exists())}"
+                                             if len(done) < len(chunks) else ""))
+    return 0
+
+
 def joined(out: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
     """The block's config (from its first chunk) and, per strategy and measure, the per-scene values in seed
     order; SystemExit if there are no chunks or they were run with different settings."""
@@ -122,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seeds", required=True, help="the block's seeds A:B")
     r.add_argument("--chunk", type=int, default=10, help="scenes per chunk (default %(default)s)")
     r.add_argument("--out", type=Path, required=True, help="directory of the chunks' JSON files")
+    s = sub.add_parser("status", help="how many chunks are finished (their results are not read)")
+    s.add_argument("out", type=Path)
     p = sub.add_parser("report", help="the paired comparison over every finished chunk")
     p.add_argument("out", type=Path)
     p.add_argument("--planner", default="lookahead")
@@ -129,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.command == "run" and args.chunk < 1:
         ap.error("--chunk must be at least 1")
-    return run(args, passed) if args.command == "run" else report(args)
+    return {"run": lambda: run(args, passed), "status": lambda: status(args), "report": lambda: report(args)}[
+        args.command]()
 
 
 if __name__ == "__main__":
