@@ -89,7 +89,8 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     out = tmp_path / "arm"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
-               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "channel", "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "channel",
+               "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
     # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration

@@ -181,7 +181,8 @@ class ProbePlanner(Node):
             for note in notes:
                 self.get_logger().info(note)
         values = {"probes": self.loop.attempts, "measurements": status.measurements, "prediction_stamp_ns": stamp,
-                  "u_total": status.u_total, "grid_points": self.loop.budget if self.settings.exhaustive_points else None}
+                  "u_total": status.u_total,
+                  "grid_points": self.loop.budget if self.settings.exhaustive_points else None}
         targets = self.loop.next_targets(with_inputs(prediction, self.loop), self.arm_probing_s)
         self.planner_ms_total += (time.perf_counter() - t0) * 1e3
         if targets is None:
