@@ -1,11 +1,13 @@
 """Two benchmark runs of the same scenes, paired per scene and strategy: what a change of setting (e.g.
 ``--arm-transit``, ``--arm-order``) did to accuracy, contacts and simulated probing time.
 
-    python -m bench.compare_runs A.json B.json [--label-a A] [--label-b B] [--metrics abs_rel,rmse]
+    python -m bench.compare_runs A.json B.json [--label-a A] [--label-b B] [--metrics abs_rel,rmse] [--equal-time]
 
 A and B are ``probemde benchmark --json`` files over the same seeds. For every strategy in both: the mean at the end
 of the budget in A and in B, the mean per-scene difference B − A with its 95 % CI, the paired t-test p and the
 difference relative to A's mean; for the metrics, attempts, contacts and (with the arm) simulated probing seconds.
+``--equal-time`` (arm runs) also pairs A at its end with B when it had probed as many simulated seconds, B's metric
+interpolated linearly between its iterations (for a setting that buys accuracy with surgery time, e.g. re-plans).
 """
 from __future__ import annotations
 
@@ -28,6 +30,22 @@ def end_values(doc: dict, strategy: str, key: str) -> np.ndarray:
             raise ProbeMDEError(f"the run has no per-scene '{key}' for {strategy} (written since 2026-12-22)")
         return np.array([run[-1] for run in per[key]], dtype=np.float64)
     return np.array([run[-1][key] for run in per["metrics"]], dtype=np.float64)
+
+
+def values_at_seconds(doc: dict, strategy: str, key: str, seconds: np.ndarray) -> np.ndarray:
+    """Per scene, the metric ``key`` when the run had spent ``seconds`` of simulated probing (linear between its
+    iterations; its last value past its end)."""
+    per = doc["per_scene"][strategy]
+    if "probing_s" not in per:
+        raise ProbeMDEError(f"the run has no per-scene probing seconds for {strategy} (--equal-time needs arm runs)")
+    return np.array([np.interp(t, np.asarray(s, dtype=np.float64), [m[key] for m in run])
+                     for t, s, run in zip(seconds, per["probing_s"], per["metrics"])], dtype=np.float64)
+
+
+def compare_at_equal_time(doc_a: dict, doc_b: dict, metrics: list[str]) -> dict[str, dict[str, dict]]:
+    """{strategy: {metric: paired(A at its end, B at A's final simulated seconds)}}."""
+    return {s: {k: paired(end_values(doc_a, s, k), values_at_seconds(doc_b, s, k, end_values(doc_a, s, "probing_s")))
+                for k in metrics} for s in compare(doc_a, doc_b, [])}
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> dict:
@@ -73,18 +91,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--label-a", default="A")
     p.add_argument("--label-b", default="B")
     p.add_argument("--metrics", default="abs_rel,rmse", help="comma-separated metric keys (default abs_rel,rmse)")
+    p.add_argument("--equal-time", action="store_true",
+                   help="also compare A at its end with B at A's simulated probing seconds (arm runs)")
     args = p.parse_args(argv)
     try:
         docs = [json.loads(path.read_text()) for path in (args.a, args.b)]
-        result = compare(*docs, [m for m in args.metrics.split(",") if m])
+        metrics = [m for m in args.metrics.split(",") if m]
+        result = compare(*docs, metrics)
+        at_time = compare_at_equal_time(*docs, metrics) if args.equal_time else None
     except (OSError, ValueError, KeyError, ProbeMDEError) as exc:
         print(f"compare_runs: {exc}", file=sys.stderr)
         return 2
     scenes = len(next(iter(docs[0]["per_scene"].values()))["seeds"])
     print(f"{scenes} scenes, paired per scene; {args.label_a} = {args.a}, {args.label_b} = {args.b}\n")
     print(table(result, args.label_a, args.label_b))
+    if at_time is not None:
+        print(f"\nAt equal simulated probing time: {args.label_a} at its end, {args.label_b} when it had probed as "
+              f"many seconds\n")
+        print(table(at_time, args.label_a, f"{args.label_b} at {args.label_a}'s seconds"))
     print(f"\nreproduce: python -m bench.compare_runs {args.a} {args.b} --label-a {args.label_a} "
-          f"--label-b {args.label_b}")
+          f"--label-b {args.label_b}" + (" --equal-time" if args.equal_time else ""))
     return 0
 
 

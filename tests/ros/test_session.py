@@ -64,6 +64,7 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     # prediction without touches is 27 % off here, so most targets in its predicted reach are not (14 with the
     # 64x64 noise_aware; 15 of 56 attempts with --retries 2; other kernels, e.g. bf16, pick other targets)
     assert contacts[0] == 0 and all(b >= a for a, b in zip(contacts, contacts[1:])) and contacts[-1] >= 2, contacts
+    assert [int(r.split("|")[2]) for r in rows] == contacts, out      # the printed table's contacts column
     counts = read_bag(Path(doc["bag"]))
     for topic in ("/camera/image_raw", "/sim/depth_ground_truth", "/probemde/depth", "/probemde/variance",
                   "/probemde/uncertainty_gradient", "/probemde/probe_targets", "/probemde/measurements",

@@ -141,17 +141,19 @@ def resize_nearest(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 
 def metrics_line(snapshot: IterationSnapshot) -> str:
-    """One table row in the paper's format (SqRel and RMSE in mm)."""
+    """One table row in the paper's format (SqRel and RMSE in mm), after the targets sent (probes) and the contacts
+    they gave."""
     m = snapshot.metrics
     if m is None:
-        return f"| {snapshot.probes:>6} | (no ground truth) |"
+        return f"| {snapshot.probes:>6} | {snapshot.measurements:>8} | (no ground truth) |"
     cells = [f"{m['abs_rel']:.3f}", f"{m['sq_rel'] * 1e3:.3f}", f"{m['rmse'] * 1e3:.3f}", f"{m['log_rmse']:.3f}",
              f"{m['sc_inv']:.3f}", f"{m['delta1']:.3f}", f"{m['delta2']:.3f}", f"{m['delta3']:.3f}"]
-    return f"| {snapshot.probes:>6} | " + " | ".join(cells) + f" | {snapshot.prediction.u_total * 1e6:.3f} |"
+    return (f"| {snapshot.probes:>6} | {snapshot.measurements:>8} | " + " | ".join(cells)
+            + f" | {snapshot.prediction.u_total * 1e6:.3f} |")
 
 
-TABLE_HEADER = ("| probes | AbsRel | SqRel [mm] | RMSE [mm] | Log RMSE | ScInv | d<1.25 | d<1.25^2 | d<1.25^3 "
-                "| U_total [mm^2] |\n|" + " --- |" * 10)
+TABLE_HEADER = ("| probes | contacts | AbsRel | SqRel [mm] | RMSE [mm] | Log RMSE | ScInv | d<1.25 | d<1.25^2 "
+                "| d<1.25^3 | U_total [mm^2] |\n|" + " --- |" * 11)
 
 
 def results_doc(assembler: SessionAssembler, config: dict[str, Any]) -> dict[str, Any]:
