@@ -4,8 +4,9 @@
 arguments after ``--`` passed on); a chunk whose JSON exists is skipped, so a killed run (or the next session)
 goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan).
 ``status`` counts the finished chunks without reading their results (a pre-registered block is not looked at
-before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the planner against each
-baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its 95 % CI and t-test p.
+before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
+planner against each baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its
+95 % CI and t-test p.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
