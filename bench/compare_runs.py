@@ -2,6 +2,7 @@
 ``--arm-transit``, ``--arm-order``) did to accuracy, contacts and simulated probing time.
 
     python -m bench.compare_runs A.json B.json [--label-a A] [--label-b B] [--metrics abs_rel,rmse] [--equal-time]
+        [--plot PNG]
 
 A and B are ``probemde benchmark --json`` files over the same seeds. For every strategy in both: the mean at the end
 of the budget in A and in B, the mean per-scene difference B − A with its 95 % CI, the paired t-test p and the
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -93,12 +95,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--metrics", default="abs_rel,rmse", help="comma-separated metric keys (default abs_rel,rmse)")
     p.add_argument("--equal-time", action="store_true",
                    help="also compare A at its end with B at A's simulated probing seconds (arm runs)")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="write AbsRel and RMSE against simulated probing seconds for both runs (arm runs)")
     args = p.parse_args(argv)
     try:
         docs = [json.loads(path.read_text()) for path in (args.a, args.b)]
         metrics = [m for m in args.metrics.split(",") if m]
         result = compare(*docs, metrics)
         at_time = compare_at_equal_time(*docs, metrics) if args.equal_time else None
+        if args.plot is not None:
+            from probemde_core.benchmark_figures import plot_metrics_vs_seconds
+            plot_metrics_vs_seconds({args.label_a: docs[0], args.label_b: docs[1]}, args.plot)
     except (OSError, ValueError, KeyError, ProbeMDEError) as exc:
         print(f"compare_runs: {exc}", file=sys.stderr)
         return 2
@@ -109,8 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nAt equal simulated probing time: {args.label_a} at its end, {args.label_b} when it had probed as "
               f"many seconds\n")
         print(table(at_time, args.label_a, f"{args.label_b} at {args.label_a}'s seconds"))
-    print(f"\nreproduce: python -m bench.compare_runs {args.a} {args.b} --label-a {args.label_a} "
-          f"--label-b {args.label_b}" + (" --equal-time" if args.equal_time else ""))
+    q = shlex.quote
+    print(f"\nreproduce: python -m bench.compare_runs {q(str(args.a))} {q(str(args.b))} --label-a {q(args.label_a)} "
+          f"--label-b {q(args.label_b)}" + (" --equal-time" if args.equal_time else "")
+          + (f" --plot {q(str(args.plot))}" if args.plot is not None else ""))
     return 0
 
 

@@ -90,9 +90,10 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
                "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "channel",
-               "--json", str(out / "b.json"), "--markdown", str(out / "b.md")])
+               "--json", str(out / "b.json"), "--markdown", str(out / "b.md"), "--plots", str(out / "plots")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
+    assert (out / "plots" / "metrics_vs_seconds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"   # error vs seconds
     # --min-gain 1 m^2/s: no fall of U_total is that fast, so the strategy stops after its first iteration
     assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0, 3.0]
     assert doc["config"]["planner_config"]["lookahead"] == {"relative": True}   # the option chosen for arm touches

@@ -197,8 +197,8 @@ def test_uncertainty_is_of_the_kept_predictions(result, frames):
 
 
 def test_markdown_and_figures(result, tmp_path):
-    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_planning_time,
-                                                 plot_scene_figure)
+    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
+                                                 plot_planning_time, plot_scene_figure)
 
     res, _ = result
     doc = res.to_json()
@@ -218,6 +218,8 @@ def test_markdown_and_figures(result, tmp_path):
         assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no kept predictions"):
         plot_scene_figure(res.scenes[1], tmp_path / "x.png")
+    with pytest.raises(ValueError, match="no simulated probing seconds"):      # ideal touches take no time
+        plot_metrics_vs_seconds({"ideal": doc}, tmp_path / "s.png")
 
 
 def test_touch_callable_can_fail_and_move_points(weights, frames):

@@ -1,5 +1,5 @@
-"""Benchmark figures (matplotlib, Agg, no pyplot state): error vs probes, planning time, calibration of U,
-the paper's Fig. 4."""
+"""Benchmark figures (matplotlib, Agg, no pyplot state): error vs probes and vs simulated probing seconds,
+planning time, calibration of U, the paper's Fig. 4."""
 from __future__ import annotations
 
 import os
@@ -50,6 +50,32 @@ def plot_metrics_vs_probes(doc: dict[str, Any], path: str | os.PathLike,
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"{doc['config'].get('scenes')} {doc['config'].get('split') or ''} scenes, mean ± 95 % CI")
+    _save(fig, path)
+
+
+def plot_metrics_vs_seconds(runs: dict[str, dict[str, Any]], path: str | os.PathLike,
+                            keys: tuple[str, ...] = ("abs_rel", "rmse")) -> None:
+    """AbsRel and RMSE (mm) against the mean simulated probing seconds per strategy, for one or more arm runs
+    ({label: benchmark doc}; one line style per run): accuracy per second of surgery, not per probe."""
+    styles = ("-o", "--s", ":^", "-.v")
+    fig = Figure(figsize=(5.2 * len(keys), 4.0))
+    axes = fig.subplots(1, len(keys), squeeze=False)[0]
+    for ax, key in zip(axes, keys):
+        scale = MM_METRICS.get(key, 1.0)
+        for i, (label, doc) in enumerate(runs.items()):
+            if not doc.get("probing_seconds"):
+                raise ValueError(f"run '{label}' has no simulated probing seconds (a benchmark with --probe arm has)")
+            for s, seconds in doc["probing_seconds"].items():
+                mean = np.array([np.nan if e["mean"][key] is None else e["mean"][key]
+                                 for e in doc["results"][s]]) * scale
+                name = LABELS.get(s, s) + (f", {label}" if len(runs) > 1 else "")
+                ax.plot(seconds["mean"], mean, styles[i % len(styles)], ms=3, color=colour(s), label=name)
+        ax.set_xlabel("simulated probing time (s)")
+        ax.set_ylabel({"abs_rel": "AbsRel", "rmse": "RMSE (mm)", "sq_rel": "SqRel (mm)"}.get(key, key))
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    first = next(iter(runs.values()))["config"]
+    fig.suptitle(f"{first.get('scenes')} {first.get('split') or ''} scenes, means after each iteration")
     _save(fig, path)
 
 

@@ -96,8 +96,9 @@ def register(subparsers) -> None:
     p.add_argument("--figure-strategy", choices=STRATEGIES[1:], default="probemde",
                    help="strategy shown in --figure (default probemde)")
     p.add_argument("--plots", metavar="DIR", type=Path, default=None,
-                   help="write metrics_vs_probes.png, planning_time.png and calibration.png (observed vs "
-                        "nominal coverage of the ensemble std) into DIR")
+                   help="write metrics_vs_probes.png, planning_time.png, calibration.png (observed vs "
+                        "nominal coverage of the ensemble std) and, with --probe arm, metrics_vs_seconds.png (error "
+                        "against simulated probing time) into DIR")
     p.add_argument("--probe", choices=("gt", "arm"), default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
@@ -144,8 +145,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from probemde_core import benchmark as bm
-    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_planning_time,
-                                                 plot_scene_figure)
+    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
+                                                 plot_planning_time, plot_scene_figure)
     from probemde_core.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
     from probemde_core.ensemble import Ensemble, arm_touch_weights, load_rgb_only
@@ -218,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
         plot_metrics_vs_probes(doc, args.plots / "metrics_vs_probes.png")
         plot_planning_time(doc, args.plots / "planning_time.png")
         plot_calibration(doc, args.plots / "calibration.png")
+        if args.probe == "arm":
+            plot_metrics_vs_seconds({"": doc}, args.plots / "metrics_vs_seconds.png")
     if args.figure is not None:
         if figure_seed in seeds:
             scene = next(s for s in result.scenes if s.seed == figure_seed)
