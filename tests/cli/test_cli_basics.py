@@ -74,6 +74,8 @@ def test_generate_cli_then_resume_is_quick(tmp_path):
     (("session", "--camera-size", "64"), "'64' is not WIDTHxHEIGHT"),
     (("session", "--camera-size", "4x4"), "outside 8x8 .. 4096x4096"),
     (("session", "--output-resolution", "full"), "output_resolution 'full' is not one of 'model', 'camera'"),
+    # before any node starts: the camera's default size is read from the ensemble
+    (("session", "--weights", "/nonexistent/ensemble"), "ensemble directory '/nonexistent/ensemble' does not exist"),
     (("replay", "bag", "--clock", "-1"), "--clock"),
     (("import", "--rgb", "r", "--depth", "d", "--out", "x", "--intrinsics", "nan,1,2,3"), "finite with fx, fy > 0"),
 ])

@@ -55,7 +55,8 @@ def exhaustive_session(tmp_path_factory, weights):
     out = tmp_path_factory.mktemp("exhaustive")
     env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1"}
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", str(SEED), "--out", str(out),
-           "--weights", str(weights), "--exhaustive", "64", "--exhaustive-batch", "32", "--timeout", "300"]
+           "--weights", str(weights), "--exhaustive", "64", "--exhaustive-batch", "32", "--camera-size", "64x64",
+           "--timeout", "300"]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc.stdout

@@ -14,7 +14,9 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
+from probemde_core import benchmark as bm
 from probemde_core.bag.qos import qos_from_yaml
+from probemde_core.ensemble import Ensemble, arm_touch_weights
 
 from rosgraph import SESSION_PROCESSES, isolate_domain, node_processes, process_running, read_until
 
@@ -58,11 +60,17 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     assert [e["probes"] for e in entries] == [0, 5, 10, 15, 20, 25]
     first, last = entries[0]["mean"], entries[-1]["mean"]
     assert last["abs_rel"] < first["abs_rel"] and last["rmse"] < first["rmse"], (first, last)
+    # the camera renders what the benchmark renders (the ensemble's grid), so the prediction without touches is the
+    # benchmark's on this scene (it was not while the camera streamed 64x64 for the 128x128 ensemble)
+    bench = bm.run_scene(Ensemble.load(arm_touch_weights()), int(SEED), {"random": bm.make_planner("random")}, 0, 5)
+    for key in ("abs_rel", "rmse"):
+        assert first[key] == pytest.approx(bench.runs["random"].metrics[0][key], rel=1e-4), key
+    assert doc["config"]["camera_size"] == [128, 128]
     contacts = [e["measurements"] for e in entries]
     # the contacts only accumulate, and the arms touch some of the targets (none re-planned; the others stop for
-    # safety or are unreachable): on this scene 4 of the 25 with the 128x128 standard_noise ensemble, whose
-    # prediction without touches is 27 % off here, so most targets in its predicted reach are not (14 with the
-    # 64x64 noise_aware; 15 of 56 attempts with --retries 2; other kernels, e.g. bf16, pick other targets)
+    # safety or are unreachable): on this scene 15 of the 25 with the 128x128 standard_noise ensemble and camera
+    # (AbsRel 0.171 -> 0.088; 4 while the camera streamed 64x64 and the prediction was 27 % off; other kernels,
+    # e.g. bf16, pick other targets)
     assert contacts[0] == 0 and all(b >= a for a, b in zip(contacts, contacts[1:])) and contacts[-1] >= 2, contacts
     assert [int(r.split("|")[2]) for r in rows] == contacts, out      # the printed table's contacts column
     counts = read_bag(Path(doc["bag"]))

@@ -28,7 +28,7 @@ def test_session_with_the_lookahead_planner(tmp_path):
     out = tmp_path / "session"
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
            "--weights", str(weights), "--strategy", "lookahead", "--iterations", "1", "--per-iteration", "3",
-           "--arm-transit", "channel", "--timeout", "300"]
+           "--arm-transit", "channel", "--camera-size", "64x64", "--timeout", "300"]
     proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"},
                           timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 import warnings
-import zlib
 from collections import Counter
 from typing import Any, Callable, Iterable, Sequence
 
@@ -32,6 +31,7 @@ from .parallel import map_in_processes
 from .planners import PLANNER_NAMES, make_planner
 from .results import NO_SPARSE, REFERENCE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
+from .streams import run_generator
 from .uncertainty_quality import depth_variance_m2, uncertainty_metrics
 from .world import GroundTruthWorld, World
 
@@ -65,11 +65,6 @@ def resolve_strategies(names: Iterable[str]) -> list[str]:
     if not names:
         raise ProbeMDEError("no strategy to benchmark")
     return [n for n in STRATEGY_NAMES if n in names]
-
-
-def _rng(generator_seed: int, scene_seed: int, strategy: str) -> np.random.Generator:
-    """An independent, order-free generator per (run, scene, strategy)."""
-    return np.random.default_rng([int(generator_seed), int(scene_seed), zlib.crc32(strategy.encode())])
 
 
 def _uncertainty(prediction: Any, gt: np.ndarray, uncertainty: str) -> dict:
@@ -134,7 +129,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.predictions.append(first)
         result.runs[n] = run
         current[n] = first
-        loops[n] = ProbingLoop(planners[n], (h, w), _rng(generator_seed, seed, n), iterations=iterations,
+        loops[n] = ProbingLoop(planners[n], (h, w), run_generator(generator_seed, seed, n), iterations=iterations,
                                per_iteration=per_iteration, retries=retries, allowed=allowed,
                                min_gain_m2_per_s=min_gain_m2_per_s)
         touchers[n] = world.toucher(frame, n)

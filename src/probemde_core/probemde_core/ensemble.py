@@ -24,7 +24,7 @@ from torch.func import functional_call, stack_module_state, vmap
 
 from .calibration import check_scale, scale_for_touches
 from .camera import rescale_uv
-from .checkpoint import load_checkpoint, read_ensemble_index
+from .checkpoint import load_checkpoint, read_checkpoint_config, read_ensemble_index
 from .errors import CheckpointError, ProbeMDEError
 from .prediction import Prediction
 from .precision import resolve_precision
@@ -91,6 +91,14 @@ def resolve_ensemble_dir(path: str | os.PathLike | None) -> Path:
             f"no default ensemble is installed at '{d}'; train one with `probemde train --data DIR --out OUT` "
             f"and pass OUT (or set {WEIGHTS_ENV}=OUT)")
     return d
+
+
+def ensemble_resolution(path: str | os.PathLike | None) -> tuple[int, int]:
+    """(width, height) of an ensemble's grid (a path, a shipped name or None), read from its first member's config
+    without loading the networks; CheckpointError if it is absent or broken."""
+    d = resolve_ensemble_dir(path)
+    w, h = read_checkpoint_config(d / read_ensemble_index(d)["members"][0])["resolution"]
+    return int(w), int(h)
 
 
 def prepare_rgb(rgb: np.ndarray, width: int, height: int) -> np.ndarray:

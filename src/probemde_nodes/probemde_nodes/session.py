@@ -178,8 +178,10 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
                         "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
-                        **({"weights": opts.weights} if opts.weights else {})},   # lookahead predicts with them too
-        ARM_DRIVER: {"seed": opts.seed, "arm_configs": arms, "probe_transit": opts.arm_transit},
+                        **({"weights": opts.weights} if opts.weights else {}),    # lookahead predicts with them too
+                        **({"scene_seed": opts.seed} if opts.sim_camera else {})},  # the benchmark row's draws
+        ARM_DRIVER: {"seed": 0, "scene_seed": opts.seed, "stream": opts.strategy, "arm_configs": arms,
+                     "probe_transit": opts.arm_transit},
         FOXGLOVE_VIEW: {"port": int(opts.foxglove_port or 0)},
     }
     for name, extra in opts.extra_params.items():

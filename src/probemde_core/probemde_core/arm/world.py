@@ -14,7 +14,6 @@ the tip stopped at, on its pixel, as a touch (the surface lies at least that dee
 """
 from __future__ import annotations
 
-import zlib
 from typing import Any
 
 import numpy as np
@@ -23,6 +22,7 @@ from ..errors import ProbeMDEError
 from ..loop import AllowedMask
 from ..render import render_frame
 from ..scene import AirwayScene
+from ..streams import run_generator
 from ..world import Toucher, valid_depth
 from .ordering import check_order
 from .probe import check_approach, check_transit
@@ -70,6 +70,6 @@ class ArmWorld:
 
     def toucher(self, frame: Any, strategy: str) -> Toucher:
         scene = self._scenes[id(frame)][1]
-        rng = np.random.default_rng([self.seed, int(scene.params["seed"]), zlib.crc32(strategy.encode())])
+        rng = run_generator(self.seed, int(scene.params["seed"]), strategy)
         return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach,
                         stop_depths=self.stop_depths, transit=self.transit)

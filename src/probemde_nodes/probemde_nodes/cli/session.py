@@ -60,8 +60,9 @@ def register(sub) -> None:
                    help="serve the live session over the Foxglove WebSocket protocol on localhost:PORT (open "
                         "ws://localhost:PORT in Foxglove; layout config/foxglove/probemde.json)")
     p.add_argument("--camera-size", type=image_size, default=None, metavar="WxH",
-                   help="image size of the simulated camera (default: 64x64, the shipped ensemble's grid; another "
-                        "size is resized to the ensemble's grid by the MDE server)")
+                   help="image size of the simulated camera (default: the ensemble's grid, 128x128 for the shipped "
+                        "ones, as the benchmark renders its scenes; another size is resized to that grid by the MDE "
+                        "server)")
     p.add_argument("--output-resolution", type=output_resolution, default="model", metavar="SIZE",
                    help="size of /probemde/depth, its variance and camera info: 'model' (the ensemble's grid, the "
                         "default), 'camera' (the camera's image, RGB-guided upsampling) or WxH; the planner and "
@@ -118,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
 
     from probemde_core.benchmark_figures import plot_scene_figure
     from probemde_core.config import demo_seeds
-    from probemde_core.ensemble import arm_touch_weights
+    from probemde_core.ensemble import arm_touch_weights, ensemble_resolution
     from probemde_core.io_utils import write_json
     from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
@@ -126,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
         args.seed = demo_seeds()[0]
     if args.weights is None:
         args.weights = arm_touch_weights()
+    if args.camera_size is None:           # the camera renders what the ensemble sees, as in the benchmark
+        args.camera_size = ensemble_resolution(args.weights)
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"

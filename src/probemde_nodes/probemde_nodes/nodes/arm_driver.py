@@ -34,6 +34,7 @@ from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
+from probemde_core.streams import run_generator
 
 from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
     status_message
@@ -46,9 +47,13 @@ class ArmDriver(Node):
         super().__init__(ARM_DRIVER)
         configs = declare_arm_configs(self, "the arms this driver simulates (default: the right and the left arm)")
         seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
+        scene_seed = declare(self, "scene_seed", -1, "the simulated scene's seed, if known: the arms then draw from "
+                             "the benchmark's generator for (seed, scene, stream) (-1: a generator from seed alone)",
+                             (-1, 2**31 - 1))
+        stream = declare(self, "stream", "", "with scene_seed: the benchmark row whose draws to repeat (its strategy)")
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
                                      (1, 10000))
-        self.rng = np.random.default_rng(seed)
+        self.rng = run_generator(seed, scene_seed, stream) if scene_seed >= 0 else np.random.default_rng(seed)
         self.order = declare(self, "probe_order", "travel", "how a batch of targets is probed: 'travel' (each arm's "
                              "targets in least-rotation order, as the benchmark) or 'given' (the planner's order)")
         check_order(self.order)                # "probe order must be one of travel, given": the parameter probe_order

@@ -28,6 +28,7 @@ from probemde_core.live_loop import (LiveLoopSettings, PendingPredictions, conta
                                      needs_ensemble, with_inputs)
 from probemde_core.messages import status_records
 from probemde_core.planners import PLANNER_NAMES
+from probemde_core.streams import run_generator
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
     status_message
@@ -54,8 +55,11 @@ class ProbePlanner(Node):
         min_gain = declare(self, "min_gain", 0.0, "stop once the last iteration's fall of U_total per second of "
                            "probing (the arm driver's status) is below this [m^2/s] (0 = off)", (0.0, 1.0))
         retries = declare(self, "retries", 0, "re-plans per iteration for targets that gave no contact", (0, 100))
-        self.rng = np.random.default_rng(declare(self, "seed", 0, "seed of the planner's random generator",
-                                                 (0, 2**31 - 1)))
+        seed = declare(self, "seed", 0, "seed of the planner's random generator", (0, 2**31 - 1))
+        scene_seed = declare(self, "scene_seed", -1, "the simulated scene's seed, if known: the generator is then "
+                             "the benchmark's for (seed, scene, strategy), so the session draws what its row drew "
+                             "(-1: unknown, a generator from seed alone)", (-1, 2**31 - 1))
+        self.rng = run_generator(seed, scene_seed, strategy) if scene_seed >= 0 else np.random.default_rng(seed)
         exhaustive = declare(self, "exhaustive", 0, "probe a grid of about N reachable points instead of "
                              "planning (0 = off, the normal loop)", (0, 1_000_000))
         batch = declare(self, "exhaustive_batch", 25, "targets per batch in exhaustive mode", (1, 10000))
