@@ -8,7 +8,7 @@ bilinear when enlarging) and each point's (u, v) is mapped with the same pixel-c
 
 Members run in a per-member loop, as one grouped-convolution network (:class:`GroupedUNet`), or
 with ``torch.func`` (stacked weights + ``vmap``); all give the same numbers and ``batched`` picks
-one. On the 2-core CPU the loop measured fastest (``python -m probemde_core.bench.ensemble``).
+one. On the 2-core CPU the loop measured fastest (``python -m bench.ensemble``).
 """
 from __future__ import annotations
 

@@ -102,8 +102,8 @@ def register(subparsers) -> None:
     p.add_argument("--probe", choices=("gt", "arm"), default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
-                        "failed probes count as attempts, not contacts; the noise-aware ensemble and the planner "
-                        "options for arm touches, e.g. lookahead.relative=true, unless given)")
+                        "failed probes count as attempts, not contacts; the arm-touch ensemble, standard_noise, and "
+                        "the planner options for arm touches, e.g. lookahead.relative=true, unless given)")
     p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default=ARM_DEFAULTS["arm_mask"],
                    help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
                         "system must) or from the true depth (optimistic)")
