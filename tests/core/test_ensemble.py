@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.ensemble import (ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, load_rgb_only,
-                                    resolve_ensemble_dir, scale_points)
+from probemde_core.ensemble import (ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, ensemble_resolution,
+                                    load_rgb_only, resolve_ensemble_dir, scale_points)
 from probemde_core.errors import CheckpointError
 from probemde_core.prediction import Prediction
 from probemde_core.sparse import DEPTH_ENCODING, sparse_map
@@ -167,6 +167,13 @@ def test_rgb_only_model(tmp_path, scene):
         load_rgb_only(d2)
 
 
+def test_ensemble_resolution_is_width_by_height(tmp_path):
+    assert ensemble_resolution(_write(tmp_path, _members(1), rgb_only=False)) == (W, H)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match="not a ProbeMDE ensemble"):
+        ensemble_resolution(tmp_path / "empty")
+
+
 def test_missing_default_and_mismatched_members_raise_clear_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("PROBEMDE_WEIGHTS", str(tmp_path / "absent"))
     with pytest.raises(CheckpointError, match="no default ensemble is installed.*probemde train"):
@@ -244,5 +251,7 @@ def test_shipped_ensembles_load_by_name():
     arm = Ensemble.load(ARM_TOUCH_WEIGHTS)            # the default fine-tuned on the arm's touch noise
     assert arm.resolution == default.resolution and arm.heteroscedastic and isinstance(arm.variance_scale, dict)
     assert load_rgb_only(ARM_TOUCH_WEIGHTS).resolution == (128, 128)
+    # read from the files without loading the networks (the session sizes its camera with it)
+    assert [ensemble_resolution(n) for n in (None, "cpu", ARM_TOUCH_WEIGHTS)] == [(128, 128), (64, 64), (128, 128)]
     with pytest.raises(CheckpointError, match="does not exist"):
         Ensemble.load("cpu_nothing")
