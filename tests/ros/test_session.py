@@ -14,9 +14,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
-from probemde_core import benchmark as bm
 from probemde_core.bag.qos import qos_from_yaml
-from probemde_core.ensemble import Ensemble, arm_touch_weights
 
 from rosgraph import SESSION_PROCESSES, isolate_domain, node_processes, process_running, read_until
 
@@ -60,13 +58,20 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     assert [e["probes"] for e in entries] == [0, 5, 10, 15, 20, 25]
     first, last = entries[0]["mean"], entries[-1]["mean"]
     assert last["abs_rel"] < first["abs_rel"] and last["rmse"] < first["rmse"], (first, last)
-    # the camera renders what the benchmark renders (the ensemble's grid), so the prediction without touches is the
-    # benchmark's on this scene (it was not while the camera streamed 64x64 for the 128x128 ensemble)
-    bench = bm.run_scene(Ensemble.load(arm_touch_weights()), int(SEED), {"random": bm.make_planner("random")}, 0, 5)
-    for key in ("abs_rel", "rmse"):
-        assert first[key] == pytest.approx(bench.runs["random"].metrics[0][key], rel=1e-4), key
+    # the live session is the benchmark's row for its scene, every metric to the last bit: the camera renders at the
+    # ensemble's grid, the planner and the arm driver draw the benchmark's random streams (scene_seed), and the
+    # benchmark's arms take targets and give contacts at the topics' float32, in the targets' order (with exact
+    # pixels and float64 contacts this scene's row parted from the session's at 20 probes)
     assert doc["config"]["camera_size"] == [128, 128]
+    bench_json = tmp_path / "benchmark.json"
+    subprocess.run([sys.executable, "-m", "probemde_nodes.cli", "benchmark", "--seeds", f"{SEED}:{int(SEED) + 1}",
+                    "--probe", "arm", "--strategies", "probemde", "--json", str(bench_json)], check=True,
+                   capture_output=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"}, timeout=400)
+    bench = json.loads(bench_json.read_text())
+    row = [(e["probes"], e["mean"]) for e in bench["results"]["probemde"]]
+    assert row == [(e["probes"], e["mean"]) for e in entries], (row, entries)
     contacts = [e["measurements"] for e in entries]
+    assert bench["contacts"]["probemde"] == contacts, (bench["contacts"], contacts)
     # the contacts only accumulate, and the arms touch some of the targets (none re-planned; the others stop for
     # safety or are unreachable): on this scene 15 of the 25 with the 128x128 standard_noise ensemble and camera
     # (AbsRel 0.171 -> 0.088; 4 while the camera streamed 64x64 and the prediction was 27 % off; other kernels,

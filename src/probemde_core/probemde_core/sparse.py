@@ -212,3 +212,11 @@ def contacts_on_grid(points_m: np.ndarray, camera: PinholeCamera) -> np.ndarray:
     uv, z = camera.project(np.asarray(points_m, dtype=np.float64).reshape(-1, 3))
     inside = camera.contains(uv) & (z <= MAX_MEASUREMENT_DEPTH_M)
     return np.column_stack([uv[inside], z[inside]])
+
+
+def targets_as_sent(pixels_uv: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """(n, 2) pixels of targets (n, 2) as an arm driver reads them from /probemde/probe_targets: their unit rays
+    at the cloud's float32, projected onto ``camera``'s grid. The benchmark's simulated arm probes these, so that a
+    benchmark row and the live session of its scene probe the same rays to the last bit."""
+    rays = camera.rays(np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)).astype(np.float32)
+    return camera.project(rays)[0]

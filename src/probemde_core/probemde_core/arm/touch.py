@@ -8,6 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from ..camera import PinholeCamera
+from ..sparse import contacts_on_grid, targets_as_sent
 from .body import Tissue, seen_tissue
 from .ordering import check_order, start_poses, travel_order
 from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target, standoff_range_m
@@ -64,13 +65,17 @@ class ArmTouch:
     clear). ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets
     it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do.
     ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
-    deeper) instead of a NaN row.
+    deeper) instead of a NaN row. ``rays_as_sent``: take each pixel as an arm driver reads it from
+    /probemde/probe_targets, its float32 ray (``sparse.targets_as_sent``), as the benchmark does to probe what the
+    live session probes. A contact comes back as the MDE server and the planner read it from the float32
+    /probemde/measurements cloud (``sparse.contacts_on_grid``).
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
                  rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
-                 stop_depths: bool = False, transit: str = "direct"):
+                 stop_depths: bool = False, transit: str = "direct", rays_as_sent: bool = False):
         self.scene, self.camera = scene, camera
+        self.rays_as_sent = bool(rays_as_sent)
         self.stop_depths = bool(stop_depths)
         self.order, self.approach, self.transit = check_order(order), check_approach(approach), check_transit(transit)
         self.rng = rng if rng is not None else np.random.default_rng()
@@ -116,14 +121,19 @@ class ArmTouch:
         return res
 
     def __call__(self, pixels: np.ndarray) -> np.ndarray:
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        """Probe a batch of pixels (n, 2): (n, 3) contacts (u, v, depth_m), NaN rows where none was measured."""
+        px = targets_as_sent(pixels, self.camera) if self.rays_as_sent else \
+            np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         out = np.full((len(px), 3), np.nan)
         assigned = self.assign(px)
         for i in self.visiting_order(px, assigned):
             res = self.probe_pixel(px[i], int(assigned[i]))
-            if res.status == "contact" and res.measured_uv is not None and \
-                    self.camera.contains(np.asarray(res.measured_uv)[None])[0]:
-                out[i] = (res.measured_uv[0], res.measured_uv[1], res.depth_m)
+            if res.status == "contact" and res.sensed_point_m is not None:
+                # what the live arm driver's float32 measurements cloud gives the planner and the MDE server, so a
+                # benchmark row and the live session of its scene hold the same contacts
+                contact = contacts_on_grid(np.asarray(res.sensed_point_m, dtype=np.float32)[None], self.camera)
+                if len(contact):
+                    out[i] = contact[0]
             elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
                 out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
         return out

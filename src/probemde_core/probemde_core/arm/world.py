@@ -4,8 +4,10 @@ Planners choose among pixels an arm can reach in the *predicted* depth of each i
 system must (``mask_from='ground_truth'``: in the true depth, the earlier, optimistic setting); with both
 arms (the default) that is the union of what each reaches, and each target goes to an arm that reaches it.
 Every strategy gets fresh simulated arms (their own model errors and tube state), seeded by (generator seed,
-scene seed, strategy). Failed probes (unreachable, no contact, safety stop) give NaN rows and count
-against the strategy's attempts, not its contacts. ``order`` is how each batch is visited (arm.ordering);
+scene seed, strategy), and take each target and give each contact at the float32 of the ROS topics, so a
+benchmark row is the live session of its scene to the last bit (touch.ArmTouch, ``rays_as_sent``). Failed
+probes (unreachable, no contact, safety stop) give NaN rows and count against the strategy's attempts, not its
+contacts. ``order`` is how each batch is visited (arm.ordering);
 ``approach`` where each probe's slow trace starts (probe.APPROACHES), from the iteration's predicted depth;
 ``transit`` how the tubes get from one probe to the next (probe.TRANSITS).
 ``margin_std`` > 0 keeps the predicted mask to pixels also reached in the depth that many predicted standard
@@ -72,4 +74,4 @@ class ArmWorld:
         scene = self._scenes[id(frame)][1]
         rng = run_generator(self.seed, int(scene.params["seed"]), strategy)
         return ArmTouch(scene, frame.camera, self.cfgs, rng, order=self.order, approach=self.approach,
-                        stop_depths=self.stop_depths, transit=self.transit)
+                        stop_depths=self.stop_depths, transit=self.transit, rays_as_sent=True)

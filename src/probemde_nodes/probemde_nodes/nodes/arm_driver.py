@@ -178,7 +178,9 @@ class ArmDriver(Node):
         order = visiting_order(self.arms, self.camera, pixels, assigned, self.order, tissue, self.approach,
                                self.transit)
         self.fault, self.last_batch = None, Counter()
-        for pixel, k in zip(pixels[order], assigned[order]):
+        contacts = {}                             # target index -> x, y, z, u, v
+        for i in order:
+            pixel, k = pixels[i], assigned[i]
             try:
                 result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach,
                                       self.transit)
@@ -192,9 +194,10 @@ class ArmDriver(Node):
             self.compute_s += result.compute_s
             self.publish_trace(result, self.cfgs[k])
             if result.status == "contact" and result.measured_uv is not None:
-                p = result.sensed_point_m
-                self.points = np.vstack([self.points, [p[0], p[1], p[2], *result.measured_uv]])
+                contacts[i] = [*result.sensed_point_m, *result.measured_uv]
             markers.markers.append(self.path_marker(result, len(markers.markers)))
+        # the batch's contacts in the order of its targets, as the benchmark's ArmTouch returns them
+        self.points = np.vstack([self.points, *(np.reshape(contacts[i], (1, 5)) for i in sorted(contacts))])
         self.marker_pub.publish(markers)
         self.publish_status(PHASE_IDLE)            # first: the planner reads the probing seconds before it replans
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
