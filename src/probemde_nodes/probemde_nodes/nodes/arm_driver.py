@@ -83,8 +83,10 @@ class ArmDriver(Node):
         self.create_subscription(String, TOPICS["scene"], self.on_scene, topic_qos(TOPICS["scene"]))
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
                                  camera_reader_qos(TOPICS["camera_info"]))
-        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
+        # the depth first: when a depth and targets wait together, the executor takes them in this order, so the
+        # tubes are checked against the prediction the targets were planned from
         self.create_subscription(Image, TOPICS["depth"], self.on_depth, topic_qos(TOPICS["depth"]))
+        self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
         self.description_pub = self.create_publisher(String, TOPICS["robot_description"],
                                                      topic_qos(TOPICS["robot_description"]))
         self.description_pub.publish(String(data=system_urdf(list(self.cfgs))))
