@@ -13,7 +13,7 @@ from probemde_core.arm.body import DepthMapTissue, body_penetration_m
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import contact_signal_pf, detect_contact
 from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
-from probemde_core.arm.touch import ArmTouch
+from probemde_core.arm.touch import ArmTouch, probe_batch
 from probemde_core.arm.safety import path_length_from
 from probemde_core.arm.workspace import arm_workspace, assign_arms, predicted_reachability_mask, reachability_mask
 from probemde_core.config import split_seed_ranges
@@ -235,6 +235,22 @@ def test_pixel_outside_the_image_is_a_clear_error(world):
         probe(scene, frame.camera, (RES + 3, 2))
     with pytest.raises(ProbeMDEError, match="pixel"):
         probe(scene, frame.camera, (1.0, 2.0, 3.0))
+
+
+def test_a_batch_goes_on_past_a_probe_the_arm_model_refuses_when_asked_to(world, mask, cfg):
+    scene, frame = world
+    good = pick(mask, 2, seed=9)
+    batch = np.array([good[0], (RES + 3, 2), good[1]], dtype=np.float64)     # the middle one lies outside the image
+    arms = [SimulatedArm(cfg, np.random.default_rng(4))]
+    refused, probed = [], []
+    results = probe_batch(arms, scene, frame.camera, batch, np.random.default_rng(4), order="given",
+                          on_result=lambda i, k, r: probed.append((i, k)), on_error=lambda i, e: refused.append((i, e)))
+    assert [i for i, _ in refused] == [1] and "outside" in str(refused[0][1])
+    assert results[1] is None and [r.status for r in (results[0], results[2])] == ["contact", "contact"]
+    assert probed == [(0, 0), (2, 0)]                 # as each probe ended, with the arm that probed it
+    with pytest.raises(ProbeMDEError, match="outside"):                     # the benchmark's sensor: raised
+        probe_batch([SimulatedArm(cfg, np.random.default_rng(4))], scene, frame.camera, batch,
+                    np.random.default_rng(4), order="given")
 
 
 def test_touch_callable_reports_measurements_and_failures(world, mask, cfg):

@@ -3,11 +3,12 @@ sessions use): each pixel sent to an arm that reaches it, batches visited in the
 least, one ``probe_target`` per pixel."""
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from ..camera import PinholeCamera
+from ..errors import ProbeMDEError
 from ..sparse import contacts_on_grid, targets_as_sent
 from .body import Tissue, seen_tissue
 from .ordering import check_order, start_poses, travel_order
@@ -45,6 +46,41 @@ def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: 
     if check_order(order) == "given" or len(px) < 2:
         return np.arange(len(px))
     return batch_order(arms, camera, px, assigned, tissue, approach, check_transit(transit))
+
+
+def probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixels: np.ndarray,
+                rng: np.random.Generator, tissue: Tissue | None = None, order: str = "travel",
+                approach: str = "standoff", transit: str = "direct",
+                on_result: Callable[[int, int, ProbeResult], None] | None = None,
+                on_error: Callable[[int, ProbeMDEError], None] | None = None) -> list[ProbeResult | None]:
+    """Probe a batch of pixels (n, 2), each with an arm that reaches its ray (workspace.assign_arms), in the
+    ``visiting_order``: the one batch step of the benchmark's sensor (``ArmTouch``) and the live arm driver.
+    Results in the order asked. ``on_result(i, arm_index, result)`` as each probe ends; an arm-model error
+    (ProbeMDEError) goes to ``on_error(i, error)`` and the batch goes on (None in its place), or is raised."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    assigned = assign_arms(camera, px, [a.cfg for a in arms], tissue=tissue)
+    results: list[ProbeResult | None] = [None] * len(px)
+    for i in visiting_order(arms, camera, px, assigned, order, tissue, approach, transit):
+        k = int(assigned[i])
+        try:
+            results[i] = probe_target(scene, camera, px[i], arms[k], rng, tissue, approach, transit)
+        except ProbeMDEError as exc:
+            if on_error is None:
+                raise
+            on_error(int(i), exc)
+            continue
+        if on_result is not None:
+            on_result(int(i), k, results[i])
+    return results
+
+
+def measured_contact(result: ProbeResult | None, camera: PinholeCamera) -> np.ndarray | None:
+    """(u, v, depth_m) of a probe's contact as the MDE server and the planner read it from the float32
+    /probemde/measurements cloud (``sparse.contacts_on_grid``); None without a contact in the image."""
+    if result is None or result.status != "contact" or result.sensed_point_m is None:
+        return None
+    contact = contacts_on_grid(np.asarray(result.sensed_point_m, dtype=np.float32)[None], camera)
+    return contact[0] if len(contact) else None
 
 
 class ArmTouch:
@@ -124,16 +160,13 @@ class ArmTouch:
         """Probe a batch of pixels (n, 2): (n, 3) contacts (u, v, depth_m), NaN rows where none was measured."""
         px = targets_as_sent(pixels, self.camera) if self.rays_as_sent else \
             np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        results = probe_batch(self.arms, self.scene, self.camera, px, self.rng, self.tissue, self.order,
+                              self.approach, self.transit, on_result=lambda i, k, res: self.results.append(res))
         out = np.full((len(px), 3), np.nan)
-        assigned = self.assign(px)
-        for i in self.visiting_order(px, assigned):
-            res = self.probe_pixel(px[i], int(assigned[i]))
-            if res.status == "contact" and res.sensed_point_m is not None:
-                # what the live arm driver's float32 measurements cloud gives the planner and the MDE server, so a
-                # benchmark row and the live session of its scene hold the same contacts
-                contact = contacts_on_grid(np.asarray(res.sensed_point_m, dtype=np.float32)[None], self.camera)
-                if len(contact):
-                    out[i] = contact[0]
+        for i, res in enumerate(results):
+            contact = measured_contact(res, self.camera)
+            if contact is not None:
+                out[i] = contact
             elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
                 out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
         return out

@@ -27,10 +27,9 @@ from probemde_core.arm.body import DepthMapTissue, seen_tissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import SimulatedArm, check_approach, check_transit, probe_target
-from probemde_core.arm.touch import visiting_order
+from probemde_core.arm.probe import SimulatedArm, check_approach, check_transit
+from probemde_core.arm.touch import probe_batch
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
-from probemde_core.arm.workspace import assign_arms
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, TOPICS, ArmStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
@@ -173,33 +172,28 @@ class ArmDriver(Node):
             self.get_logger().warning(f"rejecting {int((~ok).sum())} target(s) outside the image")
         self.publish_status(PHASE_PROBING)
         markers = MarkerArray()
-        # each target on an arm that reaches its ray, in travel order (or the planner's); the arms take turns
         pixels = uv[ok]
-        tissue = self.tissue()
-        assigned = assign_arms(self.camera, pixels, self.cfgs, tissue=tissue)
-        order = visiting_order(self.arms, self.camera, pixels, assigned, self.order, tissue, self.approach,
-                               self.transit)
         self.fault, self.last_batch = None, Counter()
-        contacts = {}                             # target index -> x, y, z, u, v
-        for i in order:
-            pixel, k = pixels[i], assigned[i]
-            try:
-                result = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, tissue, self.approach,
-                                      self.transit)
-            except ProbeMDEError as exc:      # the arm model refused: report it, answer with what was measured
-                self.fault = str(exc)
-                self.get_logger().error(f"probe of pixel {pixel.round(1).tolist()} failed: {exc}")
-                continue
+
+        def probed(i: int, k: int, result) -> None:
             self.statuses[result.status] += 1
             self.last_batch[result.status] += 1
             self.simulated_s += result.duration_s
             self.compute_s += result.compute_s
             self.publish_trace(result, self.cfgs[k])
-            if result.status == "contact" and result.measured_uv is not None:
-                contacts[i] = [*result.sensed_point_m, *result.measured_uv]
             markers.markers.append(self.path_marker(result, len(markers.markers)))
+
+        def refused(i: int, exc: ProbeMDEError) -> None:    # the arm model refused: report it, answer the rest
+            self.fault = str(exc)
+            self.get_logger().error(f"probe of pixel {pixels[i].round(1).tolist()} failed: {exc}")
+
+        # each target on an arm that reaches its ray, in travel order (or the planner's), as the benchmark's sensor
+        results = probe_batch(self.arms, self.scene, self.camera, pixels, self.rng, self.tissue(), self.order,
+                              self.approach, self.transit, on_result=probed, on_error=refused)
         # the batch's contacts in the order of its targets, as the benchmark's ArmTouch returns them
-        self.points = np.vstack([self.points, *(np.reshape(contacts[i], (1, 5)) for i in sorted(contacts))])
+        contacts = [[*r.sensed_point_m, *r.measured_uv] for r in results
+                    if r is not None and r.status == "contact" and r.measured_uv is not None]
+        self.points = np.vstack([self.points, np.reshape(contacts, (-1, 5))])
         self.marker_pub.publish(markers)
         self.publish_status(PHASE_IDLE)            # first: the planner reads the probing seconds before it replans
         self.publish_measurements(header(msg.header.stamp))   # stamped like the targets it answers
