@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.ensemble import arm_touch_weights, ensemble_resolution
 from probemde_core.render import render_frame
 from probemde_core.scene import AirwayScene
 
@@ -62,7 +62,7 @@ def test_own_camera_best_effort_gets_depth_to_another_stack(tmp_path):
         consumer = run([EXAMPLES / "depth_consumer.py", "--count", "2"])
         out, err = consumer.communicate(timeout=300)
         assert consumer.returncode == 0, err[-2000:]
-        w, h = Ensemble.load(arm_touch_weights()).resolution       # depth at the model's size (output_resolution)
+        w, h = ensemble_resolution(arm_touch_weights())            # depth at the model's size (output_resolution)
         lines = [ln for ln in out.splitlines() if ln.startswith(f"depth {w}x{h}")]
         assert len(lines) == 2 and all("frame camera_optical" in ln and " mm" in ln for ln in lines), out
         assert graph.poll() is None and camera.poll() is None
