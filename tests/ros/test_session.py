@@ -64,9 +64,11 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     # pixels and float64 contacts this scene's row parted from the session's at 20 probes)
     assert doc["config"]["camera_size"] == [128, 128]
     bench_json = tmp_path / "benchmark.json"
-    subprocess.run([sys.executable, "-m", "probemde_nodes.cli", "benchmark", "--seeds", f"{SEED}:{int(SEED) + 1}",
-                    "--probe", "arm", "--strategies", "probemde", "--json", str(bench_json)], check=True,
-                   capture_output=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"}, timeout=400)
+    seeds = f"{SEED}:{int(SEED) + 1}"
+    done = subprocess.run([sys.executable, "-m", "probemde_nodes.cli", "benchmark", "--seeds", seeds, "--probe", "arm",
+                           "--strategies", "probemde", "--json", str(bench_json)],
+                          capture_output=True, text=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"}, timeout=400)
+    assert done.returncode == 0, done.stderr[-3000:]
     bench = json.loads(bench_json.read_text())
     row = [(e["probes"], e["mean"]) for e in bench["results"]["probemde"]]
     assert row == [(e["probes"], e["mean"]) for e in entries], (row, entries)
