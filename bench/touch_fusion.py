@@ -59,7 +59,12 @@ def summary(rows: list[dict]) -> dict:
             "touch_error_mm": {"mean": float(touch.mean()), "sd": float(touch.std()),
                                "p95_abs": float(np.percentile(np.abs(touch), 95))},
             "first_bias_mm_abs": mean_ci95(np.abs(bias[ok])),
-            "spearman_gain_vs_abs_first_bias": float(stats.spearmanr(gain[ok], np.abs(bias[ok])).statistic)}
+            "spearman_gain_vs_abs_first_bias": float(stats.spearmanr(gain[ok], np.abs(bias[ok])).statistic),
+            "median_abs_first_bias_mm": float(np.median(np.abs(bias[ok]))),
+            "gain_small_bias_half": float(gain[ok][np.abs(bias[ok]) < np.median(np.abs(bias[ok]))].mean()),
+            "gain_large_bias_half": float(gain[ok][np.abs(bias[ok]) >= np.median(np.abs(bias[ok]))].mean()),
+            "worse_seeds_arm": [r["seed"] for r in rows if r["abs_rel_arm"] > r["abs_rel_0"]],
+            "worse_seeds_ideal": [r["seed"] for r in rows if r["abs_rel_ideal"] > r["abs_rel_0"]]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,6 +113,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{s['worse_than_0']} / {s['ideal_worse_than_0']} of {s['scenes']} | "
               f"{s['touch_error_mm']['mean']:+.2f}, {s['touch_error_mm']['sd']:.2f} | "
               f"{s['first_bias_mm_abs'][0]:.2f} | {s['spearman_gain_vs_abs_first_bias']:+.2f} |")
+    for strategy, res in out.items():
+        s = res["summary"]
+        print(f"{strategy}: AbsRel change in the half of the scenes whose |mean 0-probe error| at the touched pixels "
+              f"is below its median ({s['median_abs_first_bias_mm']:.2f} mm) {100 * s['gain_small_bias_half']:+.1f} %,"
+              f" in the other half {100 * s['gain_large_bias_half']:+.1f} %; worse than 0 probes: arm "
+              f"{s['worse_seeds_arm']}, true depth {s['worse_seeds_ideal']}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(json_clean(out), fh, indent=1)
