@@ -5,13 +5,15 @@ arguments after ``--`` passed on); a chunk whose JSON exists is skipped, so a ki
 goes on where it stopped, and only at the commit's code and configs (DIR/block.json records the plan).
 ``status`` counts the finished chunks without reading their results (a pre-registered block is not looked at
 before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
-planner against each baseline over all scenes: mean AbsRel and RMSE after the budget, the paired difference, its
-95 % CI and t-test p.
+planner against each baseline over all scenes (mean AbsRel and RMSE after the budget, the paired difference, its
+95 % CI and t-test p), then per strategy AbsRel and RMSE at 0 probes and after the budget, attempts, successful
+contacts and simulated probing seconds; ``--figures DIR`` draws AbsRel and RMSE against probes and against seconds.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
     python -m bench.block status runs/block470
-    python -m bench.block report runs/block470 --planner lookahead --baselines spaced_random,farthest_point
+    python -m bench.block report runs/block470 --planner lookahead --baselines spaced_random,farthest_point \
+        --figures docs/figures/block470
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.compare_runs import end_values, paired
+from probemde_core.stats import mean_ci95, summarise_runs
 
 #: config keys that may differ between the chunks of one block
 PER_CHUNK = ("seeds", "scenes", "jobs")
@@ -88,9 +91,10 @@ def status(args: argparse.Namespace) -> int:
     return 0
 
 
-def joined(out: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
-    """The block's config (from its first chunk) and, per strategy and measure, the per-scene values in seed
-    order; SystemExit if there are no chunks or they were run with different settings."""
+def merged(out: Path) -> dict:
+    """The block's chunks as one benchmark JSON: its config (seeds and scenes of the whole block), ``per_scene``
+    in seed order, and the ``results`` and ``probing_seconds`` summaries over every scene; SystemExit if there are
+    no chunks or they were run with different settings."""
     docs = [json.loads(p.read_text()) for p in sorted(out.glob("chunk_*_*.json"), key=lambda p: int(
         p.stem.split("_")[1])) if not p.name.endswith(".partial.json")]
     if not docs:
@@ -99,15 +103,53 @@ def joined(out: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
     for d in docs[1:]:
         if {k: v for k, v in d["config"].items() if k not in PER_CHUNK} != first:
             raise SystemExit(f"error: the chunks in {out} were not run with the same settings")
-    values: dict[str, dict[str, np.ndarray]] = {}
-    for s in docs[0]["per_scene"]:
-        values[s] = {k: np.concatenate([end_values(d, s, k) for d in docs]) for k in ("abs_rel", "rmse")}
-        values[s]["seeds"] = np.concatenate([d["per_scene"][s]["seeds"] for d in docs])
-    return first, values
+    per_scene = {s: {k: [x for d in docs for x in d["per_scene"][s][k]] for k in per
+                     if all(k in d["per_scene"][s] for d in docs)} for s, per in docs[0]["per_scene"].items()}
+    seeds = next(iter(per_scene.values()))["seeds"]
+    step = int(first.get("per_iteration") or 0)
+    results = {s: summarise_runs(per["metrics"], [i * step for i in range(len(per["metrics"][0]))])
+               for s, per in per_scene.items()}
+    seconds = {s: dict(zip(("mean", "ci95"), zip(*(mean_ci95(t) for t in zip(*per["probing_s"])))))
+               for s, per in per_scene.items() if "probing_s" in per}
+    return {"config": {**first, "seeds": [min(seeds), max(seeds) + 1], "scenes": len(seeds)}, "results": results,
+            "probing_seconds": {s: {k: list(v) for k, v in t.items()} for s, t in seconds.items()},
+            "per_scene": per_scene}
+
+
+def joined(out: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+    """The block's config (from its first chunk) and, per strategy and measure, the per-scene values after the
+    budget in seed order (see ``merged``)."""
+    return end_of_budget(merged(out))
+
+
+def end_of_budget(doc: dict) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+    """``joined`` of a merged block."""
+    config = {k: v for k, v in doc["config"].items() if k not in PER_CHUNK}
+    values = {s: {**{k: end_values(doc, s, k) for k in ("abs_rel", "rmse")},
+                  "seeds": np.asarray(per["seeds"])} for s, per in doc["per_scene"].items()}
+    return config, values
+
+
+def strategy_table(doc: dict) -> str:
+    """Markdown, one row per strategy: AbsRel and RMSE at 0 probes and after the budget (mean, and the per-scene
+    change with its 95 % CI), attempts, successful contacts and simulated probing seconds after the budget."""
+    rows = ["| strategy | AbsRel 0 probes | after budget | per-scene change (95 % CI) | RMSE mm 0 → budget "
+            "| attempts | contacts | probing s |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for s, per in doc["per_scene"].items():
+        start, end = (np.array([run[i]["abs_rel"] for run in per["metrics"]]) for i in (0, -1))
+        change, half = mean_ci95(end / start - 1.0)
+        ci = f" ± {100 * half:.1f}" if half is not None else ""
+        rmse = [1e3 * np.mean([run[i]["rmse"] for run in per["metrics"]]) for i in (0, -1)]
+        extra = [f"{np.mean([r[-1] for r in per[k]]):.1f}" if k in per else "–"
+                 for k in ("attempts", "contacts", "probing_s")]
+        rows.append(f"| {s} | {start.mean():.4f} | {end.mean():.4f} | {100 * change:+.1f}{ci} % "
+                    f"| {rmse[0]:.3f} → {rmse[1]:.3f} | " + " | ".join(extra) + " |")
+    return "\n".join(rows)
 
 
 def report(args: argparse.Namespace) -> int:
-    config, values = joined(args.out)
+    doc = merged(args.out)
+    config, values = end_of_budget(doc)
     if args.planner not in values:
         raise SystemExit(f"error: no strategy '{args.planner}' in the block (it has {', '.join(values)})")
     ours = values[args.planner]
@@ -123,7 +165,17 @@ def report(args: argparse.Namespace) -> int:
         print(f"| {name} | {a['a']:.4f} | {a['b']:.4f} | {a['diff']:+.4f} ± {a['ci95']:.4f} | {a['p']:.3g} "
               f"| {100 * a['rel']:+.1f} % | {1e3 * r['a']:.3f} | {1e3 * r['b']:.3f} | {1e3 * r['diff']:+.3f} "
               f"| {r['p']:.3g} |")
-    print(f"reproduce: python -m bench.block report {args.out} --planner {args.planner} --baselines {args.baselines}")
+    print("\nEvery strategy over the same scenes (means; attempts, contacts and seconds after the budget):\n")
+    print(strategy_table(doc))
+    if args.figures is not None:
+        from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_metrics_vs_seconds
+        args.figures.mkdir(parents=True, exist_ok=True)
+        plot_metrics_vs_probes(doc, args.figures / "metrics_vs_probes.png")
+        if doc["probing_seconds"]:
+            plot_metrics_vs_seconds({"block": doc}, args.figures / "metrics_vs_seconds.png")
+        print(f"\nfigures in {args.figures}")
+    print(f"\nreproduce: python -m bench.block report {args.out} --planner {args.planner} --baselines {args.baselines}"
+          + (f" --figures {args.figures}" if args.figures is not None else ""))
     return 0
 
 
@@ -144,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("out", type=Path)
     p.add_argument("--planner", default="lookahead")
     p.add_argument("--baselines", default="spaced_random,farthest_point")
+    p.add_argument("--figures", type=Path, default=None, metavar="DIR",
+                   help="write metrics_vs_probes.png (and, for arm runs, metrics_vs_seconds.png) there")
     args = ap.parse_args(argv)
     if args.command == "run" and args.chunk < 1:
         ap.error("--chunk must be at least 1")

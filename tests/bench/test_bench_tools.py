@@ -7,15 +7,19 @@ import numpy as np
 import pytest
 
 from bench import block, compare_runs
+from probemde_core.metrics import METRIC_KEYS
 
 PLAN = {"seeds": [100, 130], "chunk": 10, "benchmark_args": ["--probe", "arm"]}
 
 
 def run_doc(scenes, curves, seconds, **config):
-    """A benchmark JSON's parts these tools read: per scene, AbsRel and RMSE per iteration and probing seconds."""
-    metrics = [[{"abs_rel": a, "rmse": a / 40} for a in curve] for curve in curves]
+    """A benchmark JSON's parts these tools read: per scene, every metric per iteration (AbsRel as given, the
+    others derived from it), attempts, contacts and probing seconds."""
+    metrics = [[{**{k: a / 3 for k in METRIC_KEYS}, "abs_rel": a, "rmse": a / 40} for a in curve] for curve in curves]
+    attempts = [[5 * i for i in range(len(curve))] for curve in curves]
     return {"config": {"touch": "arm", **config},
-            "per_scene": {"random": {"seeds": list(scenes), "metrics": metrics, "probing_s": seconds}}}
+            "per_scene": {"random": {"seeds": list(scenes), "metrics": metrics, "probing_s": seconds,
+                                     "attempts": attempts, "contacts": [[n - n // 5 for n in a] for a in attempts]}}}
 
 
 def test_equal_time_reads_the_other_run_where_it_had_probed_as_long():
@@ -54,3 +58,25 @@ def test_a_block_joins_only_chunks_run_alike(tmp_path):
     (tmp_path / "chunk_104_105.json").write_text(json.dumps(odd))
     with pytest.raises(SystemExit, match="not run with the same settings"):
         block.joined(tmp_path)
+
+
+def test_a_block_reports_every_strategy_and_draws_its_figures(tmp_path, capsys):
+    for lo, curves in ((100, [[0.10, 0.08, 0.05], [0.20, 0.10, 0.10]]), (102, [[0.10, 0.09, 0.06]] * 2)):
+        doc = run_doc(range(lo, lo + 2), curves, [[0.0, 10.0, 30.0]] * 2, seeds=[lo, lo + 2], per_iteration=5)
+        doc["per_scene"]["lookahead"] = run_doc(range(lo, lo + 2), [[a, a * 0.9, a * 0.4] for a, *_ in curves],
+                                                [[0.0, 12.0, 40.0]] * 2)["per_scene"]["random"]
+        (tmp_path / f"chunk_{lo}_{lo + 2}.json").write_text(json.dumps(doc))
+    merged = block.merged(tmp_path)
+    assert merged["config"]["scenes"] == 4 and merged["config"]["seeds"] == [100, 104]
+    assert [e["probes"] for e in merged["results"]["random"]] == [0, 5, 10]
+    assert merged["results"]["random"][-1]["mean"]["abs_rel"] == pytest.approx((0.05 + 0.10 + 0.06 + 0.06) / 4)
+    assert merged["probing_seconds"]["lookahead"]["mean"] == pytest.approx([0.0, 12.0, 40.0])
+    figures = tmp_path / "figures"
+    assert block.report(argparse.Namespace(out=tmp_path, planner="lookahead", baselines="random",
+                                           figures=figures)) == 0
+    out = capsys.readouterr().out
+    # random's AbsRel per scene 0 -> budget: -50 %, -50 %, -40 %, -40 %: mean -45 %; 8 contacts of 10 attempts
+    assert "| random | 0.1250 | 0.0675 | -45.0 ± " in out and "| 10.0 | 8.0 | 30.0 |" in out
+    assert "| lookahead | 0.1250 | 0.0500 | -60.0 ± 0.0 % |" in out     # the same change on every scene
+    assert (figures / "metrics_vs_probes.png").stat().st_size > 0
+    assert (figures / "metrics_vs_seconds.png").stat().st_size > 0
