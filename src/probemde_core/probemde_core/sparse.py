@@ -7,6 +7,10 @@ determined by the ``numpy.random.Generator`` passed in:
 * ``cluster``           -- a few Gaussian clusters around random valid centres;
 * ``pixel_likelihood``  -- every valid pixel independently with a fixed probability.
 
+Beyond the paper, with ``reach_probability`` > 0 in the density and a reach mask per image, that share of the
+non-empty training sets is drawn instead among the pixels the arms reach (``reach_indices``), so the network also
+learns from touch sets shaped like the arms' (clustered near the walls; training.reach).
+
 Points are (u, v, depth_m): pixel column, row (docs/ARCHITECTURE.md, "Conventions") and depth z in metres.
 
 Depth encoding inside S
@@ -96,6 +100,14 @@ def cluster_indices(depth_m: np.ndarray, n_clusters: int, points_per_cluster: in
     return flat[np.isfinite(d) & (d > 0)]
 
 
+def reach_indices(depth_m: np.ndarray, reach_mask: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of ``k`` distinct valid pixels inside ``reach_mask`` (H, W) bool (all of them if fewer)."""
+    valid = valid_pixels(depth_m)
+    valid = valid[np.asarray(reach_mask, dtype=bool).reshape(-1)[valid]]
+    k = int(min(max(k, 0), len(valid)))
+    return np.sort(rng.choice(valid, size=k, replace=False)) if k else np.zeros(0, np.int64)
+
+
 def pixel_likelihood_indices(depth_m: np.ndarray, probability: float, rng: np.random.Generator) -> np.ndarray:
     """Flat indices of valid pixels, each kept independently with ``probability``."""
     valid = valid_pixels(depth_m)
@@ -126,19 +138,29 @@ def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 
 def draw_training_indices(depth_m: np.ndarray, n_sets: int, rng: np.random.Generator, density: dict,
-                          n_empty: int = 1) -> list[np.ndarray]:
+                          n_empty: int = 1, reach_mask: np.ndarray | None = None) -> list[np.ndarray]:
     """``n_sets`` flat-index sets for one image: ``n_empty`` empty ones, then the three strategies in turn.
 
     Densities are log-uniform in the profile's ranges (``density``: random_points, cluster_count,
     cluster_points, cluster_sigma_frac, pixel_probability, each [lo, hi]), so training sees
-    anything from a single touch to a few hundred points.
+    anything from a single touch to a few hundred points. With ``reach_mask`` (H, W) bool and
+    ``density['reach_probability']`` p > 0, each non-empty set is with probability p instead
+    ``reach_points`` (default: the random_points range) pixels inside the mask; the draws are those
+    without a mask when p is 0, and an image whose mask holds no valid pixel keeps the three strategies.
     """
     depth_m = np.asarray(depth_m, dtype=np.float32)
     h, w = depth_m.shape
+    p_reach = float(density.get("reach_probability", 0.0))
+    reachable = reach_mask is not None and p_reach > 0 and bool(
+        np.any(np.asarray(reach_mask, dtype=bool) & np.isfinite(depth_m) & (depth_m > 0)))
     sets: list[np.ndarray] = []
     for j in range(n_sets):
         if j < n_empty:
             sets.append(np.zeros(0, np.int64))
+            continue
+        if reachable and rng.random() < p_reach:
+            k = int(round(_log_uniform(rng, *density.get("reach_points", density["random_points"]))))
+            sets.append(reach_indices(depth_m, reach_mask, k, rng))
             continue
         strategy = STRATEGIES[(j - n_empty) % len(STRATEGIES)]
         if strategy == "random":

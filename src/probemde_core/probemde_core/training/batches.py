@@ -17,7 +17,9 @@ class SparseBank:
     """Fixed sparse sets of every image, stored as flat pixel indices (no per-set maps in memory)."""
 
     def __init__(self, depth: np.ndarray, n_sets: int, n_empty: int, density: dict, seed: int, empty_only: bool = False,
-                 stretch: dict | None = None, touch_noise: dict | None = None):
+                 stretch: dict | None = None, touch_noise: dict | None = None, reach_masks: np.ndarray | None = None):
+        """``reach_masks`` (N, H, W) bool: where the arms reach in each image, for density['reach_probability']
+        (training.reach); None draws the paper's three strategies only."""
         self.n_sets = n_sets
         n = len(depth) * n_sets
         # depth stretch (the paper's remedy on real data): scale a sample's whole depth map - ground
@@ -33,7 +35,8 @@ class SparseBank:
         for i in range(len(depth)):
             rng = np.random.default_rng([seed, i])
             sets = ([np.zeros(0, np.int64)] * n_sets if empty_only
-                    else draw_training_indices(depth[i], n_sets, rng, density, n_empty=n_empty))
+                    else draw_training_indices(depth[i], n_sets, rng, density, n_empty=n_empty,
+                                               reach_mask=None if reach_masks is None else reach_masks[i]))
             chunks.extend(sets)
             lengths.extend(len(x) for x in sets)
         self.indices = torch.from_numpy(np.concatenate(chunks).astype(np.int64) if chunks else np.zeros(0, np.int64))

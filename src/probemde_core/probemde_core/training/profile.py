@@ -103,8 +103,9 @@ def load_touch_noise(name: str | None) -> dict:
     return out
 
 
-def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
-    """TrainSettings of a profile, with every non-None override applied."""
+def settings_from_profile(name: str, reach_probability: float | None = None, **overrides: Any) -> TrainSettings:
+    """TrainSettings of a profile, with every non-None override applied (``reach_probability``: the share of
+    sparse sets drawn where the arms reach, into the density; training.reach)."""
     p = load_profile(name)
     t = p["training"]
     res = p["resolution"]
@@ -122,6 +123,11 @@ def settings_from_profile(name: str, **overrides: Any) -> TrainSettings:
         precision=str(t.get("precision", "fp32")), seed=int(t.get("seed", 0)),
         sparse_encoding=str(p["model"].get("sparse_encoding", "linear")))
     s = replace(s, **{k: v for k, v in overrides.items() if v is not None})
+    if reach_probability is not None:
+        s = replace(s, density={**s.density, "reach_probability": float(reach_probability)})
+    if not 0.0 <= float(s.density.get("reach_probability", 0.0)) <= 1.0:
+        raise ProbeMDEError(f"the share of sparse sets drawn where the arms reach must be in [0, 1], got "
+                            f"{s.density['reach_probability']}")
     if len(s.widths) not in STAGES or min(s.widths) < 1:
         raise ProbeMDEError(f"model widths must be {' or '.join(map(str, STAGES))} positive channel counts (one per "
                             f"encoder stage), got {s.widths}")

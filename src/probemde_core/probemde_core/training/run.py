@@ -12,7 +12,7 @@ import torch.distributed as dist
 
 from ..checkpoint import load_checkpoint, read_ensemble_index, write_ensemble_index
 from ..errors import ProbeMDEError
-from ..dataset import manifest_hash
+from ..dataset import SplitArrays, manifest_hash
 from ..ensemble import resolve_ensemble_dir
 from ..io_utils import ensure_writable_dir, write_json
 from ..precision import resolve_precision
@@ -23,6 +23,7 @@ from .batches import SparseBank, _split_stats, _to_split, load_training_data
 from .distributed import Dist, init_distributed
 from .loop import train_model
 from .profile import TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings
+from .reach import cached_reach_masks
 from .report import CALIBRATION_TOUCHES, fit_calibration, log_validation_metrics, validation_metrics
 
 
@@ -35,6 +36,22 @@ def train(data_dir: str | os.PathLike, out_dir: str | os.PathLike, settings: Tra
     finally:
         if created:
             dist.destroy_process_group()
+
+
+def _reach_masks(train_arr: SplitArrays, val_arr: SplitArrays, settings: TrainSettings, out: Path, d: Dist,
+                 progress: Callable | None, say: Callable[[str], None]) -> tuple:
+    """The arms' reach masks of the train and val frames when some sparse sets are drawn there (rank 0 computes
+    and keeps them in the run's directory, the other ranks read them); (None, None) otherwise."""
+    share = float(settings.density.get("reach_probability", 0.0))
+    if share <= 0:
+        return None, None
+    paths = (out / "reach_masks_train.npz", out / "reach_masks_val.npz")
+    if d.is_main:
+        masks = tuple(cached_reach_masks(a, p, progress=progress) for a, p in zip((train_arr, val_arr), paths))
+        say(f"{100 * share:.0f} % of the sparse sets drawn where the arms reach "
+            f"({100 * masks[0].mean():.0f} % of the training pixels)")
+    d.barrier()
+    return masks if d.is_main else tuple(cached_reach_masks(a, p) for a, p in zip((train_arr, val_arr), paths))
 
 
 def _copy_rgb_only(source: Path, out: Path, d: Dist) -> str:
@@ -65,12 +82,15 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
     say(f"data: {len(train_arr)} train / {len(val_arr)} val frames "
         f"at {settings.resolution[0]}x{settings.resolution[1]}, "
         f"{settings.sets_per_image} sparse sets per image; device {device}, {d.world} process(es)")
+    reach = _reach_masks(train_arr, val_arr, settings, out, d, progress, say)
     train_sets = SparseBank(train_arr.depth, settings.sets_per_image, settings.empty_sets, settings.density,
                             settings.seed + TRAIN_SETS_SEED_OFFSET, stretch=settings.stretch,
-                            touch_noise=settings.touch_noise)
-    # validation touches are noisy like the training ones: the kept epoch is the best for the touches it will get
+                            touch_noise=settings.touch_noise, reach_masks=reach[0])
+    # validation touches are noisy (and where the arms reach) like the training ones: the kept epoch is the best
+    # for the touches it will get
     val_sets = SparseBank(val_arr.depth, settings.val_sets_per_image, settings.empty_sets, settings.density,
-                          settings.seed + VAL_SETS_SEED_OFFSET, touch_noise=settings.touch_noise)
+                          settings.seed + VAL_SETS_SEED_OFFSET, touch_noise=settings.touch_noise,
+                          reach_masks=reach[1])
     val_ids = np.arange(len(val_sets))
     enc = depth_encoding(settings.sparse_encoding)
     train_split, val_split = _to_split(train_arr, train_sets, enc), _to_split(val_arr, val_sets, enc)

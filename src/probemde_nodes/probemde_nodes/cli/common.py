@@ -36,6 +36,10 @@ def non_negative_float(text: str) -> float:
     return _number(text, float, lambda v: math.isfinite(v) and v >= 0, "a non-negative number")
 
 
+def probability(text: str) -> float:
+    return _number(text, float, lambda v: 0.0 <= v <= 1.0, "a number from 0 to 1")
+
+
 #: Largest scene seed (the nodes' seed parameters are 32-bit: 0 .. 2^31 - 1).
 MAX_SEED = 2**31 - 1
 #: Largest image side the renderer is asked for (sphere tracing cost grows with the pixel count).

@@ -8,7 +8,7 @@ from probemde_core.io_utils import write_json
 from probemde_core.training import PROFILES, settings_from_profile
 from probemde_core.training.profile import load_touch_noise
 
-from .common import add_json_option, non_negative_float, positive_int, progress
+from .common import add_json_option, non_negative_float, positive_int, probability, progress
 
 
 def register(sub) -> None:
@@ -65,6 +65,10 @@ def register(sub) -> None:
                    help="touch-noise model in config/ added to the training touches, e.g. touch_noise.yaml "
                         "(measured from the arm by python -m bench.touch_noise); 'none' trains on exact touches "
                         "(default: the profile's)")
+    p.add_argument("--reach-touches", type=probability, default=None, metavar="P",
+                   help="draw this share (0-1) of the training and validation sparse sets among the pixels the "
+                        "simulated arms reach in each frame, shaped like the arms' touches (beyond the paper; the "
+                        "masks are computed once into --out; default: the profile's, 0)")
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -79,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         touch_noise=None if args.touch_noise is None else load_touch_noise(
             None if args.touch_noise == "none" else args.touch_noise),
         heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models,
-        save_every_s=args.save_every)
+        save_every_s=args.save_every, reach_probability=args.reach_touches)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0
