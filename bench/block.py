@@ -6,7 +6,7 @@ goes on where it stopped, and only at the commit's code and configs (DIR/block.j
 ``status`` counts the finished chunks without reading their results (a pre-registered block is not looked at
 before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
 planner against each baseline over all scenes (mean AbsRel and RMSE after the budget, the paired difference, its
-95 % CI and t-test p), then per strategy AbsRel and RMSE at 0 probes and after the budget, attempts, successful
+95 % CI and t-test p; for AbsRel also the Wilcoxon signed-rank p), then per strategy AbsRel and RMSE at 0 probes and after the budget, attempts, successful
 contacts and simulated probing seconds; ``--figures DIR`` draws AbsRel and RMSE against probes and against seconds.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from bench.compare_runs import end_values, paired
 from probemde_core.stats import mean_ci95, summarise_runs
@@ -156,14 +157,17 @@ def report(args: argparse.Namespace) -> int:
     print(f"{len(ours['seeds'])} scenes ({int(ours['seeds'].min())}–{int(ours['seeds'].max())}) of {args.out}, "
           f"touch {config.get('touch')}, ensemble {config.get('ensemble')}; {args.planner} minus each baseline "
           "after the budget, paired per scene:")
-    print("| baseline | AbsRel | planner | difference (95 % CI) | p | relative | RMSE mm | planner | difference | p |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| baseline | AbsRel | planner | difference (95 % CI) | p | Wilcoxon p | relative | RMSE mm | planner "
+          "| difference | p |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in [b for b in args.baselines.split(",") if b]:
         if name not in values or not np.array_equal(values[name]["seeds"], ours["seeds"]):
             raise SystemExit(f"error: baseline '{name}' is not in every chunk of the block")
         a, r = paired(values[name]["abs_rel"], ours["abs_rel"]), paired(values[name]["rmse"], ours["rmse"])
+        signed_rank = stats.wilcoxon(ours["abs_rel"], values[name]["abs_rel"]).pvalue if np.any(
+            ours["abs_rel"] != values[name]["abs_rel"]) else float("nan")
         print(f"| {name} | {a['a']:.4f} | {a['b']:.4f} | {a['diff']:+.4f} ± {a['ci95']:.4f} | {a['p']:.3g} "
-              f"| {100 * a['rel']:+.1f} % | {1e3 * r['a']:.3f} | {1e3 * r['b']:.3f} | {1e3 * r['diff']:+.3f} "
+              f"| {signed_rank:.3g} | {100 * a['rel']:+.1f} % | {1e3 * r['a']:.3f} | {1e3 * r['b']:.3f} | {1e3 * r['diff']:+.3f} "
               f"| {r['p']:.3g} |")
     print("\nEvery strategy over the same scenes (means; attempts, contacts and seconds after the budget):\n")
     print(strategy_table(doc))

@@ -75,6 +75,7 @@ def test_a_block_reports_every_strategy_and_draws_its_figures(tmp_path, capsys):
     assert block.report(argparse.Namespace(out=tmp_path, planner="lookahead", baselines="random",
                                            figures=figures)) == 0
     out = capsys.readouterr().out
+    assert "| random | 0.0675 | 0.0500 | -0.0175 ± " in out and "| 0.125 | -25.9 % |" in out   # Wilcoxon: 4 of 4
     # random's AbsRel per scene 0 -> budget: -50 %, -50 %, -40 %, -40 %: mean -45 %; 8 contacts of 10 attempts
     assert "| random | 0.1250 | 0.0675 | -45.0 ± " in out and "| 10.0 | 8.0 | 30.0 |" in out
     assert "| lookahead | 0.1250 | 0.0500 | -60.0 ± 0.0 % |" in out     # the same change on every scene
