@@ -6,8 +6,9 @@ goes on where it stopped, and only at the commit's code and configs (DIR/block.j
 ``status`` counts the finished chunks without reading their results (a pre-registered block is not looked at
 before it is complete); ``report`` joins the chunks' per-scene results, checks they were run alike, and prints the
 planner against each baseline over all scenes (mean AbsRel and RMSE after the budget, the paired difference, its
-95 % CI and t-test p; for AbsRel also the Wilcoxon signed-rank p), then per strategy AbsRel and RMSE at 0 probes and after the budget, attempts, successful
-contacts and simulated probing seconds; ``--figures DIR`` draws AbsRel and RMSE against probes and against seconds.
+95 % CI and t-test p; for AbsRel also the Wilcoxon signed-rank p), then per strategy AbsRel and RMSE at 0 probes
+and after the budget, attempts, successful contacts and simulated probing seconds; ``--figures DIR`` draws AbsRel
+and RMSE against probes and against seconds.
 
     python -m bench.block run --seeds 200880:201350 --chunk 10 --out runs/block470 -- --probe arm --retries 2 \
         --strategies spaced_random,farthest_point,lookahead --jobs 2
