@@ -168,7 +168,8 @@ def report(args: argparse.Namespace) -> int:
         signed_rank = stats.wilcoxon(ours["abs_rel"], values[name]["abs_rel"]).pvalue if np.any(
             ours["abs_rel"] != values[name]["abs_rel"]) else float("nan")
         print(f"| {name} | {a['a']:.4f} | {a['b']:.4f} | {a['diff']:+.4f} ± {a['ci95']:.4f} | {a['p']:.3g} "
-              f"| {signed_rank:.3g} | {100 * a['rel']:+.1f} % | {1e3 * r['a']:.3f} | {1e3 * r['b']:.3f} | {1e3 * r['diff']:+.3f} "
+              f"| {signed_rank:.3g} | {100 * a['rel']:+.1f} % | {1e3 * r['a']:.3f} | {1e3 * r['b']:.3f} "
+              f"| {1e3 * r['diff']:+.3f} "
               f"| {r['p']:.3g} |")
     print("\nEvery strategy over the same scenes (means; attempts, contacts and seconds after the budget):\n")
     print(strategy_table(doc))
