@@ -111,11 +111,13 @@ def merged(out: Path) -> dict:
     step = int(first.get("per_iteration") or 0)
     results = {s: summarise_runs(per["metrics"], [i * step for i in range(len(per["metrics"][0]))])
                for s, per in per_scene.items()}
-    seconds = {s: dict(zip(("mean", "ci95"), zip(*(mean_ci95(t) for t in zip(*per["probing_s"])))))
-               for s, per in per_scene.items() if "probing_s" in per}
+    seconds = {}
+    for s, per in per_scene.items():
+        if "probing_s" in per:                  # per iteration, across scenes (as Results.probing_seconds)
+            at = [mean_ci95(t) for t in zip(*per["probing_s"])]
+            seconds[s] = {"mean": [m for m, _ in at], "ci95": [c for _, c in at]}
     return {"config": {**first, "seeds": [min(seeds), max(seeds) + 1], "scenes": len(seeds)}, "results": results,
-            "probing_seconds": {s: {k: list(v) for k, v in t.items()} for s, t in seconds.items()},
-            "per_scene": per_scene}
+            "probing_seconds": seconds, "per_scene": per_scene}
 
 
 def joined(out: Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:

@@ -23,7 +23,6 @@ from .batches import SparseBank, _split_stats, _to_split, load_training_data
 from .distributed import Dist, init_distributed
 from .loop import train_model
 from .profile import TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings
-from .reach import cached_reach_masks
 from .report import CALIBRATION_TOUCHES, fit_calibration, log_validation_metrics, validation_metrics
 
 
@@ -45,6 +44,7 @@ def _reach_masks(train_arr: SplitArrays, val_arr: SplitArrays, settings: TrainSe
     share = float(settings.density.get("reach_probability", 0.0))
     if share <= 0:
         return None, None
+    from .reach import cached_reach_masks        # the arm model: only for runs that draw sets where it reaches
     paths = (out / "reach_masks_train.npz", out / "reach_masks_val.npz")
     if d.is_main:
         masks = tuple(cached_reach_masks(a, p, progress=progress) for a, p in zip((train_arr, val_arr), paths))
