@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from probemde_core.arm.body import DepthMapTissue
+from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue
 from probemde_core.arm.config import load_arm_config
 from probemde_core.arm.probe import STATUSES, ProbeResult, SimulatedArm, probe
 from probemde_core.arm.workspace import reachability_mask
@@ -41,7 +41,8 @@ def run(scenes: int, probes: int, resolution: int, seed: int = 0, split: str = "
         scene = AirwayScene.from_seed(first + k)
         frame = render_frame(scene, resolution, resolution)
         mask = reachability_mask(frame.camera, frame.depth, cfg, body=body)
-        tissue = DepthMapTissue(frame.camera, frame.depth) if body else None
+        # --no-body: the study of the tip alone, as before the tube-body check existed
+        tissue = DepthMapTissue(frame.camera, frame.depth) if body else NO_BODY_CHECK
         reach.append(float(mask.mean()))
         v, u = np.nonzero(mask)
         if len(u) == 0:

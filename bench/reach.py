@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from probemde_core import benchmark as bm
-from probemde_core.arm.body import DepthMapTissue
+from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue
 from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.workspace import assign_arms, reachability_mask
 from probemde_core.errors import ProbeMDEError
@@ -48,7 +48,8 @@ def scene_reach(seed: int, resolution: int, cfgs, ensemble=None, body: bool = Tr
         out[source] = {"right": float(masks[0].mean()), "left": float(masks[1].mean()), "both": float(union.mean()),
                        "overlap": float((masks[0] & masks[1]).mean())}
         v, u = np.nonzero(union)
-        seen = DepthMapTissue(frame.camera, depth) if body else None         # what a planner's arm driver knows
+        # what a planner's arm driver knows; --no-body: the reach before the tube-body check existed
+        seen = DepthMapTissue(frame.camera, depth) if body else NO_BODY_CHECK
         k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, tissue=seen)
         reaches = np.stack([truth[0][v, u], truth[1][v, u]])
         ok = reaches[k, np.arange(len(u))]

@@ -18,6 +18,7 @@ import platform
 
 import numpy as np
 
+from probemde_core.arm.body import std_of_m
 from probemde_core.arm.world import ArmWorld
 from probemde_core.ensemble import Ensemble
 
@@ -51,7 +52,7 @@ def scene_probes(ensemble, world: ArmWorld, seed: int, targets: int
         return [], []
     pick = np.random.default_rng(seed).choice(len(u), size=min(targets, len(u)), replace=False)
     touch = world.toucher(frame, "stop_causes")
-    touch.see(prediction.depth)
+    touch.see(prediction.depth, std_of_m(prediction.variance))
     touch(np.stack([u[pick], v[pick]], axis=1).astype(np.float64))
     gt = np.asarray(frame.depth, dtype=np.float64)
     std = np.sqrt(np.asarray(prediction.variance, dtype=np.float64))

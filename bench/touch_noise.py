@@ -47,7 +47,7 @@ def measure(cfgs: tuple, scenes: int, probes: int, resolution: int,
         if not len(u):
             continue
         touch = ArmTouch(scene, frame.camera, cfgs, np.random.default_rng([seed, first + k]))
-        touch.see(depth)
+        touch.see(depth, None)             # the rendered ground truth
         pick = rng.choice(len(u), size=min(probes, len(u)), replace=False)
         touch(np.stack([u[pick], v[pick]], axis=1).astype(np.float64))
         attempts += len(pick)

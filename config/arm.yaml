@@ -102,6 +102,10 @@ safety:
   # short of the limit, which covers how far the real tubes stray from the nominal model (model_error).
   max_body_penetration_m: 0.001
   body_margin_m: 0.0003
+  # A predicted map's surface may lie nearer than predicted: the controller can check the body against the
+  # predicted depth less this many of the ensemble's standard deviations (arm/body.py checked_depth_m). 0: off;
+  # no k tried held the limit at a cost worth paying (docs/BENCHMARKS.md, "The tube body with predicted maps").
+  body_margin_std: 0.0
   # Once the tip has crossed the ray deeper than max_penetration_m into the tissue the controller's map shows,
   # without a contact, the map is wrong there: the controller treats the crossed stretch of the ray and everything
   # within this distance of it as free when it checks the body (never with a true map: the tip cannot get there).

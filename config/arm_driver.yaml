@@ -7,3 +7,12 @@ arm_driver:
                            # the predicted depth (as the benchmark); 'channel': retract into the channel every time
     seed: 0
     trace_samples: 20     # joint-state / capacitance samples published per probe
+    max_targets_per_batch: 64  # a larger batch is refused whole (the planner sends per_iteration, or
+                               # exhaustive_batch in exhaustive mode, at a time)
+    # a predicted map is the tissue the tube bodies are checked against only if it passes these checks; an
+    # invalid or missing map refuses the batch (no probing, targets counted as 'refused')
+    map_min_valid_share: 0.9   # share of its pixels with a finite, positive depth
+    map_min_depth_m: 0.001     # plausible depths [m]
+    map_max_depth_m: 0.5
+    map_max_age_s: 30.0        # its stamp at most this far from the targets'; targets wait at most this long for
+                               # the prediction they were planned from

@@ -2,4 +2,5 @@
 session_recorder:
   ros__parameters:
     bag: session_bag
-    topics: [""]          # empty = every ProbeMDE topic
+    topics: [""]            # empty = every ProbeMDE topic
+    flush_interval_s: 0.5   # seconds between writes to the bag file: what a killed (SIGKILL) recorder may lose

@@ -55,3 +55,49 @@ def hand_probes(frame, n=60) -> ProbeSet:
     px = exhaustive_grid(valid, n)
     return ProbeSet(rgb=frame.rgb, camera=frame.camera, uv=px.astype(np.float64),
                     depth_m=frame.depth[px[:, 1], px[:, 0]].astype(np.float64), source="hand-built")
+
+
+# -- bags whose schemas name Python modules (tests of "a bag is data, never code") --------------------------
+
+#: a package that announces every import of it: a bag's type names it, and nothing may import it
+MARKER_PACKAGE = "probemde_marker_msgs"
+#: type names a crafted bag gives: the message module of the marker package, and an IDLE-like 'module/function'
+CRAFTED_TYPES = (f"{MARKER_PACKAGE}/msg/Thing", f"{MARKER_PACKAGE}/pyshell/main")
+
+
+def marker_package(root: Path) -> Path:
+    """Write the marker package under ``root`` (to go on sys.path or PYTHONPATH): any import of it, its ``msg`` or
+    its ``pyshell`` module appends the module's name to the returned file, which does not exist until then."""
+    pkg = root / MARKER_PACKAGE
+    (pkg / "msg").mkdir(parents=True)
+    marker = root / "imported.txt"
+    code = f"open({str(marker)!r}, 'a').write(__name__ + '\\n')\ndef main():\n    pass\n"
+    for f in (pkg / "__init__.py", pkg / "msg" / "__init__.py", pkg / "pyshell.py"):
+        f.write_text(code)
+    return marker
+
+
+def _cdr_string(text: str) -> bytes:
+    raw = text.encode()
+    return b"\x00\x01\x00\x00" + len(raw + b"\x00").to_bytes(4, "little") + raw + b"\x00"
+
+
+def crafted_bag(path: Path, crafted: dict[str, str], messages: int = 3, string_topic: str | None = "/chatter") -> Path:
+    """A ros2-profile .mcap file written with the mcap library: ``messages`` std_msgs/String on ``string_topic``
+    (if any) and as many on each topic of ``crafted`` (topic -> the type name its schema gives, e.g. one of
+    CRAFTED_TYPES), 10 ms apart."""
+    from mcap.writer import CompressionType, Writer
+
+    t0 = 1_700_000_000_000_000_000
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE)
+        w.start(profile="ros2", library="a crafted bag")
+        channels = {}
+        for topic, type_name in (({string_topic: "std_msgs/msg/String"} if string_topic else {}) | crafted).items():
+            schema = w.register_schema(type_name, "ros2msg", b"string data\n")
+            channels[topic] = w.register_channel(topic, "cdr", schema)
+        for k in range(messages):
+            for j, channel in enumerate(channels.values()):
+                w.add_message(channel, t0 + k * 10_000_000 + j, _cdr_string(f"message {k}"), t0 + k * 10_000_000 + j)
+        w.finish()
+    return path

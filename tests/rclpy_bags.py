@@ -86,11 +86,13 @@ def replay_bag(tmp_path: Path):
 
 # -- a session to evaluate (tests/cli/test_cli_eval.py) --------------------------------------------------------
 
-def session_bag(path: Path, iterations: int = 6, extra_statuses=(), chunk_size: int = 1024) -> Path:
+def session_bag(path: Path, iterations: int = 6, extra_statuses=(), chunk_size: int = 1024,
+                crafted: dict[str, str] | None = None) -> Path:
     """What `probemde session` records for ``iterations`` planning iterations: per iteration the server's depth,
     variance and gradient (32FC1, 8x8), the camera's ground truth and the planner's 'probing' status naming that
     prediction. ``extra_statuses`` (CDR bytes) are recorded on /probemde/status after the first iteration; the
-    small ``chunk_size`` spreads the iterations over several chunks."""
+    small ``chunk_size`` spreads the iterations over several chunks. Each topic of ``crafted`` (topic -> a type
+    name for its schema) gets a std_msgs/String per iteration under that name."""
     rng = np.random.default_rng(0)
     gt = rng.uniform(0.02, 0.08, (8, 8)).astype(np.float32)
     with BagWriter(path, chunk_size=chunk_size) as w:
@@ -109,6 +111,9 @@ def session_bag(path: Path, iterations: int = 6, extra_statuses=(), chunk_size: 
                                    prediction_stamp_ns=t, u_total=6.4e-5)
             w.add_message("/probemde/status", "diagnostic_msgs/msg/DiagnosticArray",
                           serialize_message(cv.status_message(stamp, record)), t + 1, qos=LATCHED)
+            for topic, type_name in (crafted or {}).items():
+                w.add_topic(topic, type_name, definition="string data\n")
+                w.add_message(topic, type_name, serialize_message(String(data=str(k))), t + 2)
             if k == 0:
                 for j, data in enumerate(extra_statuses):
                     w.add_message("/probemde/status", "diagnostic_msgs/msg/DiagnosticArray", data, t + 2 + j,

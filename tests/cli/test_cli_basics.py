@@ -78,6 +78,12 @@ def test_generate_cli_then_resume_is_quick(tmp_path):
     (("session", "--weights", "/nonexistent/ensemble"), "ensemble directory '/nonexistent/ensemble' does not exist"),
     (("replay", "bag", "--clock", "-1"), "--clock"),
     (("import", "--rgb", "r", "--depth", "d", "--out", "x", "--intrinsics", "nan,1,2,3"), "finite with fx, fy > 0"),
+    # beyond int64 or 32-bit seeds, NaN (issue 36): once int64 overflow tracebacks
+    (("scene", "--out", "x", "--view", "99999999999999999999"), "a view index from 0 to 2147483647"),
+    (("probe", "--seed", "99999999999999999999", "--pixels", "1,1"), "a seed from 0 to 2147483647"),
+    (("train", "data", "out", "--seed", "-1"), "a seed from 0 to 2147483647"),
+    (("generate", "--out", "x", "--scenes", str(2**63)), "a positive integer up to 2147483647"),
+    (("replay", "bag", "--rate", "nan"), "positive number"),
 ])
 def test_bad_arguments_are_one_line_errors(args, needle):
     assert_one_line_error(run(*args), needle)
@@ -97,3 +103,36 @@ def test_corrupt_scene_json(tmp_path):
     assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")), "lacks")
     bad.write_text("{oops")
     assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")), "not valid JSON")
+    # a seed beyond int64 (once an overflow traceback in the renderer) and a NaN camera translation (issue 36)
+    scene = run("scene", "--seed", "200001", "--resolution", "8", "--out", str(tmp_path / "good"))
+    assert scene.returncode == 0, scene.stderr
+    good = json.loads((tmp_path / "good" / "200001_0" / "scene.json").read_text())
+    bad.write_text(json.dumps({**good, "seed": 10**30}))
+    assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")),
+                          "scene field 'seed' = 1000000000000000000000000000000 is not an integer from 0")
+    good["camera_pose"][1][3] = float("nan")
+    bad.write_text(json.dumps(good))
+    assert_one_line_error(run("scene", "--from-json", str(bad), "--out", str(tmp_path / "o")),
+                          "camera_pose must be a 4x4 rigid transform of finite numbers")
+
+
+def test_import_refuses_implausible_depth_and_warns_of_negative_depth(tmp_path):
+    import cv2
+
+    rgb, depth = tmp_path / "rgb", tmp_path / "depth"
+    rgb.mkdir()
+    depth.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(rgb / f"f{i}.png"), np.full((8, 10, 3), 100, np.uint8))
+        np.save(depth / f"f{i}.npy", np.full((8, 10), 0.05, np.float32))
+    np.save(depth / "f1.npy", np.full((8, 10), 1e30, np.float32))        # issue 36: once imported silently
+    args = ("import", "--rgb", str(rgb), "--depth", str(depth), "--fov", "80")
+    assert_one_line_error(run(*args, "--out", str(tmp_path / "a")),
+                          "f1.npy' reaches 1e+30 m, beyond the plausible 10 m")
+    half_negative = np.full((8, 10), 0.05, np.float32)
+    half_negative[:4] = -0.05
+    np.save(depth / "f1.npy", half_negative)
+    r = run(*args, "--out", str(tmp_path / "b"))
+    assert r.returncode == 0, r.stderr
+    assert [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")] == [
+        "warning: 1 of 2 depth maps hold negative depths, stored as NaN (invalid): check the depth's sign convention"]

@@ -4,6 +4,7 @@ The benchmark itself (no CLI) is tested in tests/core/test_benchmark.py."""
 import json
 
 import pytest
+import torch
 
 from probemde_core.config import split_seed_ranges
 
@@ -60,6 +61,9 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     (["--strategies", "random", "--min-gain", "1e-9"], "--min-gain needs probing times"),
     (["--strategies", "random", "--arm-stop-depths", "--arms", "left"], "--arm-stop-depths, --arms: arm options"),
     (["--strategies", "random", "--arm-transit", "channel"], "--arm-transit: arm options"),
+    # option values of the wrong kind, refused before the ensemble loads (issue 36: a TypeError traceback)
+    (["--planner-option", "probemde.step_size={bad"], "planner 'probemde' option step_size = '{bad' is not a finite"),
+    (["--strategies", "lookahead", "--planner-option", "lookahead.candidates=NaN"], "candidates = nan is not an int"),
 ])
 def test_cli_user_errors(weights, tmp_path, capsys, argv, message):
     argv = [a.replace("F.png", str(tmp_path / "f.png")) for a in argv]
@@ -78,11 +82,18 @@ def test_cli_missing_weights_and_rgb_only(tmp_path, capsys):
 
 def test_cli_bad_arguments_exit_2(capsys):
     for argv in (["--strategies", "best"], ["--seeds", "5"], ["--per-iteration", "0"], ["--uncertainty", "m2"],
-                 ["--jobs", "0"]):
+                 ["--jobs", "0"], ["--device", "tpu"], ["--generator-seed", str(2**63)], ["--seeds", f"0:{2**40}"]):
         with pytest.raises(SystemExit) as exc:
             _cli(["benchmark"] + argv)
         assert exc.value.code == 2
     assert "unknown strategy 'best'" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA GPU is there: --device cuda is valid")
+def test_cli_refuses_cuda_without_a_gpu(weights, capsys):
+    rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--device", "cuda"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--device cuda was asked for but no CUDA GPU is available" in err and "Traceback" not in err
 
 
 def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights, tmp_path):

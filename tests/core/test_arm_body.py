@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from probemde_core.arm import arcs, workspace
-from probemde_core.arm.body import (DepthMapTissue, body_axis, body_penetration_m, carved_penetration_m,
-                                    controller_limit_m, decisive_distance_m, seen_tissue)
+from probemde_core.arm.body import (NO_BODY_CHECK, DepthMapTissue, body_axis, body_penetration_m,
+                                    carved_penetration_m, controller_limit_m, decisive_distance_m, seen_tissue)
 from probemde_core.arm.config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
 from probemde_core.arm.touch import ArmTouch
@@ -46,7 +46,7 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
     cfgs = load_arm_configs()
     frame = render_frame(AirwayScene.from_seed(VAL_SEEDS[0]), 48, 48)
     depth = np.asarray(frame.depth, dtype=np.float64)
-    full, capped = DepthMapTissue(frame.camera, depth), seen_tissue(frame.camera, depth, cfgs)
+    full, capped = DepthMapTissue(frame.camera, depth), seen_tissue(frame.camera, depth, cfgs, std_m=None)
     cap = decisive_distance_m(cfgs)
     assert capped.far_m == cap < full.far_m
     for cfg in cfgs:
@@ -64,7 +64,7 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
         near = np.abs(sd_full) < cap
         np.testing.assert_array_equal(sd_full[near], sd_capped[near])      # below the cap, the same distances
     capped_mask = reachability_mask(frame.camera, depth, cfgs)
-    monkeypatch.setattr(workspace, "seen_tissue", lambda camera, d, _cfgs: DepthMapTissue(camera, d))   # uncapped
+    monkeypatch.setattr(workspace, "seen_tissue", lambda camera, d, _cfgs, std_m: DepthMapTissue(camera, d))   # uncapped
     np.testing.assert_array_equal(reachability_mask(frame.camera, depth, cfgs), capped_mask)
 
 
@@ -156,13 +156,13 @@ def test_the_body_guard_stops_probes_that_would_press_the_tubes_into_tissue(val_
     reach = reachability_mask(frame.camera, frame.depth, body=False)
     v, u = np.nonzero(reach)
     px = np.stack([u, v], 1)[np.random.default_rng(1).choice(len(u), 24, replace=False)]
-    free = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3))
+    free = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3), tissue=NO_BODY_CHECK)   # without the guard
     free(px)
     limit = load_arm_config().safety.max_body_penetration_m
     pressed = [r.max_body_penetration_m > limit for r in free.results]
     assert any(pressed)
     guarded = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3))
-    guarded.see(frame.depth)
+    guarded.see(frame.depth, None)
     guarded(px)
     stops = [r for r in guarded.results if "tube body" in r.reason]
     assert stops and all(r.status == "safety_stop" and r.safety_stop == "body" for r in stops)

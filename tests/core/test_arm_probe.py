@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probemde_core.arm.body import DepthMapTissue, body_penetration_m
+from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue, body_penetration_m
 from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import contact_signal_pf, detect_contact
 from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
@@ -81,7 +81,7 @@ def test_probing_reachable_pixels_gives_contact_with_small_error(world, mask, cf
     scene, frame = world
     arm = SimulatedArm(cfg, np.random.default_rng(1))
     for u, v in pick(mask, 4):
-        r = probe(scene, frame.camera, (u, v), arm=arm)
+        r = probe(scene, frame.camera, (u, v), arm=arm, tissue=NO_BODY_CHECK)      # the tip's accuracy alone
         assert r.status == "contact", r.reason
         assert abs(r.error_m) < 0.0025                    # model error + indentation: ~1 mm
         assert np.hypot(r.measured_uv[0] - u, r.measured_uv[1] - v) < 1.5
@@ -101,7 +101,7 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
     arm = SimulatedArm(cfg, np.random.default_rng(2))
     raw, reported = [], []
     for px in pick(mask, 3, seed=5):
-        r = probe(scene, frame.camera, px, arm=arm)
+        r = probe(scene, frame.camera, px, arm=arm, tissue=NO_BODY_CHECK)     # the tip's measurement alone
         assert r.status == "contact"
         raw.append(r.error_m + cfg.sensor.depth_offset_m)
         reported.append(r.error_m)
@@ -188,7 +188,8 @@ def test_pixel_with_tissue_nearer_than_the_arm_can_reach_is_unreachable(world, m
     near = ~mask & np.isfinite(frame.depth) & (frame.depth < 0.006)
     v, u = np.nonzero(near)
     assert len(u)
-    r = probe(scene, frame.camera, (u[0], v[0]), arm=SimulatedArm(cfg, np.random.default_rng(0)))
+    r = probe(scene, frame.camera, (u[0], v[0]), arm=SimulatedArm(cfg, np.random.default_rng(0)),
+              tissue=NO_BODY_CHECK)                           # the tip's approach alone
     assert r.status == "unreachable", r.reason
     assert np.isnan(r.depth_m) and r.measured_uv is None and np.isnan(r.error_m)
     assert r.gt_depth_m == pytest.approx(frame.depth[v[0], u[0]], abs=5e-4)
@@ -204,7 +205,8 @@ def test_tissue_beyond_the_probing_range_gives_no_contact(world, mask):
     v, u = np.nonzero(deep)
     ok = ws.ray_reachable(frame.camera.rays(np.stack([u, v], 1)), t)[:, -3:].all(axis=1)
     assert ok.any()
-    r = probe(scene, frame.camera, (u[ok][0], v[ok][0]), arm=SimulatedArm(cfg, np.random.default_rng(0)))
+    r = probe(scene, frame.camera, (u[ok][0], v[ok][0]), arm=SimulatedArm(cfg, np.random.default_rng(0)),
+              tissue=NO_BODY_CHECK)                           # the tip's range alone
     assert r.status == "no_contact", r.reason
     assert r.max_penetration_m == 0
 
@@ -220,7 +222,8 @@ def test_flaky_sensor_triggers_the_safety_stop(world, mask):
     cfg = load_arm_config()
     bad = dataclasses.replace(cfg, sensor=dataclasses.replace(cfg.sensor, debounce_samples=10_000))
     scene, frame = world
-    r = probe(scene, frame.camera, pick(mask, 1, seed=7)[0], arm=SimulatedArm(bad, np.random.default_rng(3)))
+    r = probe(scene, frame.camera, pick(mask, 1, seed=7)[0], arm=SimulatedArm(bad, np.random.default_rng(3)),
+              tissue=NO_BODY_CHECK)                           # the tip's monitor alone
     assert r.status == "safety_stop" and r.safety_stop == "tip"
     crossing = detect_contact(r.signal_pf, r.tare_pf, cfg.sensor).first_crossing
     assert crossing >= 0
@@ -232,9 +235,9 @@ def test_flaky_sensor_triggers_the_safety_stop(world, mask):
 def test_pixel_outside_the_image_is_a_clear_error(world):
     scene, frame = world
     with pytest.raises(ProbeMDEError, match="outside"):
-        probe(scene, frame.camera, (RES + 3, 2))
+        probe(scene, frame.camera, (RES + 3, 2), tissue=NO_BODY_CHECK)           # the pixel check alone
     with pytest.raises(ProbeMDEError, match="pixel"):
-        probe(scene, frame.camera, (1.0, 2.0, 3.0))
+        probe(scene, frame.camera, (1.0, 2.0, 3.0), tissue=NO_BODY_CHECK)
 
 
 def test_a_batch_goes_on_past_a_probe_the_arm_model_refuses_when_asked_to(world, mask, cfg):
@@ -243,19 +246,20 @@ def test_a_batch_goes_on_past_a_probe_the_arm_model_refuses_when_asked_to(world,
     batch = np.array([good[0], (RES + 3, 2), good[1]], dtype=np.float64)     # the middle one lies outside the image
     arms = [SimulatedArm(cfg, np.random.default_rng(4))]
     refused, probed = [], []
-    results = probe_batch(arms, scene, frame.camera, batch, np.random.default_rng(4), order="given",
+    # the batch's error handling alone: no tube-body check
+    results = probe_batch(arms, scene, frame.camera, batch, np.random.default_rng(4), NO_BODY_CHECK, order="given",
                           on_result=lambda i, k, r: probed.append((i, k)), on_error=lambda i, e: refused.append((i, e)))
     assert [i for i, _ in refused] == [1] and "outside" in str(refused[0][1])
     assert results[1] is None and [r.status for r in (results[0], results[2])] == ["contact", "contact"]
     assert probed == [(0, 0), (2, 0)]                 # as each probe ended, with the arm that probed it
     with pytest.raises(ProbeMDEError, match="outside"):                     # the benchmark's sensor: raised
         probe_batch([SimulatedArm(cfg, np.random.default_rng(4))], scene, frame.camera, batch,
-                    np.random.default_rng(4), order="given")
+                    np.random.default_rng(4), NO_BODY_CHECK, order="given")
 
 
 def test_touch_callable_reports_measurements_and_failures(world, mask, cfg):
     scene, frame = world
-    touch = ArmTouch(scene, frame.camera, cfg, np.random.default_rng(4))
+    touch = ArmTouch(scene, frame.camera, cfg, np.random.default_rng(4), tissue=NO_BODY_CHECK)   # rows, not the body
     good = pick(mask, 1, seed=9)[0]
     out = touch(np.array([good]))
     assert out.shape == (1, 3) and np.isfinite(out).all()
@@ -304,12 +308,13 @@ def test_each_pixel_is_assigned_to_an_arm_that_reaches_it(world, arm_masks):
     right0, left0 = [reachability_mask(frame.camera, frame.depth, c, body=False) for c in cfgs]
     for only, arm in ((right0 & ~left0, 0), (left0 & ~right0, 1)):
         v, u = np.nonzero(only)
-        assert (assign_arms(frame.camera, np.stack([u, v], 1), cfgs) == arm).mean() > 0.9
+        assert (assign_arms(frame.camera, np.stack([u, v], 1), cfgs, tissue=NO_BODY_CHECK) == arm).mean() > 0.9
     v, u = np.nonzero(right | left)
     k = assign_arms(frame.camera, np.stack([u, v], 1), cfgs, frame.depth[v, u], tissue=seen)
     assert np.stack([right[v, u], left[v, u]])[k, np.arange(len(u))].all()
     # a ray no arm reaches (far outside this image's field of view) goes to the first arm, to fail there
-    np.testing.assert_array_equal(assign_arms(frame.camera, np.array([[-2000.0, 20.0], [2000.0, 20.0]]), cfgs), 0)
+    far = np.array([[-2000.0, 20.0], [2000.0, 20.0]])
+    np.testing.assert_array_equal(assign_arms(frame.camera, far, cfgs, tissue=NO_BODY_CHECK), 0)   # no body to check
 
 
 def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_masks):
@@ -319,7 +324,7 @@ def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_
     only_right = pick(right & ~left, 1, seed=3)[0]
     touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(5))          # default: both arms
     assert [a.cfg.name for a in touch.arms] == ["right", "left"]
-    touch.see(frame.depth)                    # the masks' tissue: each pixel goes to the arm whose body clears it
+    touch.see(frame.depth, None)                    # the masks' tissue: each pixel goes to the arm whose body clears it
     rows = touch(np.array([only_left, only_right]))
     assert np.isfinite(rows).all(), [r.reason for r in touch.results]
     by_pixel = {tuple(int(x) for x in r.pixel): r for r in touch.results}
@@ -329,7 +334,8 @@ def test_a_pixel_only_the_left_arm_reaches_is_probed_by_the_left_arm(world, arm_
     assert touch.simulated_s == pytest.approx(sum(r.duration_s for r in touch.results))
     # the left arm alone fails on a pixel only the right arm's ray reaches; reported unreachable, not as a contact
     right0, left0 = [reachability_mask(frame.camera, frame.depth, c, body=False) for c in load_arm_configs()]
-    alone = ArmTouch(scene, frame.camera, load_arm_config("arm_left.yaml"), np.random.default_rng(5))
+    alone = ArmTouch(scene, frame.camera, load_arm_config("arm_left.yaml"), np.random.default_rng(5),
+                     tissue=NO_BODY_CHECK)                    # which arm probes, from the ray alone
     assert np.isnan(alone(np.array(pick(right0 & ~left0, 1, seed=3)))).all() and alone.results[0].arm == "left"
     assert alone.results[0].status == "unreachable"
 
@@ -339,13 +345,14 @@ def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
     right, left = arm_masks
     px = np.array(pick(left & ~right, 3, seed=1) + pick(right & ~left, 3, seed=1))[[0, 3, 1, 4, 2, 5]]
     travel = ArmTouch(scene, frame.camera, rng=np.random.default_rng(0))
-    travel.see(frame.depth)
+    travel.see(frame.depth, None)
     assigned = travel.assign(px)
     np.testing.assert_array_equal(assigned, [1, 0, 1, 0, 1, 0])
     order = travel.visiting_order(px)
     assert sorted(order.tolist()) == list(range(6))
     assert (assigned[order[:3]] == 0).all() and (assigned[order[3:]] == 1).all()    # the right arm first, then left
-    given = ArmTouch(scene, frame.camera, order="given", rng=np.random.default_rng(0))
+    given = ArmTouch(scene, frame.camera, order="given", rng=np.random.default_rng(0),
+                     tissue=NO_BODY_CHECK)                    # the order alone
     np.testing.assert_array_equal(given.visiting_order(px), np.arange(6))
 
 
@@ -359,7 +366,7 @@ def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world
     runs = {}
     for approach, depth in (("ray", frame.depth), ("standoff", frame.depth), ("standoff", 3.0 * frame.depth)):
         touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(4), approach=approach)
-        touch.see(depth)
+        touch.see(depth, None)
         rows = touch(px)
         runs[approach, float(depth.mean())] = (rows, touch)
     (ray_rows, ray), (near_rows, near), (deep_rows, deep) = runs.values()
@@ -382,7 +389,7 @@ def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_si
     runs = {}
     for transit in ("channel", "direct"):
         touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(8), transit=transit)
-        touch.see(frame.depth)
+        touch.see(frame.depth, None)
         runs[transit] = (touch(px), touch)
     (rows, channel), (direct_rows, direct) = runs["channel"], runs["direct"]
     assert all(arm.parked is None for arm in channel.arms)
@@ -405,7 +412,7 @@ def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world
     rows = {}
     for stop_depths in (False, True):
         touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(6), stop_depths=stop_depths)
-        touch.see(shallow)
+        touch.see(shallow, None)
         rows[stop_depths] = (touch(px), touch.results)
     (plain, results), (with_stops, again) = rows[False], rows[True]
     assert [r.status for r in results] == [r.status for r in again]   # the same probes; only the rows differ

@@ -1,5 +1,5 @@
-"""Bag I/O without a ROS runtime: the ros2msg schema text our bags carry, decoding a type only the bag defines, and
-damaged bags (a corrupt chunk, a corrupt summary, a garbage metadata.yaml) read as far as they can be.
+"""Bag I/O without a ROS runtime: the ros2msg schema text our bags carry, the message types a bag may name (a type
+only the bag defines is refused), and damaged bags (a corrupt chunk, a corrupt summary, a garbage metadata.yaml) read as far as they can be.
 
 The schema text is checked against the installed .msg files, the generated message classes' own field
 introspection (no rclpy needed) and rosbags' independent parser. Bags of real rclpy-serialized messages, as
@@ -8,6 +8,8 @@ rosbag2, rosbags and the mcap library read them: tests/ros/test_bag_rclpy.py.
 import re
 import struct
 import sys
+import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -18,17 +20,25 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from probemde_core.bag import (
     BagDamagedWarning,
+    BagError,
     BagMetadataError,
     BagTruncatedWarning,
     BagWriter,
     bag_info,
     decode_cdr,
     message_definition,
+    normalize_type_name,
     read_bag,
     recover_bag,
 )
+from probemde_core.bag.allowlist import allowed_type
 from probemde_core.bag.msgdef import DELIMITER
+from probemde_core.bag.tf import TF_TYPE
+from probemde_core.bag.typestore import jazzy_typestore
+from probemde_core.contract import TOPIC_TYPES
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from helpers import CRAFTED_TYPES
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 SHARE = Path(sys.prefix) / "share"
@@ -106,7 +116,9 @@ def test_schema_text_literal_form_for_header():
 
 # -- reading with our own API ---------------------------------------------------------------------
 
-def test_decode_cdr_of_a_type_only_the_bag_defines(tmp_path):
+def test_decode_cdr_refuses_a_type_only_the_bag_defines(tmp_path):
+    """A bag's own definition of a type is data: it is copied by repair but never turned into a decoder (rosbags
+    would generate and run Python code for it)."""
     definition = "float64 x\nstd_msgs/Header header\n" + DELIMITER + "MSG: std_msgs/Header\n" + \
         _msg_file("std_msgs/Header") + "\n" + DELIMITER + "MSG: builtin_interfaces/Time\n" + \
         _msg_file("builtin_interfaces/Time")
@@ -115,10 +127,21 @@ def test_decode_cdr_of_a_type_only_the_bag_defines(tmp_path):
     with BagWriter(tmp_path / "custom.mcap") as w:
         w.add_topic("/custom", "probemde_test/msg/Probe", definition=definition)
         w.add_message("/custom", "probemde_test/msg/Probe", data, T0)
-    info = bag_info(tmp_path / "custom.mcap")
     (m,) = read_bag(tmp_path / "custom.mcap")
-    msg = decode_cdr(m.type_name, m.data, definition=info.topics["/custom"].definition)
-    assert (msg.x, msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (1.5, 7, 9, "a")
+    with pytest.raises(BagError, match="'probemde_test/msg/Probe' is not one of the allowed ROS 2 message packages"):
+        decode_cdr(m.type_name, m.data)
+    assert "probemde_test/msg/Probe" not in jazzy_typestore().fielddefs
+    recover_bag(tmp_path / "custom.mcap", tmp_path / "copy")             # repair carries it over as bytes
+    (copied,) = read_bag(tmp_path / "copy")
+    assert copied.data == data and bag_info(tmp_path / "copy").topics["/custom"].definition == definition
+
+
+def test_only_message_types_of_the_allowed_packages_are_taken():
+    for type_name in {*TOPIC_TYPES.values(), TF_TYPE, "rosgraph_msgs/msg/Clock", "geometry_msgs/PoseStamped"}:
+        assert allowed_type(type_name) == normalize_type_name(type_name), type_name
+    for type_name in (*CRAFTED_TYPES, "os/msg/system", "sensor_msgs/srv/SetCameraInfo", "sensor_msgs/msg/NoSuch",
+                      "rcl_interfaces/msg/Log", "sensor_msgs/msg/Image/x", "", "sensor_msgs.msg.Image", "../x/msg/y"):
+        assert allowed_type(type_name) is None, type_name
 
 
 # -- damaged bags: corrupt chunks, a corrupt summary, garbage metadata.yaml --------------------------
@@ -134,6 +157,34 @@ def _string_bag(path, n=40, **kw):
         for k, d in enumerate(data):
             w.add_message("/chatter", STRING, d, T0 + k * 1_000_000)
     return data
+
+
+def test_the_writer_hands_its_messages_to_the_os_by_time_with_no_later_message(tmp_path):
+    """What a killed recorder leaves: messages added, then silence; within the flush interval the open file on
+    disk holds them all (no message or chunk size had to push them out), and the writer's process can die."""
+    path = tmp_path / "open.mcap"
+    writer = BagWriter(path, flush_interval_s=0.2)
+    try:
+        data = [JAZZY.serialize_cdr(JAZZY.types[STRING](data=f"message {k}"), STRING) for k in range(3)]
+        for k, d in enumerate(data):
+            writer.add_message("/chatter", STRING, d, T0 + k)
+        added = time.monotonic()
+
+        def on_disk():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BagTruncatedWarning)
+                try:
+                    return [m.data for m in read_bag(path)]
+                except BagError:                # nothing written yet, not even the header
+                    return []
+
+        while on_disk() != data and time.monotonic() < added + 10:
+            time.sleep(0.01)
+        assert on_disk() == data and time.monotonic() - added < 2.0
+    finally:
+        writer.close()
+    with pytest.raises(BagError, match="flush interval must be positive"):
+        BagWriter(tmp_path / "never.mcap", flush_interval_s=0)
 
 
 def _summary(mcap_path):

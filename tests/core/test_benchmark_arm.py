@@ -3,6 +3,8 @@ import numpy as np
 import pytest
 
 from probemde_core import benchmark as bm
+from probemde_core.arm.body import NO_BODY_CHECK
+from probemde_core.arm.config import load_arm_configs
 from probemde_core.arm.ordering import start_poses, travel_order
 from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
 from probemde_core.arm.workspace import reachability_mask
@@ -18,7 +20,10 @@ SEED = split_seed_ranges()["test"][0] + 3
 
 def test_arm_touches_reachable_pixels_with_measured_depths(tmp_path):
     ens = Ensemble.load(tiny_ensemble(tmp_path / "w", (64, 64)))
-    arm = ArmWorld(seed=1, mask_from="ground_truth")
+    # the tiny random ensemble's spread is no uncertainty: its tube bodies are checked against its mean alone
+    # (safety.body_margin_std 0), so what is measured here is the touches, not a margin
+    cfgs = [c.replace(**{"safety.body_margin_std": 0.0}) for c in load_arm_configs()]
+    arm = ArmWorld(cfgs, seed=1, mask_from="ground_truth")
     planners = {"random": bm.make_planner("random")}
     scene = bm.run_scene(ens, SEED, planners, iterations=2, per_iteration=5, world=arm, keep_arrays=True)
     run = scene.runs["random"]
@@ -103,6 +108,7 @@ def test_simulated_probing_seconds_are_recorded_and_travel_order_visits_arm_by_a
         runs[order] = bm.run_scene(ens, SEED, planners, iterations=1, per_iteration=5, world=world).runs["random"]
         frame = world.render(SEED, 64, 64)
         touchers[order] = world.toucher(frame, "random")
+        touchers[order].tissue = NO_BODY_CHECK       # nothing seen: the order from the rays alone
     for run in runs.values():
         assert len(run.probing_s) == len(run.metrics) and run.probing_s[0] == 0.0 and run.probing_s[1] > 0
     # the same targets either way (the planner's rng is the same); each order is a permutation of them

@@ -1,6 +1,8 @@
 """Checkpoints: safetensors + JSON config, and clear errors for anything wrong."""
 import json
 import pickle
+import re
+import resource
 
 import pytest
 import torch
@@ -109,6 +111,42 @@ def test_bad_config_files(saved, text, msg):
         read_checkpoint_config(stem)
 
 
+@pytest.mark.parametrize("mutate, msg", [
+    # wrong types, missing keys, wrong sizes, huge sizes (issue 36: KeyError, TypeError and a 36 GB allocation)
+    (lambda c: c["architecture"].update(sparse_channels=10**6), "'sparse_channels' = 1000000 is not an integer"),
+    (lambda c: c["architecture"].update(sparse_channels="4"), "'sparse_channels' = '4' is not an integer"),
+    (lambda c: c["architecture"].update(widths="abc"), "'widths' must be a list of 3 or 4"),
+    (lambda c: c["architecture"].update(widths=[4, 8, 10**5]), "'widths' entry = 100000"),
+    (lambda c: c["architecture"].update(log_variance_head="yes"), "'log_variance_head' must be true or false"),
+    (lambda c: c.update(architecture=[1]), "architecture must be a JSON object"),
+    (lambda c: c.update(resolution="16x16"), "'resolution' must be [width, height]"),
+    (lambda c: c.update(resolution=[16, -16]), "'resolution' side = -16"),
+    (lambda c: c.update(depth_encoding={}), "'depth_encoding' must name sparse"),
+    (lambda c: c["depth_encoding"].update(scale_m=float("nan")), "'depth_encoding' scale_m = nan"),
+    (lambda c: c.update(weights_sha256=5), "'weights_sha256' must be a string"),
+])
+def test_config_values_are_checked_naming_the_key(saved, mutate, msg):
+    stem, _ = saved
+    cfg = json.loads(stem.with_suffix(".json").read_text())
+    mutate(cfg)
+    stem.with_suffix(".json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match=re.escape(msg)):
+        load_checkpoint(stem)
+
+
+def test_an_architecture_the_weights_do_not_fit_is_refused_before_the_network_is_built(saved):
+    """Sizes within the limits but not those of the weights: found on the meta device, so the (here ~1 GB)
+    network the config names is never allocated."""
+    stem, _ = saved
+    cfg = json.loads(stem.with_suffix(".json").read_text())
+    cfg["architecture"].update(widths=[2048, 2048, 2048], sparse_channels=1024)
+    stem.with_suffix(".json").write_text(json.dumps(cfg))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(CheckpointError, match=r"tensor 'dec1.bias' is \(4,\) in the weights, \(2048,\) in the arch"):
+        load_checkpoint(stem)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 300_000      # kB
+
+
 def test_ensemble_index_round_trip_and_errors(tmp_path):
     with pytest.raises(CheckpointError, match="does not exist"):
         read_ensemble_index(tmp_path / "none")
@@ -118,6 +156,9 @@ def test_ensemble_index_round_trip_and_errors(tmp_path):
     assert read_ensemble_index(tmp_path)["members"] == ["member_0"]
     write_ensemble_index(tmp_path, [], None, {})
     with pytest.raises(CheckpointError, match="no members"):
+        read_ensemble_index(tmp_path)
+    write_ensemble_index(tmp_path, ["../other/member_0"], None, {})
+    with pytest.raises(CheckpointError, match="names a model '../other/member_0'"):
         read_ensemble_index(tmp_path)
 
 

@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from probemde_core import contract as c
-from probemde_core.messages import status_records
+from probemde_core.camera import PinholeCamera
+from probemde_core.messages import camera_from_info, status_records
 
 # ----------------------------------------------------------------------------- topics and names
 
@@ -25,6 +26,7 @@ WIRE_TOPICS = {
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
     "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
+    "stop": "/probemde/stop",
 }
 
 
@@ -64,7 +66,7 @@ def test_node_and_status_names():
 
 stamps = st.integers(0, 2**63 - 1)
 counts = st.integers(0, 10**6)
-floats = st.floats(allow_nan=False, allow_infinity=False)
+floats = st.floats(0.0, 1e6, allow_nan=False)     # U_total: a sum of variances
 small = st.floats(0.0, 1e7, allow_nan=False)
 
 
@@ -237,6 +239,44 @@ def test_decode_rejects_contract_breaks(name, phase, values, match):
     assert isinstance(info.value, ValueError)
 
 
+#: wire strings no numeric status value may take: not finite, negative, beyond int64 (or float)
+OUT_OF_RANGE = ["nan", "NaN", "inf", "-inf", "-1", "-0.5", "99999999999999999999", "1e400", "-1e400"]
+#: keys a negative value is allowed for (a ROS Time may be negative) and keys that are no number
+SIGNED, NOT_NUMBERS = {"image_stamp_ns", "measurements_stamp_ns", "prediction_stamp_ns"}, {"computed", "resolution"}
+
+
+@settings(max_examples=300, deadline=None)
+@given(any_status, st.data(), st.sampled_from(OUT_OF_RANGE))
+def test_decode_rejects_a_value_out_of_range_naming_node_and_key(case, data, bad):
+    rec = case[0]
+    name, phase, values = c.encode_status(rec)
+    numeric = [k for k in values if k not in FREE_TEXT | NOT_NUMBERS and not (k in SIGNED and bad.startswith("-")
+                                                                               and "e" not in bad)]
+    key = data.draw(st.sampled_from(numeric))
+    values[key] = bad
+    with pytest.raises(c.StatusError, match=re.escape(f"{name}: value '{key}' = ")):
+        c.decode_status(name, phase, values)
+
+
+@pytest.mark.parametrize("resolution, key", [("0x64", "width"), ("64x-2", "height"), ("64x99999", "height"),
+                                             ("99999999999999999999x64", "width")])
+def test_decode_rejects_an_impossible_resolution(resolution, key):
+    with pytest.raises(c.StatusError, match=f"value '{key}' = "):
+        c.decode_status("probemde/scene_publisher", "streaming", {"seed": "1", "view": "0", "resolution": resolution})
+
+
+def test_records_refuse_values_out_of_range_when_built():
+    with pytest.raises(c.StatusError, match="'simulated_s' = -1 is not a finite number in \\[0, 1e\\+09\\] s"):
+        c.ArmStatus(phase="idle", probes=0, contacts=0, simulated_s=-1, compute_s=0.0)
+    with pytest.raises(c.StatusError, match="'status_contact' = -2"):
+        c.ArmStatus(phase="idle", probes=0, contacts=0, simulated_s=0.0, compute_s=0.0, outcomes={"contact": -2})
+    with pytest.raises(c.StatusError, match="'seed' = 2147483648"):
+        c.ScenePublisherStatus(seed=2**31, view=0, width=8, height=8)
+    with pytest.raises(c.StatusError, match="'u_total' = nan"):
+        c.ServerStatus(image_stamp_ns=1, measurements=0, measurements_stamp_ns=0, u_total=float("nan"),
+                       predict_ms=1.0, computed=True)
+
+
 def test_records_refuse_an_unknown_phase_or_a_prediction_phase_without_its_values():
     with pytest.raises(c.StatusError, match="phase 'busy'"):
         c.ArmStatus(phase="busy", probes=0, contacts=0, simulated_s=0.0, compute_s=0.0)
@@ -277,3 +317,21 @@ def test_session_assembler_takes_records():
     assert asm.seed == 200003 and asm.strategy == "random" and asm.done and asm.done_reason == "budget"
     assert len(snaps) == 1 and (snaps[0].probes, snaps[0].measurements) == (5, 4)
     assert math.isclose(snaps[0].prediction.u_total, 2e-6)
+
+
+@pytest.mark.parametrize("k, size, match", [
+    ([1e-300, 0, 31.5, 0, 40, 31.5, 0, 0, 1], (64, 64), "camera fx = 1e-300 is not a finite number in"),
+    ([40, 0, 31.5, 0, float("nan"), 31.5, 0, 0, 1], (64, 64), "camera fy = nan"),
+    ([-40, 0, 31.5, 0, 40, 31.5, 0, 0, 1], (64, 64), "camera fx = -40"),
+    ([40, 0, float("inf"), 0, 40, 31.5, 0, 0, 1], (64, 64), "camera cx = inf"),
+    ([40, 0, 31.5, 0, 40, 1e12, 0, 0, 1], (64, 64), "camera cy = 1000000000000.0"),
+    ([40, 0, 31.5, 0, 40, 31.5, 0, 0, 1], (0, 64), "camera width = 0"),
+    ([40, 0, 31.5, 0, 40, 31.5, 0, 0, 1], (64, 2**32 - 1), "camera height = 4294967295"),
+    ([40, 0, 31.5], (64, 64), "k has 3 entries"),
+])
+def test_camera_info_with_an_implausible_camera_is_refused_naming_the_field(k, size, match):
+    info = SimpleNamespace(width=size[0], height=size[1], k=k)
+    with pytest.raises(ValueError, match=re.escape(match)):
+        camera_from_info(info)
+    good = SimpleNamespace(width=64, height=64, k=[40, 0, 31.5, 0, 40, 31.5, 0, 0, 1])
+    assert camera_from_info(good) == PinholeCamera(64, 64, 40.0, 40.0, 31.5, 31.5)

@@ -177,6 +177,28 @@ def test_import_errors(tmp_path):
         import_rgbd(rgb2, depth2, tmp_path / "o2", fov_deg=80)
 
 
+def test_import_refuses_implausible_depths_and_intrinsics_and_warns_of_negative_depths(tmp_path):
+    rgb_dir, depth_dir, depths = _write_pairs(tmp_path, n=2)
+    huge = depths[1].astype(np.float64)
+    huge[3, 4] = 1e30                                   # metres: a unit mistake or garbage (issue 36)
+    np.save(depth_dir / "f01.npy", huge)
+    with pytest.raises(DatasetError, match=r"f01.npy' reaches 1e\+30 m, beyond the plausible 10 m"):
+        import_rgbd(rgb_dir, depth_dir, tmp_path / "o", fov_deg=80)
+    negative = depths[1].copy()
+    negative[2:4] = -0.05
+    negative[5, 5] = np.inf
+    np.save(depth_dir / "f01.npy", negative)
+    warnings = []
+    import_rgbd(rgb_dir, depth_dir, tmp_path / "o", fov_deg=80, warn=warnings.append)
+    assert warnings == ["1 of 2 depth maps hold negative depths, stored as NaN (invalid): check the depth's sign "
+                        "convention"]
+    stored = ds.read_frame(tmp_path / "o" / "train" / "000001.npz").depth
+    assert np.isnan(stored[2:4]).all() and np.isnan(stored[5, 5]) and np.isfinite(stored[6:]).all()
+    for bad, name in (([1e-300, 20, 9.5, 7.5], "fx"), ([20, 1e9, 9.5, 7.5], "fy"), ([20, 20, np.nan, 7.5], "cx")):
+        with pytest.raises(DatasetError, match=f"intrinsics of the 20x16 images: camera {name} = "):
+            import_rgbd(rgb_dir, depth_dir, tmp_path / "o3", intrinsics=bad)
+
+
 def test_manifest_hash_changes_with_content(generated, tmp_path):
     m = ds.read_manifest(generated)
     h = ds.manifest_hash(m)

@@ -1,5 +1,6 @@
 """Procedural airway scenes: determinism, serialisation, geometry and rendering."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -55,8 +56,21 @@ def test_json_round_trip_rebuilds_the_identical_world():
     (lambda d: d.update(radius_wave="abc"), "'radius_wave'='abc' must be a list of 3 finite numbers"),
     (lambda d: d.update(taper=float("nan")), "'taper'=nan must be a finite number"),
     (lambda d: d.update(mucosa_rgb=[0.5, 0.5, "x"]), "'mucosa_rgb'"),
-    (lambda d: d.update(seed=True), "'seed'=True must be a non-negative integer"),
+    (lambda d: d.update(seed=True), "'seed' = True is not an integer from 0 to 2147483647"),
     (lambda d: d.update(tumours=[["x"] * 15]), "tumour"),
+    # non-finite, negative, huge (issue 36): refused before any field is used
+    (lambda d: d["camera_pose"][0].__setitem__(3, float("nan")), "camera_pose must be a 4x4 rigid transform of finite"),
+    (lambda d: d["camera_pose"][2].__setitem__(3, 1e9), "camera_pose translation"),
+    (lambda d: d["camera_pose"][3].__setitem__(0, 1.0), "camera_pose must be a 4x4 rigid transform"),
+    (lambda d: d.update(seed=10**30), "'seed' = 1000000000000000000000000000000 is not an integer from 0"),
+    (lambda d: d.update(view=-1), "'view' = -1 is not an integer"),
+    (lambda d: d.update(noise_seed=2**63), "'noise_seed'"),
+    (lambda d: d.update(shininess=10**400), re.escape("'shininess'=1000000000000000000000000000000000000... must be")),
+    (lambda d: d.update(sensor_noise=-1.0), re.escape("'sensor_noise'=-1.0 must be a finite number in [0, 0.5]")),
+    (lambda d: d.update(exposure=float("inf")), "'exposure'=inf is outside"),
+    (lambda d: d.update(tumour_rgb=[0.5, 0.5, -float("inf")]), "'tumour_rgb'"),
+    (lambda d: d["bend"][1].__setitem__(0, 0.0), re.escape("wavelengths in [1, 10000] mm")),
+    (lambda d: d["tumours"][0].__setitem__(2, 1e30), "each tumour needs 15 finite numbers within"),
 ])
 def test_corrupt_scene_dict_is_rejected_with_a_clear_error(mutate, message):
     d = AirwayScene.from_seed(1).to_dict()

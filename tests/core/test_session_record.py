@@ -12,7 +12,7 @@ def test_figure_gets_a_camera_image_that_arrived_after_the_snapshot():
         asm.add_image(kind, 100, depth)
     snaps = asm.add_record(PlannerStatus(phase="done", strategy="probemde", iteration=0, planner_ms_total=0.0,
                                          budget=0, probes=0, measurements=0, prediction_stamp_ns=100,
-                                         u_total=float("nan"), reason="budget"))
+                                         u_total=1e-6, reason="budget"))
     assert len(snaps) == 1 and snaps[0].rgb is None and snaps[0].metrics is not None
     assert scene_result(asm).rgb is None
     rgb = np.zeros((4, 4, 3), np.uint8)

@@ -98,6 +98,11 @@ def read_until(proc: subprocess.Popen, done, timeout: float = 300) -> list[str]:
     return lines
 
 
+def diagnostics_of(msgs: list, node: str) -> list:
+    """The /diagnostics statuses one node published, oldest first."""
+    return [st for m in msgs for st in m.status if st.name == f"probemde/{node}"]
+
+
 def process_running(pid: int) -> bool:
     """The process exists and is not a zombie (dead, not yet reaped by whoever adopted it)."""
     try:

@@ -1,11 +1,16 @@
-"""Bag I/O: our MCAP bags as rosbag2, rosbags (independent reader) and the mcap library see them.
+"""Bag I/O: our MCAP bags as rosbag2, rosbags (independent reader) and the mcap library see them, and what a
+recorder killed with SIGKILL leaves (the one test here over real DDS).
 
-Messages are real rclpy messages serialized by rclpy (no DDS is started); reading back uses rosbags' own
+Messages are real rclpy messages serialized by rclpy; reading back uses rosbags' own
 typestore built from our schema text and its stock ROS 2 Jazzy store, and the mcap reader. The schema text
 and decoding a type only the bag defines need no rclpy: tests/core/test_bag.py.
 """
+import os
+import random
 import re
+import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -398,7 +403,7 @@ def test_messages_of_a_cut_chunk_are_recovered(tmp_path):
     rng = np.random.default_rng(0)
     path = tmp_path / "one_chunk.mcap"
     images = []
-    with BagWriter(path, flush_interval_s=1e9) as w:
+    with BagWriter(path, flush_interval_s=float("inf")) as w:
         for k in range(12):
             img = Image(height=64, width=64, encoding="rgb8", step=192)
             img.data = rng.integers(0, 256, 64 * 64 * 3, dtype=np.uint8).tobytes()
@@ -410,6 +415,71 @@ def test_messages_of_a_cut_chunk_are_recovered(tmp_path):
     with pytest.warns(BagTruncatedWarning, match="recovered from it"):
         got = [m.data for m in read_bag(part)]
     assert 0 < len(got) < 12 and got == images[: len(got)]
+
+
+# -- a recorder killed with SIGKILL, over real DDS -----------------------------------------------------
+
+#: rounds of the SIGKILL test (PROBEMDE_KILL_ROUNDS=10 measures the loss over ten kills)
+KILL_ROUNDS = int(os.environ.get("PROBEMDE_KILL_ROUNDS", "1"))
+KILL_RATE_HZ = 50
+
+
+@pytest.mark.parametrize("round_", range(KILL_ROUNDS))
+@pytest.mark.parametrize("paused", [False, True], ids=["streaming", "after a pause"])
+def test_a_recorder_killed_with_sigkill_loses_at_most_a_second_and_repair_recovers_the_rest(tmp_path, paused,
+                                                                                           round_):
+    """The recorder process records a known stream (Float64 k, 50 Hz) until it says it holds 100 messages; it is
+    SIGKILLed a random part of a second later, still streaming, or 1.2 s after the stream stopped: `probemde bag
+    repair` gives back every message in order, all up to 1 s before the kill (the last before a pause too, with no
+    later message to push them out)."""
+    from probemde_nodes.cli import main
+    from probemde_nodes.node_util import topic_qos
+    from rosgraph import Graph, isolate_domain, start_node, stop
+
+    isolate_domain()
+    topic, bag = "/arm/capacitance", tmp_path / "bag"
+    recorder = start_node("session_recorder", tmp_path, f"bag:={bag}", f"topics:=[{topic}]")
+    graph = Graph()
+    sent, held = [], []           # publish times (message k carries k); the counts the recorder reports
+    stop_at = [float("inf")]
+    try:
+        node = graph.node("sigkill_test")
+        pub = node.create_publisher(Float64, topic, topic_qos(topic))
+
+        def publish():
+            if pub.get_subscription_count() and time.monotonic() < stop_at[0]:   # once the recorder listens
+                pub.publish(Float64(data=float(len(sent))))
+                sent.append(time.monotonic())
+
+        node.create_timer(1.0 / KILL_RATE_HZ, publish)
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: held.extend(
+            int(st.message.split()[0]) for st in m.status if st.name == "probemde/session_recorder"),
+            topic_qos("/diagnostics"))
+        assert graph.wait_for(lambda: bool(held) and held[-1] >= 2 * KILL_RATE_HZ, 60, (recorder,)), \
+            (tmp_path / "session_recorder.log").read_text()
+        now = time.monotonic()
+        if paused:
+            stop_at[0], kill_at = now, now + 1.2
+        else:                      # at a random phase of the recorder's flushes
+            kill_at = now + random.Random(round_).uniform(0.0, 1.0)
+        graph.wait_for(lambda: time.monotonic() >= kill_at, 10, (recorder,))
+        killed = time.monotonic()
+        os.kill(recorder.pid, signal.SIGKILL)
+        recorder.wait(timeout=10)
+    finally:
+        stop(recorder)
+        graph.close()
+    assert not (bag / "metadata.yaml").exists()                   # it never closed the bag
+    assert main(["bag", "repair", str(bag), "--out", str(tmp_path / "fixed")]) == 0
+    got = [int(decode_cdr(m.type_name, m.data).data) for m in read_bag(tmp_path / "fixed")]
+    # in order without a gap; the first few may go while the recorder's side of discovery completes
+    assert got and got == list(range(got[0], got[-1] + 1)) and got[0] < KILL_RATE_HZ, got
+    assert len(got) >= held[-1] - KILL_RATE_HZ, (len(got), held)
+    lost_s = killed - sent[got[-1] + 1] if got[-1] + 1 < len(sent) else 0.0     # from the first message missing
+    print(f"SIGKILL of the recorder {killed - sent[-1]:.3f} s after the last of {len(sent)} messages at "
+          f"{KILL_RATE_HZ} Hz: messages {got[0]}-{got[-1]} recovered, those of the last {lost_s:.3f} s before the "
+          "kill lost")
+    assert lost_s <= 1.0, f"{len(sent) - len(got)} messages of the last {lost_s:.3f} s before the kill lost"
 
 
 # -- bad input -----------------------------------------------------------------------------------
@@ -440,7 +510,7 @@ def test_bad_inputs_raise_one_clear_error(tmp_path, bag_file):
         read_bag(other)
     with pytest.raises(BagError, match="has no topic /probemde/variance"):
         read_bag(bag_file, topics=["/probemde/depth", "/probemde/variance"])
-    with pytest.raises(BagError, match="unknown message type 'probemde_test/msg/Nothing'"):
+    with pytest.raises(BagError, match="message type 'probemde_test/msg/Nothing' is not one of the allowed"):
         decode_cdr("probemde_test/msg/Nothing", b"\x00\x01\x00\x00")
     with pytest.raises(BagError, match="cannot decode"):
         decode_cdr("sensor_msgs/msg/Image", b"\x00\x01\x00\x00\x01")

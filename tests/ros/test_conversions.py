@@ -51,15 +51,20 @@ def test_camera_info_round_trip():
     assert list(info.k)[2] == cam.cx and info.distortion_model == "plumb_bob"
     assert cv.camera_from_info(info) == cam
     info.k = [0.0] * 9
-    with pytest.raises(ValueError, match="focal"):
+    with pytest.raises(ValueError, match="camera fx = 0.0 is not a finite number"):
         cv.camera_from_info(info)
     good = list(cv.camera_info(cam, HDR).k)
-    for i, bad in ((0, float("nan")), (4, float("inf")), (2, float("nan"))):   # fx, fy, cx (issue 13)
+    # non-finite (issue 13), implausible focal lengths and principal points (issue 36): each names its field
+    for i, bad, name in ((0, float("nan"), "fx"), (4, float("inf"), "fy"), (2, float("nan"), "cx"), (0, 1e-300, "fx"),
+                         (4, -50.0, "fy"), (0, 1e9, "fx"), (5, -1e6, "cy")):
         k = list(good)
         k[i] = bad
         info.k = k
-        with pytest.raises(ValueError, match="focal length / principal point"):
+        with pytest.raises(ValueError, match=f"camera info: camera {name} = "):
             cv.camera_from_info(info)
+    info.k, info.width = good, 10**6
+    with pytest.raises(ValueError, match="camera width = 1000000 is not an integer from 1 to 16384"):
+        cv.camera_from_info(info)
 
 
 def test_point_cloud_round_trip_any_field_order():

@@ -1,26 +1,38 @@
 """The live view over the Foxglove WebSocket protocol, spoken here as Foxglove speaks it (`websockets`, subprotocol
 foxglove.sdk.v1): a session with --foxglove advertises its topics, the transforms and the robot description; the
-depth channel carries CDR frames that decode to 32FC1 images; late subscribers still get the latched topics."""
+depth channel carries CDR frames that decode to 32FC1 images; late subscribers still get the latched topics. Under
+load (bench/live_view_load.py, small): clients come and go without error lines, the (max_clients+1)-th is refused,
+memory returns; a flood of bad messages logs one line per interval."""
 import asyncio
 import json
 import os
+import re
 import signal
 import socket
 import struct
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import websockets
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile
+from std_msgs.msg import String
 
 from probemde_core.bag import decode_cdr
 from probemde_core.bag.tf import TF_STATIC_TOPIC, TF_TOPIC
 from probemde_core.contract import TOPICS
 from probemde_core.messages import image_to_numpy
 from probemde_nodes import foxglove_layout
+from probemde_nodes.node_util import topic_qos
 
-from rosgraph import isolate_domain, read_until
+from rosgraph import Graph, isolate_domain, read_until, start_node, stop
+
+ROOT = Path(__file__).resolve().parents[2]
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 WANTED = ("/probemde/depth", "/camera/image_raw", "/probemde/variance", "/probemde/measurements", "/probemde/markers",
@@ -81,6 +93,7 @@ def test_a_foxglove_client_sees_the_live_session(tmp_path):
             proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err[-3000:]
+    assert proc.returncode == 130, err[-3000:]          # Ctrl-C after the loop: 128 + SIGINT, as during it
     depth_channel = channels["/probemde/depth"]
     assert (depth_channel["encoding"], depth_channel["schemaName"], depth_channel["schemaEncoding"]) == \
         ("cdr", "sensor_msgs/msg/Image", "ros2msg")
@@ -112,3 +125,57 @@ def test_the_shipped_layout_is_current_and_names_only_served_topics(capsys):
     assert named <= served, named - served
     assert {"/camera/image_raw", "/probemde/depth", "/probemde/variance", "/robot_description",
             "/probemde/measurements", "/probemde/markers", "/probemde/u_total"} <= named
+
+
+def test_clients_coming_and_going_leave_no_error_and_the_cap_refuses_one_more(tmp_path):
+    """bench/live_view_load.py, small: the real view node with a session's streams, 20 idle clients, 3 at a time,
+    against max_clients 2."""
+    out = tmp_path / "load.json"
+    cmd = [sys.executable, "-m", "bench.live_view_load", "--cycles", "20", "--concurrent", "3", "--max-clients", "2",
+           "--hold", "0.3", "--rate", "5", "--size", "128x128", "--warmup", "1", "--settle", "2",
+           "--log-dir", str(tmp_path), "--json", str(out)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)   # -m: bench/ from ROOT
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(out.read_text())
+    log = (tmp_path / "foxglove_view.log").read_text()
+    assert "Callback failed" not in log and figures["error_lines"] == 0, log[-3000:]
+    assert figures["cap_refused_extra"] and figures["served_after_cap"], figures
+    assert figures["served"] == 20 and figures["view_exit_code"] == 0, figures
+    assert "refused live-view client" in log and "(parameter max_clients)" in log
+    assert figures["rss_after_mib"] - figures["rss_start_mib"] < 50, figures
+
+
+def test_a_flood_of_bad_messages_logs_one_line_per_interval_with_a_count(tmp_path):
+    isolate_domain()
+    flood = 150                         # under the view's reader queue (recording_qos), so none is dropped
+    view = start_node("foxglove_view", tmp_path, "port:=0")
+    graph = Graph()
+    try:
+        node = graph.node("flooder")
+        latched = topic_qos(TOPICS["robot_description"])       # its durability, but every message kept
+        pub = node.create_publisher(String, TOPICS["robot_description"], QoSProfile(
+            depth=flood, reliability=latched.reliability, durability=latched.durability))
+        bad = [0]                       # bad descriptions the view took: what it forwarded less its own status
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                found = re.search(r"(\d+) messages forwarded", status.message)
+                if status.name == "probemde/foxglove_view" and found:
+                    bad[0] = int(found.group(1)) - on_diagnostics.seen
+                    on_diagnostics.seen += 1
+
+        on_diagnostics.seen = 0
+
+        node.create_subscription(DiagnosticArray, TOPICS["diagnostics"], on_diagnostics, 10)
+        assert graph.wait_for(lambda: node.count_subscribers(TOPICS["robot_description"]) > 0, procs=(view,))
+        t0 = time.monotonic()
+        for k in range(flood):
+            pub.publish(String(data=f"<robot {k}"))         # not URDF: the view cannot place the arms
+        assert graph.wait_for(lambda: bad[0] >= flood, procs=(view,)), bad
+        elapsed_s = time.monotonic() - t0
+    finally:
+        graph.close()
+        stop(view)
+    lines = [ln for ln in (tmp_path / "foxglove_view.log").read_text().splitlines() if "cannot show" in ln]
+    assert 1 <= len(lines) <= 1 + elapsed_s / 5.0, lines     # one per 5 s interval, not one per message
+    assert all("more in" in ln for ln in lines[1:]), lines

@@ -1,22 +1,44 @@
 """Fuzzing the live graph (issue 13): malformed instances of every message type each node subscribes to, generated
 from the graph's own traffic (tests/ros/fuzzing.py), published at every node; all nodes must stay alive and
-/probemde/depth must keep flowing."""
+/probemde/depth must keep flowing. Every number of the scene description and of every node's status is also set
+to NaN, +-inf, negative and beyond-int64 values (issue 36): each is refused with a warning naming it.
+
+The draws are reproducible: the base seed is printed, and PROBEMDE_FUZZ_SEED=<seed> replays a run."""
+import json
+import math
 import os
 import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
 from sensor_msgs.msg import Image
+from std_msgs.msg import String
 
-from probemde_core.contract import NODES, TOPIC_QOS, TOPICS
-from probemde_nodes.node_util import topic_qos
+from probemde_core.contract import (NODES, TOPIC_QOS, TOPICS, ArmStatus, PlannerStatus, ScenePublisherStatus,
+                                     ServerStatus)
+from probemde_nodes.conversions import status_message
+from probemde_nodes.node_util import STATUS_READER_QOS, topic_qos
 
-from fuzzing import message_class, sample_mutants
+from fuzzing import (FUZZ_SEED_ENV, HOSTILE_NUMBER_STRINGS, HOSTILE_NUMBERS, base_seed, message_class, sample_mutants,
+                     topic_seed, value_mutants)
 from rosgraph import SESSION_PROCESSES, Graph, isolate_domain, node_processes, read_until
 
 #: mutants published per subscribed topic
 PER_TOPIC = 120
+#: one status of every node, with plausible values: the bases of the status value mutants
+STATUSES = (ScenePublisherStatus(seed=200001, view=0, width=64, height=64),
+            ServerStatus(image_stamp_ns=5, measurements=3, measurements_stamp_ns=4, u_total=1e-6, predict_ms=12.0,
+                         computed=True),
+            PlannerStatus(phase="done", strategy="random", iteration=1, planner_ms_total=3.0, budget=5, probes=5,
+                          measurements=5, prediction_stamp_ns=5, u_total=1e-6, grid_points=9, reason="budget"),
+            ArmStatus(phase="idle", probes=5, contacts=4, simulated_s=2.5, compute_s=0.5,
+                      outcomes={"contact": 4, "unreachable": 1}))
 
 
 def subscribed_topics(node) -> dict[str, str]:
@@ -29,8 +51,24 @@ def subscribed_topics(node) -> dict[str, str]:
     return out
 
 
+def status_with(record, **wire: str) -> DiagnosticArray:
+    """The status message of ``record`` with some of its published values replaced by the strings ``wire``."""
+    msg = status_message(rclpy.clock.Clock().now().to_msg(), record)
+    for kv in msg.status[0].values:
+        kv.value = wire.get(kv.key, kv.value)
+    return msg
+
+
+def logs_contain(log_dir: Path, *needles: str) -> bool:
+    """Whether the node logs of a session hold every needle."""
+    text = "".join(p.read_text(errors="replace") for p in log_dir.glob("*.log")) if log_dir.is_dir() else ""
+    return all(n in text for n in needles)
+
+
 @pytest.mark.slow
 def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(tmp_path):
+    base = base_seed()
+    print(f"fuzz base seed {base} (replay: {FUZZ_SEED_ENV}={base})")
     isolate_domain()
     env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", "200001", "--out",
@@ -59,16 +97,55 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
         pids = node_processes(proc.pid)
         sent = 0
         for topic in topics:
-            for i, bad in enumerate(sample_mutants(samples[topic], PER_TOPIC, seed=hash(topic) % 1000)):
+            for i, bad in enumerate(sample_mutants(samples[topic], PER_TOPIC, seed=topic_seed(topic, base))):
                 pubs[topic].publish(bad)
                 sent += 1
                 if i % 10 == 0:
                     graph.executor.spin_once(timeout_sec=0.01)
         assert sent > 300, sent
+        # every number of the scene description and of every node's status, set to each hostile number
+        bases = {TOPICS["scene"]: [samples[TOPICS["scene"]]],
+                 TOPICS["status"]: [status_message(rclpy.clock.Clock().now().to_msg(), r) for r in STATUSES]}
+        # statuses through a deep writer queue, paced: the latched writer keeps one sample, so a burst would reach
+        # the readers as its last message alone
+        value_pubs = {TOPICS["scene"]: pubs[TOPICS["scene"]],
+                      TOPICS["status"]: node.create_publisher(DiagnosticArray, TOPICS["status"], STATUS_READER_QOS)}
+        valued = {}
+        for topic, msgs in bases.items():
+            assert topic in pubs, (topic, sorted(pubs))
+            for msg in msgs:
+                for bad in value_mutants(msg):
+                    value_pubs[topic].publish(bad)
+                    valued[topic] = valued.get(topic, 0) + 1
+                    graph.executor.spin_once(timeout_sec=0.002)
+        # at least every field once with every hostile number (lists and the pose have more numbers than one)
+        scene_fields = len(json.loads(samples[TOPICS["scene"]].data))
+        status_values = sum(len(r.values()) for r in STATUSES)
+        assert valued[TOPICS["scene"]] >= scene_fields * len(HOSTILE_NUMBERS), valued
+        assert valued[TOPICS["status"]] == status_values * len(HOSTILE_NUMBER_STRINGS), valued
+        # each is refused with a warning that names it (the arm driver's for scenes, the planner's for statuses);
+        # warnings are throttled per cause, so one of each is sent again until its line appears
+        scene = json.loads(samples[TOPICS["scene"]].data)
+        probes = ((pubs[TOPICS["scene"]], String(data=json.dumps({**scene, "seed": 10**30}))),
+                  (value_pubs[TOPICS["status"]], status_with(STATUSES[3], simulated_s="nan")))
+        needles = ("ignoring scene description: scene field 'seed' = 1000000000000000000000000000000 is not an",
+                   "ignoring status: status probemde/arm_driver: value 'simulated_s' = nan is not a finite number")
+        last = [0.0]
+
+        def warned() -> bool:
+            if time.monotonic() - last[0] > 0.5:
+                last[0] = time.monotonic()
+                for pub, msg in probes:
+                    pub.publish(msg)
+            return logs_contain(tmp_path / "logs", *needles)
+
+        assert graph.wait_for(warned, 60), f"no warning naming the refused values (fuzz seed {base})"
         before = len(depth)
         # still flowing after the fuzzing, every node alive, the session still running
-        assert graph.wait_for(lambda: len(depth) >= before + 3, 120), "depth stopped flowing after malformed input"
-        assert all(os.path.exists(f"/proc/{p}") for p in pids) and proc.poll() is None, proc.stderr.read()
+        assert graph.wait_for(lambda: len(depth) >= before + 3, 120), \
+            f"depth stopped flowing after malformed input (fuzz seed {base})"
+        assert all(os.path.exists(f"/proc/{p}") for p in pids) and proc.poll() is None, \
+            f"a node died (fuzz seed {base}): {proc.stderr.read()}"
         assert sorted(node_processes(proc.pid)) == sorted(pids)
     finally:
         graph.close()
@@ -78,3 +155,50 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
     assert "Traceback" not in err, err
     for log in (tmp_path / "logs").glob("*.log") if (tmp_path / "logs").is_dir() else []:
         assert "Traceback" not in log.read_text(), log
+
+
+def test_the_session_monitor_keeps_out_of_range_statuses_out_of_its_record():
+    """What session.json reports of the arm, planner and server comes from the monitor's record: an injected status
+    with simulated_s=-1 (issue 36), NaN or a count beyond int64 is dropped; a valid one after it is taken."""
+    from probemde_nodes.session import SessionMonitor
+
+    isolate_domain()
+    rclpy.init()
+    try:
+        monitor = SessionMonitor(lambda snap: None)
+        injector = Node("status_injector")
+        pub = injector.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
+        executor = rclpy.executors.SingleThreadedExecutor()
+        for n in (monitor, injector):
+            executor.add_node(n)
+
+        def spin_until(condition, timeout_s: float = 30.0) -> bool:
+            deadline = time.monotonic() + timeout_s
+            while not condition() and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+
+        def send(record, **wire) -> None:
+            pub.publish(status_with(record, **wire))
+
+        assert spin_until(lambda: pub.get_subscription_count() > 0), "the monitor never subscribed"
+        arm, planner, server = STATUSES[3], STATUSES[2], STATUSES[1]
+        for bad in ("-1", "nan", "inf", "-inf", "1e400"):
+            send(arm, simulated_s=bad)
+            send(arm, compute_s=bad)
+            send(planner, planner_ms_total=bad)
+            send(server, predict_ms=bad)
+        send(arm, probes=str(2**63), contacts="99999999999999999999")
+        send(STATUSES[0])                                   # a marker: everything before it was handled
+        assert spin_until(lambda: monitor.assembler.seed == 200001), "the marker status never arrived"
+        assert monitor.arm is None and monitor.compute == {"ensemble_ms": 0.0, "planner_ms": 0.0,
+                                                           "arm_compute_s": 0.0, "arm_simulated_s": 0.0}
+        send(arm)
+        assert spin_until(lambda: monitor.arm is not None), "a valid arm status was not taken"
+        assert monitor.arm == arm and monitor.compute["arm_simulated_s"] == 2.5
+        assert all(math.isfinite(v) and v >= 0 for v in monitor.compute.values())
+        executor.shutdown()
+        monitor.destroy_node()
+        injector.destroy_node()
+    finally:
+        rclpy.try_shutdown()

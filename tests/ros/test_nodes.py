@@ -22,7 +22,7 @@ from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STREAM_QOS
 
 from helpers import tiny_ensemble
-from rosgraph import Graph, isolate_domain, process_running, start_node, stop
+from rosgraph import Graph, diagnostics_of, isolate_domain, process_running, start_node, stop
 
 RES = 32
 
@@ -120,11 +120,6 @@ def test_bad_messages_are_rejected_with_a_warning_and_the_server_keeps_running(g
         stop(server)
 
 
-def diagnostics_of(msgs: list, node: str) -> list:
-    """The /diagnostics statuses one node published, oldest first."""
-    return [st for m in msgs for st in m.status if st.name == f"probemde/{node}"]
-
-
 def test_a_best_effort_camera_gets_depth_and_diagnostics_report_the_camera(graph, weights, tmp_path):
     """Most camera drivers publish sensor-data QoS (best-effort): the server must read them. /diagnostics warns
     while there is no camera and says OK once depth flows; parameters refuse a runtime change they would ignore."""
@@ -207,6 +202,7 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
         node.create_subscription(DiagnosticArray, "/diagnostics", got["diagnostics"].append, 10)
         targets = node.create_publisher(PointCloud2, "/probemde/probe_targets", COMMAND_QOS)
         depth = node.create_publisher(Image, "/probemde/depth", PREDICTION_QOS)
+        variance = node.create_publisher(Image, "/probemde/variance", PREDICTION_QOS)
         assert graph.wait_for(lambda: got["urdf"] and got["info"] and targets.get_subscription_count() > 0, 90,
                               procs), "no robot description, camera or matched arm driver"
         root = ET.fromstring(got["urdf"][0].data)
@@ -227,6 +223,7 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
             [st.message for st in diagnostics_of(got["diagnostics"], "arm_driver")]
         assert not any(m.header.stamp.sec == 42 for m in got["measurements"]), "probed without a depth to check"
         truth = render_frame(AirwayScene.from_seed(200004), RES, RES).depth     # a perfect prediction
+        variance.publish(cv.numpy_to_image(np.zeros_like(truth, np.float32), "32FC1", cv.header(Time(sec=41))))
         depth.publish(cv.numpy_to_image(truth.astype(np.float32), "32FC1", cv.header(Time(sec=41))))
         assert graph.wait_for(lambda: any(m.header.stamp.sec == 42 for m in got["measurements"]), 300, procs), \
             (tmp_path / "arm_driver.log").read_text()[-2000:]

@@ -1,7 +1,8 @@
 """`probemde replay` over real DDS: a plain rclpy subscriber, written as another stack would, receives a bag.
 
 Each test isolates itself with its own ROS_DOMAIN_ID and localhost-only discovery. The replay CLI's input
-errors (no DDS) are tested in tests/cli/test_cli_replay.py; a damaged bag (corrupt chunks or summary) here.
+errors (no DDS) are tested in tests/cli/test_cli_replay.py; a damaged bag (corrupt chunks or summary) and a bag
+whose schemas name Python modules here.
 """
 import json
 import os
@@ -211,3 +212,31 @@ def test_replay_with_clock_publishes_the_bag_time(ros_env, bag):
     assert len(clocks) >= 10, clocks                              # 0.8 s of bag time at 50 Hz
     assert clocks == sorted(clocks)
     assert T0 <= clocks[0] and clocks[-1] <= T0 + 1000 + 4 * SPACING_NS + 10**8
+
+
+def test_replay_publishes_the_allowed_topics_of_a_bag_naming_modules_and_imports_nothing(ros_env, tmp_path):
+    """A bag is data: a channel whose schema names a Python module is skipped with a warning line naming it, and
+    the module - importable here, on PYTHONPATH - is never imported; the other topics are replayed."""
+    from helpers import CRAFTED_TYPES, crafted_bag, marker_package
+
+    marker = marker_package(tmp_path / "site")
+    crafted = {"/thing": CRAFTED_TYPES[0], "/idle": CRAFTED_TYPES[1]}
+    bag = crafted_bag(tmp_path / "crafted.mcap", crafted)
+    env = {**ros_env, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), ros_env.get("PYTHONPATH", "")])}
+    listener = Listener()
+    proc = None
+    try:
+        proc = _replay(env, bag, "--wait-for-subscribers", "15", "--delay", "0.3", "--rate", "5")
+        assert listener.spin_until(lambda: len(listener.got["/chatter"]) == 3 and proc.poll() is not None, 30)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        listener.close()
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    assert [m.data for m in listener.got["/chatter"]] == [f"message {k}" for k in range(3)]
+    warnings = [ln for ln in err.splitlines() if "warning: skipped topic" in ln]
+    assert len(warnings) == 2 and all(f"'{t}'" in w and f"'{crafted[t]}'" in w
+                                      for t, w in zip(sorted(crafted), warnings)), err
+    assert "replayed 3 messages on 1 topics" in out
+    assert not marker.exists(), marker.read_text()

@@ -197,6 +197,19 @@ def test_sigterm_stops_the_graph_like_ctrl_c_and_keeps_the_results_so_far(tmp_pa
 
 
 @pytest.mark.slow
+def test_sigterm_under_keep_alive_exits_128_plus_the_signal(tmp_path):
+    proc = session(tmp_path, "--iterations", "0", "--keep-alive")
+    read_until(proc, lambda lines: bool(lines) and "graph kept alive" in lines[-1])   # the loop is done
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err                     # once 0: the signal's end was taken as success
+    assert "Traceback" not in err, err
+    doc = json.loads((tmp_path / "session.json").read_text())   # the results were complete: they are kept
+    assert doc["config"]["timing"]["kept_alive_until"] == "SIGTERM" and doc["results"]["probemde"], doc["config"]
+    assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1
+
+
+@pytest.mark.slow
 def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path):
     proc, children = running_session(tmp_path, 1)
     proc.kill()                                            # SIGKILL: the session cannot stop anything itself

@@ -23,6 +23,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .arm.body import std_of_m
 from .config import split_of_seed, split_seed_ranges
 from .errors import ProbeMDEError
 from .loop import ProbingLoop
@@ -158,7 +159,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             probing.append(n)
             touch_s = 0.0
             if hasattr(touchers[n], "see"):                # a sensor that checks its body against the prediction
-                touchers[n].see(current[n].depth)
+                touchers[n].see(current[n].depth, std_of_m(current[n].variance))
             while targets is not None:
                 t0 = time.perf_counter()
                 touched = touchers[n](targets)
@@ -193,6 +194,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             result.runs[n].outcomes = dict(Counter(r.status for r in touchers[n].results))
             result.runs[n].safety_stops = dict(Counter(r.safety_stop for r in touchers[n].results
                                                        if r.status == "safety_stop"))
+            result.runs[n].body_press_m = [float(r.max_body_penetration_m) for r in touchers[n].results]
     return result
 
 

@@ -10,8 +10,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .validation import MAX_IMAGE_SIDE, check_float, check_int
+
 #: the simulated endoscope's horizontal field of view [deg] (scenes, datasets, the camera node)
 DEFAULT_FOV_DEG = 85.0
+#: plausible focal lengths, as multiples of the image side: 1e-3 is a field of view of 179.9 degrees, 1e3 one of
+#: 0.06 degrees; a value outside is a unit mistake or garbage (e.g. fx = 1e-300 from a broken driver)
+FOCAL_RANGE = (1e-3, 1e3)
 
 
 def rescale_uv(uv: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
@@ -43,12 +48,23 @@ class PinholeCamera:
     cx: float
     cy: float
 
+    def __post_init__(self) -> None:
+        """ValueError naming the field for a size, focal length or principal point no camera has: sides of 1 ..
+        MAX_IMAGE_SIDE pixels, focal lengths within FOCAL_RANGE of the side, the principal point finite and
+        within one image side of the image."""
+        check_int(self.width, "camera width", 1, MAX_IMAGE_SIDE)
+        check_int(self.height, "camera height", 1, MAX_IMAGE_SIDE)
+        for name, value, side in (("fx", self.fx, self.width), ("fy", self.fy, self.height)):
+            check_float(value, f"camera {name}", FOCAL_RANGE[0] * side, FOCAL_RANGE[1] * side, unit="px")
+        for name, value, side in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            check_float(value, f"camera {name}", -float(side), 2.0 * side, unit="px")
+
     @classmethod
     def from_fov(cls, width: int, height: int, fov_deg: float = 85.0) -> "PinholeCamera":
         """Square-pixel camera whose horizontal field of view is ``fov_deg`` degrees."""
         if width <= 0 or height <= 0:
             raise ValueError(f"image size must be positive, got {width}x{height}")
-        if not 1.0 < fov_deg < 179.0:
+        if not 1.0 < fov_deg < 179.0:    # NaN too
             raise ValueError(f"field of view must be in (1, 179) degrees, got {fov_deg}")
         f = (width / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
         return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)

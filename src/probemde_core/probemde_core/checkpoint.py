@@ -19,7 +19,8 @@ from safetensors.torch import load_file, save_file
 
 from .errors import CheckpointError, ProbeMDEError
 from .io_utils import atomic_write, read_json, write_json
-from .unet import DepthUNet, build_unet
+from .unet import DepthUNet, build_unet, check_architecture
+from .validation import check_float, check_int, shown
 
 FORMAT = "probemde-checkpoint"
 ENSEMBLE_FORMAT = "probemde-ensemble"
@@ -92,7 +93,38 @@ def read_checkpoint_config(path: str | os.PathLike) -> dict[str, Any]:
     for key in ("architecture", "resolution", "depth_encoding", "weights_sha256"):
         if key not in cfg:
             raise CheckpointError(f"checkpoint config '{cfg_path}' lacks '{key}'")
+    try:
+        check_config_values(cfg)
+    except (ValueError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint config '{cfg_path}': {exc}") from None
     return cfg
+
+
+#: the largest network input side a checkpoint may name [px]
+MAX_NETWORK_SIDE = 4096
+#: what each key of a checkpoint's depth_encoding may hold (sparse.depth_encoding writes them)
+_SPARSE_KINDS, _OUTPUTS = ("linear", "log"), ("log_metres",)
+
+
+def check_config_values(cfg: dict[str, Any]) -> None:
+    """ValueError naming the key for a checkpoint config value of the wrong type, size or range: resolution
+    [W, H] within MAX_NETWORK_SIDE, depth_encoding with its four keys, the architecture (unet.check_architecture),
+    weights_sha256 and weights_file strings."""
+    res = cfg["resolution"]
+    if not isinstance(res, list) or len(res) != 2:
+        raise ValueError(f"'resolution' must be [width, height], got {shown(res)}")
+    for side in res:
+        check_int(side, "'resolution' side", 1, MAX_NETWORK_SIDE)
+    enc = cfg["depth_encoding"]
+    if not isinstance(enc, dict) or enc.get("sparse") not in _SPARSE_KINDS or enc.get("output") not in _OUTPUTS:
+        raise ValueError(f"'depth_encoding' must name sparse ({' or '.join(_SPARSE_KINDS)}) and output "
+                         f"({' or '.join(_OUTPUTS)}), got {shown(enc, 120)}")
+    check_float(enc.get("scale_m"), "'depth_encoding' scale_m", 0.0, 10.0, lo_open=True, unit="m")
+    check_float(enc.get("unobserved"), "'depth_encoding' unobserved", -1e3, 1e3)
+    for key in ("weights_sha256", "weights_file"):
+        if not isinstance(cfg.get(key, ""), str):
+            raise ValueError(f"'{key}' must be a string, got {shown(cfg[key])}")
+    check_architecture(cfg["architecture"])
 
 
 def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = None) -> tuple[DepthUNet, dict[str, Any]]:
@@ -117,10 +149,15 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
     if bad is not None:       # a diverged training run: every prediction would be NaN
         raise CheckpointError(f"weights file '{weights}' holds non-finite values (tensor '{bad}'): a diverged or "
                               "corrupted training run")
-    try:
-        model = build_unet(cfg["architecture"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"checkpoint '{stem}.json' has an unusable architecture ({exc})") from None
+    with torch.device("meta"):                        # the shapes alone: no memory until they fit the weights
+        shapes = {k: tuple(v.shape) for k, v in build_unet(cfg["architecture"]).state_dict().items()}
+    misfit = next((k for k in sorted(set(shapes) | set(tensors)) if k not in shapes or k not in tensors
+                   or shapes[k] != tuple(tensors[k].shape)), None)
+    if misfit is not None:
+        raise CheckpointError(f"weights file '{weights}' does not fit the architecture of '{stem}.json': tensor "
+                              f"'{misfit}' is {tuple(tensors[misfit].shape) if misfit in tensors else 'absent'} in "
+                              f"the weights, {shapes.get(misfit, 'absent')} in the architecture")
+    model = build_unet(cfg["architecture"])
     try:
         model.load_state_dict(tensors, strict=True)
     except RuntimeError as exc:
@@ -158,4 +195,8 @@ def read_ensemble_index(directory: str | os.PathLike) -> dict[str, Any]:
     idx = _read_header(p, ENSEMBLE_FORMAT, "ensemble index")
     if not isinstance(idx.get("members"), list) or not idx["members"]:
         raise CheckpointError(f"ensemble index '{p}' lists no members")
+    for name in idx["members"] + ([idx["rgb_only"]] if idx.get("rgb_only") is not None else []):
+        if not isinstance(name, str) or not name or Path(name).name != name or name in (".", ".."):
+            raise CheckpointError(f"ensemble index '{p}' names a model {shown(name)}: expected the stem of a "
+                                  "checkpoint in its directory")
     return idx

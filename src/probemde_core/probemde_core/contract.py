@@ -12,6 +12,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from .validation import INT64_MAX, MAX_IMAGE_SIDE, MAX_SEED, check_float, check_int, shown
+
 # ----------------------------------------------------------------------------- topics
 
 #: the graph's topics by short key
@@ -22,6 +24,7 @@ TOPICS: dict[str, str] = {
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
     "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
+    "stop": "/probemde/stop",
 }
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -40,7 +43,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPICS["variance"]: IMAGE_TYPE, TOPICS["gradient"]: IMAGE_TYPE, TOPICS["targets"]: POINT_CLOUD_TYPE,
     TOPICS["measurements"]: POINT_CLOUD_TYPE, TOPICS["joint_states"]: JOINT_STATE_TYPE,
     TOPICS["capacitance"]: FLOAT64_TYPE, TOPICS["status"]: STATUS_TYPE, TOPICS["markers"]: MARKERS_TYPE,
-    TOPICS["diagnostics"]: STATUS_TYPE, TOPICS["robot_description"]: STRING_TYPE,
+    TOPICS["diagnostics"]: STATUS_TYPE, TOPICS["robot_description"]: STRING_TYPE, TOPICS["stop"]: STRING_TYPE,
 }
 
 #: QoS kinds (probemde_nodes.node_util maps each to its rclpy QoSProfile):
@@ -58,7 +61,7 @@ TOPIC_QOS: dict[str, str] = {
     TOPICS["variance"]: QOS_PREDICTION, TOPICS["gradient"]: QOS_PREDICTION, TOPICS["targets"]: QOS_COMMAND,
     TOPICS["measurements"]: QOS_EVENT, TOPICS["joint_states"]: QOS_EVENT, TOPICS["capacitance"]: QOS_EVENT,
     TOPICS["status"]: QOS_LATCHED, TOPICS["markers"]: QOS_EVENT, TOPICS["diagnostics"]: QOS_STREAM,
-    TOPICS["robot_description"]: QOS_LATCHED,
+    TOPICS["robot_description"]: QOS_LATCHED, TOPICS["stop"]: QOS_COMMAND,
 }
 
 # ----------------------------------------------------------------------------- nodes
@@ -142,7 +145,7 @@ STATUS_KEYS: dict[str, tuple[str, ...]] = {
 
 
 class StatusError(ValueError):
-    """A status that breaks the contract: unknown node or phase, or a missing or ill-typed value."""
+    """A status that breaks the contract: unknown node or phase, or a missing, ill-typed or out-of-range value."""
 
 
 # ----------------------------------------------------------------------------- value codecs
@@ -203,23 +206,49 @@ class _Reader:
         try:
             return parse(raw)
         except (TypeError, ValueError):
-            raise self.error(key, f"= {raw!r} is not {_WHAT[parse]}") from None
+            raise self.error(key, f"= {shown(raw)} is not {_WHAT[parse]}") from None
 
+
+# ----------------------------------------------------------------------------- value ranges
+
+#: integer ranges: a count (probes, iterations, points), a stamp (any int64, as a ROS Time may be negative),
+#: a seed or view index, an image side in pixels
+COUNT = (0, INT64_MAX)
+STAMP_NS = (-INT64_MAX - 1, INT64_MAX)
+SEED = (0, MAX_SEED)
+IMAGE_SIDE = (1, MAX_IMAGE_SIDE)
+#: amounts (finite, non-negative) with their unit and largest plausible value: a session's times (a billion
+#: seconds is three decades) and U_total (a sum of pixel variances: at most 16384^2 pixels of 10 m depth, below 1e11)
+SECONDS = ("s", 1e9)
+MILLISECONDS = ("ms", 1e12)
+U_TOTAL = ("m^2", 1e12)
 
 # ----------------------------------------------------------------------------- status records
 
 @dataclass(frozen=True, kw_only=True)
 class StatusRecord:
-    """One node's status: the phase (DiagnosticStatus.message) and its typed values."""
+    """One node's status: the phase (DiagnosticStatus.message) and its typed values, each checked against its
+    range (``ints``: field -> (lo, hi); ``amounts``: field -> (unit, largest) of a finite, non-negative number)."""
 
     node: ClassVar[str]
     phases: ClassVar[tuple[str, ...]]
+    ints: ClassVar[dict[str, tuple[int, int]]] = {}
+    amounts: ClassVar[dict[str, tuple[str, float]]] = {}
     phase: str
 
     def __post_init__(self) -> None:
         if self.phase not in self.phases:
             raise StatusError(f"status {status_name(self.node)}: phase '{self.phase}' is not one of "
                               f"{', '.join(self.phases)}")
+        for key, (lo, hi) in self.ints.items():
+            if getattr(self, key) is not None:
+                check_int(getattr(self, key), self._field(key), lo, hi, error=StatusError)
+        for key, (unit, hi) in self.amounts.items():
+            if getattr(self, key) is not None:
+                check_float(getattr(self, key), self._field(key), 0.0, hi, unit=unit, error=StatusError)
+
+    def _field(self, key: str) -> str:
+        return f"status {status_name(self.node)}: value '{key}'"
 
     def values(self) -> dict[str, str]:
         """The key-value strings published for this status."""
@@ -237,6 +266,8 @@ class ScenePublisherStatus(StatusRecord):
 
     node: ClassVar[str] = SCENE_PUBLISHER
     phases: ClassVar[tuple[str, ...]] = (PHASE_STREAMING,)
+    ints: ClassVar[dict[str, tuple[int, int]]] = {"seed": SEED, "view": SEED, "width": IMAGE_SIDE,
+                                                  "height": IMAGE_SIDE}
     phase: str = PHASE_STREAMING
     seed: int
     view: int
@@ -259,6 +290,9 @@ class ServerStatus(StatusRecord):
 
     node: ClassVar[str] = MDE_SERVER
     phases: ClassVar[tuple[str, ...]] = (PHASE_PREDICTED,)
+    ints: ClassVar[dict[str, tuple[int, int]]] = {KEY_IMAGE_STAMP_NS: STAMP_NS, KEY_MEASUREMENTS: COUNT,
+                                                  KEY_MEASUREMENTS_STAMP_NS: STAMP_NS}
+    amounts: ClassVar[dict[str, tuple[str, float]]] = {KEY_U_TOTAL: U_TOTAL, KEY_PREDICT_MS: MILLISECONDS}
     phase: str = PHASE_PREDICTED
     image_stamp_ns: int                # stamp of the camera image (and of the outputs)
     measurements: int                  # sparse points the prediction used
@@ -292,6 +326,10 @@ class PlannerStatus(StatusRecord):
 
     node: ClassVar[str] = PROBE_PLANNER
     phases: ClassVar[tuple[str, ...]] = (PHASE_WAITING, PHASE_PROBING, PHASE_DONE)
+    ints: ClassVar[dict[str, tuple[int, int]]] = {
+        KEY_ITERATION: COUNT, KEY_BUDGET: COUNT, KEY_PROBES: COUNT, KEY_MEASUREMENTS: COUNT,
+        KEY_PREDICTION_STAMP_NS: STAMP_NS, KEY_GRID_POINTS: COUNT}
+    amounts: ClassVar[dict[str, tuple[str, float]]] = {KEY_PLANNER_MS_TOTAL: MILLISECONDS, KEY_U_TOTAL: U_TOTAL}
     strategy: str
     iteration: int
     planner_ms_total: float            # published as %.2f
@@ -346,6 +384,8 @@ class ArmStatus(StatusRecord):
 
     node: ClassVar[str] = ARM_DRIVER
     phases: ClassVar[tuple[str, ...]] = (PHASE_WAITING, PHASE_PROBING, PHASE_IDLE)
+    ints: ClassVar[dict[str, tuple[int, int]]] = {KEY_PROBES: COUNT, KEY_CONTACTS: COUNT}
+    amounts: ClassVar[dict[str, tuple[str, float]]] = {KEY_SIMULATED_S: SECONDS, KEY_COMPUTE_S: SECONDS}
     probes: int
     contacts: int
     simulated_s: float                 # simulated probing time [s]; published as %.2f
@@ -358,6 +398,8 @@ class ArmStatus(StatusRecord):
             object.__setattr__(self, "outcomes", tuple(self.outcomes.items()))
         else:
             object.__setattr__(self, "outcomes", tuple((str(k), v) for k, v in self.outcomes))
+        for k, v in self.outcomes:
+            check_int(v, self._field(f"{OUTCOME_PREFIX}{k}"), *COUNT, error=StatusError)
 
     @property
     def outcome_counts(self) -> dict[str, int]:

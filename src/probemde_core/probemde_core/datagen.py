@@ -112,15 +112,39 @@ RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".npy", ".png", ".exr")
 
 
+#: Deepest plausible depth of an imported frame [m]: endoscopic and room-scale RGB-D lie well within it, so a
+#: larger value is a unit mistake (millimetres read as metres) or garbage, and the file is refused.
+MAX_IMPORT_DEPTH_M = 10.0
+
+
 def read_depth_file(path: Path, png_scale_m: float = 1e-3) -> np.ndarray:
     """Depth in metres from .npy (metres), 16-bit .png (units of ``png_scale_m``, default mm) or .exr (metres).
 
-    Zero, negative and non-finite values become NaN (invalid).
+    Zero, negative and non-finite values become NaN (invalid, as REP 118 says); DatasetError for a depth beyond
+    MAX_IMPORT_DEPTH_M.
     """
+    return valid_depth(path, _load_depth(path, png_scale_m))
+
+
+def valid_depth(path: Path, depth: np.ndarray) -> np.ndarray:
+    """``depth`` [m] as float32 with zero, negative and non-finite values NaN; DatasetError naming ``path`` when a
+    finite value lies beyond MAX_IMPORT_DEPTH_M."""
+    finite = np.isfinite(depth)
+    deepest = float(depth[finite].max()) if finite.any() else 0.0
+    if deepest > MAX_IMPORT_DEPTH_M:
+        raise DatasetError(f"depth '{path}' reaches {deepest:.3g} m, beyond the plausible {MAX_IMPORT_DEPTH_M:g} m "
+                           "(a unit mistake? .npy and .exr hold metres, 16-bit PNG units of --png-depth-scale)")
+    out = depth.astype(np.float32)
+    out[~finite | (depth <= 0)] = np.nan
+    return out
+
+
+def _load_depth(path: Path, png_scale_m: float) -> np.ndarray:
+    """The raw depth values of a depth file as a float64 (H, W) array [m] (nothing marked invalid yet)."""
     suffix = path.suffix.lower()
     if suffix == ".npy":
         try:
-            depth = np.load(path, allow_pickle=False).astype(np.float32)
+            depth = np.load(path, allow_pickle=False).astype(np.float64)
         except Exception as exc:
             raise DatasetError(f"cannot read depth '{path}': {exc}") from None
     elif suffix == ".exr":
@@ -135,10 +159,9 @@ def read_depth_file(path: Path, png_scale_m: float = 1e-3) -> np.ndarray:
             raw = raw[..., 0]
         if raw.dtype != np.uint16:
             raise DatasetError(f"depth PNG '{path}' must be 16-bit (millimetres), got {raw.dtype}")
-        depth = raw.astype(np.float32) * png_scale_m
+        depth = raw.astype(np.float64) * png_scale_m
     if depth.ndim != 2:
         raise DatasetError(f"depth '{path}' must be a 2-D array, got shape {depth.shape}")
-    depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
     return depth
 
 
@@ -153,8 +176,8 @@ def _read_exr(path: Path) -> np.ndarray:
         raise DatasetError(f"cannot read EXR depth '{path}': {exc}") from None
     for name in ("Z", "depth", "Y", "R"):
         if name in channels:
-            return np.asarray(channels[name], dtype=np.float32)
-    first = np.asarray(next(iter(channels.values())), dtype=np.float32)
+            return np.asarray(channels[name], dtype=np.float64)
+    first = np.asarray(next(iter(channels.values())), dtype=np.float64)
     return first[..., 0] if first.ndim == 3 else first
 
 
@@ -175,8 +198,12 @@ def _pair_files(rgb_dir: Path, depth_dir: Path) -> list[tuple[Path, Path]]:
 def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: str | os.PathLike,
                 intrinsics: Sequence[float] | None = None, fov_deg: float | None = None,
                 resolution: tuple[int, int] | None = None, png_scale_m: float = 1e-3,
-                track: Tracker = _no_progress) -> dict:
+                track: Tracker = _no_progress, warn: Callable[[str], None] = lambda line: None) -> dict:
     """Turn RGB + depth pairs (matched by file stem) into a dataset; return its manifest.
+
+    Depth values that are zero, negative or not finite are stored as NaN (invalid, REP 118); ``warn`` gets one
+    line at the end if some maps held negative values (a sign of a wrong sign convention or offset). A depth
+    beyond MAX_IMPORT_DEPTH_M or a map without one valid pixel is refused (DatasetError).
 
     ``intrinsics`` (fx, fy, cx, cy) are those of the source images; give them or ``fov_deg``.
     Frames are resized to ``resolution`` (W, H) if given (intrinsics scaled to match; depth by
@@ -190,16 +217,17 @@ def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: s
     if first is None:
         raise DatasetError(f"cannot read image '{pairs[0][0]}'")
     src_h, src_w = first.shape[:2]
-    if intrinsics is not None:
-        if len(intrinsics) != 4 or min(intrinsics[0], intrinsics[1]) <= 0:
-            raise DatasetError("intrinsics must be four numbers fx,fy,cx,cy with positive focal lengths")
-        src_cam = PinholeCamera(src_w, src_h, *map(float, intrinsics))
-    elif fov_deg is not None:
-        src_cam = PinholeCamera.from_fov(src_w, src_h, fov_deg)
-    else:
+    if intrinsics is None and fov_deg is None:
         raise DatasetError("give the camera intrinsics (--intrinsics fx,fy,cx,cy) or its field of view (--fov)")
+    if intrinsics is not None and (len(intrinsics) != 4 or min(intrinsics[0], intrinsics[1]) <= 0):
+        raise DatasetError("intrinsics must be four numbers fx,fy,cx,cy with positive focal lengths")
     width, height = resolution or (src_w, src_h)
-    cam = src_cam.scaled(width, height)
+    try:
+        src_cam = PinholeCamera(src_w, src_h, *map(float, intrinsics)) if intrinsics is not None else \
+            PinholeCamera.from_fov(src_w, src_h, fov_deg)
+        cam = src_cam.scaled(width, height)
+    except ValueError as exc:
+        raise DatasetError(f"intrinsics of the {src_w}x{src_h} images: {exc}") from None
     counts = split_counts(len(pairs))
     bounds = np.cumsum([0, counts["train"], counts["val"], counts["test"]])
     out = Path(out)
@@ -213,13 +241,16 @@ def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: s
             manifest["splits"][split].append(ds.frame_name(split, j))
     manifest["sources"] = {n: [p[0].name, p[1].name] for n, p in names}
     _prepare(out, manifest)
+    negative = 0
     for name, (rgb_path, depth_path) in track(names, len(names)):
         if ds.frame_is_complete(out / name):
             continue
         bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise DatasetError(f"cannot read image '{rgb_path}'")
-        depth = read_depth_file(depth_path, png_scale_m)
+        raw = _load_depth(depth_path, png_scale_m)
+        negative += bool((raw < 0).any())
+        depth = valid_depth(depth_path, raw)
         if not (np.isfinite(depth) & (depth > 0)).any():        # nothing to train on, or a unit mistake
             raise DatasetError(f"'{depth_path.name}' has no valid depth (every pixel NaN, infinite or <= 0)")
         if bgr.shape[:2] != (src_h, src_w) or depth.shape != (src_h, src_w):
@@ -230,6 +261,9 @@ def import_rgbd(rgb_dir: str | os.PathLike, depth_dir: str | os.PathLike, out: s
             depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
         ds.write_frame(out / name, ds.FrameRecord(bgr[..., ::-1].copy(), depth,
                                                   np.array([cam.fx, cam.fy, cam.cx, cam.cy])))
+    if negative:
+        warn(f"{negative} of {len(names)} depth maps hold negative depths, stored as NaN (invalid): check the "
+             "depth's sign convention")
     manifest["complete"] = True
     ds.write_manifest(out, manifest)
     return manifest

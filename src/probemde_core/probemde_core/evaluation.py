@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .bag import BagDamagedWarning, BagError, BagInfo, bag_info, decode_cdr, read_bag
+from .bag.allowlist import refused_note, shown
 from .contract import TOPIC_TYPES, TOPICS
 from .messages import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
 from .session_record import SessionAssembler
@@ -25,14 +26,16 @@ IMAGE_TOPICS = {TOPICS["depth"]: ("depth", "32FC1"), TOPICS["variance"]: ("varia
 STATUS_TOPIC = TOPICS["status"]
 TARGETS_TOPIC = TOPICS["targets"]
 REQUIRED = (TOPICS["depth"], TOPICS["variance"], TOPICS["gradient"], STATUS_TOPIC)
-EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (TOPICS["depth"], STATUS_TOPIC, TARGETS_TOPIC)}
+#: topics that must have their contract type; any other topic read with another type is skipped with a warning
+EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (*REQUIRED, TARGETS_TOPIC)}
 
 
 @dataclass
 class BagReport:
-    """What of a bag could not be used: its damage (truncation, corrupt chunks) and malformed messages per topic."""
+    """What of a bag could not be used: its damage (truncation, corrupt chunks), topics of a type not allowed, and
+    malformed messages per topic."""
 
-    damage: list[str] = field(default_factory=list)
+    damage: list[str] = field(default_factory=list)          # damage notes and topics skipped for their type
     skipped: dict[str, int] = field(default_factory=dict)     # topic -> messages (or statuses) skipped
     first_problem: str = ""
 
@@ -55,14 +58,23 @@ class BagReport:
         return out
 
 
-def _check_topics(path: str | os.PathLike, info: BagInfo) -> None:
-    """BagError unless the bag has the session's required topics, each with its contract type."""
+def _topics_to_read(path: str | os.PathLike, info: BagInfo, report: BagReport) -> list[str]:
+    """The session topics to read: BagError unless the bag has the required ones, each with its contract type;
+    an optional topic of another type is left out, with a warning in ``report`` (a bag's types are data)."""
     missing = [t for t in REQUIRED if t not in info.topics]
     if missing:
         raise BagError(f"bag '{path}' is not a ProbeMDE session: it lacks {', '.join(missing)}")
     for topic, type_name in EXPECTED_TYPES.items():
         if topic in info.topics and info.topics[topic].type_name != type_name:
-            raise BagError(f"topic {topic} in '{path}' is {info.topics[topic].type_name}, expected {type_name}")
+            raise BagError(f"topic {topic} in '{path}' is {shown(info.topics[topic].type_name)}, "
+                           f"expected {type_name}")
+    wanted = []
+    for t in (*IMAGE_TOPICS, STATUS_TOPIC, TARGETS_TOPIC):
+        if t in info.topics and info.topics[t].type_name != TOPIC_TYPES[t]:
+            report.damage.append(refused_note(t, info.topics[t].type_name))
+        elif t in info.topics:
+            wanted.append(t)
+    return wanted
 
 
 def _add_message(assembler: SessionAssembler, topic: str, msg: Any, report: BagReport) -> None:
@@ -84,17 +96,15 @@ def assemble_bag(path: str | os.PathLike) -> tuple[SessionAssembler, BagInfo, Ba
     BagError if the bag is no session bag or holds no completed planning iteration.
     """
     info = bag_info(path)
-    _check_topics(path, info)
     report = BagReport(damage=[info.note] if info.damaged else [])
-    wanted = [t for t in (*IMAGE_TOPICS, STATUS_TOPIC, TARGETS_TOPIC) if t in info.topics]
-    assembler = SessionAssembler(expect_ground_truth=TOPICS["ground_truth"] in info.topics)
+    wanted = _topics_to_read(path, info, report)
+    assembler = SessionAssembler(expect_ground_truth=TOPICS["ground_truth"] in wanted)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagDamagedWarning)        # the report carries the notes
         reading = read_bag(path, wanted, info=info)
         for m in reading:
             try:
-                _add_message(assembler, m.topic, decode_cdr(m.type_name, m.data, info.topics[m.topic].definition),
-                             report)
+                _add_message(assembler, m.topic, decode_cdr(m.type_name, m.data), report)
             except (BagError, ValueError) as exc:                 # undecodable CDR, bad image or cloud
                 report.skip(m.topic, str(exc))
     report.damage += [reading.note] if reading.note else []

@@ -30,7 +30,7 @@ from .camera import PinholeCamera, nearest_pixel, rescale_uv
 from .contract import SCENE_PUBLISHER, TOPIC_TYPES, TOPICS
 from .errors import ProbeMDEError
 from .loop import ProbingLoop
-from .messages import cloud_to_numpy, image_to_numpy, status_records
+from .messages import camera_from_info, cloud_to_numpy, image_to_numpy, status_records
 from .metrics import depth_metrics
 from .planners import PLANNER_NAMES, make_planner
 from .prediction import Prediction
@@ -76,10 +76,10 @@ class ProbeSet:
 
 
 def _camera_from_info(msg: Any, where: str) -> PinholeCamera:
-    k = [float(x) for x in msg.k]
-    if int(msg.width) <= 0 or int(msg.height) <= 0 or k[0] <= 0 or k[4] <= 0:
-        raise BagError(f"bad camera info in {where}: no valid size or focal length")
-    return PinholeCamera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5])
+    try:
+        return camera_from_info(msg)
+    except ValueError as exc:
+        raise BagError(f"bad camera info in {where}: {exc}") from None
 
 
 def load_probe_set(path: str | os.PathLike) -> ProbeSet:
@@ -114,7 +114,7 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
         elif m.topic == SESSION_INFO_TOPIC and session_info is None:
             session_info = m
         elif m.topic == STATUS_TOPIC and seed is None:
-            for record in status_records(_decode(info, m), lambda exc: None):   # a bad status only hides the seed
+            for record in status_records(_decode(m), lambda exc: None):   # a bad status only hides the seed
                 if record.node == SCENE_PUBLISHER:
                     seed = record.seed
     for key, topic in (("measurements", MEASUREMENTS_TOPIC), ("image", IMAGE_TOPIC), ("info", INFO_TOPIC)):
@@ -123,10 +123,10 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
     image_m = image_before or raw["first_image"]
     info_m = info_before or raw["first_info"]
     where = f"'{path}'"
-    camera = _camera_from_info(_decode(info, info_m), where)
+    camera = _camera_from_info(_decode(info_m), where)
     try:
-        rgb = image_to_numpy(_decode(info, image_m), ("rgb8", "bgr8"))
-        cols = cloud_to_numpy(_decode(info, raw["measurements"]), ("x", "y", "z", "u", "v"))
+        rgb = image_to_numpy(_decode(image_m), ("rgb8", "bgr8"))
+        cols = cloud_to_numpy(_decode(raw["measurements"]), ("x", "y", "z", "u", "v"))
     except ValueError as exc:
         raise BagError(f"bad message in {where}: {exc}") from None
     if rgb.shape[:2] != (camera.height, camera.width):
@@ -140,14 +140,14 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
                        "probemde session --exhaustive N)")
     session_res = None
     if session_info is not None:
-        s = _decode(info, session_info)
+        s = _decode(session_info)
         session_res = (int(s.width), int(s.height))
     return ProbeSet(rgb=rgb, camera=camera, uv=uv[good], depth_m=z[good], source=str(path),
                     session_resolution=session_res, seed=seed)
 
 
-def _decode(info: Any, m: Any) -> Any:
-    return decode_cdr(m.type_name, m.data, info.topics[m.topic].definition)
+def _decode(m: Any) -> Any:
+    return decode_cdr(m.type_name, m.data)
 
 
 # ----------------------------------------------------------------------------- snapping and sparse metrics

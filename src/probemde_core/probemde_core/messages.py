@@ -10,6 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .camera import PinholeCamera
 from .contract import STATUS_RECORDS, StatusError, StatusRecord, decode_status
 
 FLOAT32 = 7                       # sensor_msgs/PointField.FLOAT32
@@ -37,6 +38,18 @@ def image_to_numpy(msg: Any, expected_encoding: str | tuple[str, ...]) -> np.nda
     if msg.encoding == "bgr8":
         a = a[..., ::-1].copy()
     return a[..., 0] if channels == 1 else a
+
+
+def camera_from_info(msg: Any) -> PinholeCamera:
+    """The pinhole camera of a sensor_msgs/CameraInfo; ValueError naming the field for a size, focal length or
+    principal point that no camera has (zero, negative, NaN, infinite or implausible: PinholeCamera's checks)."""
+    k = list(msg.k)
+    if len(k) != 9:
+        raise ValueError(f"camera info k has {len(k)} entries, not 9")
+    try:
+        return PinholeCamera(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"camera info: {exc}") from None
 
 
 def cloud_to_numpy(msg: Any, required: tuple[str, ...]) -> dict[str, np.ndarray]:

@@ -45,6 +45,7 @@ from .lookahead import LookaheadPlanner
 from .planner_base import _BasePlanner, _distance_px, _pixels_of, farthest_points, free_pixels, spaced_points
 from .prediction import Prediction
 from .svgd import run_svgd
+from .validation import INT64_MAX, is_int, is_number, shown
 
 
 __all__ = ["PLANNER_NAMES", "Planner", "make_planner", "free_pixels", "DensityField", "RandomPlanner",
@@ -370,4 +371,27 @@ def make_planner(name: str, **config) -> Planner:
         raise ProbeMDEError(f"planner '{name}' has no option {', '.join(unknown)} "
                             f"(options: {', '.join(allowed)})")
     cls, fixed = _entry(name)
+    for key, value in config.items():
+        _check_option(name, inspect.signature(cls.__init__).parameters[key], value)
     return cls(**fixed, **config)
+
+
+#: what an option's default says its values must be: (test, what to call it)
+_OPTION_KINDS = {bool: (lambda v: isinstance(v, bool), "true or false"),
+                 int: (is_int, "an integer"), float: (is_number, "a finite number"),
+                 str: (lambda v: isinstance(v, str), "a string")}
+
+
+def _check_option(planner: str, param: inspect.Parameter, value: object) -> None:
+    """ProbeMDEError naming the option when ``value`` is not of the kind its default is (a finite number for a
+    float, an int for an int, ...; None or a finite number for an optional float). Options without a scalar
+    default (masks, ensembles) are the callers' own objects and pass."""
+    default = param.default
+    kind = type(default) if type(default) in _OPTION_KINDS else (
+        float if default is None and "float" in str(param.annotation) else None)
+    if kind is None or (default is None and value is None):
+        return
+    test, what = _OPTION_KINDS[kind]
+    if not test(value) or (kind is int and abs(int(value)) > INT64_MAX):
+        raise ProbeMDEError(f"planner '{planner}' option {param.name} = {shown(value)} is not {what} "
+                            f"(default {default!r})")

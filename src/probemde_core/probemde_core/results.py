@@ -46,6 +46,8 @@ class StrategyRun:
                                                                 # reports them (the arm: contact, unreachable, ...)
     safety_stops: dict[str, int] = field(default_factory=dict)  # of those, safety stops by what they prevented
                                                                 # (the arm: 'tip' or 'body', probe.SAFETY_STOPS)
+    body_press_m: list[float] = field(default_factory=list)     # per attempt, in the order probed: how far the
+                                                                # real tube surface pressed into tissue (the arm)
     stop_reason: str | None = None      # 'gain' or 'epsilon' when the loop stopped before the budget
     stopped_at: int | None = None       # iterations done when it stopped (later entries repeat the last)
 
@@ -186,6 +188,17 @@ class BenchmarkResult:
                   for n in self.strategies if n != NO_SPARSE}
         return {n: dict(t) for n, t in totals.items() if t}
 
+    def body_press(self) -> dict[str, dict]:
+        """Per strategy whose sensor measures its tube bodies (the arm): attempts and the deepest, 99th-percentile
+        and mean press (m) of the real tube surface into tissue over every attempt of every scene."""
+        out = {}
+        for n in self.strategies:
+            press = [p for s in self.scenes if n != NO_SPARSE for p in s.runs[n].body_press_m]
+            if press:
+                out[n] = {"attempts": len(press), "max_m": float(np.max(press)),
+                          "p99_m": float(np.percentile(press, 99)), "mean_m": float(np.mean(press))}
+        return out
+
     def uncertainty(self) -> dict:
         """Per planner strategy: uncertainty quality per probe count across scenes, and whether U_total fell.
 
@@ -220,13 +233,14 @@ class BenchmarkResult:
 
     def to_json(self, include_per_scene: bool = True) -> dict:
         """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "outcomes",
-        "safety_stops", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds. ``per_scene`` has,
-        per strategy, the scenes' metrics (and where measured their uncertainty, U_total, attempts, contacts and
-        simulated probing seconds) after each iteration, for paired comparisons of runs (bench.compare_runs)."""
+        "safety_stops", "body_press", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds.
+        ``per_scene`` has, per strategy, the scenes' metrics (and where measured their uncertainty, U_total, attempts,
+        contacts and simulated probing seconds) after each iteration, for paired comparisons of runs
+        (bench.compare_runs), and where measured each attempt's real tube-body press (``body_press_m``)."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),
-               "outcomes": self.outcomes(), "safety_stops": self.safety_stops(),
+               "outcomes": self.outcomes(), "safety_stops": self.safety_stops(), "body_press": self.body_press(),
                "probing_seconds": self.probing_seconds(),
                "uncertainty": self.uncertainty(), "stops": self.stops()}
         if include_per_scene:
@@ -241,4 +255,6 @@ class BenchmarkResult:
                     doc["per_scene"][s]["contacts"] = [sc.runs[s].contacts for sc in self.scenes]
                 if s in doc["probing_seconds"]:
                     doc["per_scene"][s]["probing_s"] = [sc.runs[s].probing_s for sc in self.scenes]
+                if s in doc["body_press"]:
+                    doc["per_scene"][s]["body_press_m"] = [sc.runs[s].body_press_m for sc in self.scenes]
         return json_clean(doc)

@@ -20,6 +20,8 @@ from .airway_field import FieldParams, field_components, field_sdf, pack_field
 from .camera import DEFAULT_FOV_DEG, PinholeCamera
 from .errors import SceneError
 from .render import Frame, render_frame
+from .validation import MAX_SEED, check_int, shown
+from .validation import is_number as _is_number       # JSON's numbers: finite, a bool is not one
 
 SCENE_VERSION = 1
 MM = 1e-3
@@ -44,17 +46,28 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
                      [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
-#: Fields of a scene description that are one finite number, and those that are a list of n of them (the
-#: others -- ranges, bend, tumours, camera pose -- are checked on their own).
-_SCALARS = ("taper", "ring_sharpness", "posterior_angle", "carina_angle", "carina_spread", "branch_radius",
-            "branch_length_mm", "texture_contrast", "vessel_density", "specular", "shininess", "vignetting",
-            "sensor_noise")
-_VECTORS = {"radius_wave": 3, "mucosa_rgb": 3, "tumour_rgb": 3}
+#: Fields of a scene description that are one finite number, with the range it may take (wide around what
+#: ``from_seed`` draws: a scene no airway has is refused before it reaches the renderer or the arm's contact model),
+#: and those that are a list of n of them, with one range per entry (the others -- ranges, bend, tumours, camera
+#: pose -- are checked on their own). Angles are in radians.
+_ANGLE = (-4 * math.pi, 4 * math.pi)
+_SCALARS: dict[str, tuple[float, float]] = {
+    "taper": (0.0, 0.5), "ring_sharpness": (0.1, 20.0), "posterior_angle": _ANGLE, "carina_angle": _ANGLE,
+    "carina_spread": (0.0, math.pi / 2), "branch_radius": (0.1, 1.0), "branch_length_mm": (0.0, 100.0),
+    "texture_contrast": (0.0, 2.0), "vessel_density": (0.0, 1.0), "specular": (0.0, 2.0), "shininess": (1.0, 500.0),
+    "vignetting": (0.0, 1.0), "sensor_noise": (0.0, 0.5)}
+_UNIT = (0.0, 1.0)
+_VECTORS: dict[str, tuple[tuple[float, float], ...]] = {
+    "radius_wave": ((0.0, 0.5), (1.0, 1000.0), _ANGLE), "mucosa_rgb": (_UNIT,) * 3, "tumour_rgb": (_UNIT,) * 3}
+#: bend rows: amplitude [mm], wavelength [mm], phase [rad] (for x and y); the bound of every tumour number
+_BEND = ((-100.0, 100.0), (1.0, 10000.0), _ANGLE)
+_TUMOUR_BOUND = 1000.0
 
 
-def _is_number(v: Any) -> bool:
-    """A finite int or float (JSON's numbers; a bool is not one)."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+def _is_grid(v: Any, rows: int, cols: int) -> bool:
+    """A list of ``rows`` lists of ``cols`` finite numbers (a JSON matrix)."""
+    return isinstance(v, list) and len(v) == rows and all(
+        isinstance(r, list) and len(r) == cols and all(_is_number(x) for x in r) for r in v)
 
 
 class AirwayScene:
@@ -80,8 +93,9 @@ class AirwayScene:
     @classmethod
     def from_seed(cls, seed: int, view: int = 0, fov_deg: float = DEFAULT_FOV_DEG) -> "AirwayScene":
         """Geometry from ``seed``; camera pose from ``(seed, view)`` so views of one airway share it."""
-        if int(seed) < 0 or int(view) < 0:
-            raise SceneError(f"seed and view must be non-negative, got seed={seed} view={view}")
+        if not (0 <= int(seed) <= MAX_SEED and 0 <= int(view) <= MAX_SEED):
+            raise SceneError(f"seed and view must be non-negative integers up to {MAX_SEED}, got seed={shown(seed)} "
+                             f"view={shown(view)}")
         g = np.random.default_rng([int(seed), 0x5EED])
         radius = g.uniform(6.0, 11.0)
         length = g.uniform(70.0, 110.0)
@@ -162,7 +176,7 @@ class AirwayScene:
         if not isinstance(d, dict):
             raise SceneError("scene description must be a JSON object")
         if d.get("version") != SCENE_VERSION:
-            raise SceneError(f"scene description version {d.get('version')!r} is not {SCENE_VERSION}")
+            raise SceneError(f"scene description version {shown(d.get('version'))} is not {SCENE_VERSION}")
         required = ("seed", "view", "bend", "radius_wave", "taper", "ring_sharpness", "posterior_angle",
                     "carina_angle", "carina_spread", "branch_radius", "branch_length_mm", "tumours",
                     "mucosa_rgb", "tumour_rgb", "texture_contrast", "vessel_density", "specular", "shininess",
@@ -173,28 +187,36 @@ class AirwayScene:
         for key, (lo, hi) in cls._RANGES.items():
             v = d[key]
             if not _is_number(v) or not lo <= v <= hi:
-                raise SceneError(f"scene field '{key}'={v!r} is outside [{lo}, {hi}]")
+                raise SceneError(f"scene field '{key}'={shown(v)} is outside [{lo}, {hi}]")
         for key in ("seed", "view", "noise_seed"):
-            if not isinstance(d[key], int) or isinstance(d[key], bool) or d[key] < 0:
-                raise SceneError(f"scene field '{key}'={d[key]!r} must be a non-negative integer")
-        for key in _SCALARS:
-            if not _is_number(d[key]):
-                raise SceneError(f"scene field '{key}'={d[key]!r} must be a finite number")
-        for key, n in _VECTORS.items():
+            check_int(d[key], f"scene field '{key}'", 0, MAX_SEED, error=SceneError)
+        for key, (lo, hi) in _SCALARS.items():
+            if not _is_number(d[key]) or not lo <= d[key] <= hi:
+                raise SceneError(f"scene field '{key}'={shown(d[key])} must be a finite number in [{lo:g}, {hi:g}]")
+        for key, spans in _VECTORS.items():
             v = d[key]
-            if not isinstance(v, list) or len(v) != n or not all(_is_number(x) for x in v):
-                raise SceneError(f"scene field '{key}'={v!r} must be a list of {n} finite numbers")
+            if not isinstance(v, list) or len(v) != len(spans) or not all(
+                    _is_number(x) and lo <= x <= hi for x, (lo, hi) in zip(v, spans)):
+                raise SceneError(f"scene field '{key}'={shown(v, 80)} must be a list of {len(spans)} finite numbers in "
+                                 + ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in spans))
         try:
-            if np.asarray(d["bend"], float).shape != (3, 2):
-                raise ValueError("bend must be 3x2")
+            if not _is_grid(d["bend"], 3, 2) or not all(
+                    lo <= x <= hi for row, (lo, hi) in zip(d["bend"], _BEND) for x in row):
+                raise ValueError("bend must be 3 rows of 2 finite numbers: amplitudes in [-100, 100] mm, "
+                                 "wavelengths in [1, 10000] mm, phases within +-4 pi rad")
             if not isinstance(d["tumours"], list) or any(
-                    not isinstance(t, list) or len(t) != 15 or not all(_is_number(x) for x in t) for t in d["tumours"]):
-                raise ValueError("each tumour needs 15 finite numbers")
-            if not np.isfinite(np.asarray(d["bend"], float)).all():
-                raise ValueError("bend must be finite")
+                    not _is_grid([t], 1, 15) or max(abs(x) for x in t) > _TUMOUR_BOUND for t in d["tumours"]):
+                raise ValueError(f"each tumour needs 15 finite numbers within +-{_TUMOUR_BOUND:g}")
+            if not _is_grid(d["camera_pose"], 4, 4):
+                raise ValueError("camera_pose must be a 4x4 rigid transform of finite numbers")
             pose = np.asarray(d["camera_pose"], float)
-            if pose.shape != (4, 4) or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6):
+            if not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6) or \
+                    not np.array_equal(pose[3], [0.0, 0.0, 0.0, 1.0]):
                 raise ValueError("camera_pose must be a 4x4 rigid transform")
+            extent = d["length_mm"] + d["radius_mm"]
+            if np.abs(pose[:3, 3]).max() > extent:
+                raise ValueError(f"camera_pose translation {pose[:3, 3].round(3).tolist()} mm lies outside the "
+                                 f"scene (+-{extent:.1f} mm)")
         except (ValueError, TypeError) as exc:
             raise SceneError(f"malformed scene description: {exc}") from None
         return cls(dict(d))

@@ -19,13 +19,14 @@ network has exactly the paper's layers and names.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from .training.profile import STAGES
+from .validation import check_int, shown
 
 #: Range the log-variance head's output is clamped to: ln-depth std from 0.03 % to 740 %.
 LOG_VARIANCE_RANGE = (-16.0, 4.0)
@@ -189,10 +190,35 @@ def _check_size(rgb: torch.Tensor, sparse: torch.Tensor, multiple: int = 8) -> N
                          f"({multiple.bit_length() - 1} 2x poolings)")
 
 
-def build_unet(architecture: dict) -> DepthUNet:
-    """Rebuild a network from :meth:`DepthUNet.architecture`."""
+#: the largest sizes an architecture may name (channel widths, sparse-lift channels, convolutions per stage): far
+#: beyond any trained profile, small enough that building one never asks for more than a few GB
+ARCHITECTURE_LIMITS = {"widths": 4096, "sparse_channels": 1024, "convs_per_stage": 16}
+
+
+def check_architecture(architecture: Any) -> None:
+    """ValueError naming the key when ``architecture`` is no :meth:`DepthUNet.architecture` record: a dict with
+    name DepthUNet, widths a list of STAGES positive ints, the sizes within ARCHITECTURE_LIMITS, booleans flags."""
+    if not isinstance(architecture, dict):
+        raise ValueError(f"architecture must be a JSON object, got {shown(architecture)}")
     if architecture.get("name") != "DepthUNet":
-        raise ValueError(f"unknown architecture '{architecture.get('name')}'")
+        raise ValueError(f"unknown architecture '{shown(architecture.get('name'))}'")
+    widths = architecture.get("widths")
+    if not isinstance(widths, list) or len(widths) not in STAGES:
+        raise ValueError(f"'widths' must be a list of {' or '.join(map(str, STAGES))} channel counts, "
+                         f"got {shown(widths)}")
+    for w in widths:
+        check_int(w, "'widths' entry", 1, ARCHITECTURE_LIMITS["widths"])
+    for key in ("sparse_channels", "convs_per_stage"):
+        if key in architecture:
+            check_int(architecture[key], f"'{key}'", 1, ARCHITECTURE_LIMITS[key])
+    for key in ("log_variance_head", "log_variance_context"):
+        if not isinstance(architecture.get(key, False), bool):
+            raise ValueError(f"'{key}' must be true or false, got {shown(architecture[key])}")
+
+
+def build_unet(architecture: dict) -> DepthUNet:
+    """Rebuild a network from :meth:`DepthUNet.architecture` (checked by check_architecture first)."""
+    check_architecture(architecture)
     return DepthUNet(architecture["widths"], architecture.get("sparse_channels", 16),
                      convs_per_stage=architecture.get("convs_per_stage", 1),
                      log_variance_head=bool(architecture.get("log_variance_head", False)),

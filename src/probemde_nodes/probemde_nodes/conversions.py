@@ -13,7 +13,8 @@ from std_msgs.msg import Header
 
 from probemde_core.camera import PinholeCamera
 from probemde_core.contract import HARDWARE_ID, StatusRecord, encode_status, status_name
-from probemde_core.messages import ENCODINGS, cloud_to_numpy, image_to_numpy, stamp_ns, status_records, status_values
+from probemde_core.messages import (ENCODINGS, camera_from_info, cloud_to_numpy, image_to_numpy, stamp_ns,
+                                    status_records, status_values)
 
 __all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",
            "numpy_to_cloud", "cloud_to_numpy", "status_array", "status_message", "status_values", "status_records"]
@@ -42,19 +43,6 @@ def camera_info(camera: PinholeCamera, hdr: Header) -> CameraInfo:
     p = [camera.fx, 0.0, camera.cx, 0.0, 0.0, camera.fy, camera.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     return CameraInfo(header=hdr, width=camera.width, height=camera.height, distortion_model="plumb_bob",
                       d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], p=p)
-
-
-def camera_from_info(msg: CameraInfo) -> PinholeCamera:
-    """The pinhole camera of a CameraInfo; ValueError naming the problem for a size, focal length or principal
-    point that no camera has (zero, negative, NaN or infinite)."""
-    k = [float(x) for x in msg.k]
-    if msg.width == 0 or msg.height == 0:
-        raise ValueError(f"camera info has no valid size ({msg.width}x{msg.height})")
-    fx, fy, cx, cy = k[0], k[4], k[2], k[5]
-    if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
-        raise ValueError("camera info has no valid focal length / principal point "
-                         f"(fx {fx}, fy {fy}, cx {cx}, cy {cy})")
-    return PinholeCamera(int(msg.width), int(msg.height), fx, fy, cx, cy)
 
 
 def numpy_to_cloud(columns: dict[str, np.ndarray], hdr: Header) -> PointCloud2:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import re
 import signal
 import sys
 import threading
@@ -23,7 +24,7 @@ from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
            "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics",
-           "OK", "WARN", "ERROR", "run_node", "run_nodes"]
+           "OK", "WARN", "ERROR", "Throttled", "run_node", "run_nodes"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -140,6 +141,50 @@ class Diagnostics:
                                                        hardware_id=name)])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(msg)
+
+
+class Throttled:
+    """One log line per cause per ``interval_s``, the repeats held back meanwhile counted on the next line
+    ("... (37 more in 5 s)"): a flood of bad messages must not flood the log. A line's cause is its text with
+    numbers and quoted values masked (the same problem with other values), unless the caller names one. ``log``
+    is e.g. ``node.get_logger().warning``; ``clock`` gives seconds."""
+
+    #: causes remembered at most (the oldest is forgotten first)
+    MAX_CAUSES = 256
+    #: what a cause leaves out of a line: quoted values and numbers
+    VALUES = re.compile(r"'[^']*'|\"[^\"]*\"|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+    def __init__(self, log: Callable[[str], None], interval_s: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        owner = getattr(log, "__self__", None)
+        if isinstance(owner, rclpy.impl.rcutils_logger.RcutilsLogger):
+            # rclpy refuses a second severity from one call site of one logger object (ValueError, which killed
+            # nodes holding Throttled(logger.warning) and Throttled(logger.error)): a logger object of its own
+            log = getattr(rclpy.logging.get_logger(owner.name), log.__name__)
+        self.log, self.interval_s, self.clock = log, float(interval_s), clock
+        self.causes: dict[str, tuple[float, int]] = {}     # cause -> (time of its last line, repeats since)
+        self.lock = threading.Lock()                       # callbacks of several threads may share one
+
+    def cause_of(self, message: str) -> str:
+        return self.VALUES.sub("#", message)
+
+    def __call__(self, message: str, cause: str | None = None) -> bool:
+        """Log ``message`` unless its cause was logged less than ``interval_s`` ago; True if it was logged."""
+        cause = self.cause_of(message) if cause is None else cause
+        with self.lock:
+            now = self.clock()
+            last = self.causes.get(cause)
+            if last is not None and now - last[0] < self.interval_s:
+                self.causes[cause] = (last[0], last[1] + 1)
+                return False
+            if last is not None and last[1]:
+                message += f" ({last[1]} more in {now - last[0]:.0f} s)"
+            self.causes.pop(cause, None)
+            self.causes[cause] = (now, 0)                  # (re)inserted last: dicts keep insertion order
+            while len(self.causes) > self.MAX_CAUSES:
+                del self.causes[next(iter(self.causes))]
+        self.log(message)
+        return True
 
 
 #: Environment variable with the pid of the session that started a node: the node then stops when it dies.

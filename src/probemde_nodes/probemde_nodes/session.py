@@ -30,7 +30,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.session_record import SessionAssembler, IterationSnapshot
 
 from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
-from .node_util import STATUS_READER_QOS, recording_qos, topic_qos
+from .node_util import STATUS_READER_QOS, Throttled, recording_qos, topic_qos
 from .processes import NodeProcess, start_container, start_node, stop_nodes
 
 # the graph's nodes are contract.NODES: run_session starts the recorder (and the live view), then the rest composed in
@@ -80,6 +80,7 @@ class SessionMonitor(Node):
         self.arm: ArmStatus | None = None         # the arm driver's last status
         self.arm_status: dict[str, str] = {}     # ... as its published values (probes, contacts, status_<outcome>)
         self._seen_predictions: set[int] = set()
+        self.warn = Throttled(self.get_logger().warning)
         for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
                                ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
                                ("image", "rgb", "rgb8")):
@@ -115,7 +116,7 @@ class SessionMonitor(Node):
             self.emit(self.assembler.add_record(record))
 
     def on_bad_status(self, exc: StatusError) -> None:
-        self.get_logger().warning(f"dropping status: {exc}")
+        self.warn(f"dropping status: {exc}")
 
     def on_targets(self, msg: PointCloud2) -> None:
         try:
@@ -181,7 +182,9 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                         **({"weights": opts.weights} if opts.weights else {}),    # lookahead predicts with them too
                         **({"scene_seed": opts.seed} if opts.sim_camera else {})},  # the benchmark row's draws
         ARM_DRIVER: {"seed": 0, "scene_seed": opts.seed, "stream": opts.strategy, "arm_configs": arms,
-                     "probe_transit": opts.arm_transit},
+                     "probe_transit": opts.arm_transit,
+                     # the most its planner sends at once: a larger batch is refused
+                     "max_targets_per_batch": max(int(opts.per_iteration), int(opts.exhaustive_batch))},
         FOXGLOVE_VIEW: {"port": int(opts.foxglove_port or 0)},
     }
     for name, extra in opts.extra_params.items():
@@ -245,8 +248,8 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
     """Run the graph until the planner reports done; return the monitor (its record) and timing.
 
     A stop signal (STOP_SIGNALS) raises SessionInterrupted carrying the monitor and timing so far, after the
-    nodes were stopped; under ``keep_alive`` it is the normal end. A node that dies while the graph is kept alive
-    is reported in ``timing['node_died']`` (the results are complete by then).
+    nodes were stopped; under ``keep_alive`` it is the normal end, named in ``timing['kept_alive_until']``. A node
+    that dies while the graph is kept alive is reported in ``timing['node_died']`` (the results are complete by then).
     """
     if opts.bag.exists():
         raise ProbeMDEError(f"bag '{opts.bag}' already exists; choose another --bag or remove it")
@@ -312,8 +315,8 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
                 dead = next(p for p in procs if p.popen.poll() is not None)
                 timing["node_died"] = (f"{dead.label} exited with code {dead.popen.returncode} while the graph "
                                        f"was kept alive: {dead.last_lines()} (log: {dead.log_path})")
-            except SessionInterrupted:            # the normal end of --keep-alive: results are complete
-                pass
+            except SessionInterrupted as exc:     # the normal end of --keep-alive: results are complete
+                timing["kept_alive_until"] = exc.signal_name
     except SessionInterrupted as exc:
         exc.monitor = monitor
         exc.timing = {"session_s": time.perf_counter() - t_start, **monitor.compute}

@@ -10,8 +10,12 @@
   union over arms), ``assign_arms`` (which arm a target goes to).
 - ``contact``: capacitance signal and threshold + debounce detection.
 - ``safety``: penetration stop and joint-limit checks.
-- ``probe``: ``probe(scene, camera, pixel)`` -> ProbeResult (the controller and the simulated arm).
-- ``touch``: ``ArmTouch``, the arms as a touch sensor (targets to arms, batches in travel order).
+- ``body``: the tube bodies' limit in a known tissue (``seen_tissue`` of a predicted depth); the body-check functions
+  take that tissue with no default, ``NO_BODY_CHECK`` being the explicit choice to skip it.
+- ``probe``: ``probe(scene, camera, pixel, tissue=...)`` -> ProbeResult (the controller and the simulated arm).
+- ``touch``: ``ArmTouch``, the arms as a touch sensor (targets to arms, batches in travel order);
+  ``iter_probe_batch``, a batch one probe per step (``batch.SteppedBatch``: the live arm driver's, cancellable).
+- ``tissue_map``: whether a predicted map may be the tissue the bodies are checked against (else no probing).
 - ``world``: ``ArmWorld``, the benchmark's world whose touches are arm probes.
 """
 from importlib import import_module

@@ -4,7 +4,8 @@ The tip is meant to touch; the tubes behind it are not. A tube's surface lies it
 so a backbone point at signed distance ``sd`` from undeformed tissue puts the surface ``radius - sd`` into it.
 The probe wire (the last ``probe_wire.length_m``) is the tip's and is left to the tip's own limit
 (safety.max_penetration_m). ``DepthMapTissue`` is the tissue a controller can know: the surface seen in a
-depth map (a prediction), as an approximate signed distance.
+depth map (a prediction), as an approximate signed distance; ``seen_tissue`` moves a prediction's surface
+safety.body_margin_std of its standard deviations nearer (a surface nearer than predicted is still kept clear of).
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..camera import PinholeCamera, nearest_pixel, rescale_uv
+from ..errors import ProbeMDEError
 from .config import ArmConfig
 
 #: points per backbone segment on the tube surfaces' axis (segments are <= 3.8 mm: points <= 0.5 mm apart)
@@ -84,10 +86,42 @@ def decisive_distance_m(cfgs: Sequence[ArmConfig]) -> float:
     return out + 0.25e-3
 
 
-def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmConfig]) -> "DepthMapTissue":
+def checked_depth_m(depth_m: np.ndarray, std_m: np.ndarray | None, k: float) -> np.ndarray:
+    """The surface the tube bodies are checked against: the depth map (H, W) moved ``k`` of its standard deviations
+    ``std_m`` (H, W) nearer the lens, so a surface that lies nearer than predicted is still kept clear of;
+    the map itself where ``std_m`` is None (an exact map) or ``k`` is 0."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if std_m is None or k == 0.0:
+        return depth
+    std = np.asarray(std_m, dtype=np.float64)
+    if std.shape != depth.shape:
+        raise ProbeMDEError(f"depth std {std.shape} does not match the depth map {depth.shape}")
+    with np.errstate(invalid="ignore"):
+        bad = np.isfinite(depth) & ~(np.isfinite(std) & (std >= 0.0))
+    if bad.any():
+        raise ProbeMDEError(f"depth std is not finite and non-negative at {int(bad.sum())} pixels of the map")
+    return depth - float(k) * std
+
+
+def std_of_m(variance_m2: np.ndarray) -> np.ndarray:
+    """Standard deviation (m) of a predicted variance map (m^2), as ``seen_tissue`` takes it."""
+    return np.sqrt(np.maximum(np.asarray(variance_m2, dtype=np.float64), 0.0))
+
+
+def body_margin_std(cfgs: Sequence[ArmConfig]) -> float:
+    """How many predicted standard deviations nearer these arms' controllers check the surface (the largest of
+    their safety.body_margin_std: they share one map)."""
+    return max(c.safety.body_margin_std for c in cfgs)
+
+
+def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmConfig], *,
+                std_m: np.ndarray | None) -> "DepthMapTissue":
     """The tissue a depth map shows to these arms' controllers and reach masks (distances capped where no check
-    of theirs needs them)."""
-    return DepthMapTissue(camera, depth_m, far_m=decisive_distance_m(cfgs))
+    of theirs needs them). ``std_m`` (H, W, m) is the map's standard deviation (a prediction's: the surface is
+    checked safety.body_margin_std of them nearer, ``checked_depth_m``), or None for an exact map (rendered
+    ground truth)."""
+    return DepthMapTissue(camera, checked_depth_m(depth_m, std_m, body_margin_std(cfgs)),
+                          far_m=decisive_distance_m(cfgs))
 
 
 class DepthMapTissue:
@@ -138,3 +172,30 @@ class DepthMapTissue:
         with np.errstate(invalid="ignore"):
             behind = inside & (p[:, 2] > self.depth[rows, cols])
         return np.where(behind, -dist, dist)
+
+
+class NoBodyCheck:
+    """The type of ``NO_BODY_CHECK``."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "NO_BODY_CHECK"
+
+
+#: the explicit choice to check no tube body against tissue: the body-check functions (probe, probe_target,
+#: probe_batch, assign_arms, ...) take a tissue with no default, and a caller that skips the check passes this and
+#: says why in a comment
+NO_BODY_CHECK = NoBodyCheck()
+
+
+def known_tissue(tissue: "Tissue | NoBodyCheck") -> "Tissue | None":
+    """The tissue a body check uses: ``tissue`` itself, None for NO_BODY_CHECK; a ProbeMDEError for anything without
+    a signed distance (None included), so no check is ever skipped silently."""
+    if isinstance(tissue, NoBodyCheck):
+        return None
+    if not callable(getattr(tissue, "signed_distance", None)):
+        raise ProbeMDEError(f"no tissue to check the tube bodies against (got {tissue!r}): give a tissue map "
+                            "(e.g. seen_tissue of the predicted depth), or NO_BODY_CHECK where the check is skipped "
+                            "on purpose")
+    return tissue

@@ -82,6 +82,7 @@ class SafetyConfig:
     max_advance_after_crossing_m: float
     max_body_penetration_m: float
     body_margin_m: float
+    body_margin_std: float
     free_radius_m: float
 
 
@@ -410,6 +411,7 @@ def validate(cfg: ArmConfig) -> None:
     need(sf.max_penetration_m > 0 and sf.max_advance_after_crossing_m > 0, "safety limits must be positive")
     need(0 <= sf.max_body_penetration_m <= 0.005, "safety.max_body_penetration_m must be in [0, 0.005] m")
     need(0 <= sf.body_margin_m <= 0.005, "safety.body_margin_m must be in [0, 0.005] m")
+    need(0 <= sf.body_margin_std <= 10, "safety.body_margin_std must be in [0, 10]")
     need(0 <= sf.free_radius_m <= 0.005, "safety.free_radius_m must be in [0, 0.005] m")
     _, deepest = detection_band_m(cfg)
     need(s.debounce_samples * max_step_m(cfg) <= sf.max_advance_after_crossing_m,

@@ -21,7 +21,8 @@ import torch
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .config import ArmConfig, load_arm_config
-from .body import DepthMapTissue, Tissue, body_axis, body_penetration_m, carved_penetration_m, controller_limit_m
+from .body import DepthMapTissue, NoBodyCheck, Tissue, body_axis, body_penetration_m, carved_penetration_m, \
+    controller_limit_m, known_tissue
 from .contact import CapacitanceSensor, contact_signal_pf, detect_contact
 from .kinematics import ArmKinematics, arm_kinematics
 from .safety import advance_stop_index, path_length_from, penetration_m, within_joint_limits
@@ -277,7 +278,7 @@ class _Trace:
     """Accumulated control samples of one probe and the contact / safety decision over them."""
 
     def __init__(self, arm: SimulatedArm, scene, sensor: CapacitanceSensor, tare_pf: float, t0: float,
-                 tissue: Tissue | None = None, ray: np.ndarray | None = None):
+                 tissue: Tissue | None, ray: np.ndarray):
         self.arm, self.scene, self.sensor, self.tare, self.t = arm, scene, sensor, tare_pf, t0
         self.tissue, self.ray = tissue, ray
         self.free_to_m = 0.0                # how far along the ray the tip has gone without contact
@@ -369,7 +370,7 @@ def _single_thread():
 
 
 def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None = None,
-          rng: np.random.Generator | None = None, tissue: Tissue | None = None,
+          rng: np.random.Generator | None = None, *, tissue: Tissue | NoBodyCheck,
           start_range_m: float | None = None, transit: str = "channel") -> ProbeResult:
     """Trace the camera ray through ``pixel`` (u, v) with the probe tip until contact; see ProbeResult.
 
@@ -377,21 +378,22 @@ def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedAr
     ``arm`` carries the unit's model errors and tube rotations between probes (a fresh one if None);
     ``rng`` draws sensor and encoder noise (the arm's rng if None). ``tissue`` is the tissue the controller
     knows (e.g. ``DepthMapTissue`` of the predicted depth): the probe stops (safety_stop) before its nominal tube
-    body would press deeper than safety.max_body_penetration_m into it; None skips that check. The real body's
+    body would press deeper than safety.max_body_penetration_m into it; there is no default: NO_BODY_CHECK (body.py)
+    skips that check where the caller says why. The real body's
     penetration of the scene is measured either way (ProbeResult.max_body_penetration_m). ``start_range_m``: the
     slow trace starts no nearer than this along the ray (see ``standoff_range_m``); None: at its first reachable
     point. ``transit`` (TRANSITS): how the arm gets here from where the last probe left it and where it rests after
     this one; 'direct' moves from probe to probe only where the nominal tubes keep clear of ``tissue``.
     """
     with _single_thread():
-        return _probe(scene, camera, pixel, arm, rng, tissue, start_range_m, check_transit(transit))
+        return _probe(scene, camera, pixel, arm, rng, known_tissue(tissue), start_range_m, check_transit(transit))
 
 
-def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | None,
+def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tissue | NoBodyCheck,
                      cfg: ArmConfig) -> float | None:
     """Where along the pixel's ray (m) the slow trace may start: probing.standoff_m in front of the surface a
     DepthMapTissue predicts there (the tubes get there at approach speed); None without a depth or a standoff."""
-    if not isinstance(tissue, DepthMapTissue) or cfg.probing.standoff_m <= 0:
+    if not isinstance(known_tissue(tissue), DepthMapTissue) or cfg.probing.standoff_m <= 0:
         return None
     uv = np.asarray(pixel, dtype=np.float64).reshape(1, 2)
     depth = float(tissue.depth_at(uv, camera)[0])
@@ -401,16 +403,19 @@ def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tiss
 
 
 def probe_target(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm, rng: np.random.Generator,
-                 tissue: Tissue | None = None, approach: str = "standoff", transit: str = "channel") -> ProbeResult:
+                 tissue: Tissue | NoBodyCheck, approach: str = "standoff", transit: str = "channel") -> ProbeResult:
     """One target as the benchmark and the arm driver probe it: with approach 'standoff' and a depth map, the trace
     starts in front of the predicted surface; if tissue is felt before the ray (the prediction was too deep), the
-    target is probed again from the ray's first reachable point, and both durations count. ``transit``: see probe."""
+    target is probed again from the ray's first reachable point, and both durations and the deeper of both tip and
+    body presses count. ``tissue`` and ``transit``: see probe."""
     start = standoff_range_m(camera, pixel, tissue, arm.cfg) if approach == "standoff" else None
     res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, start_range_m=start, transit=transit)
     if start is not None and res.felt_on_approach:
-        first_s = res.duration_s
+        first = res
         res = probe(scene, camera, pixel, arm=arm, rng=rng, tissue=tissue, transit=transit)
-        res.duration_s += first_s
+        res.duration_s += first.duration_s
+        res.max_penetration_m = max(res.max_penetration_m, first.max_penetration_m)
+        res.max_body_penetration_m = max(res.max_body_penetration_m, first.max_body_penetration_m)
     return res
 
 
@@ -444,11 +449,12 @@ class _ProbeRun:
     classifying the outcome. ``pending`` holds the solved waypoints not yet driven; ``pending[0]`` is where
     the tip is, at ray waypoint ``chunk_start``; ``reached`` is the furthest waypoint driven to so far.
     ``home`` is where the probe starts (the arm's ``pose``: retracted, or parked by the last 'direct' probe).
+    ``tissue``: the tissue the controller knows, None where the caller chose NO_BODY_CHECK (``probe``).
     """
 
     def __init__(self, scene, camera: PinholeCamera, uv: np.ndarray, arm: SimulatedArm,
-                 rng: np.random.Generator, wall0_s: float, tissue: Tissue | None = None,
-                 start_range_m: float | None = None, transit: str = "channel"):
+                 rng: np.random.Generator, wall0_s: float, tissue: Tissue | None,
+                 start_range_m: float | None, transit: str):
         self.scene, self.camera, self.uv, self.arm, self.rng = scene, camera, uv, arm, rng
         self.tissue, self.start_range_m, self.transit = tissue, start_range_m, transit
         self.cfg = arm.cfg

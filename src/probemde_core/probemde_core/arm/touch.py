@@ -3,21 +3,21 @@ sessions use): each pixel sent to an arm that reaches it, batches visited in the
 least, one ``probe_target`` per pixel."""
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from ..sparse import contacts_on_grid, targets_as_sent
-from .body import Tissue, seen_tissue
+from .body import NoBodyCheck, Tissue, seen_tissue
 from .ordering import check_order, start_poses, travel_order
 from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target, standoff_range_m
 from .workspace import ArmConfigs, as_configs, assign_arms
 
 
 def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                tissue: Tissue | None = None, approach: str = "standoff", transit: str = "channel") -> np.ndarray:
+                tissue: Tissue | NoBodyCheck, approach: str = "standoff", transit: str = "channel") -> np.ndarray:
     """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
     targets in the order that moves it least from where it is (arm.ordering), their starts where ``probe_target``
     with this ``tissue``, ``approach`` and ``transit`` begins them."""
@@ -38,7 +38,7 @@ def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.
 
 
 def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                   order: str = "travel", tissue: Tissue | None = None, approach: str = "standoff",
+                   order: str, tissue: Tissue | NoBodyCheck, approach: str = "standoff",
                    transit: str = "channel") -> np.ndarray:
     """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
     ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
@@ -48,29 +48,45 @@ def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: 
     return batch_order(arms, camera, px, assigned, tissue, approach, check_transit(transit))
 
 
+def iter_probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixels: np.ndarray,
+                     rng: np.random.Generator, tissue: Tissue | NoBodyCheck, order: str = "travel",
+                     approach: str = "standoff", transit: str = "direct"
+                     ) -> Iterator[tuple[int, int, ProbeResult | ProbeMDEError]]:
+    """``probe_batch`` one probe per step: yields (i, arm_index, result), or the arm model's ProbeMDEError in place
+    of the result, in the ``visiting_order``, with the same draws from ``rng``. A caller may stop between steps: the
+    arms are then as after any probe (the live arm driver steps it from a timer, so it can cancel a batch)."""
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    assigned = assign_arms(camera, px, [a.cfg for a in arms], tissue=tissue)
+    for i in visiting_order(arms, camera, px, assigned, order, tissue, approach, transit):
+        k = int(assigned[i])
+        try:
+            result: ProbeResult | ProbeMDEError = probe_target(scene, camera, px[i], arms[k], rng, tissue, approach,
+                                                               transit)
+        except ProbeMDEError as exc:
+            result = exc
+        yield int(i), k, result
+
+
 def probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixels: np.ndarray,
-                rng: np.random.Generator, tissue: Tissue | None = None, order: str = "travel",
+                rng: np.random.Generator, tissue: Tissue | NoBodyCheck, order: str = "travel",
                 approach: str = "standoff", transit: str = "direct",
                 on_result: Callable[[int, int, ProbeResult], None] | None = None,
                 on_error: Callable[[int, ProbeMDEError], None] | None = None) -> list[ProbeResult | None]:
     """Probe a batch of pixels (n, 2), each with an arm that reaches its ray (workspace.assign_arms), in the
-    ``visiting_order``: the one batch step of the benchmark's sensor (``ArmTouch``) and the live arm driver.
-    Results in the order asked. ``on_result(i, arm_index, result)`` as each probe ends; an arm-model error
-    (ProbeMDEError) goes to ``on_error(i, error)`` and the batch goes on (None in its place), or is raised."""
-    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-    assigned = assign_arms(camera, px, [a.cfg for a in arms], tissue=tissue)
-    results: list[ProbeResult | None] = [None] * len(px)
-    for i in visiting_order(arms, camera, px, assigned, order, tissue, approach, transit):
-        k = int(assigned[i])
-        try:
-            results[i] = probe_target(scene, camera, px[i], arms[k], rng, tissue, approach, transit)
-        except ProbeMDEError as exc:
+    ``visiting_order``: the one batch step of the benchmark's sensor (``ArmTouch``). ``tissue``: what the controllers
+    check the tube bodies against (see probe). Results in the order asked. ``on_result(i, arm_index, result)`` as
+    each probe ends; an arm-model error (ProbeMDEError) goes to ``on_error(i, error)`` and the batch goes on (None in
+    its place), or is raised."""
+    results: list[ProbeResult | None] = [None] * len(np.asarray(pixels).reshape(-1, 2))
+    for i, k, result in iter_probe_batch(arms, scene, camera, pixels, rng, tissue, order, approach, transit):
+        if isinstance(result, ProbeMDEError):
             if on_error is None:
-                raise
-            on_error(int(i), exc)
+                raise result
+            on_error(i, result)
             continue
+        results[i] = result
         if on_result is not None:
-            on_result(int(i), k, results[i])
+            on_result(i, k, result)
     return results
 
 
@@ -98,8 +114,9 @@ class ArmTouch:
     (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
     probe.APPROACHES (the standoff needs a depth map from ``see``). ``transit``: how the tubes get from one probe to
     the next (probe.TRANSITS; 'direct', the default, moves without the channel only where a seen depth map is
-    clear). ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m)`` sets
-    it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do.
+    clear). ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m, std_m)``
+    sets it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do;
+    until then the sensor refuses to probe, unless built with ``tissue`` (a Tissue, or NO_BODY_CHECK on purpose).
     ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
     deeper) instead of a NaN row. ``rays_as_sent``: take each pixel as an arm driver reads it from
     /probemde/probe_targets, its float32 ray (``sparse.targets_as_sent``), as the benchmark does to probe what the
@@ -109,7 +126,8 @@ class ArmTouch:
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
                  rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
-                 stop_depths: bool = False, transit: str = "direct", rays_as_sent: bool = False):
+                 stop_depths: bool = False, transit: str = "direct", rays_as_sent: bool = False,
+                 tissue: Tissue | NoBodyCheck | None = None):
         self.scene, self.camera = scene, camera
         self.rays_as_sent = bool(rays_as_sent)
         self.stop_depths = bool(stop_depths)
@@ -118,13 +136,22 @@ class ArmTouch:
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
         self.results: list[ProbeResult] = []
-        self.tissue: Tissue | None = None
+        self.tissue: Tissue | NoBodyCheck | None = tissue
 
-    def see(self, depth_m: np.ndarray) -> None:
+    def see(self, depth_m: np.ndarray, std_m: np.ndarray | None) -> None:
         """Check the tube bodies against the surface of this depth map (H, W) (m, e.g. the planner's prediction;
-        any resolution of the camera's view) from now on."""
+        any resolution of the camera's view) from now on; ``std_m`` (H, W, m) is its standard deviation (the
+        ensemble's), None for an exact map (``body.seen_tissue``)."""
         d = np.asarray(depth_m, dtype=np.float64)
-        self.tissue = seen_tissue(self.camera.scaled(d.shape[1], d.shape[0]), d, self.cfgs)
+        self.tissue = seen_tissue(self.camera.scaled(d.shape[1], d.shape[0]), d, self.cfgs, std_m=std_m)
+
+    def checked_tissue(self) -> Tissue | NoBodyCheck:
+        """What the tube bodies are checked against; a ProbeMDEError before ``see`` (or a ``tissue`` given)."""
+        if self.tissue is None:
+            raise ProbeMDEError("the arms have no tissue to check their tube bodies against: see(depth_m, std_m) "
+                                "first, or build the sensor with tissue=NO_BODY_CHECK where the check is skipped on "
+                                "purpose")
+        return self.tissue
 
     @property
     def arm(self) -> SimulatedArm:
@@ -140,19 +167,19 @@ class ArmTouch:
         """Index into ``arms`` of the arm each pixel (n, 2) is sent to (workspace.assign_arms): after ``see``, one
         whose run covers the seen depth there with its body clear, where there is one."""
         return assign_arms(self.camera, np.asarray(pixels, dtype=np.float64).reshape(-1, 2), self.cfgs,
-                           tissue=self.tissue)
+                           tissue=self.checked_tissue())
 
     def visiting_order(self, pixels: np.ndarray, assigned: np.ndarray | None = None) -> np.ndarray:
         """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
-                              self.order, self.tissue, self.approach, self.transit)
+                              self.order, self.checked_tissue(), self.approach, self.transit)
 
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
         k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
-        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.tissue, self.approach,
-                           self.transit)
+        res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.checked_tissue(),
+                           self.approach, self.transit)
         self.results.append(res)
         return res
 
@@ -160,7 +187,7 @@ class ArmTouch:
         """Probe a batch of pixels (n, 2): (n, 3) contacts (u, v, depth_m), NaN rows where none was measured."""
         px = targets_as_sent(pixels, self.camera) if self.rays_as_sent else \
             np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        results = probe_batch(self.arms, self.scene, self.camera, px, self.rng, self.tissue, self.order,
+        results = probe_batch(self.arms, self.scene, self.camera, px, self.rng, self.checked_tissue(), self.order,
                               self.approach, self.transit, on_result=lambda i, k, res: self.results.append(res))
         out = np.full((len(px), 3), np.nan)
         for i, res in enumerate(results):

@@ -17,7 +17,8 @@ from scipy.spatial import cKDTree
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from . import arcs
-from .body import DepthMapTissue, Tissue, body_penetration_m, controller_limit_m, seen_tissue
+from .body import DepthMapTissue, NoBodyCheck, Tissue, body_penetration_m, controller_limit_m, known_tissue, \
+    seen_tissue
 from .config import ArmConfig, load_arm_configs
 
 
@@ -275,7 +276,7 @@ def reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, cfg: ArmConfig
         raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
     dirs = pixel_rays(camera)
     t_s = depth.ravel() / dirs[:, 2]                              # range to the surface along each ray
-    tissue = seen_tissue(camera, depth, cfgs) if body else None
+    tissue = seen_tissue(camera, depth, cfgs, std_m=None) if body else None   # the surface the mask is for
     out = np.zeros(len(dirs), dtype=bool)
     for c in cfgs:
         valid = np.isfinite(t_s) & (t_s > 0) & (t_s <= c.probing.max_range_m) & ~out
@@ -307,7 +308,7 @@ def predicted_reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, vari
 
 
 def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | None = None,
-                depth_m: np.ndarray | None = None, tissue: Tissue | None = None) -> np.ndarray:
+                depth_m: np.ndarray | None = None, *, tissue: Tissue | NoBodyCheck) -> np.ndarray:
     """Index into ``cfgs`` (None: every arm) of the arm each pixel (n, 2) is sent to: one that reaches its ray.
 
     Each arm traces the first reachable run of the ray. Without a depth: of the arms that reach the ray, the
@@ -316,8 +317,10 @@ def assign_arms(camera: PinholeCamera, pixels: np.ndarray, cfgs: ArmConfigs | No
     (n,) (z of the surface, m; e.g. the predicted depth), of the arms whose run covers it as in
     reachability_mask, the one with the widest margin on both sides; with ``tissue`` too, only arms whose body
     stays clear there (``body_clear``) count as covering (a DepthMapTissue gives the depth when ``depth_m`` is
-    None). A ray no arm reaches goes to the first arm, where it fails as unreachable and counts as an attempt.
+    None); NO_BODY_CHECK leaves the body out, where the caller says why (no default). A ray no arm reaches goes to
+    the first arm, where it fails as unreachable and counts as an attempt.
     """
+    tissue = known_tissue(tissue)
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     cfgs = as_configs(cfgs)
     if len(cfgs) == 1 or not len(px):

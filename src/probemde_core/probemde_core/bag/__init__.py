@@ -7,6 +7,8 @@ A bag is either a single ``.mcap`` file or a rosbag2 directory ``NAME/`` with ``
 statistics and a summary, plus rosbag2's ``rosbag2`` metadata record (version 9, Jazzy).
 A damaged bag (cut short by a crash, a corrupt chunk or summary) is read as far as it goes, with a
 ``BagDamagedWarning`` naming what was skipped; ``recover_bag`` writes a finished copy of it.
+A bag is data: decoding (and replay) takes only message types of an allowlist of installed packages
+(``allowlist.py``), never a module or a definition the bag names.
 """
 from .cdr import decode_cdr
 from .errors import BagDamagedWarning, BagError, BagMetadataError, BagTruncatedWarning
@@ -15,7 +17,7 @@ from .msgdef import message_definition, normalize_type_name, type_description_ha
 from .playback import PlaybackClock, playback_qos
 from .qos import QosProfile, qos_from_yaml, qos_to_yaml
 from .reader import BagInfo, BagMessage, BagReading, TopicInfo, bag_files, bag_info, read_bag
-from .recover import recover_bag
+from .recover import check_destination, recover_bag
 from .writer import BagWriter, bag_file_paths
 
 __all__ = [
@@ -34,6 +36,7 @@ __all__ = [
     "bag_file_paths",
     "bag_files",
     "bag_info",
+    "check_destination",
     "decode_cdr",
     "message_definition",
     "normalize_type_name",

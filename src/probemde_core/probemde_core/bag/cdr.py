@@ -3,29 +3,21 @@ from __future__ import annotations
 
 from typing import Any
 
+from .allowlist import allowed_type, shown
 from .errors import BagError
-from .msgdef import normalize_type_name
 from .typestore import jazzy_typestore
 
 
-def decode_cdr(type_name: str, data: bytes, definition: str | None = None) -> Any:
-    """Deserialize one CDR message of ``type_name``; ``definition`` (a bag's ros2msg schema) adds unknown types.
+def decode_cdr(type_name: str, data: bytes) -> Any:
+    """Deserialize one CDR message of ``type_name``, a type of the allowlist (``allowed_type``).
 
     Returns rosbags' dataclass for the type: same field names as the rclpy message, arrays of
-    numbers as numpy arrays.
+    numbers as numpy arrays. A type only a bag defines is refused: its definition is never turned into code.
     """
-    store = jazzy_typestore()
-    name = normalize_type_name(type_name)
-    if name not in store.fielddefs:
-        if not definition:
-            raise BagError(f"unknown message type '{name}': not a ROS 2 Jazzy type "
-                           "and the bag has no definition for it")
-        from rosbags.typesys import get_types_from_msg
-        try:
-            store.register(get_types_from_msg(definition, name))
-        except Exception as exc:   # rosbags raises several parser/typesys errors
-            raise BagError(f"cannot use the bag's definition of '{name}': {exc}") from None
+    name = allowed_type(type_name)
+    if name is None:
+        raise BagError(f"message type {shown(type_name)} is not one of the allowed ROS 2 message packages")
     try:
-        return store.deserialize_cdr(bytes(data), name)
+        return jazzy_typestore().deserialize_cdr(bytes(data), name)
     except Exception as exc:
         raise BagError(f"cannot decode a {name} message ({len(data)} bytes): {exc}") from None

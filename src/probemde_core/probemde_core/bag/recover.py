@@ -1,6 +1,8 @@
 """Rewrite a bag (typically one cut short by a crash, or damaged) as a complete, finalised bag."""
 from __future__ import annotations
 
+import math
+import os
 import warnings
 from pathlib import Path
 
@@ -40,7 +42,25 @@ def _join(*notes: str) -> str:
     return " | ".join(n for n in notes if n)
 
 
-def recover_bag(src: str | Path, dst: str | Path, overwrite: bool = False) -> BagInfo:
+def check_destination(src: str | Path, dst: str | Path) -> None:
+    """BagError unless ``dst`` is a new path outside ``src``: a repair never writes into or over its source, over
+    an existing file or directory (an empty one too), or through a symbolic link (a dangling one too)."""
+    s, d = Path(src), Path(dst)
+    if d.is_symlink():
+        state = "dangling " if not d.exists() else ""
+        raise BagError(f"destination '{d}' is a {state}symbolic link (to '{os.readlink(d)}'); "
+                       "a repaired bag is written only to a new path")
+    source, target = s.resolve(), d.resolve()
+    if target == source:
+        raise BagError(f"destination '{d}' is the bag being repaired; choose a new path")
+    if source in target.parents:
+        raise BagError(f"destination '{d}' is inside the bag being repaired ('{s}'); choose a path outside it")
+    if d.exists():
+        kind = "a file" if not d.is_dir() else "an empty directory" if not any(d.iterdir()) else "a directory"
+        raise BagError(f"destination '{d}' already exists ({kind}); choose a new path")
+
+
+def recover_bag(src: str | Path, dst: str | Path) -> BagInfo:
     """Copy every readable message of ``src`` into a new finalised bag ``dst``; returns the source's info.
 
     Schemas, QoS profiles and type hashes are carried over from the source, so the copy is what
@@ -48,15 +68,17 @@ def recover_bag(src: str | Path, dst: str | Path, overwrite: bool = False) -> Ba
     ``note`` says everything that was lost: the truncation or damage ``bag_info`` found, corrupt
     chunks met while reading, messages too short for their type (dropped), topics without a usable
     type (left out), an ignored metadata.yaml.
-    BagError if ``src`` holds no readable message: ``dst`` is then not created, or (when that was
-    found out only while copying) left empty for the caller to remove.
+    BagError if ``dst`` is not a new path outside ``src`` (``check_destination``), or if ``src`` holds no readable
+    message: ``dst`` is then not created, or (when that was found out only while copying) left for the caller to
+    remove.
     """
+    check_destination(src, dst)
     info, metadata_note = _source_info(src)
     if info.message_count == 0:
         raise BagError(f"bag '{src}' holds no complete message: nothing to recover"
                        + (f" ({info.note})" if info.note else ""))
     dropped = 0
-    with BagWriter(dst, overwrite=overwrite) as out:
+    with BagWriter(dst, flush_interval_s=math.inf) as out:     # finalised at the end: chunks by size alone
         kept, topics_note = _declare_topics(out, info)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BagDamagedWarning)    # the caller gets the returned info's note

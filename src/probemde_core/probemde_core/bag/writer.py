@@ -9,11 +9,11 @@ so ``ros2 bag play``, Foxglove, rosbags and the ``mcap`` tools read it.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -27,6 +27,8 @@ from .msgdef import message_definition, normalize_type_name, type_description_ha
 from .qos import QosProfile, as_profiles, qos_to_yaml
 
 LIBRARY = "probemde-bag"
+#: how often a writer hands what it holds to the operating system [s of wall time]: what a SIGKILL may lose
+FLUSH_INTERVAL_S = 0.5
 _COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 
 
@@ -43,15 +45,19 @@ class BagWriter:
 
     ``add_message`` takes the CDR bytes rclpy produces (``serialize_message`` or a raw
     subscription). The bag is finalised by ``close()`` (idempotent), also when the ``with`` block
-    ends by an exception or Ctrl-C. Chunks are flushed to disk at least every ``flush_interval_s``
-    so a crash loses at most that much; ``read_bag`` recovers the rest of such a file.
+    ends by an exception or Ctrl-C. A background thread ends the chunk in progress and hands it to
+    the operating system every ``flush_interval_s`` of wall time while messages are pending, so a
+    killed process (SIGKILL) loses at most that much; ``read_bag`` and ``recover_bag`` read the
+    rest of such a file. ``math.inf`` leaves flushing to ``flush()`` and the chunk size.
     """
 
     def __init__(self, path: str | os.PathLike, *, compression: str = "lz4", chunk_size: int = 1 << 20,
-                 flush_interval_s: float = 1.0, overwrite: bool = False,
+                 flush_interval_s: float = FLUSH_INTERVAL_S, overwrite: bool = False,
                  default_qos: QosProfile | None = None) -> None:
         if compression not in _COMPRESSION:
             raise BagError(f"unknown compression '{compression}' (expected one of {', '.join(_COMPRESSION)})")
+        if not float(flush_interval_s) > 0:
+            raise BagError(f"flush interval must be positive, got {flush_interval_s}")
         self.path = Path(path)
         self.mcap_path, self.metadata_path = bag_file_paths(self.path)
         self._prepare_destination(overwrite)
@@ -65,7 +71,9 @@ class BagWriter:
         self._sequence: dict[int, int] = {}
         self._meta = BagMetadata(relative_path=self.mcap_path.name)
         self._closed = False
-        self._last_flush = time.monotonic()
+        self._pending = 0                   # messages added since the last flush
+        self._flush_error: OSError | None = None
+        self._stop_flushing = threading.Event()
         try:
             self._file: BinaryIO = open(self.mcap_path, "wb")
         except OSError as exc:
@@ -79,6 +87,21 @@ class BagWriter:
         # rosbag2 reads QoS by this record's metadata version; write one now so even a file cut
         # short by a crash declares version 9 (policy names), and the final one at close.
         self._writer.add_metadata("rosbag2", {"serialized_metadata": self._meta.dump()})
+        if math.isfinite(self._flush_interval_s):
+            threading.Thread(target=self._flush_periodically, name="bag-flush", daemon=True).start()
+
+    def _flush_periodically(self) -> None:
+        """The flusher thread: every ``flush_interval_s``, write what was added since the last flush."""
+        while not self._stop_flushing.wait(self._flush_interval_s):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._pending:
+                    try:
+                        self._flush_locked()
+                    except OSError as exc:      # e.g. disk full: the next add_message says so
+                        self._flush_error = exc
+                        return
 
     def _prepare_destination(self, overwrite: bool) -> None:
         targets = [self.mcap_path] + ([self.metadata_path] if self.metadata_path else [])
@@ -175,8 +198,7 @@ class BagWriter:
             self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns,
                                      sequence=self._sequence[channel_id] & 0xFFFFFFFF)
             self._count(topic, log_time_ns)
-            if time.monotonic() - self._last_flush >= self._flush_interval_s:
-                self._flush_locked()
+            self._pending += 1
 
     def _exact(self, topic: str, data: bytes) -> bytes:
         """The message cut to the length its type occupies (serialize_message pads with junk bytes)."""
@@ -208,7 +230,7 @@ class BagWriter:
 
     def _flush_locked(self) -> None:
         self._writer.flush()
-        self._last_flush = time.monotonic()
+        self._pending = 0
 
     @property
     def message_count(self) -> int:
@@ -223,11 +245,14 @@ class BagWriter:
     def _check_open(self) -> None:
         if self._closed:
             raise BagError(f"bag '{self.path}' is already closed")
+        if self._flush_error is not None:
+            raise BagError(f"cannot write bag file '{self.mcap_path}': {self._flush_error.strerror}")
 
     # -- finalising ----------------------------------------------------------------------------
 
     def close(self) -> None:
         """Finalise the bag: last chunk, indexes, statistics, summary, metadata.yaml. Safe to call twice."""
+        self._stop_flushing.set()
         with _sigint_deferred(), self._lock:
             if self._closed:
                 return

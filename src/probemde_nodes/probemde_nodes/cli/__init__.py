@@ -2,7 +2,8 @@
 
 Each module ``probemde_nodes.cli.<name>`` defines ``register(subparsers)``, which adds its
 parser and sets ``func`` to a callable ``(args) -> int``. User errors (ProbeMDEError) print as
-one line and exit 2; Ctrl-C exits 130. Neither dumps a traceback.
+one line and exit 2; Ctrl-C exits 130 (a stop signal 128 + its number). Neither dumps a traceback. Python
+warnings print as one ``warning: ...`` line each, without file and line.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import importlib
 import os
 import pkgutil
 import sys
+import warnings
 
 from probemde_core import __version__
 from probemde_core.errors import ProbeMDEError
@@ -44,8 +46,20 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def print_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """warnings.showwarning for the command line: a warning is a note to the user, one ``warning:`` line on
+    stderr, not a source location."""
+    print(f"warning: {message}", file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    with warnings.catch_warnings():        # the hook is undone on return (main may run inside another program)
+        warnings.showwarning = print_warning
+        return _run(argv)
+
+
+def _run(argv: list[str]) -> int:
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
@@ -53,9 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     except ProbeMDEError as exc:
         print(f"probemde {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:       # a session's stop signal carries its exit code (128 + the signal)
         print(f"probemde {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return getattr(exc, "exit_code", 130)
     except OSError as exc:  # disk full, permission denied ... in places not wrapped by core
         where = f" '{exc.filename}'" if getattr(exc, "filename", None) else ""
         print(f"probemde {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)

@@ -6,8 +6,7 @@ import argparse
 import shutil
 from pathlib import Path
 
-from probemde_core.bag import BagInfo, bag_file_paths, bag_info, recover_bag
-from probemde_core.errors import ProbeMDEError
+from probemde_core.bag import BagInfo, bag_file_paths, bag_info, check_destination, recover_bag
 from probemde_core.io_utils import write_json
 
 from .common import add_json_option
@@ -29,11 +28,13 @@ def register(sub) -> None:
                     "and footer, plus a rosbag2 (Jazzy, version 9) metadata.yaml, with the original topics, types, "
                     "QoS profiles and message definitions. PATH itself is never changed. Prints where the copy "
                     "went, how many messages of which topics it holds, and what was lost. Exit 0 when a copy was "
-                    "written, 2 (one error line) when nothing could be recovered or DST already exists.")
+                    "written, 2 (one error line) when nothing could be recovered or DST is not a new path outside "
+                    "PATH.")
     r.add_argument("path", type=Path, metavar="PATH", help="the bag to repair: a bag directory or a .mcap file")
     r.add_argument("--out", type=Path, default=None, metavar="DST",
                    help=f"the new bag directory to write (default: PATH{SUFFIX} next to PATH; a name ending in "
-                        ".mcap writes that single file without metadata.yaml); must not exist yet")
+                        ".mcap writes that single file without metadata.yaml); must be a new path outside PATH: no "
+                        "existing file or directory (not even an empty one), no symbolic link")
     add_json_option(r)
     r.set_defaults(func=run_repair)
 
@@ -45,22 +46,12 @@ def default_destination(path: Path) -> Path:
     return p.with_name(stem + SUFFIX)
 
 
-def _check_destination(src: Path, dst: Path) -> None:
-    """ProbeMDEError if writing ``dst`` could overwrite anything (the source or an existing file or bag)."""
-    if dst.exists() and not (dst.is_dir() and not any(dst.iterdir())):
-        raise ProbeMDEError(f"'{dst}' already exists; choose a new place with --out DST")
-    if src.exists() and dst.resolve() == src.resolve():
-        raise ProbeMDEError(f"--out must differ from the bag being repaired ('{src}')")
-
-
-def _remove(dst: Path, existed: bool) -> None:
-    """Remove a half-written copy: the bag directory or .mcap file this command created, else only its files."""
-    if not existed and dst.is_dir():
+def _remove(dst: Path) -> None:
+    """Remove a half-written copy: the bag directory or .mcap file this command created (it did not exist before)."""
+    if dst.is_dir() and not dst.is_symlink():
         shutil.rmtree(dst, ignore_errors=True)
-        return
-    for f in bag_file_paths(dst):
-        if f is not None and f.is_file():
-            f.unlink()
+    elif dst.is_file():
+        dst.unlink()
 
 
 def _report(src: Path, dst: Path, source: BagInfo, copy: BagInfo) -> dict:
@@ -84,12 +75,11 @@ def run_repair(args: argparse.Namespace) -> int:
     """Write the repaired copy (removed again if that fails), then say what it holds and what was lost."""
     src: Path = args.path
     dst: Path = args.out or default_destination(src)
-    _check_destination(src, dst)
-    existed = dst.exists()
+    check_destination(src, dst)         # before anything is written, so the cleanup below only meets our own files
     try:
         source = recover_bag(src, dst)
     except BaseException:      # an error or Ctrl-C: leave no half-written bag behind
-        _remove(dst, existed)
+        _remove(dst)
         raise
     doc = _report(src, dst, source, bag_info(dst))
     if args.json:

@@ -9,7 +9,8 @@ from pathlib import Path
 from probemde_core.errors import ProbeMDEError
 from probemde_core.contract import PLANNER_NAMES
 
-from .common import add_json_option, non_negative_float, non_negative_int, positive_int, progress, seed_range
+from .common import (DEVICE_FORMS, add_json_option, check_device, device, non_negative_float, non_negative_int,
+                     positive_int, progress, seed, seed_range)
 
 DESCRIPTION = """\
 Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
@@ -75,9 +76,10 @@ def register(subparsers) -> None:
                    help=f"comma-separated strategies (default all: {','.join(STRATEGIES)})")
     p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="set a planner option, e.g. probemde.step_size=0.02 (repeatable; VALUE parsed as JSON)")
-    p.add_argument("--generator-seed", metavar="N", type=non_negative_int, default=0,
+    p.add_argument("--generator-seed", metavar="N", type=seed, default=0,
                    help="seed of the planners' random generators (default 0)")
-    p.add_argument("--device", default="cpu", help="torch device for the ensemble (default cpu)")
+    p.add_argument("--device", type=device, default="cpu", metavar="DEV",
+                   help=f"torch device for the ensemble: {DEVICE_FORMS} (default cpu)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
                    help="ensemble inference precision (default: auto, bf16 where the hardware does bf16 natively, "
                         "else fp32)")
@@ -91,7 +93,7 @@ def register(subparsers) -> None:
     p.add_argument("--figure", metavar="PATH", type=Path, default=None,
                    help="write the paper's Fig. 4 (RGB, ground truth, variance and prediction at 0 and final "
                         "probes, probes marked) for one scene as a PNG")
-    p.add_argument("--figure-seed", metavar="S", type=non_negative_int, default=None,
+    p.add_argument("--figure-seed", metavar="S", type=seed, default=None,
                    help="scene seed of --figure (default: the first benchmark seed; must be in the split)")
     p.add_argument("--figure-strategy", choices=STRATEGIES[1:], default="probemde",
                    help="strategy shown in --figure (default probemde)")
@@ -168,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         if strategy not in strategies or strategy == bm.NO_SPARSE:
             raise ProbeMDEError(f"--planner-option for '{strategy}', which is not a benchmarked planner")
         planner_config.setdefault(strategy, {})[option] = value
+    for strategy, options in planner_config.items():      # refuse a bad option now, not after loading the ensemble
+        bm.make_planner(strategy, **options)
     if args.probe == "arm":                  # the options chosen for arm touches, under the user's own
         planner_config = with_arm_touch_options(planner_config, strategies)
     for path in (args.json, args.markdown, args.figure):
@@ -182,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
         raise ProbeMDEError(f"{', '.join(arm_only)}: arm options, which need --probe arm (the touches are ideal now)")
     if args.weights is None and args.probe == "arm":
         args.weights = arm_touch_weights()
+    check_device(args.device)
 
     ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision,
                              uncertainty=args.uncertainty)

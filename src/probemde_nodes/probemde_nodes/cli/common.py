@@ -8,24 +8,40 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from probemde_core.validation import MAX_SEED
+
+#: Largest count any option takes (iterations, probes, scenes, jobs ...): far beyond any run, within the nodes'
+#: 32-bit integer parameters
+MAX_COUNT = 2**31 - 1
+
 
 def _number(text: str, cast, valid, what: str):
     """Parse ``text`` with ``cast`` and check ``valid``; an argparse error that names ``what`` otherwise."""
     try:
         value = cast(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {what}, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected {what}, got '{_short(text)}'") from None
     if not valid(value):
-        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {_short(str(value))}")
     return value
 
 
+def _short(text: str, limit: int = 40) -> str:
+    """``text`` cut to ``limit`` characters for an error line."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def positive_int(text: str) -> int:
-    return _number(text, int, lambda v: v > 0, "a positive integer")
+    return _number(text, int, lambda v: 0 < v <= MAX_COUNT, f"a positive integer up to {MAX_COUNT}")
 
 
 def non_negative_int(text: str) -> int:
-    return _number(text, int, lambda v: v >= 0, "a non-negative integer")
+    return _number(text, int, lambda v: 0 <= v <= MAX_COUNT, f"an integer from 0 to {MAX_COUNT}")
+
+
+def view_index(text: str) -> int:
+    """A camera view index within a scene (32-bit, as the nodes' view parameter)."""
+    return _number(text, int, lambda v: 0 <= v <= MAX_SEED, f"a view index from 0 to {MAX_SEED}")
 
 
 def positive_float(text: str) -> float:
@@ -37,17 +53,42 @@ def non_negative_float(text: str) -> float:
 
 
 def probability(text: str) -> float:
-    return _number(text, float, lambda v: 0.0 <= v <= 1.0, "a number from 0 to 1")
-
-
-#: Largest scene seed (the nodes' seed parameters are 32-bit: 0 .. 2^31 - 1).
-MAX_SEED = 2**31 - 1
+    return _number(text, float, lambda v: 0.0 <= v <= 1.0, "a number from 0 to 1")      # NaN fails too
 #: Largest image side the renderer is asked for (sphere tracing cost grows with the pixel count).
 MAX_RESOLUTION = 4096
 
 
 def seed(text: str) -> int:
+    """A scene or generator seed (the nodes' seed parameters are 32-bit: 0 .. MAX_SEED)."""
     return _number(text, int, lambda v: 0 <= v <= MAX_SEED, f"a seed from 0 to {MAX_SEED}")
+
+
+#: what --device takes: the CPU, or a CUDA GPU (the first, or number N); 'auto' where a command allows it
+DEVICE_FORMS = "cpu, cuda or cuda:N"
+
+
+def device(text: str) -> str:
+    """A torch device name: cpu, cuda or cuda:N (whether a GPU is there is checked when the command runs,
+    check_device; importing torch here would slow every --help)."""
+    name = text.strip().lower()
+    index = name[5:] if name.startswith("cuda:") else "0"
+    if name not in ("cpu", "cuda") and not (name.startswith("cuda:") and index.isdigit() and int(index) < 64):
+        raise argparse.ArgumentTypeError(f"expected a device ({DEVICE_FORMS}), got '{_short(text)}'")
+    return name
+
+
+def check_device(name: str) -> None:
+    """ProbeMDEError when ``name`` is a CUDA device and no CUDA GPU (or not that many) is available."""
+    if not name.startswith("cuda"):
+        return
+    import torch
+    from probemde_core.errors import ProbeMDEError
+
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    index = int(name[5:]) if name.startswith("cuda:") else 0
+    if index >= count:
+        raise ProbeMDEError(f"--device {name} was asked for but " + (
+            "no CUDA GPU is available" if count == 0 else f"only {count} CUDA GPU(s) are available"))
 
 
 def field_of_view(text: str) -> float:
@@ -75,9 +116,9 @@ def seed_range(text: str) -> tuple[int, int]:
     try:
         a, b = (int(x) for x in text.split(":"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a seed range A:B, got '{text}'") from None
-    if a < 0 or b <= a:
-        raise argparse.ArgumentTypeError(f"seed range A:B needs 0 <= A < B, got '{text}'")
+        raise argparse.ArgumentTypeError(f"expected a seed range A:B, got '{_short(text)}'") from None
+    if a < 0 or b <= a or b > MAX_SEED + 1:
+        raise argparse.ArgumentTypeError(f"seed range A:B needs 0 <= A < B <= {MAX_SEED + 1}, got '{_short(text)}'")
     return a, b
 
 

@@ -9,7 +9,7 @@ from probemde_core.contract import PLANNER_NAMES
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import atomic_write, write_json
 
-from .common import non_negative_int, positive_int, progress
+from .common import non_negative_int, positive_int, progress, seed
 
 #: options that only the exhaustive protocol reads (None = not given)
 EXHAUSTIVE_ONLY = ("strategies", "weights", "iterations", "per_iteration", "seed", "markdown", "figure")
@@ -27,7 +27,10 @@ def register(sub) -> None:
                     "evaluate on the recorded probes not given to the model - no dense ground truth used. "
                     "A damaged bag (cut short, corrupt chunks or summary) is read as far as it can be and, in "
                     "protocol 'session', a malformed message is skipped; both are reported on 'warning:' lines "
-                    "(exit 0 while a completed iteration is left, else one error line and exit 2).")
+                    "(exit 0 while a completed iteration is left, else one error line and exit 2). A bag is data: "
+                    "each topic is decoded only with its contract message type from the installed ROS 2 message "
+                    "packages; an optional topic of another type is skipped with a 'warning:' line, a required "
+                    "one is an error, and nothing a bag names is ever imported.")
     p.add_argument("bag", type=Path, help="session bag (rosbag2 directory or .mcap file)")
     p.add_argument("--protocol", choices=("session", "exhaustive"), default="session",
                    help="session: metrics per iteration vs the ground-truth topic (default); exhaustive: the "
@@ -43,7 +46,7 @@ def register(sub) -> None:
     g.add_argument("--iterations", type=non_negative_int, default=None, help="iterations per strategy (default: 5)")
     g.add_argument("--per-iteration", type=positive_int, default=None,
                    help="probes added per iteration (default: 5)")
-    g.add_argument("--seed", type=non_negative_int, default=None,
+    g.add_argument("--seed", type=seed, default=None,
                    help="seed of the strategies' random generators (default: 0); same seed, same numbers")
     g.add_argument("--markdown", type=Path, default=None, metavar="PATH",
                    help="write Table II (SqRel and RMSE in mm) as Markdown to PATH")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from probemde_core.io_utils import write_json
@@ -27,7 +28,9 @@ def register(sub) -> None:
         "import", help="import your own RGB-D pairs as a dataset",
         description="Pair RGB images (PNG/JPEG) in --rgb with depth maps of the same file stem in --depth "
                     "(.npy in metres, 16-bit PNG in millimetres, or .exr in metres) and write a ProbeMDE dataset "
-                    "to --out. Frames are split in file order into contiguous train/val/test blocks.")
+                    "to --out. Frames are split in file order into contiguous train/val/test blocks. Zero, "
+                    "negative and non-finite depths are stored as NaN (invalid, REP 118; negative ones with a "
+                    "warning); a depth beyond 10 m (a unit mistake) or a map without one valid pixel is refused.")
     p.add_argument("--rgb", type=Path, required=True, metavar="DIR", help="directory of RGB images")
     p.add_argument("--depth", type=Path, required=True, metavar="DIR", help="directory of depth maps")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset directory to write")
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         return progress(it, total=total, desc="importing", unit="frame")
 
     m = import_rgbd(args.rgb, args.depth, args.out, args.intrinsics, args.fov, args.resolution,
-                    args.png_depth_scale, track)
+                    args.png_depth_scale, track, warn=lambda line: print(f"warning: {line}", file=sys.stderr))
     n = {s: len(v) for s, v in m["splits"].items()}
     print(f"dataset {args.out}: {n['train']} train, {n['val']} val, {n['test']} test frames at "
           f"{m['resolution'][0]}x{m['resolution'][1]}")

@@ -10,7 +10,7 @@ from probemde_core.arm.config import ARM_SELECTIONS, arm_selection, load_arm_con
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 
-from .common import add_json_option, non_negative_int, progress, resolution
+from .common import add_json_option, progress, resolution, seed, view_index
 
 
 def pixel(text: str) -> tuple[float, float]:
@@ -34,8 +34,8 @@ def register(sub) -> None:
                     "depth) and compared with the ground truth at that pixel. Probes run in the order given, one "
                     "at a time. A probe stops (safety_stop) before a tube's body would press deeper than "
                     "safety.max_body_penetration_m, less body_margin_m, into the surface the camera sees.")
-    p.add_argument("--seed", type=non_negative_int, required=True, help="scene seed")
-    p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
+    p.add_argument("--seed", type=seed, required=True, help="scene seed")
+    p.add_argument("--view", type=view_index, default=0, help="camera view index within the scene (default: 0)")
     p.add_argument("--pixels", type=pixel, nargs="+", required=True, metavar="U,V",
                    help="pixels to probe as column,row of the --resolution image, e.g. 64,80 70.5,40")
     p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
@@ -43,7 +43,7 @@ def register(sub) -> None:
     p.add_argument("--arms", choices=tuple(ARM_SELECTIONS), default="both",
                    help="which arm(s) may probe: right, left, or both (default: both; each pixel goes to an arm "
                         "that reaches it)")
-    p.add_argument("--arm-seed", type=non_negative_int, default=0,
+    p.add_argument("--arm-seed", type=seed, default=0,
                    help="seed of the arm's model errors and sensor/encoder noise (default: 0)")
     add_json_option(p)
     p.set_defaults(func=run)
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                             f"(u in [0, {width - 1}], v in [0, {height - 1}])")
     touch = ArmTouch(scene, camera, load_arm_configs(arm_selection(args.arms)),
                      np.random.default_rng([args.arm_seed, 0xA24]), order="given")
-    touch.see(render_frame(scene, width, height).depth)   # the tube bodies are checked against the visible surface
+    touch.see(render_frame(scene, width, height).depth, None)   # the tube bodies are checked against the visible surface
     results = [touch.probe_pixel(px) for px in progress(args.pixels, desc="probing", unit="probe")]
     several = len(touch.arms) > 1
     for r in results:

@@ -20,7 +20,10 @@ def register(sub) -> None:
                     "each topic's recorded QoS, so another stack can subscribe to /probemde/depth from a "
                     "recording. Honours ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE. Ctrl-C stops. A damaged bag "
                     "(cut short, corrupt chunks or summary) is replayed as far as it can be read, with a 'warning:' "
-                    "line saying what was skipped; 'probemde bag repair' makes a finished copy.")
+                    "line saying what was skipped; 'probemde bag repair' makes a finished copy. A bag is data: "
+                    "only topics whose message type is one of the installed ROS 2 message packages (common_interfaces, "
+                    "builtin_interfaces, rosgraph_msgs, tf2_msgs) are published; any other is skipped with a "
+                    "'warning:' line, and no module a bag names is ever imported.")
     p.add_argument("bag", type=Path, metavar="BAG", help="bag directory or .mcap file")
     p.add_argument("--rate", type=positive_float, default=1.0,
                    help="playback speed factor: 2 plays twice as fast, 0.5 half as fast (default: 1)")

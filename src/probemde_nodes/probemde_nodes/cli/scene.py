@@ -10,7 +10,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import atomic_write, ensure_writable_dir, read_json, write_json
 
-from .common import add_json_option, field_of_view, non_negative_int, positive_int, progress, resolution, seed
+from .common import add_json_option, field_of_view, positive_int, progress, resolution, seed, view_index
 
 
 def register(sub) -> None:
@@ -22,7 +22,7 @@ def register(sub) -> None:
                     "scene.json; DIR/preview.png shows all of them.")
     p.add_argument("--seed", type=seed, default=200000, help="scene seed (default: 200000)")
     p.add_argument("--count", type=positive_int, default=1, help="render seeds SEED .. SEED+COUNT-1 (default: 1)")
-    p.add_argument("--view", type=non_negative_int, default=0, help="camera view index within the scene (default: 0)")
+    p.add_argument("--view", type=view_index, default=0, help="camera view index within the scene (default: 0)")
     p.add_argument("--resolution", type=resolution, default=(256, 256), metavar="WxH",
                    help="image size, e.g. 256 or 320x256 (default: 256)")
     p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -22,7 +23,8 @@ def register(sub) -> None:
                     "environment. Ctrl-C, SIGTERM and SIGHUP stop every node, finalise the bag and write the "
                     "results so far (exit code 128 + the signal).")
     p.add_argument("--seed", type=seed, default=None,
-                   help="scene seed (default: the first of demo_seeds in config/dataset.yaml, 200000, a test scene)")
+                   help="scene seed, a held-out (val or test) scene (default: the first of demo_seeds in "
+                        "config/dataset.yaml, 200000, a test scene)")
     p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
     p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
@@ -55,10 +57,13 @@ def register(sub) -> None:
                         "exhaustive` (the paper's physical-experiment protocol)")
     p.add_argument("--exhaustive-batch", type=positive_int, default=25, metavar="B",
                    help="with --exhaustive: targets sent per batch (default: 25)")
-    p.add_argument("--keep-alive", action="store_true", help="keep the graph running after the loop, until Ctrl-C")
+    p.add_argument("--keep-alive", action="store_true",
+                   help="keep the graph running after the loop, until Ctrl-C or another stop signal (exit code "
+                        "128 + the signal; the results are complete)")
     p.add_argument("--foxglove", type=port_number, default=None, metavar="PORT",
                    help="serve the live session over the Foxglove WebSocket protocol on localhost:PORT (open "
-                        "ws://localhost:PORT in Foxglove; layout config/foxglove/probemde.json)")
+                        "ws://localhost:PORT in Foxglove; layout config/foxglove/probemde.json; at most 8 clients at a "
+                        "time, the foxglove_view parameter max_clients)")
     p.add_argument("--camera-size", type=image_size, default=None, metavar="WxH",
                    help="image size of the simulated camera (default: the ensemble's grid, 128x128 for the shipped "
                         "ones, as the benchmark renders its scenes; another size is resized to that grid by the MDE "
@@ -114,7 +119,28 @@ def output_resolution(text: str) -> str:
     return text
 
 
+#: the splits whose scenes a session may show: the ensemble never trained on them
+HELD_OUT_SPLITS = ("val", "test")
+
+
+def check_held_out(seed: int) -> None:
+    """Refuse a scene the ensemble trained on (the benchmark refuses it too): a session shows held-out scenes."""
+    from probemde_core.config import split_of_seed, split_seed_ranges
+    from probemde_core.errors import ProbeMDEError
+
+    where = split_of_seed(seed)
+    if where in HELD_OUT_SPLITS:
+        return
+    ranges = split_seed_ranges()
+    allowed = " or ".join(f"{name} {ranges[name][0]}:{ranges[name][1]}" for name in HELD_OUT_SPLITS if name in ranges)
+    what = f"a {where} scene" if where else "in no split's range"
+    raise ProbeMDEError(f"scene seed {seed} is {what} of config/dataset.yaml; a session shows held-out scenes only "
+                        f"({allowed}), e.g. --seed {ranges['test'][0]}")
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.seed is not None:
+        check_held_out(args.seed)
     from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
     from probemde_core.benchmark_figures import plot_scene_figure
@@ -193,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
     if "node_died" in timing:
         print(f"probemde session: error: {timing['node_died']}", file=sys.stderr)
         return 1
+    if "kept_alive_until" in timing:        # the graph ran until a stop signal: the shell's 128 + the signal
+        return 128 + signal.Signals[timing["kept_alive_until"]]
     return 0
 
 

@@ -8,7 +8,7 @@ from probemde_core.io_utils import write_json
 from probemde_core.training import PROFILES, settings_from_profile
 from probemde_core.training.profile import load_touch_noise
 
-from .common import add_json_option, non_negative_float, positive_int, probability, progress
+from .common import add_json_option, non_negative_float, positive_int, probability, progress, seed
 
 
 def register(sub) -> None:
@@ -33,7 +33,7 @@ def register(sub) -> None:
                    help="global batch size (default: profile)")
     p.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
                    help="use only the first N frames of the train and the val split (default: all)")
-    p.add_argument("--seed", type=int, default=None, metavar="S",
+    p.add_argument("--seed", type=seed, default=None, metavar="S",
                    help="base seed: member k uses S+k, the RGB-only model S+1000 (default: profile, 0)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
                    help="training autocast precision (default: the profile's; auto = bf16 where the hardware does "

@@ -31,8 +31,8 @@ from probemde_core.upsample import guided_upsample
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
-from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, camera_reader_qos, declare, run_node,
-                         topic_qos)
+from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, Throttled, camera_reader_qos, declare,
+                         run_node, topic_qos)
 
 #: no camera image for this long: /diagnostics warns
 STALE_CAMERA_S = 3.0
@@ -43,6 +43,7 @@ FIRST_READERS_WAIT_S = 10.0
 class MDEServer(Node):
     def __init__(self) -> None:
         super().__init__(MDE_SERVER)
+        self.warn = Throttled(self.get_logger().warning)    # per-message warnings: one line per cause per 5 s
         weights = declare(self, "weights", "", "ensemble weights directory ('' = the shipped default)")
         device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
         self.output_resolution = declare(self, "output_resolution", "model",
@@ -100,21 +101,21 @@ class MDEServer(Node):
         try:
             self.camera = camera_from_info(msg)
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring camera info: {exc}")
+            self.warn(f"ignoring camera info: {exc}")
 
     def on_measurements(self, msg: PointCloud2) -> None:
         try:
             cols = cloud_to_numpy(msg, ("x", "y", "z"))
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring measurements: {exc}")
+            self.warn(f"ignoring measurements: {exc}")
             return
         pts = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
         if len(pts) < self.reset_offset:          # the arm started a new set
             self.reset_offset = 0
         good = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0) & (pts[:, 2] <= MAX_MEASUREMENT_DEPTH_M)
         if not good.all():
-            self.get_logger().warning(f"dropping {int((~good).sum())} measurement(s) with non-finite values, z <= 0 "
-                                      f"or z > {MAX_MEASUREMENT_DEPTH_M:g} m")
+            self.warn(f"dropping {int((~good).sum())} measurement(s) with non-finite values, z <= 0 or z > "
+                      f"{MAX_MEASUREMENT_DEPTH_M:g} m")
         self.points = pts[good]
         self.measurements_stamp = stamp_ns(msg.header.stamp)
 
@@ -129,7 +130,7 @@ class MDEServer(Node):
         pts = self.points[self.reset_offset:]
         sparse = contacts_on_grid(pts, self.camera.scaled(width, height))
         if len(sparse) < len(pts):
-            self.get_logger().warning(f"{len(pts) - len(sparse)} measurement(s) project outside the image")
+            self.warn(f"{len(pts) - len(sparse)} measurement(s) project outside the image")
         return sparse
 
     def readers_missing(self) -> list[str]:
@@ -166,7 +167,7 @@ class MDEServer(Node):
                 raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match camera info "
                                  f"{self.camera.width}x{self.camera.height}")
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring image: {exc}")
+            self.warn(f"ignoring image: {exc}")
             self.image_error = str(exc)
             self.diagnostics.update()
             return

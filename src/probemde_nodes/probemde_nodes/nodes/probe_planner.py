@@ -32,8 +32,8 @@ from probemde_core.streams import run_generator
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
     status_message
-from ..node_util import OK, STATUS_READER_QOS, WARN, Diagnostics, camera_reader_qos, declare, declare_arm_configs, \
-    run_node, topic_qos
+from ..node_util import OK, STATUS_READER_QOS, WARN, Diagnostics, Throttled, camera_reader_qos, declare, \
+    declare_arm_configs, run_node, topic_qos
 
 #: targets unanswered (or unsent, for want of an arm driver) this long: /diagnostics warns
 STALE_TARGETS_S = 60.0
@@ -44,6 +44,7 @@ WATCHERS = (SESSION_RECORDER, SESSION_MONITOR, FOXGLOVE_VIEW)
 class ProbePlanner(Node):
     def __init__(self) -> None:
         super().__init__(PROBE_PLANNER)
+        self.warn = Throttled(self.get_logger().warning)    # per-message warnings: one line per cause per 5 s
         strategy = declare(self, "strategy", "probemde", f"point-selection strategy: {', '.join(PLANNER_NAMES)}")
         if strategy not in PLANNER_NAMES:
             raise ValueError(f"unknown strategy '{strategy}' (expected one of {', '.join(PLANNER_NAMES)})")
@@ -123,22 +124,22 @@ class ProbePlanner(Node):
         try:
             self.camera = camera_from_info(msg)
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring camera info: {exc}")
+            self.warn(f"ignoring camera info: {exc}")
 
     def on_image(self, key: str, msg: Image) -> None:
         try:
             array = image_to_numpy(msg, ("rgb8", "bgr8") if key == "rgb" else "32FC1")
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring {key}: {exc}")
+            self.warn(f"ignoring {key}: {exc}")
             return
         if key == "depth" and not np.isfinite(array).all():
-            self.get_logger().warning("ignoring depth with non-finite values")
+            self.warn("ignoring depth with non-finite values")
             return
         self.pending.add_image(stamp_ns(msg.header.stamp), key, array)
         self.try_plan(stamp_ns(msg.header.stamp))
 
     def on_status(self, msg: DiagnosticArray) -> None:
-        for record in status_records(msg, lambda exc: self.get_logger().warning(f"ignoring status: {exc}")):
+        for record in status_records(msg, lambda exc: self.warn(f"ignoring status: {exc}")):
             if record.node == MDE_SERVER:
                 self.pending.add_status(record)
                 self.try_plan(record.image_stamp_ns)
@@ -150,7 +151,7 @@ class ProbePlanner(Node):
         try:
             cols = cloud_to_numpy(msg, ("x", "y", "z"))
         except ValueError as exc:
-            self.get_logger().warning(f"ignoring measurements: {exc}")
+            self.warn(f"ignoring measurements: {exc}")
             return
         points = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
         new, self.known_contacts = points[self.known_contacts:], len(points)
@@ -159,7 +160,7 @@ class ProbePlanner(Node):
         try:
             again = self.loop.record(contacts_on_grid(new, self.grid_camera()))
         except ProbeMDEError as exc:
-            self.get_logger().warning(f"measurements do not answer the targets: {exc}")
+            self.warn(f"measurements do not answer the targets: {exc}")
             again = self.loop.record(np.zeros((0, 3)))
         if again is not None:
             self.send(again)

@@ -17,14 +17,15 @@ from typing import Any, Callable
 
 from probemde_core.bag import (
     BagError,
+    BagInfo,
     BagReading,
     PlaybackClock,
     QosProfile,
     bag_info,
-    normalize_type_name,
     playback_qos,
     read_bag,
 )
+from probemde_core.bag.allowlist import allowed_type, refused_note, shown
 from probemde_core.bag.errors import BagDamagedWarning
 from probemde_core.contract import REPLAY
 from probemde_core.errors import ProbeMDEError
@@ -47,11 +48,16 @@ class ReplayReport:
 
 
 def _message_class(type_name: str):
-    pkg, ns, name = normalize_type_name(type_name).split("/")
+    """The rclpy class of an allowed type (``allowed_type``); only an allowlisted package's ``msg`` module is
+    imported, never a module the bag names."""
+    full = allowed_type(type_name)
+    if full is None:
+        raise ProbeMDEError(f"cannot replay {shown(type_name)}: not one of the allowed ROS 2 message packages")
+    pkg, _, name = full.split("/")
     try:
-        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
     except (ImportError, AttributeError):
-        raise ProbeMDEError(f"cannot replay {type_name}: its Python message package '{pkg}' is not installed") from None
+        raise ProbeMDEError(f"cannot replay {full}: its Python message package '{pkg}' is not installed") from None
 
 
 def _importable(type_name: str) -> bool:
@@ -60,6 +66,17 @@ def _importable(type_name: str) -> bool:
     except ProbeMDEError:
         return False
     return True
+
+
+def _allowed_topics(info: BagInfo, chosen: list[str], log: Callable[[str], None]) -> list[str]:
+    """The topics of ``chosen`` whose type is allowed; one warning line for each one left out."""
+    kept = []
+    for t in chosen:
+        if allowed_type(info.topics[t].type_name) is None:
+            log(f"warning: {refused_note(t, info.topics[t].type_name)}")
+        else:
+            kept.append(t)
+    return kept
 
 
 def _rclpy_qos(q: QosProfile):
@@ -139,21 +156,25 @@ def replay_bag(bag: Path, *, rate: float = 1.0, topics: list[str] | None = None,
     With ``clock_hz`` > 0 the bag's time goes out on /clock that often (``ros2 bag play --clock``), for nodes run
     with ``use_sim_time``.
 
-    ``log`` gets the warnings (a truncated or damaged bag, an interrupted replay); ``progress(total, desc)``
-    makes a bar with update(n) and close(). BagError if damage leaves nothing to publish.
+    Only topics of an allowed message type are published (``allowed_type``); each other one is skipped with a
+    warning, and nothing a bag names is imported. ``log`` gets the warnings (a skipped topic, a truncated or
+    damaged bag, an interrupted replay); ``progress(total, desc)`` makes a bar with update(n) and close().
+    BagError if nothing is left to publish.
     """
     info = bag_info(bag)
     if info.damaged:
         log(f"warning: {info.note}")
     if info.message_count == 0:
         raise BagError(f"bag '{bag}' holds no messages")
-    chosen = info.select(topics)
+    chosen = _allowed_topics(info, info.select(topics), log)
     if topics is None:              # everything: leave out what this Python cannot publish (e.g. /tf: no tf2_msgs)
         missing = [t for t in chosen if not _importable(info.topics[t].type_name)]
         if missing:
             log(f"not replaying {', '.join(missing)}: no Python message package for "
                 f"{', '.join(sorted({info.topics[t].type_name for t in missing}))} is installed")
         chosen = [t for t in chosen if t not in missing]
+    if not chosen:
+        raise BagError(f"nothing to replay: no topic of bag '{bag}' has a message type that can be published")
     classes = {t: _message_class(info.topics[t].type_name) for t in chosen}
     total = sum(info.topics[t].message_count for t in chosen)
 

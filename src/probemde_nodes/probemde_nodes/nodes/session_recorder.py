@@ -1,5 +1,6 @@
 """Session recorder: writes every topic of the session, as the serialized bytes DDS delivered, to a
-rosbag2-compatible MCAP bag, finalised on Ctrl-C / shutdown so the file is always complete. From
+rosbag2-compatible MCAP bag, finalised on Ctrl-C / shutdown so the file is always complete; killed (SIGKILL), it
+loses at most the last ``flush_interval_s`` of messages, and `probemde bag repair` finishes the file. From
 /robot_description and the joint states it also writes /tf_static and /tf (tf2_msgs has no Python wheel, so
 no node can publish them over DDS), so a bag viewer places the arms in 3D."""
 from __future__ import annotations
@@ -10,6 +11,7 @@ from rclpy.node import Node
 
 from probemde_core.bag import BagWriter
 from probemde_core.bag.tf import TF_TYPE, TransformStream
+from probemde_core.bag.writer import FLUSH_INTERVAL_S
 from probemde_core.contract import SESSION_RECORDER, TOPIC_TYPES
 from probemde_core.errors import ProbeMDEError
 
@@ -26,7 +28,10 @@ class SessionRecorder(Node):
         unknown = [t for t in chosen if t not in TOPIC_TYPES]
         if unknown:
             raise ValueError(f"cannot record unknown topic(s) {', '.join(unknown)}")
-        self.writer = BagWriter(path)
+        flush_s = declare(self, "flush_interval_s", FLUSH_INTERVAL_S,
+                          "seconds between writes of what was received to the bag file: what a killed recorder "
+                          "(SIGKILL) may lose; shorter makes more, smaller chunks", (0.05, 60.0))
+        self.writer = BagWriter(path, flush_interval_s=flush_s)
         self.count = 0
         self.transforms = TransformStream()
         for topic in chosen:

@@ -1,0 +1,50 @@
+"""node_util.Throttled: one log line per cause per interval, the repeats held back counted on the next line (a
+flood over DDS: tests/ros/test_foxglove.py)."""
+from probemde_nodes.node_util import Throttled
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_one_line_per_cause_per_interval_with_the_count_of_repeats():
+    lines: list[str] = []
+    clock = Clock()
+    warn = Throttled(lines.append, interval_s=5.0, clock=clock)
+    assert warn("ignoring image: 130x128 does not match camera info 128x128")
+    for k in range(37):                   # the same problem with other values, within the interval: held back
+        clock.t += 0.1
+        assert not warn(f"ignoring image: {k}x{k + 1} does not match camera info 128x128")
+    assert warn("ignoring image: encoding '32FC1' is not one of 'rgb8', 'bgr8'")    # another problem: its own line
+    assert not warn("ignoring image: encoding 'mono8' is not one of 'rgb8', 'bgr8'")
+    clock.t = 105.0
+    assert warn("ignoring image: 64x64 does not match camera info 128x128")
+    assert lines == ["ignoring image: 130x128 does not match camera info 128x128",
+                     "ignoring image: encoding '32FC1' is not one of 'rgb8', 'bgr8'",
+                     "ignoring image: 64x64 does not match camera info 128x128 (37 more in 5 s)"]
+    clock.t = 200.0                       # a quiet cause logs at once, with no count
+    assert warn("ignoring image: 1x1 does not match camera info 128x128")
+    assert lines[-1] == "ignoring image: 1x1 does not match camera info 128x128"
+
+
+def test_a_named_cause_groups_lines_of_any_text():
+    lines: list[str] = []
+    warn = Throttled(lines.append, clock=Clock())
+    assert warn("first", cause="peer")
+    assert not warn("a different text", cause="peer")
+    assert lines == ["first"]
+
+
+def test_the_causes_remembered_are_bounded():
+    lines: list[str] = []
+    warn = Throttled(lines.append, clock=Clock())
+    names = [f"field_{chr(97 + k // 26)}{chr(97 + k % 26)}" for k in range(Throttled.MAX_CAUSES + 50)]
+    for name in names:                    # distinct problems (no number or quote in them to mask)
+        warn(f"ignoring status: {name} is missing")
+    assert len(warn.causes) == Throttled.MAX_CAUSES and len(lines) == len(names)
+    assert not warn(f"ignoring status: {names[-1]} is missing")          # the newest is still throttled
+    assert warn(f"ignoring status: {names[0]} is missing")               # the oldest was forgotten
