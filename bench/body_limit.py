@@ -30,16 +30,21 @@ STRATEGY = "probemde"
 RETRIES = 2
 
 
-def rule_name(k: float | None, margin_m: float | None) -> str:
-    """The folder of one rule: 'config' for config/arm.yaml's safety as it is, else k<K> and, where it is not the
-    config's, m<margin in micrometres>."""
-    if k is None and margin_m is None:
+def rule_name(k: float | None, margin_m: float | None, free_radius_m: float | None = None,
+              unseen_m: float | None = None) -> str:
+    """The folder of one rule: 'config' for config/arm.yaml's safety as it is, else k<K> and, where they are not
+    the config's, m<margin>, f<free radius> and u<unseen clearance> (micrometres)."""
+    if k is None and margin_m is None and free_radius_m is None and unseen_m is None:
         return "config"
-    return ("k-config" if k is None else f"k{k:g}") + ("" if margin_m is None else f"_m{margin_m * 1e6:.0f}um")
+    return (("k-config" if k is None else f"k{k:g}") + ("" if margin_m is None else f"_m{margin_m * 1e6:.0f}um")
+            + ("" if free_radius_m is None else f"_f{free_radius_m * 1e6:.0f}um")
+            + ("" if unseen_m is None else f"_u{unseen_m * 1e6:.0f}um"))
 
 
-def rule_configs(k: float | None, margin_m: float | None) -> tuple:
-    """Both arms' configs with safety.body_margin_std = k and safety.body_margin_m = margin_m where given (None:
+def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float | None = None,
+                 unseen_m: float | None = None) -> tuple:
+    """Both arms' configs with safety.body_margin_std = k, safety.body_margin_m = margin_m,
+    safety.free_radius_m = free_radius_m and safety.unseen_clearance_m = unseen_m where given (None:
     config/arm.yaml's)."""
     from probemde_core.arm.config import load_arm_configs
 
@@ -48,6 +53,10 @@ def rule_configs(k: float | None, margin_m: float | None) -> tuple:
         over["safety.body_margin_std"] = float(k)
     if margin_m is not None:
         over["safety.body_margin_m"] = float(margin_m)
+    if free_radius_m is not None:
+        over["safety.free_radius_m"] = float(free_radius_m)
+    if unseen_m is not None:
+        over["safety.unseen_clearance_m"] = float(unseen_m)
     return tuple(c.replace(**over) if over else c for c in load_arm_configs())
 
 
@@ -61,6 +70,8 @@ def run_chunk(ensemble, seeds: list[int], split: str, cfgs: tuple, strategy: str
                               planner_config=with_arm_touch_options({}, [strategy]), retries=retries, jobs=jobs,
                               extra_config={"probe": "arm", "body_margin_std": cfgs[0].safety.body_margin_std,
                                             "body_margin_m": cfgs[0].safety.body_margin_m,
+                                            "free_radius_m": cfgs[0].safety.free_radius_m,
+                                            "unseen_clearance_m": cfgs[0].safety.unseen_clearance_m,
                                             "max_body_penetration_m": min(c.safety.max_body_penetration_m
                                                                           for c in cfgs)})
     return result.to_json()
@@ -75,15 +86,15 @@ def run(args: argparse.Namespace) -> int:
     bm.check_seeds(range(lo, hi), args.split)
     ensemble = Ensemble.load(args.weights or arm_touch_weights())
     for k in args.k:
-        folder = args.out / rule_name(k, args.margin_m)
+        folder = args.out / rule_name(k, args.margin_m, args.free_radius_m, args.unseen_m)
         folder.mkdir(parents=True, exist_ok=True)
         for a in range(lo, hi, args.chunk):
             b = min(a + args.chunk, hi)
             path = folder / f"chunk_{a}_{b}.json"
             if path.exists():
                 continue
-            doc = run_chunk(ensemble, list(range(a, b)), args.split, rule_configs(k, args.margin_m),
-                            args.strategy, args.retries, args.jobs)
+            cfgs = rule_configs(k, args.margin_m, args.free_radius_m, args.unseen_m)
+            doc = run_chunk(ensemble, list(range(a, b)), args.split, cfgs, args.strategy, args.retries, args.jobs)
             write_json(path, doc)
             press = doc["body_press"][args.strategy]
             print(f"{folder.name} {a}:{b}: {press['attempts']} attempts, deepest body press "
@@ -116,7 +127,9 @@ def summarise(docs: list[dict]) -> dict:
             "body_stops": stops.get("body", 0), "tip_stops": stops.get("tip", 0),
             "abs_rel_final": mean, "abs_rel_final_ci95": ci,
             "body_margin_std": docs[0]["config"]["body_margin_std"],
-            "body_margin_m": docs[0]["config"]["body_margin_m"]}
+            "body_margin_m": docs[0]["config"]["body_margin_m"],
+            "free_radius_m": docs[0]["config"].get("free_radius_m"),
+            "unseen_clearance_m": docs[0]["config"].get("unseen_clearance_m")}
 
 
 def report(args: argparse.Namespace) -> int:
@@ -173,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--k", type=_ks, default=[None],
                    help="comma-separated safety.body_margin_std values (default: config/arm.yaml's)")
     r.add_argument("--margin-m", type=float, default=None, help="safety.body_margin_m (default: config/arm.yaml)")
+    r.add_argument("--free-radius-m", type=float, default=None,
+                   help="safety.free_radius_m (default: config/arm.yaml)")
+    r.add_argument("--unseen-m", type=float, default=None,
+                   help="safety.unseen_clearance_m (default: config/arm.yaml)")
     r.add_argument("--out", type=Path, required=True, help="folder of the rules' chunk JSONs")
     r.add_argument("--chunk", type=int, default=5, help="scenes per chunk (default 5)")
     r.add_argument("--jobs", type=int, default=1, help="scenes at once (default 1)")

@@ -103,13 +103,17 @@ safety:
   max_body_penetration_m: 0.001
   body_margin_m: 0.0003
   # A predicted map's surface may lie nearer than predicted: the controller can check the body against the
-  # predicted depth less this many of the ensemble's standard deviations (arm/body.py checked_depth_m). 0: off;
-  # no k tried held the limit at a cost worth paying (docs/BENCHMARKS.md, "The tube body with predicted maps").
+  # predicted depth less this many of the ensemble's standard deviations (arm/body.py checked_depth_m). 0: off.
+  # No k tried holds the limit on held-out scenes at a cost worth paying: 2 held on validation but kept a third of
+  # the contacts and still failed on a test block (docs/BENCHMARKS.md, "The tube-body limit with predicted maps").
   body_margin_std: 0.0
   # Once the tip has crossed the ray deeper than max_penetration_m into the tissue the controller's map shows,
   # without a contact, the map is wrong there: the controller treats the crossed stretch of the ray and everything
   # within this distance of it as free when it checks the body (never with a true map: the tip cannot get there).
   free_radius_m: 0.002
+  # What the camera does not see may hold tissue: outside the view, a tube surface is checked as if the tissue lay
+  # this much nearer than the nearest surface the map shows (arm/body.py DepthMapTissue).
+  unseen_clearance_m: 0.0
 
 probing:
   min_depth_m: 0.002               # rays are traced from this depth on (nothing to feel at the lens)

@@ -5,7 +5,8 @@ import pytest
 
 from probemde_core.arm import arcs, workspace
 from probemde_core.arm.body import (NO_BODY_CHECK, DepthMapTissue, body_axis, body_penetration_m,
-                                    carved_penetration_m, controller_limit_m, decisive_distance_m, seen_tissue)
+                                    carved_penetration_m, controller_limit_m, decisive_distance_m, seen_tissue,
+                                    unseen_clearance_m)
 from probemde_core.arm.config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
 from probemde_core.arm.touch import ArmTouch
@@ -42,11 +43,29 @@ def test_depth_map_tissue_of_a_flat_wall_is_its_signed_distance():
         DepthMapTissue(cam, np.ones((10, 10)))
 
 
+def test_tissue_outside_the_view_is_assumed_unseen_clearance_nearer():
+    cam = PinholeCamera.from_fov(48, 48, 85.0)
+    depth = np.full((48, 48), 0.010)
+    plain, wary = DepthMapTissue(cam, depth), DepthMapTissue(cam, depth, unseen_m=0.001)
+    in_view = np.array([[0.0, 0.0, 0.008], [0.0, 0.0, 0.0115]])
+    np.testing.assert_array_equal(wary.signed_distance(in_view), plain.signed_distance(in_view))
+    beside = np.array([[0.0, 0.0105, 0.0095]])                # just past the view's edge, near the seen wall
+    assert not cam.contains(cam.project(beside)[0])[0]
+    np.testing.assert_allclose(wary.signed_distance(beside), plain.signed_distance(beside) - 0.001)
+    with pytest.raises(ValueError, match="unseen_m"):
+        DepthMapTissue(cam, depth, far_m=0.001, unseen_m=0.001)
+    cfg = load_arm_config()
+    with pytest.raises(ProbeMDEError, match="unseen_clearance_m"):
+        cfg.replace(**{"safety.unseen_clearance_m": -0.001})
+
+
 def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(monkeypatch):
     cfgs = load_arm_configs()
     frame = render_frame(AirwayScene.from_seed(VAL_SEEDS[0]), 48, 48)
     depth = np.asarray(frame.depth, dtype=np.float64)
-    full, capped = DepthMapTissue(frame.camera, depth), seen_tissue(frame.camera, depth, cfgs, std_m=None)
+    unseen = unseen_clearance_m(cfgs)
+    full = DepthMapTissue(frame.camera, depth, unseen_m=unseen)
+    capped = seen_tissue(frame.camera, depth, cfgs, std_m=None)
     cap = decisive_distance_m(cfgs)
     assert capped.far_m == cap < full.far_m
     for cfg in cfgs:
@@ -61,10 +80,11 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
         sd_full, sd_capped = full.signed_distance(tips), capped.signed_distance(tips)
         np.testing.assert_array_equal(sd_full < -cfg.safety.max_penetration_m,
                                       sd_capped < -cfg.safety.max_penetration_m)
-        near = np.abs(sd_full) < cap
+        near = np.abs(sd_full) < cap - unseen
         np.testing.assert_array_equal(sd_full[near], sd_capped[near])      # below the cap, the same distances
     capped_mask = reachability_mask(frame.camera, depth, cfgs)
-    monkeypatch.setattr(workspace, "seen_tissue", lambda camera, d, _cfgs, std_m: DepthMapTissue(camera, d))   # uncapped
+    monkeypatch.setattr(workspace, "seen_tissue",                                            # uncapped
+                        lambda camera, d, _cfgs, std_m: DepthMapTissue(camera, d, unseen_m=unseen))
     np.testing.assert_array_equal(reachability_mask(frame.camera, depth, cfgs), capped_mask)
 
 
@@ -125,6 +145,24 @@ def test_free_space_the_tip_crossed_is_carved_out_of_a_wrong_map():
     assert carved_penetration_m(near, radius, wall, ray, np.array([0.012]), 0.002)[0] < 0
     np.testing.assert_allclose(carved_penetration_m(far, radius, wall, ray, np.array([0.012]), 0.002),
                                body_penetration_m(far, radius, wall))
+
+
+def test_the_carving_ends_where_the_tip_went_furthest():
+    """The tip stopped at 12 mm: the free capsule (2 mm around the crossed stretch) ends there, so a body point
+    beside or beyond the stopping point lies outside it and presses as far as it is from the capsule plus its
+    radius; a point of the crossed stretch nearer the lens is freed."""
+    ray = np.array([0.0, 0.0, 1.0])
+    radius = np.array([0.0006])
+    wall = Plane(0.010)
+    end = np.array([0.0, 0.0, 0.010])                         # the capsule's axis ends 2 mm before the stop
+    for beside in ([0.001, 0.0, 0.012], [0.0005, 0.0, 0.0125]):
+        pts = np.array([[beside]])
+        outside = np.linalg.norm(pts[0, 0] - end) - 0.002
+        assert outside > 0
+        np.testing.assert_allclose(carved_penetration_m(pts, radius, wall, ray, np.array([0.012]), 0.002),
+                                   radius + outside)
+    assert carved_penetration_m(np.array([[[0.001, 0.0, 0.0105]]]), radius, wall, ray, np.array([0.012]),
+                                0.002)[0] < 0
 
 
 def test_body_limits_are_validated():

@@ -87,10 +87,13 @@ def test_a_reach_margin_keeps_every_target_reachable_in_the_shallower_prediction
 def test_safety_stops_of_a_trained_ensemble_are_counted_by_what_they_prevented():
     # the tiny test ensemble's depth keeps the tube bodies clear; the shipped arm-touch ensemble's does not on this
     # scene (validation: about a third of the arm's attempts end in a body stop), so the counts are not vacuous
+    # the check against its mean alone (safety.body_margin_std 0): the counts are under test, not the margin, which
+    # with this ensemble's spread refuses nearly every target
     ens = Ensemble.load("noise_aware", precision="fp32")
     seed = split_seed_ranges()["test"][0] + 1
+    cfgs = [c.replace(**{"safety.body_margin_std": 0.0}) for c in load_arm_configs()]
     scene = bm.run_scene(ens, seed, {"random": bm.make_planner("random")}, iterations=2, per_iteration=4,
-                         world=ArmWorld(seed=1), retries=2)
+                         world=ArmWorld(cfgs, seed=1), retries=2)
     run = scene.runs["random"]
     assert run.outcomes.get("safety_stop", 0) >= 3, run.outcomes
     assert sum(run.safety_stops.values()) == run.outcomes["safety_stop"]

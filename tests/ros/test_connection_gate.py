@@ -62,7 +62,8 @@ def test_the_gate_relays_caps_and_frees_a_slot(gate):
     while chunk := c.recv(4096):
         answer += chunk
     assert answer.startswith(b"HTTP/1.1 503 ") and b"max_clients" in answer, answer
-    assert len(refused) == 1 and refused[0].startswith("127.0.0.1:")
+    assert wait_until(lambda: len(refused) == 1), refused     # the gate's thread reports it after the close
+    assert refused[0].startswith("127.0.0.1:")
     a.close()                                          # a leaves: its slot frees, a new client is served
     assert wait_until(lambda: g.clients == 1 and left == [1])
     d = connect(g.port)

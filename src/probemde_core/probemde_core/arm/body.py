@@ -62,13 +62,14 @@ def body_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tissu
 
 def carved_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tissue, ray: np.ndarray,
                          free_to_m: np.ndarray, free_radius_m: float) -> np.ndarray:
-    """``body_penetration_m`` in ``tissue`` less what the tip has shown to be free: for pose b, the stretch of the unit
-    ``ray`` from the lens to ``free_to_m[b]`` (m), which the tip crossed without touching, and everything within
-    ``free_radius_m`` of it (a predicted surface that is wrong on the ray is wrong around it too)."""
+    """``body_penetration_m`` in ``tissue`` less what the tip has shown to be free: for pose b, the capsule of radius
+    ``free_radius_m`` around the stretch of the unit ``ray`` that the tip crossed without touching, from the lens
+    to ``free_to_m[b]`` (m). The capsule ends where the tip went furthest, never past it: the tissue the tip
+    stopped at lies there."""
     p = np.asarray(points_m, dtype=np.float64)
     sd = np.asarray(tissue.signed_distance(p.reshape(-1, 3)), dtype=np.float64).reshape(p.shape[:2])
     free_to = np.asarray(free_to_m, dtype=np.float64)[:, None]
-    along = np.clip(p @ ray, 0.0, free_to)                                               # (B, Q)
+    along = np.clip(p @ ray, 0.0, np.maximum(free_to - free_radius_m, 0.0))              # (B, Q)
     free = np.where(free_to > 0, free_radius_m - np.linalg.norm(p - along[..., None] * ray, axis=2), -np.inf)
     r = np.broadcast_to(np.asarray(radius_m, dtype=np.float64), sd.shape)
     return (r - np.maximum(sd, free)).max(axis=1)
@@ -82,7 +83,8 @@ def decisive_distance_m(cfgs: Sequence[ArmConfig]) -> float:
     for c in cfgs:
         limit = controller_limit_m(c)
         radius = max(c.outer.outer_diameter_m, c.inner.outer_diameter_m) / 2.0
-        out = max(out, radius - limit, limit, c.safety.max_body_penetration_m, c.safety.max_penetration_m)
+        out = max(out, radius - limit + c.safety.unseen_clearance_m, limit, c.safety.max_body_penetration_m,
+                  c.safety.max_penetration_m)
     return out + 0.25e-3
 
 
@@ -114,6 +116,12 @@ def body_margin_std(cfgs: Sequence[ArmConfig]) -> float:
     return max(c.safety.body_margin_std for c in cfgs)
 
 
+def unseen_clearance_m(cfgs: Sequence[ArmConfig]) -> float:
+    """How much nearer than the nearest seen surface these arms' controllers assume tissue outside the view (the
+    largest of their safety.unseen_clearance_m: they share one map)."""
+    return max(c.safety.unseen_clearance_m for c in cfgs)
+
+
 def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmConfig], *,
                 std_m: np.ndarray | None) -> "DepthMapTissue":
     """The tissue a depth map shows to these arms' controllers and reach masks (distances capped where no check
@@ -121,25 +129,28 @@ def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmCo
     checked safety.body_margin_std of them nearer, ``checked_depth_m``), or None for an exact map (rendered
     ground truth)."""
     return DepthMapTissue(camera, checked_depth_m(depth_m, std_m, body_margin_std(cfgs)),
-                          far_m=decisive_distance_m(cfgs))
+                          far_m=decisive_distance_m(cfgs), unseen_m=unseen_clearance_m(cfgs))
 
 
 class DepthMapTissue:
     """The tissue surface a depth map shows, as an approximate signed distance (m) in camera_optical.
 
     Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
-    distance); a point is inside (negative) when it projects into the image behind the surface there. What the
-    camera does not see (outside the view, behind occluders) counts as free: the check is only as good as the map.
+    distance); a point is inside (negative) when it projects into the image behind the surface there. A point
+    outside the view is ``unseen_m`` nearer the tissue than its distance to the nearest seen point (tissue the
+    camera does not see may lie there); behind occluders counts as free: the check is only as good as the map.
     Distances beyond ``far_m`` (default FAR_M) are reported as ``far_m``: the search is much faster, and the arms'
     checks need far less (``seen_tissue``).
     """
 
     FAR_M = 0.005
 
-    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray, far_m: float = FAR_M):
+    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray, far_m: float = FAR_M, unseen_m: float = 0.0):
         if not far_m > 0:
             raise ValueError(f"far_m must be positive, got {far_m}")
-        self.far_m = float(far_m)
+        if not 0 <= unseen_m < far_m:
+            raise ValueError(f"unseen_m must be in [0, far_m), got {unseen_m}")
+        self.far_m, self.unseen_m = float(far_m), float(unseen_m)
         depth = np.asarray(depth_m, dtype=np.float64)
         if depth.shape != (camera.height, camera.width):
             raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
@@ -171,7 +182,7 @@ class DepthMapTissue:
         rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.camera.height - 1)
         with np.errstate(invalid="ignore"):
             behind = inside & (p[:, 2] > self.depth[rows, cols])
-        return np.where(behind, -dist, dist)
+        return np.where(behind, -dist, np.where(inside, dist, dist - self.unseen_m))
 
 
 class NoBodyCheck:

@@ -84,6 +84,7 @@ class SafetyConfig:
     body_margin_m: float
     body_margin_std: float
     free_radius_m: float
+    unseen_clearance_m: float
 
 
 @dataclass(frozen=True)
@@ -413,6 +414,7 @@ def validate(cfg: ArmConfig) -> None:
     need(0 <= sf.body_margin_m <= 0.005, "safety.body_margin_m must be in [0, 0.005] m")
     need(0 <= sf.body_margin_std <= 10, "safety.body_margin_std must be in [0, 10]")
     need(0 <= sf.free_radius_m <= 0.005, "safety.free_radius_m must be in [0, 0.005] m")
+    need(0 <= sf.unseen_clearance_m <= 0.005, "safety.unseen_clearance_m must be in [0, 0.005] m")
     _, deepest = detection_band_m(cfg)
     need(s.debounce_samples * max_step_m(cfg) <= sf.max_advance_after_crossing_m,
          "the debounce needs more travel than safety.max_advance_after_crossing_m allows")

@@ -28,6 +28,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -56,8 +57,19 @@ from ..node_util import ERROR, OK, STATUS_READER_QOS, WARN, Diagnostics, Throttl
 REFUSED, CANCELLED = "refused", "cancelled"
 #: seconds between the steps of a batch (one probe each): the executor serves everything else in between
 STEP_PERIOD_S = 0.001
+#: predictions held in each map part's reader queue: a part of the prediction the targets were planned from must
+#: not be dropped while the process is busy (the MDE server and the planner may share it)
+MAP_QUEUE_DEPTH = 32
 #: how long targets wait for the planner status naming their prediction when none came since the last batch
 STATUS_GRACE_S = 0.5
+
+
+
+def map_qos(topic: str) -> QoSProfile:
+    """The contract's QoS of a map part's topic, with a reader queue deep enough that no part is lost."""
+    qos = topic_qos(topic)
+    return QoSProfile(history=qos.history, depth=MAP_QUEUE_DEPTH, reliability=qos.reliability,
+                      durability=qos.durability)
 
 
 class ArmDriver(Node):
@@ -125,9 +137,9 @@ class ArmDriver(Node):
                                  camera_reader_qos(TOPICS["camera_info"]))
         # the map's parts and the planner's status first: when they and targets wait together, the executor takes
         # them in this order, so the targets find the prediction they were planned from
-        self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_depth_info, topic_qos(TOPICS["depth_info"]))
-        self.create_subscription(Image, TOPICS["variance"], self.on_variance, topic_qos(TOPICS["variance"]))
-        self.create_subscription(Image, TOPICS["depth"], self.on_depth, topic_qos(TOPICS["depth"]))
+        self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_depth_info, map_qos(TOPICS["depth_info"]))
+        self.create_subscription(Image, TOPICS["variance"], self.on_variance, map_qos(TOPICS["variance"]))
+        self.create_subscription(Image, TOPICS["depth"], self.on_depth, map_qos(TOPICS["depth"]))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
         self.create_subscription(String, TOPICS["stop"], self.on_stop, topic_qos(TOPICS["stop"]))
