@@ -81,9 +81,18 @@ class Driver:
         return found()
 
     def arm_status(self) -> ArmStatus:
+        """The arm driver's last status (one must have come: wait with ``has_status`` first)."""
         records = [r for m in self.got["status"] for r in status_records(m, lambda e: None)
                    if isinstance(r, ArmStatus)]
+        assert records, "no arm driver status received"
         return records[-1]
+
+    def has_status(self, condition) -> bool:
+        """Whether an arm driver status has come and the last one meets ``condition`` (for ``wait``: the status
+        may still be on its way when the answer or the diagnostics are in)."""
+        records = [r for m in self.got["status"] for r in status_records(m, lambda e: None)
+                   if isinstance(r, ArmStatus)]
+        return bool(records) and bool(condition(records[-1]))
 
     def diagnosed(self, level: bytes, *words: str) -> bool:
         return any(st.level == level and all(w in st.message for w in words)
@@ -132,13 +141,13 @@ def test_an_invalid_or_stale_map_refuses_the_batch_with_its_reason(driver):
         assert contacts(answer) == 0, f"{name}: probed on an invalid map"
         assert driver.wait(lambda: driver.diagnosed(DiagnosticStatus.ERROR, "refused 2 target(s)", reason), 30), \
             (name, driver.messages())
-        assert driver.wait(lambda: driver.arm_status().outcome_counts.get("refused") == 2 * (k + 1), 30), \
+        assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts.get("refused") == 2 * (k + 1)), 30), \
             (name, driver.arm_status())
     assert driver.arm_status().probes == 0 and not driver.got["joints"], "a probe ran on an invalid map"
     assert "refusing 2 target(s): no valid tissue map" in driver.log.read_text()
     driver.plan(px, truth, 9000, 9001)                                 # a valid map: probing goes on
     assert contacts(driver.answer(9001)) >= 1, driver.log.read_text()[-3000:]
-    assert driver.wait(lambda: driver.arm_status().probes == 2, 30), driver.arm_status()
+    assert driver.wait(lambda: driver.has_status(lambda s: s.probes == 2), 30), driver.arm_status()
 
 
 def test_an_oversized_batch_is_refused_whole(driver):
@@ -146,7 +155,7 @@ def test_an_oversized_batch_is_refused_whole(driver):
     assert contacts(driver.answer(501, 60)) == 0
     assert driver.wait(lambda: driver.diagnosed(DiagnosticStatus.ERROR, f"{MAX_TARGETS + 1} targets in one batch",
                                                 f"max_targets_per_batch: {MAX_TARGETS}"), 30), driver.messages()
-    assert driver.wait(lambda: driver.arm_status().outcome_counts.get("refused") == MAX_TARGETS + 1, 30)
+    assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts.get("refused") == MAX_TARGETS + 1), 30)
     assert not driver.got["joints"]
 
 
@@ -165,14 +174,14 @@ def test_a_long_batch_answers_its_parameter_services_and_stops_on_request(driver
 
     driver.publish_targets(driver.reachable(n, seed=2), 702)                  # a newer batch
     first = driver.answer(701, 60)
-    assert driver.wait(lambda: driver.arm_status().outcome_counts.get("cancelled", 0) > 0, 30)
+    assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts.get("cancelled", 0) > 0), 30)
     cancelled = driver.arm_status().outcome_counts["cancelled"]
     assert 0 < cancelled < n
-    assert driver.wait(lambda: driver.arm_status().probes > n - cancelled, 120)   # the newer batch probes
+    assert driver.wait(lambda: driver.has_status(lambda s: s.probes > n - cancelled), 120)   # the newer batch probes
     assert driver.arm_status().phase == PHASE_PROBING
     driver.stop.publish(String(data="test"))
     second = driver.answer(702, 60)
-    assert driver.wait(lambda: driver.arm_status().outcome_counts["cancelled"] > cancelled, 30), \
+    assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts["cancelled"] > cancelled), 30), \
         driver.log.read_text()[-3000:]
     status = driver.arm_status()
     assert status.probes < 2 * n and status.probes + status.outcome_counts["cancelled"] == 2 * n
