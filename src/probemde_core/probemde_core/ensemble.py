@@ -32,7 +32,7 @@ from .sparse import sparse_map
 from .unet import DepthUNet, GroupedUNet
 
 #: The shipped ensemble loaded when none is named (also by the name 'default'): the 128x128 `standard` profile
-#: since 2026-12-22 (it beat the 64x64 `cpu` ensemble, the default before, on held-out scenes: docs/MODEL_CARD.md).
+#: (it beat the 64x64 `cpu` ensemble on held-out scenes: docs/MODEL_CARD.md).
 DEFAULT_ENSEMBLE = "standard"
 #: Where the shipped default ensemble lives (package data of probemde_core).
 DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights" / DEFAULT_ENSEMBLE
@@ -60,10 +60,9 @@ def default_weights_dir() -> Path:
 
 
 #: Ensembles shipped in the package, loadable by name (docs/MODEL_CARD.md): the default (`standard`, 128x128);
-#: `standard_noise`, the default fine-tuned on touches with the arm's measured noise; `cpu`, the 64x64 one (the
-#: default until 2026-12-22); the paper's recipe (K = 3, scale-invariant loss, U = the members' spread) at the cpu
+#: `standard_noise`, the default fine-tuned on touches with the arm's measured noise; `cpu`, the 64x64 one; the paper's recipe (K = 3, scale-invariant loss, U = the members' spread) at the cpu
 #: profile's size, for the reproduction of Table I; and noise_aware, the cpu profile trained on touches with the
-#: arm's measured noise (the one for arm touches until 2026-12-22). 'default' names DEFAULT_ENSEMBLE.
+#: arm's measured noise. 'default' names DEFAULT_ENSEMBLE.
 SHIPPED_ENSEMBLES = ("default", DEFAULT_ENSEMBLE, "standard_noise", "cpu", "cpu_si", "noise_aware")
 #: The shipped ensemble for touches an arm measures (the session, `probemde benchmark --probe arm`, the exhaustive
 #: replay): fine-tuned on touches with the simulated arm's measured noise, it beats the 64x64 noise_aware there

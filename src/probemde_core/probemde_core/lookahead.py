@@ -47,9 +47,8 @@ class LookaheadPlanner(_BasePlanner):
     Defaults: candidates=16, hallucination='mean', objective='u_total', rescore=0, exclusion_radius=0.15 (image
     units, as the SVGD planners): the best AbsRel at 25 probes on validation scenes 100000-100029 among the
     variants within ~10x ProbeMDE's planning time at 64x64 (16 forwards per iteration; 'members' costs K times
-    more). relative=True since the 128x128 default ensemble (2026-12-22; 50 validation scenes: -4.9 % AbsRel
-    against spaced_random, where U in m² gave -2.1 % and 32 candidates or 'u_free' did no better; with the 64x64
-    ensemble relative had been 6.5 % worse); the arms' touches pin it (planners.ARM_TOUCH_OPTIONS).
+    more). relative=True with the 128x128 default ensemble, chosen on validation scenes (docs/BENCHMARKS.md); the
+    arms' touches pin it (planners.ARM_TOUCH_OPTIONS).
     ``last_candidates`` (C, 2) and ``last_scores`` (C,) keep the pool and its first scores of the last select.
     """
 

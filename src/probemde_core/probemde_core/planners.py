@@ -317,7 +317,7 @@ class SteinPlanner(_BasePlanner):
 
 #: planner options for touches the simulated or real arms measure (`probemde benchmark --probe arm`, the live
 #: session), chosen on validation scenes with the arms (docs/BENCHMARKS.md) and kept whatever the defaults for
-#: ideal touches are (look-ahead's relative objective became the default too on 2026-12-22)
+#: ideal touches are (look-ahead's relative objective is the default for those too)
 ARM_TOUCH_OPTIONS: dict[str, dict] = {"lookahead": {"relative": True}}
 
 

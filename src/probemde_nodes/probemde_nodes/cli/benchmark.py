@@ -60,7 +60,7 @@ def register(subparsers) -> None:
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
                    help="ensemble directory written by `probemde train`, or a shipped one by name: 'default' "
                         "(= 'standard', 128x128), 'standard_noise' (128x128, fine-tuned on arm-like noisy touches), "
-                        "'cpu' (64x64, the default until 2026-12-22), 'cpu_si' (the paper's recipe at 64x64: K=3, "
+                        "'cpu' (64x64), 'cpu_si' (the paper's recipe at 64x64: K=3, "
                         "scale-invariant loss) or 'noise_aware' (64x64, trained on arm-like noisy touches; "
                         "docs/MODEL_CARD.md) (default: 'default' with --probe gt, 'standard_noise' with --probe arm)")
     p.add_argument("--seeds", metavar="A:B", type=seed_range, default=None,
