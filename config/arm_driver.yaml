@@ -16,3 +16,6 @@ arm_driver:
     map_max_depth_m: 0.5
     map_max_age_s: 30.0        # its stamp at most this far from the targets'; targets wait at most this long for
                                # the prediction they were planned from
+    map_max_touch_residual: 0.25  # the MDE server's sanity figure of the map, where its status gives one: median
+                                  # |ln predicted - ln touched depth| over the touched pixels
+    map_max_u_ratio: 1.5          # its U_total over that of the same image without touches

@@ -6,6 +6,8 @@
 #     probemde generate --out data/standard --scenes 500 --views 4 --resolution 128
 #     probemde train --data data/standard --out out/standard --profile standard --threads 1
 #     (two cores: add --models member_0,member_1 on one and --models member_2,rgb_only on the other)
+# The shipped `standard` ensemble was then fine-tuned with --dense-clusters 0.25 (dense clusters of touches, issue 37;
+# docs/MODEL_CARD.md); training from scratch, add --dense-clusters to get such sets from the start.
 name: standard
 resolution: [128, 128]
 model:

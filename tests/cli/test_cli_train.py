@@ -32,9 +32,11 @@ def test_cli_train_refuses_a_negative_save_interval(tmp_path, capsys):
     assert "--save-every" in err and "Traceback" not in err
 
 
-def test_cli_train_refuses_a_share_of_reach_touches_outside_0_to_1(tmp_path, capsys):
+@pytest.mark.parametrize("flag", ["--reach-touches", "--dense-clusters"])
+def test_cli_train_refuses_a_share_of_touch_sets_outside_0_to_1(tmp_path, capsys, flag):
     with pytest.raises(SystemExit) as exc:
-        main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o"), "--reach-touches", "1.5"])
+        main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o"), flag, "1.5"])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "--reach-touches" in err and "from 0 to 1" in err and "Traceback" not in err
+    assert flag in err and "from 0 to 1" in err and "Traceback" not in err
+

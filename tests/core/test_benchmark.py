@@ -1,6 +1,7 @@
 """The simulated benchmark end to end on 2 tiny test scenes with a small randomly initialised ensemble.
 
 `probemde benchmark` (the CLI over the same ensemble) is tested in tests/cli/test_cli_benchmark.py."""
+import dataclasses
 import json
 import math
 import sys
@@ -220,6 +221,17 @@ def test_markdown_and_figures(result, tmp_path):
         plot_scene_figure(res.scenes[1], tmp_path / "x.png")
     with pytest.raises(ValueError, match="no simulated probing seconds"):      # ideal touches take no time
         plot_metrics_vs_seconds({"ideal": doc}, tmp_path / "s.png")
+
+
+def test_fig4_names_the_split_its_scene_came_from(result):
+    from probemde_core.benchmark_figures import scene_figure_title, scene_split
+
+    scene = result[0].scenes[0]
+    assert scene_split(scene.seed) == "test" and scene_split(100001) == "val" and scene_split(150000) is None
+    assert f"on test scene {scene.seed}: AbsRel" in scene_figure_title(scene, "probemde")
+    assert f"on validation scene {scene.seed}:" in scene_figure_title(scene, "probemde", "val")   # as the CLI says
+    title = scene_figure_title(dataclasses.replace(scene, seed=100001), "probemde")     # a val seed, no split given
+    assert "on validation scene 100001" in title and "test scene" not in title
 
 
 def test_touch_callable_can_fail_and_move_points(weights, frames):

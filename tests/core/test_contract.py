@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from probemde_core import contract as c
 from probemde_core.camera import PinholeCamera
+from probemde_core.map_sanity import MapSanity, MapSanityLimits
 from probemde_core.messages import camera_from_info, status_records
 
 # ----------------------------------------------------------------------------- topics and names
@@ -88,8 +89,14 @@ def server_status(draw):
                                          draw(st.booleans()))
     old = {"image_stamp_ns": stamp, "measurements": n, "measurements_stamp_ns": mstamp, "u_total": f"{u:.6e}",
            "predict_ms": f"{ms if computed else 0.0:.1f}", "computed": computed}
+    sanity = {}
+    if draw(st.booleans()):                # a status from before the map-sanity figure was published has none
+        residual = st.floats(0.0, 1e3, allow_nan=False)
+        sanity = {"touch_residual_median": draw(residual), "touch_residual_max": draw(residual),
+                  "u_ratio": draw(st.floats(0.0, 1e12, allow_nan=False))}
+        old.update({k: f"{v:.4f}" for k, v in sanity.items()})
     rec = c.ServerStatus(image_stamp_ns=stamp, measurements=n, measurements_stamp_ns=mstamp, u_total=u,
-                         predict_ms=ms if computed else 0.0, computed=computed)
+                         predict_ms=ms if computed else 0.0, computed=computed, **sanity)
     return rec, "predicted", legacy(old)
 
 
@@ -138,7 +145,7 @@ any_status = st.one_of(scene_status(), server_status(), planner_status(), arm_st
 
 #: float fields and the format they are published in
 FLOAT_FORMATS = {"u_total": ".6e", "predict_ms": ".1f", "planner_ms_total": ".2f", "simulated_s": ".2f",
-                 "compute_s": ".3f"}
+                 "compute_s": ".3f", "touch_residual_median": ".4f", "touch_residual_max": ".4f", "u_ratio": ".4f"}
 
 
 def as_published(rec: c.StatusRecord) -> c.StatusRecord:
@@ -176,6 +183,25 @@ def test_unknown_keys_are_ignored(case, extra):
     assert c.decode_status(name, phase, {**extra, **values}) == c.decode_status(name, phase, values)
 
 
+#: the MDE server's map-sanity keys: optional, as a status from before them has none
+SANITY_KEYS = (c.KEY_TOUCH_RESIDUAL_MEDIAN, c.KEY_TOUCH_RESIDUAL_MAX, c.KEY_U_RATIO)
+
+
+def test_a_server_status_carries_its_map_sanity_figure_and_one_from_before_it_still_parses():
+    old = {"image_stamp_ns": "5", "measurements": "3", "measurements_stamp_ns": "4", "u_total": "1.000000e-06",
+           "predict_ms": "12.0", "computed": "True"}
+    before = c.decode_status("probemde/mde_server", "predicted", old)
+    assert before.sanity is None and before.u_ratio is None and list(before.values()) == list(old)
+    now = c.decode_status("probemde/mde_server", "predicted", {**old, "touch_residual_median": "0.0312",
+                                                                "touch_residual_max": "0.2000", "u_ratio": "2.5000"})
+    assert now.sanity == MapSanity(0.0312, 0.2, 2.5)
+    assert list(now.values())[-3:] == list(SANITY_KEYS) and now.values()["u_ratio"] == "2.5000"
+    assert "max_u_ratio 1.5" in now.sanity.problem(MapSanityLimits())
+    assert c.STATUS_KEYS[c.MDE_SERVER][-3:] == SANITY_KEYS
+    with pytest.raises(c.StatusError, match="'u_ratio' = 'high' is not a number"):
+        c.decode_status("probemde/mde_server", "predicted", {**old, "u_ratio": "high"})
+
+
 def test_outcome_counts_keep_the_arm_order():
     rec = c.ArmStatus(phase="idle", probes=3, contacts=2, simulated_s=1.0, compute_s=0.1,
                       outcomes={"miss": 1, "contact": 2})
@@ -191,7 +217,7 @@ FREE_TEXT = {"strategy", "reason"}
 
 def required_keys(rec: c.StatusRecord) -> list[str]:
     name, phase, values = c.encode_status(rec)
-    optional = {"grid_points"} | {k for k in values if k.startswith(c.OUTCOME_PREFIX)}
+    optional = {"grid_points", *SANITY_KEYS} | {k for k in values if k.startswith(c.OUTCOME_PREFIX)}
     return [k for k in values if k not in optional]
 
 

@@ -3,6 +3,8 @@ import numpy as np
 import pytest
 
 from probemde_core import sparse
+from probemde_core.errors import ProbeMDEError
+from probemde_core.training.profile import settings_from_profile
 
 
 def _depth(h=32, w=40, invalid_frac=0.3, seed=0):
@@ -79,6 +81,39 @@ def test_training_sets_include_empty_then_strategies_at_varying_density():
     assert len({len(s) for s in sets[1:]}) > 3  # densities vary
     again = sparse.draw_training_indices(d, 10, np.random.default_rng(3), DENSITY, n_empty=1)
     assert all(np.array_equal(a, b) for a, b in zip(sets, again))
+
+
+def _max_within(d_shape, flat, radius_px=5.0):
+    v, u = np.divmod(flat, d_shape[1])
+    pair = np.hypot(u[:, None] - u[None, :], v[:, None] - v[None, :])
+    return int((pair <= radius_px).sum(axis=1).max())
+
+
+def test_dense_cluster_sets_pack_many_touches_within_a_few_pixels_and_q0_keeps_the_old_draws():
+    d = _depth(128, 128, invalid_frac=0.05)
+    plain = sparse.draw_training_indices(d, 10, np.random.default_rng(3), DENSITY)
+    off = sparse.draw_training_indices(d, 10, np.random.default_rng(3), {**DENSITY, "dense_cluster_probability": 0.0})
+    assert all(np.array_equal(a, b) for a, b in zip(plain, off))          # q = 0: the draws of old profiles
+    rng = np.random.default_rng(0)
+    dense = [sparse.draw_training_indices(d, 10, rng, {**DENSITY, "dense_cluster_probability": 1.0})
+             for _ in range(20)]
+    sets = [s for image in dense for s in image[1:]]
+    assert all(_flat_valid(d, s) and len(np.unique(s)) == len(s) for s in sets)
+    packed = [_max_within(d.shape, s) for s in sets]
+    assert np.median(packed) >= 8 and max(packed) >= 25                     # greedy planners: 25 within 5 px
+    assert max(_max_within(d.shape, s) for s in plain[1:]) < max(packed)
+    with pytest.raises(ProbeMDEError, match="dense clusters must be in"):
+        settings_from_profile("cpu", dense_cluster_probability=1.5)
+
+
+def test_disc_indices_draws_distinct_valid_pixels_inside_the_disc():
+    d = _depth(40, 40, invalid_frac=0.2)
+    flat = sparse.disc_indices(d, (20, 15), 25, 5.0, np.random.default_rng(1))
+    v, u = np.divmod(flat, 40)
+    assert len(flat) == 25 and len(np.unique(flat)) == 25 and _flat_valid(d, flat)
+    assert np.all(np.hypot(u - 20, v - 15) <= 5.0)
+    everything = sparse.disc_indices(d, (20, 15), 10_000, 2.0, np.random.default_rng(1))
+    assert 0 < len(everything) <= 13                                         # no more than the disc holds
 
 
 def test_sparse_map_encodes_depth_scaled_with_minus_one_elsewhere():

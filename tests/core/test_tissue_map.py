@@ -18,6 +18,7 @@ from probemde_core.arm.touch import ArmTouch, iter_probe_batch, probe_batch, vis
 from probemde_core.arm.workspace import assign_arms, reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
+from probemde_core.map_sanity import MapSanity
 from probemde_core.render import render_frame
 from probemde_core.scene import AirwayScene
 
@@ -89,6 +90,32 @@ def test_limits_must_be_sensible():
                 {"max_age_s": float("inf")}):
         with pytest.raises(ProbeMDEError, match="tissue map"):
             TissueMapLimits(**bad)
+    with pytest.raises(ProbeMDEError, match="max_u_ratio must be positive"):
+        TissueMapLimits(max_u_ratio=-1.0)
+
+
+def test_a_map_whose_server_sanity_figure_fails_a_limit_is_refused(world):
+    """The MDE server's figure for the map's stamp, where it came: a map within the limits passes, one beyond
+    either is refused naming the figure and the limit; a map without a figure is judged on the rest."""
+    scene, frame = world
+    assert problem(frame, sanity=MapSanity(0.05, 0.6, 0.3)) is None
+    assert problem(frame, sanity=None) is None
+    reason = problem(frame, sanity=MapSanity(0.4, 0.6, 0.3))
+    assert "sanity figure fails" in reason and "touch residual 0.4" in reason and "max_touch_residual 0.25" in reason
+    assert "max_u_ratio 1.5" in problem(frame, sanity=MapSanity(0.05, 0.1, 2.0))
+    tight = TissueMapLimits(max_touch_residual=0.01)
+    assert "max_touch_residual 0.01" in tissue_map_problem(frame.depth, np.zeros_like(frame.depth), frame.camera,
+                                                           0, 0, tight, sanity=MapSanity(0.05, 0.1, 0.3))
+    maps = TissueMaps()
+    maps.add(5 * S, depth_m=np.ones((2, 2)), variance_m2=np.zeros((2, 2)))
+    assert not maps.sanity_may_come(maps.maps[5 * S])               # no server has published a figure
+    maps.add(6 * S, sanity=MapSanity(0.05, 0.1, 2.0))               # the server's status comes first
+    assert maps.sanity_may_come(maps.maps[5 * S])                   # now a map's figure may be on its way
+    assert maps.select(7 * S)[0].stamp_ns == 5 * S                  # a figure alone is no map
+    maps.add(6 * S, depth_m=np.asarray(frame.depth, np.float64), variance_m2=np.zeros((RES, RES)))
+    m, _ = maps.select(7 * S)
+    assert m.stamp_ns == 6 * S and not maps.sanity_may_come(m)
+    assert "max_u_ratio" in m.problem(frame.camera, 7 * S, LIMITS)
 
 
 def test_maps_pair_depth_and_variance_by_stamp_and_follow_the_planners_prediction():

@@ -1,5 +1,6 @@
 """The arm driver over real DDS never trusts a tissue map it should not, and its work is bounded: an invalid map
-(all-NaN, all-zero, negative, wrong size, stale) refuses the batch with the reason, so does an oversized batch;
+(all-NaN, all-zero, negative, wrong size, stale, or one whose MDE server status gives a sanity figure beyond the
+driver's limits) refuses the batch with the reason, so does an oversized batch;
 a stop message or a newer batch cancels a long batch between probes and the driver answers it; its parameter
 services answer while it probes."""
 import numpy as np
@@ -11,7 +12,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import String
 
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.contract import PHASE_PROBING, TOPICS, ArmStatus, PlannerStatus
+from probemde_core.contract import PHASE_PROBING, TOPICS, ArmStatus, PlannerStatus, ServerStatus
 from probemde_core.messages import status_records
 from probemde_core.render import render_frame
 from probemde_core.scene import AirwayScene
@@ -28,11 +29,12 @@ MAX_TARGETS = 40
 class Driver:
     """A scene publisher and an arm driver, and a test node that feeds maps and targets and records the answers."""
 
-    def __init__(self, graph: Graph, tmp_path):
+    def __init__(self, graph: Graph, tmp_path, *params: str):
         self.graph = graph
         self.procs = (start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0",
                                  f"seed:={SCENE}"),
-                      start_node("arm_driver", tmp_path, "trace_samples:=2", f"max_targets_per_batch:={MAX_TARGETS}"))
+                      start_node("arm_driver", tmp_path, "trace_samples:=2", f"max_targets_per_batch:={MAX_TARGETS}",
+                                 *params))
         self.log = tmp_path / "arm_driver.log"
         node = self.node = graph.node("failsafe_probe")
         self.got = {"measurements": [], "diagnostics": [], "status": [], "joints": [], "info": []}
@@ -60,12 +62,24 @@ class Driver:
         self.variance.publish(cv.numpy_to_image(var.astype(np.float32), "32FC1", hdr))
         self.depth.publish(cv.numpy_to_image(depth.astype(np.float32), "32FC1", hdr))
 
-    def plan(self, pixels: np.ndarray, depth: np.ndarray, map_sec: int, targets_sec: int) -> None:
+    def plan(self, pixels: np.ndarray, depth: np.ndarray, map_sec: int, targets_sec: int,
+             sanity: tuple[float, float, float] | None = None) -> None:
         """As the planner and the MDE server do: a planner status naming the prediction (stamp ``map_sec``) the
-        targets are planned from, the targets, and that prediction's map (last: the driver waits for it)."""
+        targets are planned from, with ``sanity`` the server's status of that prediction and its figure (touch
+        residual median, max, U ratio) in the same message, the targets, and that prediction's map (last: the
+        driver waits for it)."""
         planned = PlannerStatus(phase=PHASE_PROBING, strategy="random", iteration=1, planner_ms_total=0.0, budget=100,
                                 probes=0, measurements=0, prediction_stamp_ns=map_sec * 10**9, u_total=0.0)
-        self.planner.publish(cv.status_message(Time(sec=targets_sec), planned))
+        msg = cv.status_message(Time(sec=targets_sec), planned)
+        if sanity is not None:
+            served = ServerStatus(image_stamp_ns=map_sec * 10**9, measurements=25, measurements_stamp_ns=1,
+                                  u_total=1e-6, predict_ms=1.0, computed=True, touch_residual_median=sanity[0],
+                                  touch_residual_max=sanity[1], u_ratio=sanity[2])
+            msg.status += cv.status_message(Time(sec=targets_sec), served).status
+        self.planner.publish(msg)
+        if sanity is not None:                 # the server's status goes out before its maps
+            assert self.wait(lambda: any(m.header.stamp.sec == targets_sec and len(m.status) == 2
+                                         for m in self.got["status"]), 30)
         self.publish_targets(pixels, targets_sec)
         self.publish_map(depth, map_sec)
 
@@ -119,6 +133,25 @@ def driver(tmp_path):
         if d is not None:
             stop(*d.procs)
         graph.close()
+
+
+@pytest.fixture()
+def strict_driver(tmp_path):
+    """An arm driver whose touch-residual limit a normal prediction's figure exceeds."""
+    isolate_domain()
+    graph = Graph()
+    d = None
+    try:
+        d = Driver(graph, tmp_path, f"map_max_touch_residual:={STRICT_RESIDUAL}")
+        yield d
+    finally:
+        if d is not None:
+            stop(*d.procs)
+        graph.close()
+
+
+#: the strict driver's map_max_touch_residual: below a normal prediction's median touch residual
+STRICT_RESIDUAL = 0.01
 
 
 def contacts(msg) -> int:
@@ -187,3 +220,22 @@ def test_a_long_batch_answers_its_parameter_services_and_stops_on_request(driver
     assert status.probes < 2 * n and status.probes + status.outcome_counts["cancelled"] == 2 * n
     assert contacts(second) >= contacts(first)                     # all contacts so far, none lost
     assert "stopped on /probemde/stop (test)" in driver.log.read_text()
+
+
+def test_a_map_whose_server_sanity_figure_exceeds_a_limit_refuses_the_batch(strict_driver):
+    """The MDE server's status for the map's stamp carries its sanity figure: one beyond the driver's limits (a
+    normal figure against a tiny map_max_touch_residual; a U ratio beyond the default map_max_u_ratio) refuses the
+    batch with the figure and the limit, a figure within them lets it probe."""
+    driver, truth, px = strict_driver, strict_driver.truth, strict_driver.reachable(2)
+    cases = [((0.03, 0.2, 0.3), f"max_touch_residual {STRICT_RESIDUAL:g}"), ((0.005, 0.2, 3.0), "max_u_ratio 1.5")]
+    for k, (sanity, reason) in enumerate(cases):
+        sec = 1000 * (k + 1)
+        driver.plan(px, truth, sec, sec + 1, sanity)
+        assert contacts(driver.answer(sec + 1)) == 0, f"{sanity}: probed on a map that fails its sanity figure"
+        assert driver.wait(lambda: driver.diagnosed(DiagnosticStatus.ERROR, "refused 2 target(s)", "sanity figure",
+                                                    reason), 30), (sanity, driver.messages())
+        assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts.get("refused") == 2 * (k + 1)), 30)
+    assert not driver.got["joints"], "a probe ran on a refused map"
+    driver.plan(px, truth, 9000, 9001, (0.005, 0.2, 0.3))               # within the limits: probing goes on
+    assert contacts(driver.answer(9001)) >= 1, driver.log.read_text()[-3000:]
+    assert driver.wait(lambda: driver.has_status(lambda s: s.probes == 2), 30), driver.arm_status()

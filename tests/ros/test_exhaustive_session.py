@@ -29,7 +29,8 @@ from rosgraph import isolate_domain
 
 @pytest.fixture(scope="module")
 def weights(tmp_path_factory):
-    return tiny_ensemble(tmp_path_factory.mktemp("ens") / "tiny", resolution=(32, 32))
+    """A tiny ensemble at the recording ensemble's size, for the offline replay."""
+    return tiny_ensemble(tmp_path_factory.mktemp("ens") / "tiny", resolution=(64, 64))
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +51,14 @@ def test_a_lab_recorded_bag_is_read_back_exactly(tmp_path, frame):
 # ----------------------------------------------------------------------------- end to end over DDS
 
 @pytest.fixture(scope="module")
-def exhaustive_session(tmp_path_factory, weights):
+def exhaustive_session(tmp_path_factory):
+    """The session runs a trained ensemble (the shipped 64x64 one): the arm driver refuses a map that disagrees with
+    its own touches (docs/SAFETY.md), as a random tiny ensemble's map after the first batch does."""
     isolate_domain()
     out = tmp_path_factory.mktemp("exhaustive")
     env = {**os.environ, "PROBEMDE_NO_PROGRESS": "1"}
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", str(SEED), "--out", str(out),
-           "--weights", str(weights), "--exhaustive", "64", "--exhaustive-batch", "32", "--camera-size", "64x64",
+           "--weights", "cpu", "--exhaustive", "64", "--exhaustive-batch", "32", "--camera-size", "64x64",
            "--timeout", "300"]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -34,7 +34,7 @@ PER_TOPIC = 120
 #: one status of every node, with plausible values: the bases of the status value mutants
 STATUSES = (ScenePublisherStatus(seed=200001, view=0, width=64, height=64),
             ServerStatus(image_stamp_ns=5, measurements=3, measurements_stamp_ns=4, u_total=1e-6, predict_ms=12.0,
-                         computed=True),
+                         computed=True, touch_residual_median=0.03, touch_residual_max=0.2, u_ratio=0.4),
             PlannerStatus(phase="done", strategy="random", iteration=1, planner_ms_total=3.0, budget=5, probes=5,
                           measurements=5, prediction_stamp_ns=5, u_total=1e-6, grid_points=9, reason="budget"),
             ArmStatus(phase="idle", probes=5, contacts=4, simulated_s=2.5, compute_s=0.5,

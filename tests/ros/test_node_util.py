@@ -1,5 +1,5 @@
-"""node_util.Throttled: one log line per cause per interval, the repeats held back counted on the next line (a
-flood over DDS: tests/ros/test_foxglove.py)."""
+"""node_util: Throttled, one log line per cause per interval, the repeats held back counted on the next line (a
+flood over DDS: tests/ros/test_foxglove.py); a stop signal in a finaliser prints no traceback."""
 from probemde_nodes.node_util import Throttled
 
 
@@ -48,3 +48,26 @@ def test_the_causes_remembered_are_bounded():
     assert len(warn.causes) == Throttled.MAX_CAUSES and len(lines) == len(names)
     assert not warn(f"ignoring status: {names[-1]} is missing")          # the newest is still throttled
     assert warn(f"ignoring status: {names[0]} is missing")               # the oldest was forgotten
+
+
+class _RaisesInFinaliser:
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+    def __del__(self) -> None:
+        raise self.exc
+
+
+def test_an_interrupt_in_a_finaliser_during_a_stop_prints_no_traceback_but_other_errors_still_do(capsys,
+                                                                                                monkeypatch):
+    import sys
+
+    from probemde_nodes.node_util import _drop_interrupts_in_finalisers
+    monkeypatch.setattr(sys, "unraisablehook", _drop_interrupts_in_finalisers)
+    obj = _RaisesInFinaliser(KeyboardInterrupt())       # a SIGINT landing in rclpy's Future.__del__, say
+    del obj
+    assert capsys.readouterr().err == ""
+    obj = _RaisesInFinaliser(ValueError("a real bug in a finaliser"))
+    del obj
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "a real bug in a finaliser" in err

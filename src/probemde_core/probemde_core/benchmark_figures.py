@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .benchmark_report import LABELS, MM_METRICS
+from .config import split_seed_ranges
 from .io_utils import atomic_write
 
 COLOURS = {"random": "#7f7f7f", "greedy_variance": "#1f77b4", "stein_variance": "#17becf",
@@ -148,11 +149,33 @@ def plot_calibration(doc: dict[str, Any], path: str | os.PathLike) -> None:
     _save(fig, path)
 
 
-def plot_scene_figure(scene: Any, path: str | os.PathLike, strategy: str = "probemde") -> None:
+#: how Fig. 4's title names a scene's split (config/dataset.yaml seed_ranges)
+SPLIT_WORDS = {"train": "training", "val": "validation", "test": "test"}
+
+
+def scene_split(seed: int) -> str | None:
+    """The split whose seed range holds ``seed`` (config/dataset.yaml), or None when none does."""
+    return next((name for name, (lo, hi) in split_seed_ranges().items() if lo <= int(seed) < hi), None)
+
+
+def scene_figure_title(scene: Any, strategy: str, split: str | None = None) -> str:
+    """Fig. 4's title: the planner, the scene with the split it came from (``split``, else the one whose seed range
+    holds it), and its AbsRel and RMSE before and after probing."""
+    run = scene.runs[strategy]
+    split = split or scene_split(scene.seed)
+    where = f"{SPLIT_WORDS.get(split, split)} scene" if split else "scene"
+    m0, m1 = run.metrics[0], run.metrics[-1]
+    return (f"{LABELS.get(strategy, strategy)} on {where} {scene.seed}: AbsRel {m0['abs_rel']:.3f} -> "
+            f"{m1['abs_rel']:.3f}, RMSE {m0['rmse'] * 1e3:.2f} -> {m1['rmse'] * 1e3:.2f} mm")
+
+
+def plot_scene_figure(scene: Any, path: str | os.PathLike, strategy: str = "probemde",
+                      split: str | None = None) -> None:
     """The paper's Fig. 4: RGB and ground truth; variance and prediction at 0 and at the final probe count.
 
-    ``scene`` is a benchmark.SceneResult run with arrays kept. Probe locations (all touched so far)
-    are marked on the final variance and prediction. Depth in mm, variance as std dev in mm.
+    ``scene`` is a benchmark.SceneResult run with arrays kept; ``split`` the split it came from (default: the one
+    whose seed range holds it), named in the title. Probe locations (all touched so far) are marked on the final
+    variance and prediction. Depth in mm, variance as std dev in mm.
     """
     run = scene.runs.get(strategy)
     if run is None or not run.predictions or scene.rgb is None:
@@ -182,7 +205,5 @@ def plot_scene_figure(scene: Any, path: str | os.PathLike, strategy: str = "prob
             fig.colorbar(im, ax=a, fraction=0.046, pad=0.03)
     for a in (ax[0, 2], ax[1, 2]):
         a.scatter(px[:, 0], px[:, 1], s=16, facecolors="none", edgecolors="cyan", linewidths=1.0)
-    m0, m1 = run.metrics[0], run.metrics[-1]
-    fig.suptitle(f"{LABELS.get(strategy, strategy)} on test scene {scene.seed}: AbsRel {m0['abs_rel']:.3f} -> "
-                 f"{m1['abs_rel']:.3f}, RMSE {m0['rmse'] * 1e3:.2f} -> {m1['rmse'] * 1e3:.2f} mm", fontsize=10)
+    fig.suptitle(scene_figure_title(scene, strategy, split), fontsize=10)
     _save(fig, path)

@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from .map_sanity import MapSanity
 from .validation import INT64_MAX, MAX_IMAGE_SIDE, MAX_SEED, check_float, check_int, shown
 
 # ----------------------------------------------------------------------------- topics
@@ -119,6 +120,9 @@ KEY_MEASUREMENTS_STAMP_NS = "measurements_stamp_ns"
 KEY_U_TOTAL = "u_total"
 KEY_PREDICT_MS = "predict_ms"
 KEY_COMPUTED = "computed"
+KEY_TOUCH_RESIDUAL_MEDIAN = "touch_residual_median"
+KEY_TOUCH_RESIDUAL_MAX = "touch_residual_max"
+KEY_U_RATIO = "u_ratio"
 KEY_STRATEGY = "strategy"
 KEY_ITERATION = "iteration"
 KEY_PLANNER_MS_TOTAL = "planner_ms_total"
@@ -137,7 +141,7 @@ OUTCOME_PREFIX = "status_"
 STATUS_KEYS: dict[str, tuple[str, ...]] = {
     SCENE_PUBLISHER: (KEY_SEED, KEY_VIEW, KEY_RESOLUTION),
     MDE_SERVER: (KEY_IMAGE_STAMP_NS, KEY_MEASUREMENTS, KEY_MEASUREMENTS_STAMP_NS, KEY_U_TOTAL, KEY_PREDICT_MS,
-                 KEY_COMPUTED),
+                 KEY_COMPUTED, KEY_TOUCH_RESIDUAL_MEDIAN, KEY_TOUCH_RESIDUAL_MAX, KEY_U_RATIO),
     PROBE_PLANNER: (KEY_STRATEGY, KEY_ITERATION, KEY_PLANNER_MS_TOTAL, KEY_BUDGET, KEY_PROBES, KEY_MEASUREMENTS,
                     KEY_PREDICTION_STAMP_NS, KEY_U_TOTAL, KEY_GRID_POINTS, KEY_REASON),
     ARM_DRIVER: (KEY_PROBES, KEY_CONTACTS, KEY_SIMULATED_S, KEY_COMPUTE_S),
@@ -222,6 +226,10 @@ IMAGE_SIDE = (1, MAX_IMAGE_SIDE)
 SECONDS = ("s", 1e9)
 MILLISECONDS = ("ms", 1e12)
 U_TOTAL = ("m^2", 1e12)
+#: the map-sanity figures (probemde_core.map_sanity): a touch residual |ln predicted - ln touched depth| (unitless;
+#: reported up to 1e3) and a ratio of U_totals (unitless; reported up to 1e12)
+TOUCH_RESIDUAL = ("", 1e3)
+U_RATIO = ("", 1e12)
 
 # ----------------------------------------------------------------------------- status records
 
@@ -286,13 +294,16 @@ class ScenePublisherStatus(StatusRecord):
 
 @dataclass(frozen=True, kw_only=True)
 class ServerStatus(StatusRecord):
-    """The MDE server's outputs for one camera frame: which image and measurements they were computed from."""
+    """The MDE server's outputs for one camera frame: which image and measurements they were computed from, and the
+    prediction's map-sanity figure (probemde_core.map_sanity; None in a status from before it was published)."""
 
     node: ClassVar[str] = MDE_SERVER
     phases: ClassVar[tuple[str, ...]] = (PHASE_PREDICTED,)
     ints: ClassVar[dict[str, tuple[int, int]]] = {KEY_IMAGE_STAMP_NS: STAMP_NS, KEY_MEASUREMENTS: COUNT,
                                                   KEY_MEASUREMENTS_STAMP_NS: STAMP_NS}
-    amounts: ClassVar[dict[str, tuple[str, float]]] = {KEY_U_TOTAL: U_TOTAL, KEY_PREDICT_MS: MILLISECONDS}
+    amounts: ClassVar[dict[str, tuple[str, float]]] = {
+        KEY_U_TOTAL: U_TOTAL, KEY_PREDICT_MS: MILLISECONDS, KEY_TOUCH_RESIDUAL_MEDIAN: TOUCH_RESIDUAL,
+        KEY_TOUCH_RESIDUAL_MAX: TOUCH_RESIDUAL, KEY_U_RATIO: U_RATIO}
     phase: str = PHASE_PREDICTED
     image_stamp_ns: int                # stamp of the camera image (and of the outputs)
     measurements: int                  # sparse points the prediction used
@@ -300,11 +311,26 @@ class ServerStatus(StatusRecord):
     u_total: float                     # the prediction's U_total [m^2]; published as %.6e
     predict_ms: float                  # ensemble time, 0 when the cached prediction was reused; published as %.1f
     computed: bool                     # False: the cached prediction of the same image and measurements
+    touch_residual_median: float | None = None  # median |ln pred - ln touched depth| at touched pixels; as %.4f
+    touch_residual_max: float | None = None     # the largest of them; published as %.4f
+    u_ratio: float | None = None       # U_total over that of the image without touches; published as %.4f
+
+    @property
+    def sanity(self) -> MapSanity | None:
+        """The prediction's map-sanity figure, or None when the status does not carry it."""
+        figures = (self.touch_residual_median, self.touch_residual_max, self.u_ratio)
+        if any(f is None for f in figures):
+            return None
+        return MapSanity(*figures)
 
     def values(self) -> dict[str, str]:
-        return {KEY_IMAGE_STAMP_NS: str(self.image_stamp_ns), KEY_MEASUREMENTS: str(self.measurements),
-                KEY_MEASUREMENTS_STAMP_NS: str(self.measurements_stamp_ns), KEY_U_TOTAL: f"{self.u_total:.6e}",
-                KEY_PREDICT_MS: f"{self.predict_ms:.1f}", KEY_COMPUTED: str(bool(self.computed))}
+        out = {KEY_IMAGE_STAMP_NS: str(self.image_stamp_ns), KEY_MEASUREMENTS: str(self.measurements),
+               KEY_MEASUREMENTS_STAMP_NS: str(self.measurements_stamp_ns), KEY_U_TOTAL: f"{self.u_total:.6e}",
+               KEY_PREDICT_MS: f"{self.predict_ms:.1f}", KEY_COMPUTED: str(bool(self.computed))}
+        for key in (KEY_TOUCH_RESIDUAL_MEDIAN, KEY_TOUCH_RESIDUAL_MAX, KEY_U_RATIO):
+            if getattr(self, key) is not None:
+                out[key] = f"{getattr(self, key):.4f}"
+        return out
 
     @classmethod
     def from_values(cls, phase: str, values: Mapping[str, Any]) -> ServerStatus:
@@ -312,7 +338,10 @@ class ServerStatus(StatusRecord):
         return cls(phase=phase, image_stamp_ns=r.get(KEY_IMAGE_STAMP_NS, _int),
                    measurements=r.get(KEY_MEASUREMENTS, _int),
                    measurements_stamp_ns=r.get(KEY_MEASUREMENTS_STAMP_NS, _int), u_total=r.get(KEY_U_TOTAL, _float),
-                   predict_ms=r.get(KEY_PREDICT_MS, _float), computed=r.get(KEY_COMPUTED, _bool))
+                   predict_ms=r.get(KEY_PREDICT_MS, _float), computed=r.get(KEY_COMPUTED, _bool),
+                   touch_residual_median=r.get(KEY_TOUCH_RESIDUAL_MEDIAN, _float, False),
+                   touch_residual_max=r.get(KEY_TOUCH_RESIDUAL_MAX, _float, False),
+                   u_ratio=r.get(KEY_U_RATIO, _float, False))
 
 
 #: planner phases whose status names the prediction it acted on

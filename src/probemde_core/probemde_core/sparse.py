@@ -9,7 +9,11 @@ determined by the ``numpy.random.Generator`` passed in:
 
 Beyond the paper, with ``reach_probability`` > 0 in the density and a reach mask per image, that share of the
 non-empty training sets is drawn instead among the pixels the arms reach (``reach_indices``), so the network also
-learns from touch sets shaped like the arms' (clustered near the walls; training.reach).
+learns from touch sets shaped like the arms' (clustered near the walls; training.reach). With
+``dense_cluster_probability`` > 0, that share of the non-empty sets is instead a *dense cluster* set
+(``dense_cluster_indices``): a few clusters of many touches within a few pixels, half of them with a few touches
+spread over the image besides -- what a greedy planner, or a surgeon touching one region again and again, hands
+the network; without such sets in training, dense clusters made the prediction run away (issue 37).
 
 Points are (u, v, depth_m): pixel column, row (docs/ARCHITECTURE.md, "Conventions") and depth z in metres.
 
@@ -100,6 +104,39 @@ def cluster_indices(depth_m: np.ndarray, n_clusters: int, points_per_cluster: in
     return flat[np.isfinite(d) & (d > 0)]
 
 
+def disc_indices(depth_m: np.ndarray, centre_uv: tuple[int, int], n: int, radius_px: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of min(``n``, available) distinct valid pixels within ``radius_px`` of ``centre_uv`` (u, v):
+    a surgeon's touches of one small region."""
+    h, w = depth_m.shape
+    vv, uu = np.mgrid[0:h, 0:w]
+    near = (np.hypot(uu - centre_uv[0], vv - centre_uv[1]) <= radius_px).reshape(-1)
+    flat = valid_pixels(depth_m)
+    flat = flat[near[flat]]
+    return np.sort(rng.choice(flat, size=min(max(int(n), 0), len(flat)), replace=False))
+
+
+#: dense-cluster ranges used when a profile's density names only ``dense_cluster_probability``
+DENSE_CLUSTER_DEFAULTS = {"dense_cluster_count": [1, 2], "dense_cluster_points": [8, 80],
+                          "dense_cluster_sigma_frac": [0.004, 0.025], "dense_spread_points": [1, 25]}
+
+
+def dense_cluster_indices(depth_m: np.ndarray, density: dict, rng: np.random.Generator) -> np.ndarray:
+    """Flat indices of one dense-cluster set: 1-2 Gaussian clusters of many points within a few pixels (ranges in
+    ``density`` or DENSE_CLUSTER_DEFAULTS), and with probability 1/2 a few random valid pixels besides."""
+    h, w = depth_m.shape
+    d = {**DENSE_CLUSTER_DEFAULTS, **density}
+    lo, hi = d["dense_cluster_count"]
+    n_c = int(rng.integers(int(lo), int(hi) + 1))
+    n_p = int(round(_log_uniform(rng, *d["dense_cluster_points"])))
+    sigma = _log_uniform(rng, *d["dense_cluster_sigma_frac"]) * max(h, w)
+    flat = cluster_indices(depth_m, n_c, n_p, sigma, rng)
+    if rng.random() < 0.5:
+        spread = random_indices(depth_m, int(round(_log_uniform(rng, *d["dense_spread_points"]))), rng)
+        flat = np.union1d(flat, spread)
+    return flat
+
+
 def reach_indices(depth_m: np.ndarray, reach_mask: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
     """Flat indices of ``k`` distinct valid pixels inside ``reach_mask`` (H, W) bool (all of them if fewer)."""
     valid = valid_pixels(depth_m)
@@ -146,13 +183,16 @@ def draw_training_indices(depth_m: np.ndarray, n_sets: int, rng: np.random.Gener
     anything from a single touch to a few hundred points. With ``reach_mask`` (H, W) bool and
     ``density['reach_probability']`` p > 0, each non-empty set is with probability p instead
     ``reach_points`` (default: the random_points range) pixels inside the mask; the draws are those
-    without a mask when p is 0, and an image whose mask holds no valid pixel keeps the three strategies.
+    without a mask when p is 0, and an image whose mask holds no valid pixel keeps the three strategies. With
+    ``density['dense_cluster_probability']`` q > 0, each other non-empty set is with probability q a dense-cluster
+    set (``dense_cluster_indices``); with q = 0 the draws are those without it.
     """
     depth_m = np.asarray(depth_m, dtype=np.float32)
     h, w = depth_m.shape
     p_reach = float(density.get("reach_probability", 0.0))
     reachable = reach_mask is not None and p_reach > 0 and bool(
         np.any(np.asarray(reach_mask, dtype=bool) & np.isfinite(depth_m) & (depth_m > 0)))
+    p_dense = float(density.get("dense_cluster_probability", 0.0))
     sets: list[np.ndarray] = []
     for j in range(n_sets):
         if j < n_empty:
@@ -161,6 +201,9 @@ def draw_training_indices(depth_m: np.ndarray, n_sets: int, rng: np.random.Gener
         if reachable and rng.random() < p_reach:
             k = int(round(_log_uniform(rng, *density.get("reach_points", density["random_points"]))))
             sets.append(reach_indices(depth_m, reach_mask, k, rng))
+            continue
+        if p_dense > 0 and rng.random() < p_dense:
+            sets.append(dense_cluster_indices(depth_m, density, rng))
             continue
         strategy = STRATEGIES[(j - n_empty) % len(STRATEGIES)]
         if strategy == "random":

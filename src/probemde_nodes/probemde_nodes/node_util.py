@@ -232,6 +232,15 @@ def _ignore_signal(signum: int, frame: object) -> None:
     dropped silently (with SIG_IGN Python reports it as 'ignored due to race condition')."""
 
 
+def _drop_interrupts_in_finalisers(unraisable: Any) -> None:
+    """sys.unraisablehook: a SIGINT's KeyboardInterrupt that lands in a finaliser (e.g. rclpy's Future.__del__)
+    during the stop it asked for is that stop, not an error to print with a traceback; anything else is reported
+    as Python reports it."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node until Ctrl-C or an external shutdown, then shut down cleanly (ros2/examples style)."""
     return run_nodes({"probemde": factory}, args)
@@ -244,6 +253,7 @@ def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None =
     side by side (torch and the compiled field release the GIL)."""
     if not stop_with_parent():
         return 1
+    sys.unraisablehook = _drop_interrupts_in_finalisers
     try:
         return _spin_and_destroy(factories, args)
     except KeyboardInterrupt:   # a SIGINT's late second interrupt (below); the nodes were still destroyed

@@ -1,7 +1,9 @@
 """Whether a depth map may serve as the tissue the arms check their tube bodies against.
 
 A map that fails a check is not used at all: a wrong map is worse than none (an all-NaN map reads as free space
-everywhere), so the arm driver refuses to probe instead. ``tissue_map_problem`` names the first check a map fails.
+everywhere), so the arm driver refuses to probe instead. ``tissue_map_problem`` names the first check a map fails;
+the last is the map-sanity figure the MDE server published for the prediction (probemde_core.map_sanity), where
+it came: a map that runs away from its own touches is no tissue to trust.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
+from ..map_sanity import MapSanity, MapSanityLimits
 
 #: how far (relative) a map's own camera info may differ from the camera scaled to the map's size
 CAMERA_RTOL = 0.01
@@ -19,12 +22,15 @@ CAMERA_RTOL = 0.01
 @dataclass(frozen=True)
 class TissueMapLimits:
     """What a usable tissue map is: at least ``min_valid_share`` of its pixels a depth, every depth within
-    [``min_depth_m``, ``max_depth_m``], stamped at most ``max_age_s`` from the targets it is used for."""
+    [``min_depth_m``, ``max_depth_m``], stamped at most ``max_age_s`` from the targets it is used for, and its
+    sanity figure, where known, within ``max_touch_residual`` and ``max_u_ratio`` (MapSanityLimits)."""
 
     min_valid_share: float = 0.9
     min_depth_m: float = 0.001
     max_depth_m: float = 0.5
     max_age_s: float = 30.0
+    max_touch_residual: float = MapSanityLimits.max_touch_residual
+    max_u_ratio: float = MapSanityLimits.max_u_ratio
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_valid_share <= 1.0:
@@ -34,6 +40,12 @@ class TissueMapLimits:
                                 f"[{self.min_depth_m}, {self.max_depth_m}] m")
         if not 0.0 < self.max_age_s < float("inf"):
             raise ProbeMDEError(f"the tissue map's max_age_s must be positive and finite, got {self.max_age_s}")
+        MapSanityLimits(self.max_touch_residual, self.max_u_ratio)   # raises on a bad sanity limit
+
+    @property
+    def sanity(self) -> MapSanityLimits:
+        """The map-sanity limits."""
+        return MapSanityLimits(max_touch_residual=self.max_touch_residual, max_u_ratio=self.max_u_ratio)
 
 
 def map_camera(camera: PinholeCamera, shape: tuple[int, ...], own: PinholeCamera | None = None) -> PinholeCamera:
@@ -62,11 +74,12 @@ def _camera_problem(camera: PinholeCamera, shape: tuple[int, int], own: PinholeC
 
 def tissue_map_problem(depth_m: np.ndarray, variance_m2: np.ndarray, camera: PinholeCamera, stamp_ns: int,
                        reference_ns: int, limits: TissueMapLimits, own_camera: PinholeCamera | None = None,
-                       planned_stamp_ns: int | None = None) -> str | None:
+                       planned_stamp_ns: int | None = None, sanity: MapSanity | None = None) -> str | None:
     """Why a predicted depth (H, W, m) and its variance (H, W, m^2) may not serve as the tissue map for targets
     stamped ``reference_ns``, or None when it may. ``camera``: the camera info of the image predicted;
     ``own_camera``: the map's own camera info, if it came with one; ``stamp_ns``: the map's stamp;
-    ``planned_stamp_ns``: the stamp of the prediction the targets were planned from, where it is known."""
+    ``planned_stamp_ns``: the stamp of the prediction the targets were planned from, where it is known;
+    ``sanity``: the prediction's map-sanity figure, where the MDE server published one."""
     depth = np.asarray(depth_m, dtype=np.float64)
     variance = np.asarray(variance_m2, dtype=np.float64)
     if depth.ndim != 2 or depth.size == 0:
@@ -100,6 +113,9 @@ def tissue_map_problem(depth_m: np.ndarray, variance_m2: np.ndarray, camera: Pin
     if planned_stamp_ns is not None and int(planned_stamp_ns) != int(stamp_ns):
         return (f"it is not the prediction the targets were planned from (stamp {int(stamp_ns)} ns, planned from "
                 f"{int(planned_stamp_ns)} ns)")
+    problem = None if sanity is None else sanity.problem(limits.sanity)
+    if problem is not None:
+        return f"the MDE server's sanity figure fails: {problem}"
     return None
 
 
@@ -112,6 +128,7 @@ class StampedMap:
     depth_m: np.ndarray | None = None
     variance_m2: np.ndarray | None = None
     camera: PinholeCamera | None = None    # the map's own camera info, if it came
+    sanity: MapSanity | None = None        # the MDE server's sanity figure of the prediction, if it came
     error: str | None = None
 
     @property
@@ -125,7 +142,7 @@ class StampedMap:
         if self.error is not None:
             return self.error
         return tissue_map_problem(self.depth_m, self.variance_m2, camera, self.stamp_ns, reference_ns, limits,
-                                  self.camera, planned_stamp_ns)
+                                  self.camera, planned_stamp_ns, self.sanity)
 
 
 class TissueMaps:
@@ -138,10 +155,17 @@ class TissueMaps:
         self.maps: dict[int, StampedMap] = {}
         self.plans: list[tuple[int, int]] = []      # (status stamp, prediction stamp), oldest first
         self._last: dict[str, np.ndarray] = {}      # the last image of each part
+        self.sanity_published = False               # whether an MDE server has given a map's sanity figure
+
+    def sanity_may_come(self, tissue_map: StampedMap) -> bool:
+        """Whether the sanity figure of a complete map may still be on its way: an MDE server publishes figures,
+        and this map's has not come (its status and its images travel on separate topics)."""
+        return self.sanity_published and tissue_map.error is None and tissue_map.sanity is None
 
     def add(self, stamp_ns: int, **parts) -> None:
-        """A part (depth_m, variance_m2, camera or error) of the prediction stamped ``stamp_ns``."""
+        """A part (depth_m, variance_m2, camera, sanity or error) of the prediction stamped ``stamp_ns``."""
         m = self.maps.setdefault(int(stamp_ns), StampedMap(int(stamp_ns)))
+        self.sanity_published |= parts.get("sanity") is not None
         for key, value in parts.items():
             if isinstance(value, np.ndarray):
                 last = self._last.get(key)

@@ -103,9 +103,11 @@ def load_touch_noise(name: str | None) -> dict:
     return out
 
 
-def settings_from_profile(name: str, reach_probability: float | None = None, **overrides: Any) -> TrainSettings:
+def settings_from_profile(name: str, reach_probability: float | None = None,
+                          dense_cluster_probability: float | None = None, **overrides: Any) -> TrainSettings:
     """TrainSettings of a profile, with every non-None override applied (``reach_probability``: the share of
-    sparse sets drawn where the arms reach, into the density; training.reach)."""
+    sparse sets drawn where the arms reach, training.reach; ``dense_cluster_probability``: the share drawn as dense
+    clusters, sparse.dense_cluster_indices; both into the density)."""
     p = load_profile(name)
     t = p["training"]
     res = p["resolution"]
@@ -125,6 +127,11 @@ def settings_from_profile(name: str, reach_probability: float | None = None, **o
     s = replace(s, **{k: v for k, v in overrides.items() if v is not None})
     if reach_probability is not None:
         s = replace(s, density={**s.density, "reach_probability": float(reach_probability)})
+    if dense_cluster_probability is not None:
+        s = replace(s, density={**s.density, "dense_cluster_probability": float(dense_cluster_probability)})
+    if not 0.0 <= float(s.density.get("dense_cluster_probability", 0.0)) <= 1.0:
+        raise ProbeMDEError(f"the share of sparse sets drawn as dense clusters must be in [0, 1], got "
+                            f"{s.density['dense_cluster_probability']}")
     if not 0.0 <= float(s.density.get("reach_probability", 0.0)) <= 1.0:
         raise ProbeMDEError(f"the share of sparse sets drawn where the arms reach must be in [0, 1], got "
                             f"{s.density['reach_probability']}")

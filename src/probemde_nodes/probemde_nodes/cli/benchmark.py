@@ -234,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
             scene = bm.run_scene(ensemble, figure_seed, planners, args.iterations, args.per_iteration,
                                  generator_seed=args.generator_seed, keep_arrays=True, world=world,
                                  retries=args.retries, min_gain_m2_per_s=args.min_gain)
-        plot_scene_figure(scene, args.figure, strategy=args.figure_strategy)
+        plot_scene_figure(scene, args.figure, strategy=args.figure_strategy, split=args.split)
     written = [str(p) for p in (args.json, args.markdown, args.figure) if p is not None]
     if args.plots is not None:
         written.append(str(args.plots))

@@ -69,6 +69,10 @@ def register(sub) -> None:
                    help="draw this share (0-1) of the training and validation sparse sets among the pixels the "
                         "simulated arms reach in each frame, shaped like the arms' touches (beyond the paper; the "
                         "masks are computed once into --out; default: the profile's, 0)")
+    p.add_argument("--dense-clusters", type=probability, default=None, metavar="Q",
+                   help="draw this share (0-1) of the sparse sets as dense clusters: many touches within a few "
+                        "pixels, as greedy planners and repeated touches give (beyond the paper; default: the "
+                        "profile's)")
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -83,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
         touch_noise=None if args.touch_noise is None else load_touch_noise(
             None if args.touch_noise == "none" else args.touch_noise),
         heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models,
-        save_every_s=args.save_every, reach_probability=args.reach_touches)
+        save_every_s=args.save_every, reach_probability=args.reach_touches,
+        dense_cluster_probability=args.dense_clusters)
     result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0

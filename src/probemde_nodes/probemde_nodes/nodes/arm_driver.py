@@ -9,8 +9,9 @@ The tube bodies are checked against the tissue of a predicted map (/probemde/dep
 the same stamp, the surface moved nearer by the arm config's safety.body_margin_std of its std; arm/body.py): the
 prediction the planner's last status names as the one it planned from, else the latest. A map is used only if it
 passes arm/tissue_map.py's checks (size and camera, share of valid pixels, depth range, variance, age, that it is
-the planned prediction); targets wait for the first map, but an invalid or missing one refuses the batch: it is
-answered with no new contacts and every target counted as 'refused' in the status. So is a batch of more than
+the planned prediction, and the map-sanity figure the MDE server's status gives for its stamp, where one came:
+map_max_touch_residual, map_max_u_ratio); targets wait for the first map, but an invalid or missing one refuses the
+batch: it is answered with no new contacts and every target counted as 'refused' in the status. So is a batch of more than
 max_targets_per_batch targets. A batch is probed one probe per timer step, so parameter services, a newer batch and
 /probemde/stop are served between probes: the last two cancel it there, and it is answered with what was probed.
 
@@ -43,7 +44,7 @@ from probemde_core.arm.tissue_map import TissueMapLimits, TissueMaps, map_camera
 from probemde_core.arm.touch import iter_probe_batch
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
 from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER, TOPICS, \
-    ArmStatus
+    ArmStatus, ServerStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.scene import AirwayScene
 from probemde_core.streams import run_generator
@@ -60,7 +61,8 @@ STEP_PERIOD_S = 0.001
 #: predictions held in each map part's reader queue: a part of the prediction the targets were planned from must
 #: not be dropped while the process is busy (the MDE server and the planner may share it)
 MAP_QUEUE_DEPTH = 32
-#: how long targets wait for the planner status naming their prediction when none came since the last batch
+#: how long targets wait for the planner status naming their prediction when none came since the last batch, and
+#: for the MDE server's status with their map's sanity figure once the server has published figures
 STATUS_GRACE_S = 0.5
 
 
@@ -109,7 +111,13 @@ class ArmDriver(Node):
                                 "[m]", (1e-3, 100.0)),
             max_age_s=declare(self, "map_max_age_s", d.max_age_s, "how far a tissue map's stamp may lie from its "
                               "targets' [s]; also how long targets wait for the prediction they were planned from",
-                              (0.1, 3600.0)))
+                              (0.1, 3600.0)),
+            max_touch_residual=declare(self, "map_max_touch_residual", d.max_touch_residual, "a map whose MDE server "
+                                       "status gives a median |ln predicted - ln touched depth| over its touched "
+                                       "pixels above this is refused", (1e-6, 1e3)),
+            max_u_ratio=declare(self, "map_max_u_ratio", d.max_u_ratio, "a map whose MDE server status gives a "
+                                "U_total above this times that of the same image without touches is refused",
+                                (1e-6, 1e12)))
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None
@@ -135,12 +143,13 @@ class ArmDriver(Node):
         self.create_subscription(String, TOPICS["scene"], self.on_scene, topic_qos(TOPICS["scene"]))
         self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
                                  camera_reader_qos(TOPICS["camera_info"]))
-        # the map's parts and the planner's status first: when they and targets wait together, the executor takes
-        # them in this order, so the targets find the prediction they were planned from
+        # the statuses (the server's sanity figure of a map, the planner's planned-from stamp) and the map's parts
+        # first: when they and targets wait together, the executor takes them in this order, so the targets find
+        # the prediction they were planned from and the map its figure
+        self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.create_subscription(CameraInfo, TOPICS["depth_info"], self.on_depth_info, map_qos(TOPICS["depth_info"]))
         self.create_subscription(Image, TOPICS["variance"], self.on_variance, map_qos(TOPICS["variance"]))
         self.create_subscription(Image, TOPICS["depth"], self.on_depth, map_qos(TOPICS["depth"]))
-        self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
         self.create_subscription(String, TOPICS["stop"], self.on_stop, topic_qos(TOPICS["stop"]))
         self.description_pub = self.create_publisher(String, TOPICS["robot_description"],
@@ -236,10 +245,13 @@ class ArmDriver(Node):
         self.on_map_part(msg, "variance_m2")
 
     def on_status(self, msg: DiagnosticArray) -> None:
-        """The planner's status names the prediction its next targets are planned from."""
+        """The planner's status names the prediction its next targets are planned from; the MDE server's gives each
+        prediction's sanity figure."""
         for record in status_records(msg, lambda exc: None):       # the planner and the monitor report bad ones
             if record.node == PROBE_PLANNER and record.phase == PHASE_PROBING and record.prediction_stamp_ns:
                 self.maps.planned(stamp_ns(msg.header.stamp), record.prediction_stamp_ns)
+            elif isinstance(record, ServerStatus) and record.sanity is not None:
+                self.maps.add(record.image_stamp_ns, sanity=record.sanity)
         self.answer_pending()
 
     def on_stop(self, msg: String) -> None:
@@ -269,8 +281,9 @@ class ArmDriver(Node):
             return
         msg = self.pending
         tissue_map, plan = self.maps.select(stamp_ns(msg.header.stamp))
-        status_due = self.maps.plan_may_come(self.answered_ns) and \
-            time.monotonic() - self.pending_since < STATUS_GRACE_S
+        in_grace = time.monotonic() - self.pending_since < STATUS_GRACE_S
+        status_due = in_grace and (self.maps.plan_may_come(self.answered_ns) or
+                                   (tissue_map is not None and self.maps.sanity_may_come(tissue_map)))
         if self.scene is None or self.camera is None or tissue_map is None or status_due:
             self.diagnostics.update()
             return

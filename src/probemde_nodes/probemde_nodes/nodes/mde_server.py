@@ -7,6 +7,11 @@ subscribes late still receives depth. Depth, variance and their camera info come
 (the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.upsample); the
 gradient, the planner's signal, stays on the ensemble's grid.
 
+Each prediction's map-sanity figure (probemde_core.map_sanity: how far it disagrees with its touches, and its
+U_total over that of the same image without touches, predicted once per image) goes out in its status;
+/diagnostics warns while it exceeds ``sanity_max_touch_residual`` or ``sanity_max_u_ratio`` (the arm driver
+refuses such a map under its own limits).
+
 With ``first_readers`` (node names; ``probemde session`` names its recorder, planner, arm driver, monitor, view),
 the first prediction waits until those nodes' readers are in the graph and every reader of the outputs the
 graph shows is matched (at most FIRST_READERS_WAIT_S): a server started together with its camera then cannot
@@ -25,6 +30,7 @@ from std_srvs.srv import Trigger
 
 from probemde_core.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.ensemble import Ensemble
+from probemde_core.map_sanity import MapSanity, MapSanityLimits, map_sanity
 from probemde_core.sparse import contacts_on_grid
 from probemde_core.resolution import OUTPUT_RESOLUTION_FORMS, output_size
 from probemde_core.upsample import guided_upsample
@@ -54,13 +60,22 @@ class MDEServer(Node):
         self.first_readers = {n.strip() for n in readers.split(",") if n.strip()}
         self.first_image_s = None                 # monotonic time of the first image (bounds the wait)
         self.published = False
+        d = MapSanityLimits()
+        self.sanity_limits = MapSanityLimits(
+            max_touch_residual=declare(self, "sanity_max_touch_residual", d.max_touch_residual, "a prediction whose "
+                                       "median |ln predicted - ln touched depth| over its touched pixels exceeds this "
+                                       "is warned about on /diagnostics", (1e-6, 1e3)),
+            max_u_ratio=declare(self, "sanity_max_u_ratio", d.max_u_ratio, "a prediction whose U_total exceeds this "
+                                "times that of the same image without touches is warned about on /diagnostics",
+                                (1e-6, 1e12)))
         self.ensemble = Ensemble.load(weights or None, device=device)
         self.camera = None
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
         self.reset_offset = 0
         self.measurements_stamp = 0
         self.last_key = None
-        self.last = None                          # (prediction, sparse count, predict_ms) of last_key
+        self.last = None                          # (prediction, sparse count, predict_ms, sanity) of last_key
+        self.reference = None                     # (image hash, U_total of that image without touches)
         self.last_output = None                   # (size, {'depth', 'variance'} at that size) of last_key
         self.depth_pub = self.create_publisher(Image, TOPICS["depth"], topic_qos(TOPICS["depth"]))
         self.info_pub = self.create_publisher(CameraInfo, TOPICS["depth_info"], topic_qos(TOPICS["depth_info"]))
@@ -95,6 +110,9 @@ class MDEServer(Node):
         if self.image_error is not None:
             return ERROR if self.last is None else WARN, f"refusing images: {self.image_error}"
         n = 0 if self.last is None else self.last[1]
+        problem = None if self.last is None else self.last[3].problem(self.sanity_limits)
+        if problem is not None:
+            return WARN, f"the prediction from {n} measurement(s) is no map to trust: {problem}"
         return OK, f"predicting depth from {n} measurement(s)"
 
     def on_camera_info(self, msg: CameraInfo) -> None:
@@ -172,12 +190,14 @@ class MDEServer(Node):
             self.diagnostics.update()
             return
         self.image_error = None
-        key = (hashlib.blake2b(rgb.tobytes(), digest_size=8).digest(), len(self.points) - self.reset_offset,
-               self.measurements_stamp)
+        image = hashlib.blake2b(rgb.tobytes(), digest_size=8).digest()
+        key = (image, len(self.points) - self.reset_offset, self.measurements_stamp)
         if key != self.last_key:
             sparse = self.sparse_points(rgb.shape[1], rgb.shape[0])   # the ensemble maps them with the image
             t0 = time.perf_counter()
-            self.last = (self.ensemble.predict(rgb, sparse), len(sparse), (time.perf_counter() - t0) * 1e3)
+            pred = self.ensemble.predict(rgb, sparse)
+            predict_ms = (time.perf_counter() - t0) * 1e3
+            self.last = (pred, len(sparse), predict_ms, self.sanity(image, rgb, pred))
             self.last_key = key
             self.last_output = None
             computed = True
@@ -186,6 +206,14 @@ class MDEServer(Node):
         self.publish(msg.header.stamp, *self.last, computed, self.output_maps(rgb))
         self.published = True
         self.diagnostics.update()
+
+    def sanity(self, image: bytes, rgb: np.ndarray, pred) -> MapSanity:
+        """The map-sanity figure of a new prediction; the image's zero-touch U_total is predicted once per image."""
+        if not len(pred.sparse_points):
+            self.reference = (image, pred.u_total)
+        elif self.reference is None or self.reference[0] != image:
+            self.reference = (image, self.ensemble.predict(rgb, (), gradient=False).u_total)
+        return map_sanity(pred, self.reference[1], pred.sparse_points, (rgb.shape[1], rgb.shape[0]))
 
     def output_maps(self, rgb: np.ndarray) -> tuple[tuple[int, int], dict[str, np.ndarray]]:
         """Depth and variance of the last prediction at output_resolution, upsampled once per prediction."""
@@ -198,14 +226,16 @@ class MDEServer(Node):
             self.last_output = (size, maps)
         return self.last_output
 
-    def publish(self, stamp, pred, n_sparse: int, predict_ms: float, computed: bool,
+    def publish(self, stamp, pred, n_sparse: int, predict_ms: float, sanity: MapSanity, computed: bool,
                 output: tuple[tuple[int, int], dict[str, np.ndarray]]) -> None:
         """Outputs stamped like the image they belong to, so every camera frame gets its depth."""
         (w, h), maps = output
         hdr = header(stamp)
         status = ServerStatus(image_stamp_ns=stamp_ns(stamp), measurements=n_sparse,
                               measurements_stamp_ns=self.measurements_stamp, u_total=pred.u_total,
-                              predict_ms=predict_ms if computed else 0.0, computed=computed)
+                              predict_ms=predict_ms if computed else 0.0, computed=computed,
+                              touch_residual_median=sanity.touch_residual_median,
+                              touch_residual_max=sanity.touch_residual_max, u_ratio=sanity.u_ratio)
         self.status_pub.publish(status_message(self.get_clock().now().to_msg(), status))
         self.info_pub.publish(camera_info(self.camera.scaled(w, h), hdr))
         self.variance_pub.publish(numpy_to_image(maps["variance"].astype(np.float32), "32FC1", hdr))
