@@ -225,17 +225,23 @@ def test_a_long_batch_answers_its_parameter_services_and_stops_on_request(driver
 def test_a_map_whose_server_sanity_figure_exceeds_a_limit_refuses_the_batch(strict_driver):
     """The MDE server's status for the map's stamp carries its sanity figure: one beyond the driver's limits (a
     normal figure against a tiny map_max_touch_residual; a U ratio beyond the default map_max_u_ratio) refuses the
-    batch with the figure and the limit, a figure within them lets it probe."""
+    batch with the figure and the limit, a figure within them lets it probe. As in a session, the server's first
+    figures come before the first targets (its zero-touch prediction's), so the driver knows to expect them."""
     driver, truth, px = strict_driver, strict_driver.truth, strict_driver.reachable(2)
+    passing = (0.005, 0.2, 0.3)
+    driver.plan(px, truth, 500, 501, passing)                          # within the limits: it probes
+    touched = contacts(driver.answer(501))                             # answers carry every contact so far
+    assert touched >= 1, driver.log.read_text()[-3000:]
+    assert driver.wait(lambda: driver.has_status(lambda s: s.probes == 2), 30), driver.arm_status()
     cases = [((0.03, 0.2, 0.3), f"max_touch_residual {STRICT_RESIDUAL:g}"), ((0.005, 0.2, 3.0), "max_u_ratio 1.5")]
     for k, (sanity, reason) in enumerate(cases):
         sec = 1000 * (k + 1)
         driver.plan(px, truth, sec, sec + 1, sanity)
-        assert contacts(driver.answer(sec + 1)) == 0, f"{sanity}: probed on a map that fails its sanity figure"
+        assert contacts(driver.answer(sec + 1)) == touched, f"{sanity}: probed on a map that fails its sanity figure"
         assert driver.wait(lambda: driver.diagnosed(DiagnosticStatus.ERROR, "refused 2 target(s)", "sanity figure",
                                                     reason), 30), (sanity, driver.messages())
         assert driver.wait(lambda: driver.has_status(lambda s: s.outcome_counts.get("refused") == 2 * (k + 1)), 30)
-    assert not driver.got["joints"], "a probe ran on a refused map"
-    driver.plan(px, truth, 9000, 9001, (0.005, 0.2, 0.3))               # within the limits: probing goes on
-    assert contacts(driver.answer(9001)) >= 1, driver.log.read_text()[-3000:]
-    assert driver.wait(lambda: driver.has_status(lambda s: s.probes == 2), 30), driver.arm_status()
+    assert driver.arm_status().probes == 2, "a probe ran on a refused map"
+    driver.plan(px, truth, 9000, 9001, passing)                        # within the limits again: probing goes on
+    assert contacts(driver.answer(9001)) > touched, driver.log.read_text()[-3000:]
+    assert driver.wait(lambda: driver.has_status(lambda s: s.probes == 4), 30), driver.arm_status()
