@@ -20,7 +20,7 @@ $(STAMP): requirements.txt src/probemde_core/setup.py src/probemde_nodes/setup.p
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 	$(BIN)/python -m pip install --quiet --no-deps --config-settings editable_mode=compat \
 		-e src/probemde_core -e src/probemde_nodes
-	$(BIN)/python -m probemde_core.precompile
+	$(BIN)/python -m probemde_core.sim.precompile
 	@touch $(STAMP)
 
 # the demo's ROS graph stays on this host unless you say otherwise

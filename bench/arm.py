@@ -21,14 +21,14 @@ import numpy as np
 import torch
 
 from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue
-from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.arm_config import load_arm_config
 from probemde_core.arm.probe import STATUSES, ProbeResult, SimulatedArm, probe
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.config import config_dir, split_seed_ranges
 from probemde_core.io_utils import write_json
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
-from probemde_core.viz import _plt, save_figure
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
+from probemde_core.evaluation.viz import _plt, save_figure
 
 
 def run(scenes: int, probes: int, resolution: int, seed: int = 0, split: str = "test", body: bool = True):

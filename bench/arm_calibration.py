@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from probemde_core import benchmark as bm
-from probemde_core.arm.world import ArmWorld
-from probemde_core.calibration import fit_variance_scale, scale_for_touches, standardised_errors
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.sensing.arm_sensor import ArmWorld
+from probemde_core.model.calibration import fit_variance_scale, scale_for_touches, standardised_errors
+from probemde_core.model.ensemble import Ensemble, arm_touch_weights
 from probemde_core.parallel import map_in_processes
-from probemde_core.planners import with_arm_touch_options
-from probemde_core.uncertainty_quality import depth_variance_m2
+from probemde_core.planning.planners import with_arm_touch_options
+from probemde_core.evaluation.uncertainty_quality import depth_variance_m2
 
 from bench.validation import validation_seeds
 

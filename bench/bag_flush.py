@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from probemde_core.bag import BagWriter, bag_info, read_bag
+from probemde_core.wire.bag import BagWriter, bag_info, read_bag
 
 
 def rewrite(src: Path, dst: Path, interval_s: float) -> tuple[int, int, float]:

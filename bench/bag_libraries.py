@@ -1,4 +1,4 @@
-"""What rosbags and the mcap library recover from damaged bags, next to probemde_core.bag's reader.
+"""What rosbags and the mcap library recover from damaged bags, next to probemde_core.wire.bag's reader.
 
 Why ``bag/reader.py`` and ``bag/scan.py`` are not rebuilt on those libraries (issue 14): one bag of
 ``--messages`` std_msgs/String messages in small lz4 chunks (as the session recorder writes them), damaged
@@ -24,7 +24,7 @@ from mcap.stream_reader import breakup_chunk
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from probemde_core.bag import BagWriter, read_bag
+from probemde_core.wire.bag import BagWriter, read_bag
 
 STRING = "std_msgs/msg/String"
 T0 = 1_700_000_000_000_000_000
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--messages", type=int, default=400, help="messages in the bag (default: 400)")
     args = ap.parse_args(argv)
     readers = {
-        "probemde_core.bag.read_bag": lambda p: read_bag(p),
+        "probemde_core.wire.bag.read_bag": lambda p: read_bag(p),
         f"rosbags {version('rosbags')} AnyReader": _rosbags,
         f"mcap {version('mcap')} SeekingReader": _mcap_seeking,
         f"mcap {version('mcap')} NonSeekingReader (StreamReader)": _mcap_stream,

@@ -28,7 +28,7 @@ import numpy as np
 from scipy import stats
 
 from bench.compare_runs import end_values, paired
-from probemde_core.stats import mean_ci95, summarise_runs
+from probemde_core.evaluation.stats import mean_ci95, summarise_runs
 
 #: config keys that may differ between the chunks of one block
 PER_CHUNK = ("seeds", "scenes", "jobs")
@@ -176,7 +176,7 @@ def report(args: argparse.Namespace) -> int:
     print("\nEvery strategy over the same scenes (means; attempts, contacts and seconds after the budget):\n")
     print(strategy_table(doc))
     if args.figures is not None:
-        from probemde_core.benchmark_figures import plot_metrics_vs_probes, plot_metrics_vs_seconds
+        from probemde_core.evaluation.benchmark_figures import plot_metrics_vs_probes, plot_metrics_vs_seconds
         args.figures.mkdir(parents=True, exist_ok=True)
         plot_metrics_vs_probes(doc, args.figures / "metrics_vs_probes.png")
         if doc["probing_seconds"]:

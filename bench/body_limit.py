@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probemde_core.stats import mean_ci95
+from probemde_core.evaluation.stats import mean_ci95
 
 #: the session's planner (`probemde session` / `make demo`) and the re-plans that give ~37 attempts a scene
 STRATEGY = "probemde"
@@ -46,7 +46,7 @@ def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float |
     """Both arms' configs with safety.body_margin_std = k, safety.body_margin_m = margin_m,
     safety.free_radius_m = free_radius_m and safety.unseen_clearance_m = unseen_m where given (None:
     config/arm.yaml's)."""
-    from probemde_core.arm.config import load_arm_configs
+    from probemde_core.arm.arm_config import load_arm_configs
 
     over: dict = {}
     if k is not None:
@@ -62,9 +62,9 @@ def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float |
 
 def run_chunk(ensemble, seeds: list[int], split: str, cfgs: tuple, strategy: str, retries: int, jobs: int) -> dict:
     """One chunk's benchmark JSON under one rule (the arms' ``cfgs``), the rule and the limit in its config."""
-    from probemde_core import benchmark as bm
-    from probemde_core.arm.world import ArmWorld
-    from probemde_core.planners import with_arm_touch_options
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.sensing.arm_sensor import ArmWorld
+    from probemde_core.planning.planners import with_arm_touch_options
 
     result = bm.run_benchmark(ensemble, seeds, strategies=[strategy], split=split, world=ArmWorld(cfgs, seed=0),
                               planner_config=with_arm_touch_options({}, [strategy]), retries=retries, jobs=jobs,
@@ -78,8 +78,8 @@ def run_chunk(ensemble, seeds: list[int], split: str, cfgs: tuple, strategy: str
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core import benchmark as bm
-    from probemde_core.ensemble import Ensemble, arm_touch_weights
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.model.ensemble import Ensemble, arm_touch_weights
     from probemde_core.io_utils import write_json
 
     lo, hi = args.seeds

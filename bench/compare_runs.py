@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         result = compare(*docs, metrics)
         at_time = compare_at_equal_time(*docs, metrics) if args.equal_time else None
         if args.plot is not None:
-            from probemde_core.benchmark_figures import plot_metrics_vs_seconds
+            from probemde_core.evaluation.benchmark_figures import plot_metrics_vs_seconds
             plot_metrics_vs_seconds({args.label_a: docs[0], args.label_b: docs[1]}, args.plot)
     except (OSError, ValueError, KeyError, ProbeMDEError) as exc:
         print(f"compare_runs: {exc}", file=sys.stderr)

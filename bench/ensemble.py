@@ -20,12 +20,12 @@ import time
 import numpy as np
 import torch
 
-from probemde_core.ensemble import DEFAULT_BATCHED, DEFAULT_PRECISION, Ensemble
-from probemde_core.losses import scale_invariant_loss
+from probemde_core.model.ensemble import DEFAULT_BATCHED, DEFAULT_PRECISION, Ensemble
+from probemde_core.training.losses import scale_invariant_loss
 from probemde_core.precision import resolve_precision
-from probemde_core.sparse import DEPTH_ENCODING
+from probemde_core.model.sparse import DEPTH_ENCODING
 from probemde_core.training import settings_from_profile
-from probemde_core.unet import DepthUNet, count_parameters
+from probemde_core.model.unet import DepthUNet, count_parameters
 
 
 def _timeit(fn, repeats: int) -> dict:
@@ -100,9 +100,9 @@ def _shipped_mode() -> str:
 
 def accuracy(data_dir: str, weights: str, limit: int | None) -> dict:
     """Val-split metrics of the ensemble mean in fp32 and bf16 (0 and 25 random touches)."""
-    from probemde_core.dataset import load_split
+    from probemde_core.data.dataset import load_split
     from probemde_core.metrics import depth_metrics
-    from probemde_core.sparse import random_indices
+    from probemde_core.model.sparse import random_indices
 
     out = {}
     for precision in ("fp32", "bf16"):

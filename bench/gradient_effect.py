@@ -18,11 +18,11 @@ import numpy as np
 from scipy import stats
 
 from bench.validation import STUDY_WEIGHTS, validation_seeds
-from probemde_core.ensemble import Ensemble
-from probemde_core.planner_base import _away_from, _distance_px, spaced_indices
-from probemde_core.sparse import encode_depth
-from probemde_core.stats import mean_ci95
-from probemde_core.world import GroundTruthWorld, valid_depth
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.planning.base import _away_from, _distance_px, spaced_indices
+from probemde_core.model.sparse import encode_depth
+from probemde_core.evaluation.stats import mean_ci95
+from probemde_core.sensing.touch_sensor import GroundTruthWorld, valid_depth
 
 
 def candidates(valid: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:

@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from probemde_core.planners import make_planner
-from probemde_core.stats import paired_comparison
+from probemde_core.planning.planners import make_planner
+from probemde_core.evaluation.stats import paired_comparison
 from bench.validation import run_validation, validation_seeds
 
 

@@ -37,8 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, Image
 
-    from probemde_core.render import render_frame
-    from probemde_core.scene import AirwayScene
+    from probemde_core.sim.scene import render_frame
+    from probemde_core.sim.airway import AirwayScene
     from probemde_nodes.conversions import camera_info, header, numpy_to_image, stamp_ns
 
     frame = render_frame(AirwayScene.from_seed(100000), width, height)

@@ -164,11 +164,11 @@ def session_publisher(node, width: int, height: int, rate_hz: float) -> None:
     from sensor_msgs.msg import CameraInfo, Image, JointState
     from std_msgs.msg import String
 
-    from probemde_core.arm.config import load_arm_configs
+    from probemde_core.arm.arm_config import load_arm_configs
     from probemde_core.arm.urdf import joint_names, system_urdf
-    from probemde_core.contract import TOPICS
-    from probemde_core.render import render_frame
-    from probemde_core.scene import AirwayScene
+    from probemde_core.wire.contract import TOPICS
+    from probemde_core.sim.scene import render_frame
+    from probemde_core.sim.airway import AirwayScene
     from probemde_nodes.conversions import camera_info, header, numpy_to_image
     from probemde_nodes.node_util import topic_qos
 

@@ -16,10 +16,10 @@ import torch
 from torch import nn
 
 from bench.ensemble import _timeit
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.precision import native_bf16
-from probemde_core.sparse import DEPTH_ENCODING
-from probemde_core.unet import DepthUNet
+from probemde_core.model.sparse import DEPTH_ENCODING
+from probemde_core.model.unet import DepthUNet
 
 PAPER_WIDTHS = (64, 128, 256)
 #: a path whose first call takes longer than this is timed by that call alone

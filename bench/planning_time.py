@@ -11,9 +11,9 @@ import time
 import numpy as np
 
 from bench.validation import STUDY_WEIGHTS, validation_seeds
-from probemde_core.ensemble import Ensemble
-from probemde_core.planners import make_planner
-from probemde_core.world import GroundTruthWorld
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.planning.planners import make_planner
+from probemde_core.sensing.touch_sensor import GroundTruthWorld
 
 #: label -> (planner, options)
 VARIANTS = {

@@ -17,13 +17,13 @@ import platform
 import numpy as np
 import torch
 
-from probemde_core import benchmark as bm
-from probemde_core.arm.config import arm_selection, load_arm_configs
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.arm.arm_config import arm_selection, load_arm_configs
 from probemde_core.arm.probe import ProbeResult
-from probemde_core.arm.world import ArmWorld
+from probemde_core.sensing.arm_sensor import ArmWorld
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble
-from probemde_core.planners import with_arm_touch_options
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.planning.planners import with_arm_touch_options
 
 from bench.validation import arm_study_weights
 

@@ -20,14 +20,14 @@ import time
 
 import numpy as np
 
-from probemde_core import benchmark as bm
+from probemde_core.evaluation import benchmark as bm
 from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.workspace import assign_arms, reachability_mask
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 SETS = ("right", "left", "both")
 
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     ensemble = None
     if not args.no_predicted:
         from bench.validation import STUDY_WEIGHTS
-        from probemde_core.ensemble import Ensemble
+        from probemde_core.model.ensemble import Ensemble
 
         ensemble = Ensemble.load(STUDY_WEIGHTS)
         if tuple(ensemble.resolution) != (args.resolution, args.resolution):

@@ -18,10 +18,10 @@ import platform
 
 import numpy as np
 
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.ensemble import Ensemble
-from probemde_core.world import GroundTruthWorld
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.sensing.touch_sensor import GroundTruthWorld
 
 from bench.validation import arm_study_weights
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import torch
 
-from probemde_core.datagen import generate_dataset
-from probemde_core.render import render_views
-from probemde_core.scene import AirwayScene
+from probemde_core.data.datagen import generate_dataset
+from probemde_core.sim.airway_render import render_views
+from probemde_core.sim.airway import AirwayScene
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (128, 256)

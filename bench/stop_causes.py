@@ -19,8 +19,8 @@ import platform
 import numpy as np
 
 from probemde_core.arm.body import std_of_m
-from probemde_core.arm.world import ArmWorld
-from probemde_core.ensemble import Ensemble
+from probemde_core.sensing.arm_sensor import ArmWorld
+from probemde_core.model.ensemble import Ensemble
 
 from bench.validation import arm_study_weights
 

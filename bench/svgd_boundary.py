@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from probemde_core.planners import make_planner
+from probemde_core.planning.planners import make_planner
 from bench.validation import run_validation, validation_seeds
 
 RING_PX = 2

@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from probemde_core import benchmark as bm
-from probemde_core.ensemble import Ensemble
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 from probemde_core.metrics import depth_metrics
-from probemde_core.sparse import disc_indices, draw_training_indices
-from probemde_core.stats import json_clean, mean_ci95
+from probemde_core.model.sparse import disc_indices, draw_training_indices
+from probemde_core.evaluation.stats import json_clean, mean_ci95
 from probemde_core.training.profile import load_profile
-from probemde_core.world import GroundTruthWorld
+from probemde_core.sensing.touch_sensor import GroundTruthWorld
 
 #: edges of the rings of distance from the cluster's centre [px at the ensemble's resolution]
 RING_EDGES_PX = (0.0, 5.0, 15.0, 30.0, 60.0, np.inf)

@@ -15,14 +15,14 @@ import json
 import numpy as np
 from scipy import stats
 
-from probemde_core import benchmark as bm
-from probemde_core.arm.config import arm_selection, load_arm_configs
-from probemde_core.arm.world import ArmWorld
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.arm.arm_config import arm_selection, load_arm_configs
+from probemde_core.sensing.arm_sensor import ArmWorld
+from probemde_core.model.ensemble import Ensemble, arm_touch_weights
 from probemde_core.errors import ProbeMDEError
 from probemde_core.metrics import depth_metrics
-from probemde_core.planners import with_arm_touch_options
-from probemde_core.stats import json_clean, mean_ci95
+from probemde_core.planning.planners import with_arm_touch_options
+from probemde_core.evaluation.stats import json_clean, mean_ci95
 
 
 def scene_row(ensemble: Ensemble, seed: int, strategy: str, retries: int) -> dict:

@@ -32,16 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
-from probemde_core import benchmark as bm
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.arm.world import ArmWorld
-from probemde_core.ensemble import Ensemble
-from probemde_core.planners import with_arm_touch_options
-from probemde_core.stats import json_clean, paired_comparison
+from probemde_core.sensing.arm_sensor import ArmWorld
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.planning.planners import with_arm_touch_options
+from probemde_core.evaluation.stats import json_clean, paired_comparison
 from probemde_core.training.batches import touch_noise_m
 from probemde_core.training.profile import load_touch_noise
-from probemde_core.world import GroundTruthWorld, ground_truth_touch
+from probemde_core.sensing.touch_sensor import GroundTruthWorld, ground_truth_touch
 from probemde_nodes.cli.benchmark import planner_option
 
 from bench.validation import arm_study_weights

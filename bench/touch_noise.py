@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.config import split_seed_ranges
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 #: Errors beyond this many robust spreads from the bias count as slips.
 SLIP_SPREADS = 4.0

@@ -15,9 +15,9 @@ import json
 import shutil
 from pathlib import Path
 
-from probemde_core.checkpoint import load_tensors, read_checkpoint_config, save_checkpoint, write_ensemble_index
-from probemde_core.sparse import depth_encoding
-from probemde_core.unet import DepthUNet
+from probemde_core.model.checkpoint import load_tensors, read_checkpoint_config, save_checkpoint, write_ensemble_index
+from probemde_core.model.sparse import depth_encoding
+from probemde_core.model.unet import DepthUNet
 
 
 def _member_from_state(state_json: Path, to: Path) -> dict:

@@ -17,8 +17,8 @@ import torch
 
 from probemde_core.precision import native_bf16
 from probemde_core.training import settings_from_profile
-from probemde_core.training.loop import _forward, _loss
-from probemde_core.unet import DepthUNet
+from probemde_core.training.fit import _forward, _loss
+from probemde_core.model.unet import DepthUNet
 
 LAYOUTS = {"contiguous": torch.contiguous_format, "channels_last": torch.channels_last}
 

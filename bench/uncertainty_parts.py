@@ -18,11 +18,11 @@ import argparse
 import numpy as np
 from scipy import ndimage, stats
 
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.metrics import valid_ground_truth
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
-from probemde_core.sparse import random_indices
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
+from probemde_core.model.sparse import random_indices
 
 TOUCHES = (0, 25)
 PARTS = ("total", "epistemic", "aleatoric", "depth alone", "calibrated ceiling")

@@ -20,13 +20,13 @@ import numpy as np
 import torch
 from scipy import ndimage, stats
 
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.metrics import depth_metrics, valid_ground_truth
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
-from probemde_core.sparse import random_indices
-from probemde_core.stats import mean_ci95
-from probemde_core.upsample import bilinear_upsample, guided_upsample
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
+from probemde_core.model.sparse import random_indices
+from probemde_core.evaluation.stats import mean_ci95
+from probemde_core.model.upsample import bilinear_upsample, guided_upsample
 
 TOUCHES = (0, 25)
 METHODS = ("bilinear", "guided")

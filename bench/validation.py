@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from probemde_core import benchmark as bm
-from probemde_core.ensemble import WEIGHTS_ENV, Ensemble
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.model.ensemble import WEIGHTS_ENV, Ensemble
 from probemde_core.errors import ProbeMDEError
 
 

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.exhaustive import ProbeSet
-from probemde_core.grid_planner import exhaustive_grid
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
-from probemde_core.sparse import DEPTH_ENCODING
-from probemde_core.unet import DepthUNet
+from probemde_core.model.checkpoint import save_checkpoint, write_ensemble_index
+from probemde_core.evaluation.exhaustive import ProbeSet
+from probemde_core.planning.grid import exhaustive_grid
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
+from probemde_core.model.sparse import DEPTH_ENCODING
+from probemde_core.model.unet import DepthUNet
 
 
 def tiny_ensemble(path: Path, resolution=(32, 32), members: int = 3, rgb_only: bool = True,

@@ -15,9 +15,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from probemde_core.bag import BagWriter
-from probemde_core.contract import PHASE_PROBING, PlannerStatus
-from probemde_core.exhaustive import ProbeSet
+from probemde_core.wire.bag import BagWriter
+from probemde_core.wire.contract import PHASE_PROBING, PlannerStatus
+from probemde_core.evaluation.exhaustive import ProbeSet
 from probemde_nodes import conversions as cv
 
 T0 = 1_700_000_000_000_000_000

@@ -7,7 +7,7 @@ model:
   widths: [16, 32, 64]
   sparse_channels: 16
   convs_per_stage: 1
-  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
+  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.model.sparse)
   heteroscedastic: true           # beyond the paper: each member also predicts the variance of ln depth
                                   # (Gaussian NLL on the detached mean); U = mean aleatoric + ensemble variance
   variance_head: context          # that head also sees the coarser decoder stages and where the touches are
@@ -20,7 +20,7 @@ training:
   precision: auto                 # bf16 autocast where the CPU does bf16 natively (AMX), else fp32 (the shipped
                                   # models were trained on an AMX machine, so in bf16; head and S lift stay float32)
   seed: 0
-  calibrate_variance: true        # fit one scale of U on the val split after training (probemde_core.calibration)
+  calibrate_variance: true        # fit one scale of U on the val split after training (probemde_core.model.calibration)
   sparse_sets_per_image: 10
   empty_sets: 1
   val_sparse_sets_per_image: 4

@@ -8,7 +8,7 @@ model:
   widths: [16, 32, 64]
   sparse_channels: 16
   convs_per_stage: 1
-  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
+  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.model.sparse)
 training:
   members: 3
   epochs: 6                       # the shipped default was trained with 6 (docs/MODEL_CARD.md)

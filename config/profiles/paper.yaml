@@ -7,7 +7,7 @@ model:
   widths: [64, 128, 256]          # channels of the 3 encoder stages (H, H/2, H/4 -> pooled to H/8)
   sparse_channels: 16             # S lifted to 16 channels by a 2-D conv (paper)
   convs_per_stage: 1              # conv + ReLU per encoder/decoder stage (paper: 1)
-  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.sparse)
+  sparse_encoding: log            # S = ln(depth / 0.1 mm) at touches, -1 elsewhere (probemde_core.model.sparse)
 training:
   members: 3                      # K
   epochs: 50

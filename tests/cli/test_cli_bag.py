@@ -13,14 +13,14 @@ import textwrap
 import pytest
 import yaml
 from mcap.reader import SeekingReader
-from probemde_core.bag import BagTruncatedWarning, bag_info, read_bag
+from probemde_core.wire.bag import BagTruncatedWarning, bag_info, read_bag
 from probemde_nodes.cli import main
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 #: a recorder that writes 10 messages to disk, 5 more it never flushes, then waits to be killed
 RECORDER = textwrap.dedent("""
     import struct, sys, time
-    from probemde_core.bag import BagWriter
+    from probemde_core.wire.bag import BagWriter
     T0 = 1_700_000_000_000_000_000
     def string(text):
         raw = text.encode()

@@ -72,7 +72,8 @@ def test_without_weights_the_replay_reads_the_contacts_with_the_arm_touch_ensemb
     """Recorded contacts are an arm's touches: with no --weights the replay loads ensemble.ARM_TOUCH_WEIGHTS (here
     the tiny 32x32 one; the 128x128 default would refuse the 32x32 recording) and plans with the arm-touch
     options."""
-    from probemde_core import ensemble, planners
+    from probemde_core.model import ensemble
+    from probemde_core.planning import planners
     monkeypatch.delenv(ensemble.WEIGHTS_ENV, raising=False)
     monkeypatch.setattr(ensemble, "ARM_TOUCH_WEIGHTS", str(weights))
     monkeypatch.setattr(planners, "ARM_TOUCH_OPTIONS", {"lookahead": {"candidates": 8}})

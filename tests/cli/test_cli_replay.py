@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from probemde_core.evaluation import REQUIRED
+from probemde_core.evaluation.session_metrics import REQUIRED
 from probemde_nodes.cli import main
 
 from helpers import CRAFTED_TYPES, MARKER_PACKAGE, crafted_bag, marker_package

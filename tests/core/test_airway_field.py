@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from probemde_core import airway_field as af
-from probemde_core.render import render_views
-from probemde_core.scene import AirwayScene
+from probemde_core.sim import airway_field as af
+from probemde_core.sim.airway_render import render_views
+from probemde_core.sim.airway import AirwayScene
 
 #: Frames and distances of the eager torch renderer (commit df13117, the last before the compiled field),
 #: 64x64; see tests/core/data/README.md.

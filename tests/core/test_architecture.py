@@ -1,6 +1,7 @@
-"""The layering docs/ARCHITECTURE.md promises, checked on the source: no import cycle in probemde_core, no
-rclpy in it, compute modules never import the report layer, the loop's rules live in one module, and no
-file cites a document that is not in the repository."""
+"""The layering docs/ARCHITECTURE.md promises, checked on the source: no import cycle in probemde_core (type-only
+imports counted), no folder importing one above it, no two modules with one name, no rclpy in it, compute modules
+never import the report layer, the loop's rules live in one module, and no file cites a document that is not in
+the repository."""
 import ast
 import re
 from pathlib import Path
@@ -9,9 +10,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CORE = ROOT / "src" / "probemde_core" / "probemde_core"
+#: the core's folders from the bottom up: a module imports only from its own folder or one below it (the
+#: top-level modules are the base every folder may use)
+LAYERS = ["", "sim", "data", "model", "wire", "planning", "arm", "sensing", "loop", "evaluation", "training"]
 #: modules that draw or format results (matplotlib, Markdown); compute code must not need them
-REPORT_LAYER = {"probemde_core.benchmark_report", "probemde_core.benchmark_figures", "probemde_core.exhaustive_report",
-                "probemde_core.viz"}
+REPORT_LAYER = {"probemde_core.evaluation.benchmark_report", "probemde_core.evaluation.benchmark_figures", "probemde_core.evaluation.exhaustive_report",
+                "probemde_core.evaluation.viz"}
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:
@@ -24,12 +28,8 @@ def _modules() -> dict[str, tuple[Path, bool]]:
 
 
 def _runtime_imports(tree: ast.AST):
-    """Import nodes, leaving out ``if TYPE_CHECKING:`` blocks (annotations only, not run)."""
-    skip = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            skip.update(id(n) for b in node.body for n in ast.walk(b))
-    return [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) and id(n) not in skip]
+    """Every import node, those in ``if TYPE_CHECKING:`` blocks included: a type-only import is a dependency too."""
+    return [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
 
 
 def _graph() -> dict[str, set[str]]:
@@ -82,8 +82,38 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_core_import_graph_has_no_cycle():
     graph = _graph()
-    assert len(graph) > 40 and graph["probemde_core.benchmark"] >= {"probemde_core.loop"}   # the graph is real
+    assert len(graph) > 40 and graph["probemde_core.evaluation.benchmark"] >= {"probemde_core.loop.probing_loop"}   # the graph is real
     assert _cycle(graph) is None, f"import cycle: {' -> '.join(_cycle(graph))}"
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")[1:]
+    return LAYERS.index(parts[0] if parts and parts[0] in LAYERS else "")
+
+
+def test_every_folder_is_in_the_layer_order():
+    folders = {p.name for p in CORE.iterdir() if (p / "__init__.py").exists()}
+    assert folders == set(LAYERS) - {""}, f"folders not in LAYERS: {folders ^ (set(LAYERS) - {''})}"
+
+
+def test_no_folder_imports_one_above_it():
+    graph = _graph()
+    upward = sorted(f"{m} -> {d}" for m, deps in graph.items() for d in deps if _layer(d) > _layer(m))
+    assert not upward, "imports from a folder above: " + "; ".join(upward)
+
+
+def test_layer_of_a_module():
+    assert _layer("probemde_core.camera") == 0 and _layer("probemde_core.training.fit") == len(LAYERS) - 1
+    assert _layer("probemde_core.model.unet") < _layer("probemde_core.training")
+
+
+def test_no_two_modules_share_a_name():
+    names: dict[str, list[str]] = {}
+    for f in CORE.rglob("*.py"):
+        if f.stem not in {"__init__", "__main__"}:
+            names.setdefault(f.stem, []).append(f.relative_to(CORE).as_posix())
+    shared = {n: p for n, p in names.items() if len(p) > 1}
+    assert not shared, f"modules sharing a name: {shared}"
 
 
 def test_cycle_finder_finds_cycles():
@@ -106,9 +136,9 @@ def test_core_never_imports_rclpy_and_compute_never_imports_reports():
 
 @pytest.mark.parametrize("rule", [r"\.probed\[", r"fallback = True"])
 def test_the_loop_rules_live_in_one_module(rule):
-    """Marking probed pixels and the allowed-mask fallback are written once, in probemde_core/loop.py."""
+    """Marking probed pixels and the allowed-mask fallback are written once, in probemde_core/loop/probing_loop.py."""
     hits = [p.relative_to(ROOT).as_posix() for p in (ROOT / "src").rglob("*.py") if re.search(rule, p.read_text())]
-    assert hits == ["src/probemde_core/probemde_core/loop.py"]
+    assert hits == ["src/probemde_core/probemde_core/loop/probing_loop.py"]
 
 
 def test_no_file_cites_a_document_missing_from_the_repository():

@@ -7,15 +7,15 @@ from probemde_core.arm import arcs, workspace
 from probemde_core.arm.body import (NO_BODY_CHECK, DepthMapTissue, body_axis, body_penetration_m,
                                     carved_penetration_m, controller_limit_m, decisive_distance_m, seen_tissue,
                                     unseen_clearance_m)
-from probemde_core.arm.config import load_arm_config, load_arm_configs
+from probemde_core.arm.arm_config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
 from probemde_core.arm.touch import ArmTouch
 from probemde_core.arm.workspace import reachability_mask
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 VAL_SEEDS = split_seed_ranges()["val"]
 

@@ -10,17 +10,17 @@ import os
 import numpy as np
 import pytest
 
-from probemde_core import benchmark as bm
+from probemde_core.evaluation import benchmark as bm
 from probemde_core.arm.body import body_penetration_m, checked_depth_m, seen_tissue, std_of_m
-from probemde_core.arm.config import load_arm_config, load_arm_configs
+from probemde_core.arm.arm_config import load_arm_config, load_arm_configs
 from probemde_core.arm.touch import ArmTouch
-from probemde_core.arm.world import ArmWorld
+from probemde_core.sensing.arm_sensor import ArmWorld
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble, arm_touch_weights
+from probemde_core.model.ensemble import Ensemble, arm_touch_weights
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planners import with_arm_touch_options
-from probemde_core.scene import AirwayScene
+from probemde_core.planning.planners import with_arm_touch_options
+from probemde_core.sim.airway import AirwayScene
 
 VAL_SEEDS = split_seed_ranges()["val"]
 #: attempts of the property test (each ~0.4 s of probing, plus the loop's predictions and plans)

@@ -10,7 +10,7 @@ import pytorch_kinematics as pk
 import torch
 
 from probemde_core.arm import arcs
-from probemde_core.arm.config import (DEFAULT_ARMS, arm_config_from_dict, load_arm_config, load_arm_configs,
+from probemde_core.arm.arm_config import (DEFAULT_ARMS, arm_config_from_dict, load_arm_config, load_arm_configs,
                                       to_dict)
 from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
 from probemde_core.arm.urdf import generate_urdf, joint_names, main as urdf_main, system_urdf, urdf_path

@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from probemde_core.arm.config import load_arm_config
+from probemde_core.arm.arm_config import load_arm_config
 from probemde_core.arm.ordering import EXACT_TOUR_UP_TO, cheapest_tour, rotation_seconds, transit_seconds, \
     travel_order
 

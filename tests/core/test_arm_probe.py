@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue, body_penetration_m
-from probemde_core.arm.config import DEFAULT_ARMS, load_arm_config, load_arm_configs
+from probemde_core.arm.arm_config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import contact_signal_pf, detect_contact
 from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
 from probemde_core.arm.touch import ArmTouch, probe_batch
@@ -18,8 +18,8 @@ from probemde_core.arm.safety import path_length_from
 from probemde_core.arm.workspace import arm_workspace, assign_arms, predicted_reachability_mask, reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 RES = 40
 TEST_SEEDS = split_seed_ranges()["test"]

@@ -18,7 +18,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
-from probemde_core.bag import (
+from probemde_core.wire.bag import (
     BagDamagedWarning,
     BagError,
     BagMetadataError,
@@ -31,11 +31,11 @@ from probemde_core.bag import (
     read_bag,
     recover_bag,
 )
-from probemde_core.bag.allowlist import allowed_type
-from probemde_core.bag.msgdef import DELIMITER
-from probemde_core.bag.tf import TF_TYPE
-from probemde_core.bag.typestore import jazzy_typestore
-from probemde_core.contract import TOPIC_TYPES
+from probemde_core.wire.bag.allowlist import allowed_type
+from probemde_core.wire.bag.msgdef import DELIMITER
+from probemde_core.wire.bag.tf import TF_TYPE
+from probemde_core.wire.bag.typestore import jazzy_typestore
+from probemde_core.wire.contract import TOPIC_TYPES
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from helpers import CRAFTED_TYPES

@@ -9,17 +9,17 @@ import sys
 import numpy as np
 import pytest
 
-from probemde_core import benchmark as bm
-from probemde_core.benchmark_report import markdown_report
+from probemde_core.evaluation import benchmark as bm
+from probemde_core.evaluation.benchmark_report import markdown_report
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble, load_rgb_only
+from probemde_core.model.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import ProbeMDEError
 from probemde_core.metrics import METRIC_KEYS, depth_metrics
-from probemde_core.planners import PLANNER_NAMES
-from probemde_core.sparse import encode_depth, sparse_map
-from probemde_core.stats import mean_ci95, paired_comparison
-from probemde_core.uncertainty_quality import NOMINAL_LEVELS, UNCERTAINTY_KEYS, uncertainty_metrics
-from probemde_core.world import GroundTruthWorld, ground_truth_touch
+from probemde_core.planning.planners import PLANNER_NAMES
+from probemde_core.model.sparse import encode_depth, sparse_map
+from probemde_core.evaluation.stats import mean_ci95, paired_comparison
+from probemde_core.evaluation.uncertainty_quality import NOMINAL_LEVELS, UNCERTAINTY_KEYS, uncertainty_metrics
+from probemde_core.sensing.touch_sensor import GroundTruthWorld, ground_truth_touch
 
 from helpers import tiny_ensemble
 
@@ -61,7 +61,7 @@ class RecordingEnsemble(Ensemble):
     calls: list
 
     def predict_batch(self, rgbs, sparse_points, gradient=True):
-        if sys._getframe(1).f_globals["__name__"] != "probemde_core.lookahead":   # the planner's own look-ahead
+        if sys._getframe(1).f_globals["__name__"] != "probemde_core.planning.lookahead":   # the planner's own look-ahead
             self.calls.append([np.array(p, dtype=np.float64).reshape(-1, 3) for p in sparse_points])
         return super().predict_batch(rgbs, sparse_points, gradient=gradient)
 
@@ -198,7 +198,7 @@ def test_uncertainty_is_of_the_kept_predictions(result, frames):
 
 
 def test_markdown_and_figures(result, tmp_path):
-    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
+    from probemde_core.evaluation.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
                                                  plot_planning_time, plot_scene_figure)
 
     res, _ = result
@@ -224,7 +224,7 @@ def test_markdown_and_figures(result, tmp_path):
 
 
 def test_fig4_names_the_split_its_scene_came_from(result):
-    from probemde_core.benchmark_figures import scene_figure_title, scene_split
+    from probemde_core.evaluation.benchmark_figures import scene_figure_title, scene_split
 
     scene = result[0].scenes[0]
     assert scene_split(scene.seed) == "test" and scene_split(100001) == "val" and scene_split(150000) is None
@@ -294,7 +294,7 @@ def test_mean_ci95_and_paired_statistics():
 
 
 def test_guided_planners_are_paired_with_every_uncertainty_free_design(result):
-    from probemde_core.results import UNCERTAINTY_FREE, UNCERTAINTY_GUIDED
+    from probemde_core.evaluation.results import UNCERTAINTY_FREE, UNCERTAINTY_GUIDED
 
     res, _ = result
     doc = res.to_json()

@@ -2,15 +2,15 @@
 import numpy as np
 import pytest
 
-from probemde_core import benchmark as bm
+from probemde_core.evaluation import benchmark as bm
 from probemde_core.arm.body import NO_BODY_CHECK
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.ordering import start_poses, travel_order
 from probemde_core.arm.probe import SAFETY_STOPS, STATUSES
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.arm.world import ArmWorld
+from probemde_core.sensing.arm_sensor import ArmWorld
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 
 from helpers import tiny_ensemble

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from probemde_core.calibration import check_scale, fit_variance_scale, scale_for_touches, standardised_errors
+from probemde_core.model.calibration import check_scale, fit_variance_scale, scale_for_touches, standardised_errors
 from probemde_core.errors import ProbeMDEError
-from probemde_core.uncertainty_quality import uncertainty_metrics
+from probemde_core.evaluation.uncertainty_quality import uncertainty_metrics
 
 
 def test_recovers_the_scale_of_an_overconfident_gaussian_and_then_covers_nominally():

@@ -7,11 +7,11 @@ import resource
 import pytest
 import torch
 
-from probemde_core.checkpoint import (load_checkpoint, read_checkpoint_config, read_ensemble_index,
+from probemde_core.model.checkpoint import (load_checkpoint, read_checkpoint_config, read_ensemble_index,
                                       save_checkpoint, write_ensemble_index)
 from probemde_core.errors import CheckpointError
-from probemde_core.sparse import DEPTH_ENCODING
-from probemde_core.unet import DepthUNet
+from probemde_core.model.sparse import DEPTH_ENCODING
+from probemde_core.model.unet import DepthUNet
 
 CFG = {"profile": "cpu", "resolution": [16, 16], "depth_encoding": DEPTH_ENCODING, "seed": 3,
        "data_manifest_hash": "abc123", "val_loss": 0.1, "epoch": 2}
@@ -171,7 +171,7 @@ class _Evil:
 
 
 def _rehash(stem):
-    from probemde_core.checkpoint import file_sha256
+    from probemde_core.model.checkpoint import file_sha256
     cfg = json.loads(stem.with_suffix(".json").read_text())
     cfg["weights_sha256"] = file_sha256(stem.with_suffix(".safetensors"))
     stem.with_suffix(".json").write_text(json.dumps(cfg))

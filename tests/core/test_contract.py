@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from probemde_core import contract as c
+from probemde_core.wire import contract as c
 from probemde_core.camera import PinholeCamera
-from probemde_core.map_sanity import MapSanity, MapSanityLimits
-from probemde_core.messages import camera_from_info, status_records
+from probemde_core.model.map_sanity import MapSanity, MapSanityLimits
+from probemde_core.wire.messages import camera_from_info, status_records
 
 # ----------------------------------------------------------------------------- topics and names
 
@@ -32,7 +32,7 @@ WIRE_TOPICS = {
 
 
 def test_contract_and_messages_import_no_rclpy():
-    code = ("import sys, probemde_core.contract, probemde_core.messages; "
+    code = ("import sys, probemde_core.wire.contract, probemde_core.wire.messages; "
             "sys.exit(any(m == 'rclpy' or m.startswith('rclpy.') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
@@ -329,7 +329,7 @@ def test_status_records_skip_foreign_statuses_and_hand_bad_ones_to_the_callback(
 
 
 def test_session_assembler_takes_records():
-    from probemde_core.session_record import SessionAssembler
+    from probemde_core.evaluation.session_record import SessionAssembler
 
     asm = SessionAssembler()
     asm.add_record(c.ScenePublisherStatus(seed=200003, view=0, width=4, height=4))

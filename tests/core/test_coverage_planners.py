@@ -1,8 +1,8 @@
 """The uncertainty-free coverage baselines: spaced random keeps its distance, farthest point is maximin."""
 import numpy as np
 
-from probemde_core.planners import make_planner
-from probemde_core.prediction import Prediction
+from probemde_core.planning.planners import make_planner
+from probemde_core.model.prediction import Prediction
 
 SHAPE = (20, 24)
 

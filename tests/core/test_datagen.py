@@ -5,12 +5,12 @@ import cv2
 import numpy as np
 import pytest
 
-from probemde_core import dataset as ds
+from probemde_core.data import dataset as ds
 from probemde_core.config import split_of_seed
-from probemde_core.datagen import generate_dataset, import_rgbd, read_depth_file
+from probemde_core.data.datagen import generate_dataset, import_rgbd, read_depth_file
 from probemde_core.errors import DatasetError, ProbeMDEError
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 
 @pytest.fixture(scope="module")

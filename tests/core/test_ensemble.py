@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from probemde_core.checkpoint import save_checkpoint, write_ensemble_index
-from probemde_core.ensemble import (ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, ensemble_resolution,
+from probemde_core.model.checkpoint import save_checkpoint, write_ensemble_index
+from probemde_core.model.ensemble import (ARM_TOUCH_WEIGHTS, Ensemble, arm_touch_weights, ensemble_resolution,
                                     load_rgb_only, resolve_ensemble_dir, scale_points)
 from probemde_core.errors import CheckpointError
-from probemde_core.prediction import Prediction
-from probemde_core.sparse import DEPTH_ENCODING, sparse_map
-from probemde_core.unet import DepthUNet
+from probemde_core.model.prediction import Prediction
+from probemde_core.model.sparse import DEPTH_ENCODING, sparse_map
+from probemde_core.model.unet import DepthUNet
 
 W, H = 24, 16
 
@@ -114,7 +114,7 @@ def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path
 
 
 def test_large_images_run_channels_last_on_a_cpu_with_the_same_outputs(tmp_path):
-    from probemde_core.ensemble import CHANNELS_LAST_FROM_PX
+    from probemde_core.model.ensemble import CHANNELS_LAST_FROM_PX
     size = CHANNELS_LAST_FROM_PX
     d = _write(tmp_path, _members(2), resolution=(size, size), rgb_only=False)
     auto, plain = Ensemble.load(d, precision="fp32"), Ensemble.load(d, precision="fp32", channels_last=False)

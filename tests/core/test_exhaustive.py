@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from probemde_core.arm import reachability_mask
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.exhaustive import held_out_metrics, probed_region, run_exhaustive, snap_to_probes, voronoi_depth
-from probemde_core.grid_planner import exhaustive_grid
+from probemde_core.evaluation.exhaustive import held_out_metrics, probed_region, run_exhaustive, snap_to_probes, voronoi_depth
+from probemde_core.planning.grid import exhaustive_grid
 from probemde_core.metrics import depth_metrics
-from probemde_core.planners import PLANNER_NAMES
+from probemde_core.planning.planners import PLANNER_NAMES
 
 from helpers import exhaustive_frame, hand_probes, tiny_ensemble
 

@@ -8,12 +8,12 @@ import torch
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.frames import RobotFrames, chain_pose
 from probemde_core.arm.kinematics import actuators_to_joints, arm_kinematics
 from probemde_core.arm.urdf import joint_names, system_urdf, tip_link
-from probemde_core.bag import BagWriter, message_definition
-from probemde_core.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream, tf_message_cdr
+from probemde_core.wire.bag import BagWriter, message_definition
+from probemde_core.wire.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream, tf_message_cdr
 from probemde_core.errors import ProbeMDEError
 
 

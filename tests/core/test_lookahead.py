@@ -4,16 +4,16 @@ its ensemble and inputs. No rclpy."""
 import numpy as np
 import pytest
 
-from probemde_core import planners
-from probemde_core.benchmark import run_scene
+from probemde_core.planning import planners
+from probemde_core.evaluation.benchmark import run_scene
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
-from probemde_core.contract import ServerStatus
-from probemde_core.ensemble import Ensemble
+from probemde_core.wire.contract import ServerStatus
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.live_loop import LiveLoopSettings, PendingPredictions, live_loop, needs_ensemble, with_inputs
-from probemde_core.planners import make_planner, needs_ensemble as planner_needs_ensemble
-from probemde_core.world import GroundTruthWorld
+from probemde_core.loop.live import LiveLoopSettings, PendingPredictions, live_loop, needs_ensemble, with_inputs
+from probemde_core.planning.planners import make_planner, needs_ensemble as planner_needs_ensemble
+from probemde_core.sensing.touch_sensor import GroundTruthWorld
 
 from helpers import tiny_ensemble
 

@@ -1,15 +1,15 @@
-"""The probing loop's rules (probemde_core.loop), one test per rule, without ROS or a network."""
+"""The probing loop's rules (probemde_core.loop.probing_loop), one test per rule, without ROS or a network."""
 import numpy as np
 import pytest
 
 from probemde_core.camera import PinholeCamera
-from probemde_core.contract import ServerStatus
+from probemde_core.wire.contract import ServerStatus
 from probemde_core.errors import ProbeMDEError
-from probemde_core.grid_planner import GridPlanner, exhaustive_grid
-from probemde_core.live_loop import LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop
-from probemde_core.loop import ProbingLoop
-from probemde_core.planners import make_planner
-from probemde_core.prediction import Prediction
+from probemde_core.planning.grid import GridPlanner, exhaustive_grid
+from probemde_core.loop.live import LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop
+from probemde_core.loop.probing_loop import ProbingLoop
+from probemde_core.planning.planners import make_planner
+from probemde_core.model.prediction import Prediction
 
 SHAPE = (12, 16)
 

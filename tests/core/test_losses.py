@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from probemde_core.losses import gaussian_nll_per_image, scale_invariant_loss, scale_invariant_loss_per_image
+from probemde_core.training.losses import gaussian_nll_per_image, scale_invariant_loss, scale_invariant_loss_per_image
 
 
 def _reference(pred_log, gt):

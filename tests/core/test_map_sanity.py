@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from probemde_core.config import split_seed_ranges
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.map_sanity import MapSanity, MapSanityLimits, map_sanity, touch_residuals, u_ratio
-from probemde_core.prediction import Prediction
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.model.map_sanity import MapSanity, MapSanityLimits, map_sanity, touch_residuals, u_ratio
+from probemde_core.model.prediction import Prediction
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 VAL_SEEDS = split_seed_ranges()["val"]
 RES = 64

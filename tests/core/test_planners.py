@@ -6,11 +6,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planners import (ARM_TOUCH_OPTIONS, PLANNER_NAMES, arm_touch_options, free_pixels, make_planner,
+from probemde_core.planning.planners import (ARM_TOUCH_OPTIONS, PLANNER_NAMES, arm_touch_options, free_pixels, make_planner,
                                    planner_options, with_arm_touch_options)
-from probemde_core.prediction import Prediction
+from probemde_core.model.prediction import Prediction
 
 from helpers import tiny_ensemble
 

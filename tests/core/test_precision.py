@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.precision import native_bf16, resolve_precision
 
 from helpers import tiny_ensemble

@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from probemde_core.errors import SceneError
-from probemde_core.render import FAR_LIMIT_M, render_frame, render_views
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway_render import FAR_LIMIT_M, render_views
+from probemde_core.sim.airway import AirwayScene
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 """The session record: planner status paired with the prediction and ground truth of the stamp it names."""
 import numpy as np
 
-from probemde_core.contract import PlannerStatus, ServerStatus
-from probemde_core.session_record import SessionAssembler, scene_result
+from probemde_core.wire.contract import PlannerStatus, ServerStatus
+from probemde_core.evaluation.session_record import SessionAssembler, scene_result
 
 
 def test_figure_gets_a_camera_image_that_arrived_after_the_snapshot():

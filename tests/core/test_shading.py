@@ -1,9 +1,9 @@
 """The compiled shading: its tabulated sine, and the shading of points lit from the camera."""
 import numpy as np
 
-from probemde_core import shading
-from probemde_core.render import render_views
-from probemde_core.scene import AirwayScene
+from probemde_core.sim import shading
+from probemde_core.sim.airway_render import render_views
+from probemde_core.sim.airway import AirwayScene
 
 
 def test_the_tabulated_sine_is_within_its_stated_error_at_any_phase():

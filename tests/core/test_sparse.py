@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from probemde_core import sparse
+from probemde_core.model import sparse
 from probemde_core.errors import ProbeMDEError
 from probemde_core.training.profile import settings_from_profile
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from probemde_core.svgd import median_bandwidth, rbf_kernel, run_svgd, svgd_direction
+from probemde_core.planning.svgd import median_bandwidth, rbf_kernel, run_svgd, svgd_direction
 
 LOG_W = torch.log(torch.tensor([1.0 / 3.0, 2.0 / 3.0], dtype=torch.float64))
 MEANS = torch.tensor([-2.0, 2.0], dtype=torch.float64)

@@ -11,16 +11,16 @@ from probemde_core.arm import touch as touch_module
 from probemde_core.arm import workspace
 from probemde_core.arm.batch import SteppedBatch
 from probemde_core.arm.body import NO_BODY_CHECK, seen_tissue
-from probemde_core.arm.config import load_arm_config, load_arm_configs
+from probemde_core.arm.arm_config import load_arm_config, load_arm_configs
 from probemde_core.arm.probe import SimulatedArm, probe, probe_target, standoff_range_m
 from probemde_core.arm.tissue_map import TissueMapLimits, TissueMaps, map_camera, tissue_map_problem
 from probemde_core.arm.touch import ArmTouch, iter_probe_batch, probe_batch, visiting_order
 from probemde_core.arm.workspace import assign_arms, reachability_mask
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
-from probemde_core.map_sanity import MapSanity
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.model.map_sanity import MapSanity
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 RES = 32
 SEED = split_seed_ranges()["test"][0]

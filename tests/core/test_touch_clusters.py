@@ -6,10 +6,10 @@ everywhere is not yet true where the variance is highest (docs/BENCHMARKS.md, "T
 """
 import numpy as np
 
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.metrics import depth_metrics
-from probemde_core.sparse import disc_indices
-from probemde_core.world import GroundTruthWorld
+from probemde_core.model.sparse import disc_indices
+from probemde_core.sensing.touch_sensor import GroundTruthWorld
 
 #: validation scenes (config/dataset.yaml's val range)
 SCENES = (100000, 100001, 100002)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from probemde_core import dataset as ds
-from probemde_core.checkpoint import load_tensors
-from probemde_core.ensemble import Ensemble, load_rgb_only
+from probemde_core.data import dataset as ds
+from probemde_core.model.checkpoint import load_tensors
+from probemde_core.model.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import CheckpointError, DatasetError, ProbeMDEError
 from probemde_core.precision import resolve_precision
 from probemde_core.training import PROFILES, TrainSettings, settings_from_profile, train
@@ -249,7 +249,7 @@ def test_torchrun_two_processes_match_the_single_process_run(data, tmp_path):
 
 def test_depth_stretch_scales_ground_truth_and_touches_together(data):
     from probemde_core.training import SparseBank, _to_split, load_training_data
-    from probemde_core.sparse import depth_encoding
+    from probemde_core.model.sparse import depth_encoding
     tr, _, _ = load_training_data(data, tiny_settings())
     plain = _to_split(tr, SparseBank(tr.depth, 3, 1, DENSITY, 5), depth_encoding("linear"))
     bank = SparseBank(tr.depth, 3, 1, DENSITY, 5, stretch={"probability": 1.0, "range": [2.0, 2.0]})
@@ -368,7 +368,7 @@ def test_touch_noise_corrupts_the_touched_depths_as_the_model_says_and_bad_confi
                                                                                                 monkeypatch):
     from probemde_core.training import SparseBank, _to_split, load_training_data
     from probemde_core.training.profile import load_touch_noise
-    from probemde_core.sparse import depth_encoding
+    from probemde_core.model.sparse import depth_encoding
     tr, _, _ = load_training_data(data, tiny_settings())
     model = {"bias_m": 0.0003, "std_m": 0.0005, "slip_probability": 0.0, "slip_std_m": 0.0}
     enc = depth_encoding("linear")

@@ -6,12 +6,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from probemde_core import sparse
+from probemde_core.model import sparse
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.datagen import generate_dataset
-from probemde_core.dataset import SplitArrays
+from probemde_core.data.datagen import generate_dataset
+from probemde_core.data.dataset import SplitArrays
 from probemde_core.errors import ProbeMDEError
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.airway import AirwayScene
 from probemde_core.training import SparseBank, settings_from_profile, train
 from probemde_core.training import reach
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from probemde_core.errors import ProbeMDEError
-from probemde_core.uncertainty_quality import (COVERAGE_68_NOMINAL, NOMINAL_LEVELS, UNCERTAINTY_KEYS,
+from probemde_core.evaluation.uncertainty_quality import (COVERAGE_68_NOMINAL, NOMINAL_LEVELS, UNCERTAINTY_KEYS,
                                                VARIANCE_FLOOR_M2, aggregate_uncertainty, depth_variance_m2,
                                                uncertainty_metrics)
 

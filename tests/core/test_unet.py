@@ -3,7 +3,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from probemde_core.unet import TOUCH_RADII_FRAC, DepthUNet, GroupedUNet, build_unet, count_parameters
+from probemde_core.model.unet import TOUCH_RADII_FRAC, DepthUNet, GroupedUNet, build_unet, count_parameters
 
 
 def test_paper_widths_reach_h_over_8_with_256_channels_and_output_log_depth():

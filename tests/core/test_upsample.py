@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from probemde_core.errors import ProbeMDEError
-from probemde_core.prediction import Prediction
+from probemde_core.model.prediction import Prediction
 from probemde_core.resolution import output_size
-from probemde_core.upsample import bilinear_upsample, guided_upsample
+from probemde_core.model.upsample import bilinear_upsample, guided_upsample
 
 
 @pytest.mark.parametrize("spec, size", [("model", (64, 64)), ("camera", (640, 480)), ("320x240", (320, 240)),

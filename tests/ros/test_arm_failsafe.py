@@ -12,10 +12,10 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import String
 
 from probemde_core.arm.workspace import reachability_mask
-from probemde_core.contract import PHASE_PROBING, TOPICS, ArmStatus, PlannerStatus, ServerStatus
-from probemde_core.messages import status_records
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.wire.contract import PHASE_PROBING, TOPICS, ArmStatus, PlannerStatus, ServerStatus
+from probemde_core.wire.messages import status_records
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STATUS_READER_QOS
 

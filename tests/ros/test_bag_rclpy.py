@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer as McapWriter
-from probemde_core.bag import (
+from probemde_core.wire.bag import (
     BagError,
     BagTruncatedWarning,
     BagWriter,
@@ -315,7 +315,7 @@ ROS_TEXT = st.text(st.characters(blacklist_characters="\x00", blacklist_categori
 @given(names=st.lists(ROS_TEXT, max_size=4), values=st.lists(st.floats(allow_nan=False), max_size=5),
        points=st.integers(0, 5), colors=st.integers(0, 3), text=ROS_TEXT, level=st.integers(0, 3))
 def test_cdr_length_is_exact_for_varied_messages(names, values, points, colors, text, level):
-    from probemde_core.bag.cdrsize import cdr_length, parse_definition
+    from probemde_core.wire.bag.cdrsize import cdr_length, parse_definition
     marker = Marker(ns=text, points=[Point(x=float(k)) for k in range(points)],
                     colors=[ColorRGBA(g=0.5)] * colors, text=text)
     msgs = [("sensor_msgs/msg/JointState", JointState(name=names, position=values, effort=values[:1])),

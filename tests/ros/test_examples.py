@@ -11,9 +11,9 @@ from pathlib import Path
 import cv2
 import pytest
 
-from probemde_core.ensemble import arm_touch_weights, ensemble_resolution
-from probemde_core.render import render_frame
-from probemde_core.scene import AirwayScene
+from probemde_core.model.ensemble import arm_touch_weights, ensemble_resolution
+from probemde_core.sim.scene import render_frame
+from probemde_core.sim.airway import AirwayScene
 
 from rosgraph import isolate_domain
 

@@ -12,13 +12,13 @@ import sys
 import numpy as np
 import pytest
 
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.urdf import base_link, joint_names
-from probemde_core.bag import decode_cdr, read_bag
-from probemde_core.exhaustive import load_probe_set
-from probemde_core.messages import cloud_to_numpy
+from probemde_core.wire.bag import decode_cdr, read_bag
+from probemde_core.evaluation.exhaustive import load_probe_set
+from probemde_core.wire.messages import cloud_to_numpy
 from probemde_core.metrics import METRIC_KEYS
-from probemde_core.planners import PLANNER_NAMES
+from probemde_core.planning.planners import PLANNER_NAMES
 from probemde_nodes.cli import main as cli_main
 
 from helpers import EXHAUSTIVE_SEED as SEED

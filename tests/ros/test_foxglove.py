@@ -23,10 +23,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
-from probemde_core.bag import decode_cdr
-from probemde_core.bag.tf import TF_STATIC_TOPIC, TF_TOPIC
-from probemde_core.contract import TOPICS
-from probemde_core.messages import image_to_numpy
+from probemde_core.wire.bag import decode_cdr
+from probemde_core.wire.bag.tf import TF_STATIC_TOPIC, TF_TOPIC
+from probemde_core.wire.contract import TOPICS
+from probemde_core.wire.messages import image_to_numpy
 from probemde_nodes import foxglove_layout
 from probemde_nodes.node_util import topic_qos
 

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from probemde_core.contract import (NODES, TOPIC_QOS, TOPICS, ArmStatus, PlannerStatus, ScenePublisherStatus,
+from probemde_core.wire.contract import (NODES, TOPIC_QOS, TOPICS, ArmStatus, PlannerStatus, ScenePublisherStatus,
                                      ServerStatus)
 from probemde_nodes.conversions import status_message
 from probemde_nodes.node_util import STATUS_READER_QOS, topic_qos

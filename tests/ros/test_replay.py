@@ -16,7 +16,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import SeekingReader
-from probemde_core.bag import bag_info
+from probemde_core.wire.bag import bag_info
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy

@@ -97,7 +97,7 @@ def test_installed_packages_find_config_and_urdf_under_share(copied_install, tmp
     for name in ("virtuoso_arm.urdf", "virtuoso_arm_left.urdf"):
         assert (share / "urdf" / name).read_text() == (ROOT / "urdf" / name).read_text()
     probe = (f"'{sys.executable}' -c 'from probemde_core.config import config_dir; "
-             "from probemde_core.arm.config import "
+             "from probemde_core.arm.arm_config import "
              "load_arm_config; from probemde_core.arm.urdf import urdf_path; "
              "print(config_dir()); print(urdf_path(load_arm_config(\"arm_left.yaml\")))'")
     r = subprocess.run(sourced(copied_install, probe), cwd=tmp_path, capture_output=True, text=True, timeout=120)

@@ -7,9 +7,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from probemde_core.contract import TOPICS, ServerStatus
-from probemde_core.map_sanity import touch_residuals
-from probemde_core.messages import status_records
+from probemde_core.wire.contract import TOPICS, ServerStatus
+from probemde_core.model.map_sanity import touch_residuals
+from probemde_core.wire.messages import status_records
 from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import EVENT_QOS, PREDICTION_QOS, STATUS_READER_QOS
 

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
-from probemde_core.bag.qos import qos_from_yaml
+from probemde_core.wire.bag.qos import qos_from_yaml
 
 from rosgraph import SESSION_PROCESSES, isolate_domain, node_processes, process_running, read_until
 

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from probemde_core.bag import read_bag
+from probemde_core.wire.bag import read_bag
 
 from helpers import tiny_ensemble
 from rosgraph import isolate_domain

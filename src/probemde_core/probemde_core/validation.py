@@ -15,6 +15,9 @@ INT64_MAX = 2**63 - 1
 MAX_SEED = 2**31 - 1
 #: the largest image side in pixels a camera, a message or a config may name (an 8K sensor is 7680 wide)
 MAX_IMAGE_SIDE = 16384
+#: Farthest a measured contact may lie in front of the camera [m]: no endoscopic touch is a metre away, so a point
+#: beyond this is a broken driver's, and subscribers drop it with a warning.
+MAX_MEASUREMENT_DEPTH_M = 1.0
 
 
 def shown(value: Any, limit: int = 40) -> str:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PROBE_PLANNER, SCENE_PUBLISHER,
+from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PROBE_PLANNER, SCENE_PUBLISHER,
                                      SESSION_RECORDER)
 
 from .node_util import run_nodes

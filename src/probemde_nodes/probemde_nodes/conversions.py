@@ -1,6 +1,6 @@
 """Message <-> numpy conversion for the common_interfaces types ProbeMDE speaks (no cv_bridge needed).
 
-Reading (``*_to_numpy``, from probemde_core.messages) checks the message and raises ValueError naming
+Reading (``*_to_numpy``, from probemde_core.wire.messages) checks the message and raises ValueError naming
 what is wrong, so a node can log a warning and keep running when another stack sends something malformed.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from probemde_core.camera import PinholeCamera
-from probemde_core.contract import HARDWARE_ID, StatusRecord, encode_status, status_name
-from probemde_core.messages import (ENCODINGS, camera_from_info, cloud_to_numpy, image_to_numpy, stamp_ns,
+from probemde_core.wire.contract import HARDWARE_ID, StatusRecord, encode_status, status_name
+from probemde_core.wire.messages import (ENCODINGS, camera_from_info, cloud_to_numpy, image_to_numpy, stamp_ns,
                                     status_records, status_values)
 
 __all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from probemde_core.config import config_dir
-from probemde_core.contract import TOPICS
+from probemde_core.wire.contract import TOPICS
 
 LAYOUT_FILE = "foxglove/probemde.json"
 #: U_total of the server's latest prediction: a JSON channel of the live view that a Plot panel can draw

@@ -1,5 +1,5 @@
 """What every ProbeMDE node shares: the rclpy QoS profiles of the contract's QoS kinds, declared parameters
-with ranges, and main(). Topic names and types live in probemde_core.contract (re-exported here)."""
+with ranges, and main(). Topic names and types live in probemde_core.wire.contract (re-exported here)."""
 from __future__ import annotations
 
 import ctypes
@@ -18,8 +18,8 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from probemde_core.contract import QOS_COMMAND, QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
-from probemde_core.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
+from probemde_core.wire.contract import QOS_COMMAND, QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
+from probemde_core.wire.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
@@ -71,7 +71,7 @@ def camera_reader_qos(topic: str) -> QoSProfile:
     return CAMERA_READER_QOS if topic in CAMERA_TOPICS else topic_qos(topic)
 
 
-#: every topic of a session: (ROS type name, QoS its publisher offers), derived from probemde_core.contract
+#: every topic of a session: (ROS type name, QoS its publisher offers), derived from probemde_core.wire.contract
 TOPIC_TYPES: dict[str, tuple[str, QoSProfile]] = {topic: (type_name, topic_qos(topic))
                                                   for topic, type_name in TOPIC_TYPE_NAMES.items()}
 
@@ -108,7 +108,7 @@ def declare(node: Node, name: str, default: Any, description: str,
 def declare_arm_configs(node: Node, purpose: str) -> list[str]:
     """The arm parameter files (config/) a node uses: parameter ``arm_configs`` (default: every arm of the system);
     the older one-arm ``arm_config``, if set, replaces it."""
-    from probemde_core.arm.config import DEFAULT_ARMS
+    from probemde_core.arm.arm_config import DEFAULT_ARMS
 
     configs = declare(node, "arm_configs", list(DEFAULT_ARMS),
                       f"arm parameter files in config/, one per arm: {purpose}")

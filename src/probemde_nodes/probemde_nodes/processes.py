@@ -13,7 +13,7 @@ from pathlib import Path
 import yaml
 
 from probemde_core.config import config_dir
-from probemde_core.contract import NODES, OPTIONAL_NODES
+from probemde_core.wire.contract import NODES, OPTIONAL_NODES
 
 from .node_util import PARENT_PID_ENV
 

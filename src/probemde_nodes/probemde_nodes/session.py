@@ -21,13 +21,13 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
-from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
+from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
                                      SESSION_MONITOR, SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus,
                                      StatusError, encode_status)
-from probemde_core.arm.config import arm_selection
-from probemde_core.ensemble import ARM_TOUCH_WEIGHTS
+from probemde_core.arm.arm_config import arm_selection
+from probemde_core.model.ensemble import ARM_TOUCH_WEIGHTS
 from probemde_core.errors import ProbeMDEError
-from probemde_core.session_record import SessionAssembler, IterationSnapshot
+from probemde_core.evaluation.session_record import SessionAssembler, IterationSnapshot
 
 from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
 from .node_util import STATUS_READER_QOS, Throttled, recording_qos, topic_qos

@@ -1,13 +1,13 @@
 """/tf_static and /tf from the raw /robot_description and joint-state bytes a node received (the recorder and the
-live view both place the arms in 3D this way; probemde_core.bag.tf builds the messages)."""
+live view both place the arms in 3D this way; probemde_core.wire.bag.tf builds the messages)."""
 from __future__ import annotations
 
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from probemde_core.bag.tf import TF_STATIC_TOPIC, TransformStream
-from probemde_core.contract import TOPICS
+from probemde_core.wire.bag.tf import TF_STATIC_TOPIC, TransformStream
+from probemde_core.wire.contract import TOPICS
 
 from .conversions import stamp_ns
 from .node_util import LATCHED_QOS, STREAM_QOS

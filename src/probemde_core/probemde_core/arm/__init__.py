@@ -20,9 +20,9 @@
 """
 from importlib import import_module
 
-from .config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
+from .arm_config import DEFAULT_ARMS, ArmConfig, load_arm_config, load_arm_configs
 
-#: the exports that need torch / pytorch_kinematics, imported on first use: ``probemde_core.arm.config`` (and a
+#: the exports that need torch / pytorch_kinematics, imported on first use: ``probemde_core.arm.arm_config`` (and a
 #: CLI that only parses --arms) stays light
 _LAZY = {**dict.fromkeys(("CapacitanceSensor", "contact_signal_pf", "detect_contact"), "contact"),
          **dict.fromkeys(("ArmKinematics", "IKResult", "actuators_to_joints", "arm_kinematics"), "kinematics"),

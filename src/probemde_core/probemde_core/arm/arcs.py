@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .config import ArmConfig
+from .arm_config import ArmConfig
 
 N_ACTUATORS = 4
 ACTUATOR_NAMES = ("outer_rotation_rad", "outer_extension_m", "inner_rotation_rad", "inner_extension_m")

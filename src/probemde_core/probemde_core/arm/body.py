@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from ..camera import PinholeCamera, nearest_pixel, rescale_uv
 from ..errors import ProbeMDEError
-from .config import ArmConfig
+from .arm_config import ArmConfig
 
 #: points per backbone segment on the tube surfaces' axis (segments are <= 3.8 mm: points <= 0.5 mm apart)
 POINTS_PER_SEGMENT = 8

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import SensorConfig
+from .arm_config import SensorConfig
 
 
 def contact_signal_pf(signed_distance_m: np.ndarray, cfg: SensorConfig) -> np.ndarray:

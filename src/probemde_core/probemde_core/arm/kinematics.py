@@ -17,7 +17,7 @@ import torch
 
 from ..errors import ProbeMDEError
 from .arcs import N_ACTUATORS
-from .config import ArmConfig, TubeConfig
+from .arm_config import ArmConfig, TubeConfig
 from .urdf import CAMERA_LINK, base_link, generate_urdf, joint_names, tip_link, urdf_path
 
 DTYPE = torch.float64

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
-from .config import ArmConfig
+from .arm_config import ArmConfig
 from .workspace import Workspace, joint_seconds, ray_samples_m, trace_start, wrap_angle
 
 #: How a batch of targets is probed: 'travel' (least arm motion first) or 'given' (the planner's order).

@@ -20,7 +20,7 @@ import torch
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
-from .config import ArmConfig, load_arm_config
+from .arm_config import ArmConfig, load_arm_config
 from .body import DepthMapTissue, NoBodyCheck, Tissue, body_axis, body_penetration_m, carved_penetration_m, \
     controller_limit_m, known_tissue
 from .contact import CapacitanceSensor, contact_signal_pf, detect_contact

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import ArmConfig
+from .arm_config import ArmConfig
 
 
 def path_length_from(points_m: np.ndarray, start: int) -> np.ndarray:

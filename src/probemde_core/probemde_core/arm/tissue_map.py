@@ -2,7 +2,7 @@
 
 A map that fails a check is not used at all: a wrong map is worse than none (an all-NaN map reads as free space
 everywhere), so the arm driver refuses to probe instead. ``tissue_map_problem`` names the first check a map fails;
-the last is the map-sanity figure the MDE server published for the prediction (probemde_core.map_sanity), where
+the last is the map-sanity figure the MDE server published for the prediction (probemde_core.model.map_sanity), where
 it came: a map that runs away from its own touches is no tissue to trust.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
-from ..map_sanity import MapSanity, MapSanityLimits
+from ..model.map_sanity import MapSanity, MapSanityLimits
 
 #: how far (relative) a map's own camera info may differ from the camera scaled to the map's size
 CAMERA_RTOL = 0.01

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
-from ..sparse import contacts_on_grid, targets_as_sent
+from ..model.sparse import contacts_on_grid, targets_as_sent
 from .body import NoBodyCheck, Tissue, seen_tissue
 from .ordering import check_order, start_poses, travel_order
 from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target, standoff_range_m

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from ..config import config_dir
 from ..errors import ProbeMDEError
-from .config import DEFAULT_ARMS, ArmConfig, TubeConfig, load_arm_config
+from .arm_config import DEFAULT_ARMS, ArmConfig, TubeConfig, load_arm_config
 
 ROOT_LINK = "endoscope_tip"
 CAMERA_LINK = "camera_optical"

@@ -19,7 +19,7 @@ from ..errors import ProbeMDEError
 from . import arcs
 from .body import DepthMapTissue, NoBodyCheck, Tissue, body_penetration_m, controller_limit_m, known_tissue, \
     seen_tissue
-from .config import ArmConfig, load_arm_configs
+from .arm_config import ArmConfig, load_arm_configs
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:

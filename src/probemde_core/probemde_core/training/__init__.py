@@ -1,7 +1,7 @@
 """Training the MDE ensemble (paper, "Ensemble Training"): K members + the RGB-only baseline.
 
 Every model sees the same data: each training image with ``sets_per_image`` fixed sparse sets
-(one or more empty, the rest drawn with the three strategies of :mod:`probemde_core.sparse` at
+(one or more empty, the rest drawn with the three strategies of :mod:`probemde_core.model.sparse` at
 log-uniform densities); an epoch visits every (image, set) pair once in a shuffled order. Members
 differ only in their seed (initialisation and visiting order); the RGB-only model gets an empty S
 always. Adam, the paper's scale-invariant loss, and for each model the weights of the epoch with the

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dataset import SplitArrays
+from ..data.dataset import SplitArrays
 from .batches import SparseBank, _Split, _to_split
 from .profile import TrainSettings
 

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..dataset import SplitArrays, load_split, read_manifest
+from ..data.dataset import SplitArrays, load_split, read_manifest
 from ..errors import DatasetError
-from ..sparse import draw_training_indices, encode_depth
+from ..model.sparse import draw_training_indices, encode_depth
 from .profile import TrainSettings
 
 

@@ -6,11 +6,9 @@ from typing import Any
 
 from ..config import load_yaml
 from ..errors import ProbeMDEError
+from ..model.unet import STAGES
 from ..precision import PRECISIONS
 
-#: Encoder stages a network may have (unet.DepthUNet): the paper's three, or four (beyond the paper: a network at
-#: twice the resolution whose receptive field covers as much of the image as the three-stage one's)
-STAGES = (3, 4)
 
 PROFILES = ("cpu", "cpu_si", "standard", "standard_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
@@ -49,7 +47,7 @@ class TrainSettings:
     stretch: dict = field(default_factory=dict)      # depth stretch augmentation: probability, range
     touch_noise: dict = field(default_factory=dict)  # touch-noise model (bench.touch_noise); empty = exact touches
     precision: str = "fp32"           # training autocast: auto (bf16 where native), fp32 or bf16
-    sparse_encoding: str = "linear"   # how depths are written into S (see probemde_core.sparse)
+    sparse_encoding: str = "linear"   # how depths are written into S (see probemde_core.model.sparse)
     seed: int = 0
     max_frames: int | None = None
     device: str = "auto"

@@ -16,10 +16,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..arm.config import ArmConfig
+from ..arm.arm_config import ArmConfig
 from ..arm.workspace import as_configs, reachability_mask
 from ..camera import PinholeCamera
-from ..dataset import SplitArrays
+from ..data.dataset import SplitArrays
 from ..io_utils import atomic_write
 
 __all__ = ["reach_masks", "cached_reach_masks"]

@@ -7,9 +7,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..dataset import load_split
+from ..data.dataset import load_split
 from ..errors import CheckpointError
-from ..sparse import random_indices
+from ..model.sparse import random_indices
 from .batches import MIN_TOUCH_DEPTH_M, touch_noise_m
 
 
@@ -38,8 +38,8 @@ def fit_calibration(ensemble_dir: str | os.PathLike, data_dir: str | os.PathLike
                     touch_noise: dict | None = None) -> dict:
     """The variance-scale table {"touches", "scale"} of an ensemble's raw U on a split's frames: one
     calibration.fit_variance_scale per touch count."""
-    from ..calibration import fit_variance_scale, standardised_errors
-    from ..ensemble import Ensemble
+    from ..model.calibration import fit_variance_scale, standardised_errors
+    from ..model.ensemble import Ensemble
 
     ens = Ensemble.load(ensemble_dir, variance_scale=1.0)
     arr = load_split(data_dir, split, ens.resolution, limit=limit)
@@ -52,9 +52,9 @@ def validation_metrics(ensemble_dir: str | os.PathLike, data_dir: str | os.PathL
                        split: str = "val", seed: int = 0, limit: int | None = None) -> dict:
     """Mean depth metrics and uncertainty metrics of the ensemble with ``touches`` random ground-truth points, and the
     RGB-only model's depth metrics."""
-    from ..ensemble import Ensemble, load_rgb_only
+    from ..model.ensemble import Ensemble, load_rgb_only
     from ..metrics import depth_metrics
-    from ..uncertainty_quality import UNCERTAINTY_KEYS, uncertainty_metrics
+    from ..evaluation.uncertainty_quality import UNCERTAINTY_KEYS, uncertainty_metrics
 
     ens = Ensemble.load(ensemble_dir)
     arr = load_split(data_dir, split, ens.resolution, limit=limit)

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import torch
 
-from ..checkpoint import file_sha256, load_tensors, save_tensors
+from ..model.checkpoint import file_sha256, load_tensors, save_tensors
 from ..errors import CheckpointError, ProbeMDEError
 from ..io_utils import read_json, write_json
-from ..unet import DepthUNet
+from ..model.unet import DepthUNet
 
 STATE_FORMAT = "probemde-train-state"
 

@@ -10,18 +10,18 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from ..checkpoint import load_checkpoint, read_ensemble_index, write_ensemble_index
+from ..model.checkpoint import load_checkpoint, read_ensemble_index, write_ensemble_index
 from ..errors import ProbeMDEError
-from ..dataset import SplitArrays, manifest_hash
-from ..ensemble import resolve_ensemble_dir
+from ..data.dataset import SplitArrays, manifest_hash
+from ..model.ensemble import resolve_ensemble_dir
 from ..io_utils import ensure_writable_dir, write_json
 from ..precision import resolve_precision
-from ..sparse import depth_encoding
-from ..unet import DepthUNet, count_parameters
+from ..model.sparse import depth_encoding
+from ..model.unet import DepthUNet, count_parameters
 from .baseline import RGB_ONLY, RGB_ONLY_SEED_OFFSET, rgb_only_splits
 from .batches import SparseBank, _split_stats, _to_split, load_training_data
 from .distributed import Dist, init_distributed
-from .loop import train_model
+from .fit import train_model
 from .profile import TRAIN_SETS_SEED_OFFSET, VAL_SETS_SEED_OFFSET, TrainSettings
 from .report import CALIBRATION_TOUCHES, fit_calibration, log_validation_metrics, validation_metrics
 

@@ -6,7 +6,7 @@ import argparse
 import shutil
 from pathlib import Path
 
-from probemde_core.bag import BagInfo, bag_file_paths, bag_info, check_destination, recover_bag
+from probemde_core.wire.bag import BagInfo, bag_file_paths, bag_info, check_destination, recover_bag
 from probemde_core.io_utils import write_json
 
 from .common import add_json_option

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from probemde_core.errors import ProbeMDEError
-from probemde_core.contract import PLANNER_NAMES
+from probemde_core.wire.contract import PLANNER_NAMES
 
 from .common import (DEVICE_FORMS, add_json_option, check_device, device, non_negative_float, non_negative_int,
                      positive_int, progress, seed, seed_range)
@@ -146,14 +146,14 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core import benchmark as bm
-    from probemde_core.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.evaluation.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
                                                  plot_planning_time, plot_scene_figure)
-    from probemde_core.benchmark_report import markdown_report
+    from probemde_core.evaluation.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
-    from probemde_core.ensemble import Ensemble, arm_touch_weights, load_rgb_only
+    from probemde_core.model.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
-    from probemde_core.planners import with_arm_touch_options
+    from probemde_core.planning.planners import with_arm_touch_options
 
     if args.seeds is None:
         lo, hi = split_seed_ranges()[args.split]
@@ -196,8 +196,8 @@ def run(args: argparse.Namespace) -> int:
     keep = [figure_seed] if figure_seed in seeds else []
     world = None                      # the default: ground-truth touches
     if args.probe == "arm":
-        from probemde_core.arm.config import arm_selection, load_arm_configs
-        from probemde_core.arm.world import ArmWorld
+        from probemde_core.arm.arm_config import arm_selection, load_arm_configs
+        from probemde_core.sensing.arm_sensor import ArmWorld
 
         world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
                          mask_from=args.arm_mask, order=args.arm_order, approach=args.arm_approach,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from probemde_core.contract import PLANNER_NAMES
+from probemde_core.wire.contract import PLANNER_NAMES
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import atomic_write, write_json
 
@@ -57,8 +57,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.evaluation import assemble_bag       # numpy, scipy: only when run
-    from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc
+    from probemde_core.evaluation.session_metrics import assemble_bag       # numpy, scipy: only when run
+    from probemde_core.evaluation.session_record import TABLE_HEADER, metrics_line, results_doc
 
     if args.protocol == "exhaustive":
         return run_exhaustive_protocol(args)
@@ -81,10 +81,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_exhaustive_protocol(args: argparse.Namespace) -> int:
-    from probemde_core.ensemble import Ensemble, arm_touch_weights
-    from probemde_core.exhaustive import load_probe_set, resolve_exhaustive_strategies, run_exhaustive
-    from probemde_core.exhaustive_report import check_writable, exhaustive_markdown, plot_exhaustive_figure
-    from probemde_core.planners import with_arm_touch_options
+    from probemde_core.model.ensemble import Ensemble, arm_touch_weights
+    from probemde_core.evaluation.exhaustive import load_probe_set, resolve_exhaustive_strategies, run_exhaustive
+    from probemde_core.evaluation.exhaustive_report import check_writable, exhaustive_markdown, plot_exhaustive_figure
+    from probemde_core.planning.planners import with_arm_touch_options
 
     names = resolve_exhaustive_strategies((args.strategies or ",".join(PLANNER_NAMES)).split(","))
     check_writable([args.json, args.markdown, args.figure])       # fail before the replay, not after it

@@ -31,7 +31,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.datagen import generate_dataset      # torch and the compiled field: only when run
+    from probemde_core.data.datagen import generate_dataset      # torch and the compiled field: only when run
 
     t0 = time.perf_counter()
 

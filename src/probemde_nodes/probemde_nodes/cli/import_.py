@@ -47,7 +47,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.datagen import import_rgbd          # torch and the compiled field: only when run
+    from probemde_core.data.datagen import import_rgbd          # torch and the compiled field: only when run
 
     def track(it, total):
         return progress(it, total=total, desc="importing", unit="frame")

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from probemde_core.arm.config import ARM_SELECTIONS, arm_selection, load_arm_configs
+from probemde_core.arm.arm_config import ARM_SELECTIONS, arm_selection, load_arm_configs
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 
@@ -51,11 +51,11 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from probemde_core.arm.touch import ArmTouch              # torch, the arm model, the renderer: only when run
-    from probemde_core.render import render_frame
-    from probemde_core.scene import AirwayScene
+    from probemde_core.sim.scene import render_frame
+    from probemde_core.sim.scene import make_scene
 
     width, height = args.resolution
-    scene = AirwayScene.from_seed(args.seed, args.view)
+    scene = make_scene(args.seed, args.view)
     camera = scene.camera(width, height)          # the intrinsics render_frame(scene, width, height) uses
     outside = [f"{u:g},{v:g}" for u, v in args.pixels if not camera.contains(np.array([[u, v]]))[0]]
     if outside:

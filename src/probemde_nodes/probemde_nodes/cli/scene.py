@@ -35,20 +35,20 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.render import render_frame          # torch and the compiled field: only when run
-    from probemde_core.scene import AirwayScene
-    from probemde_core.viz import colorize_depth, save_png, scene_preview
+    from probemde_core.sim.scene import render_frame# torch and the compiled field: only when run
+    from probemde_core.sim.scene import make_scene, scene_from_dict
+    from probemde_core.evaluation.viz import colorize_depth, save_png, scene_preview
 
     out = ensure_writable_dir(args.out)
     if args.from_json is not None:
-        scenes = [AirwayScene.from_dict(read_json(args.from_json, "scene description"))]
+        scenes = [scene_from_dict(read_json(args.from_json, "scene description"))]
     else:
-        scenes = [AirwayScene.from_seed(args.seed + i, args.view, fov_deg=args.fov) for i in range(args.count)]
+        scenes = [make_scene(args.seed + i, args.view, fov_deg=args.fov) for i in range(args.count)]
     width, height = args.resolution
     frames, records = [], []
     for scene in progress(scenes, desc="rendering", unit="scene"):
         frame = render_frame(scene, width, height)
-        tag = f"{scene.params['seed']}_{scene.params['view']}"
+        tag = f"{scene.seed}_{scene.view}"
         d = out / tag
         d.mkdir(exist_ok=True)
         save_png(d / "rgb.png", frame.rgb)
@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         write_json(d / "scene.json", scene.to_dict())
         frames.append(frame)
         valid = np.isfinite(frame.depth)
-        records.append({"seed": scene.params["seed"], "view": scene.params["view"], "dir": str(d),
+        records.append({"seed": scene.seed, "view": scene.view, "dir": str(d),
                         "valid_fraction": float(valid.mean()),
                         "depth_min_m": float(np.nanmin(frame.depth)) if valid.any() else None,
                         "depth_max_m": float(np.nanmax(frame.depth)) if valid.any() else None})

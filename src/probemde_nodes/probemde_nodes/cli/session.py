@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from probemde_core.contract import PLANNER_NAMES
+from probemde_core.wire.contract import PLANNER_NAMES
 
 from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
 
@@ -143,11 +143,11 @@ def run(args: argparse.Namespace) -> int:
         check_held_out(args.seed)
     from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
-    from probemde_core.benchmark_figures import plot_scene_figure
+    from probemde_core.evaluation.benchmark_figures import plot_scene_figure
     from probemde_core.config import demo_seeds
-    from probemde_core.ensemble import arm_touch_weights, ensemble_resolution
+    from probemde_core.model.ensemble import arm_touch_weights, ensemble_resolution
     from probemde_core.io_utils import write_json
-    from probemde_core.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
+    from probemde_core.evaluation.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
     if args.seed is None:
         args.seed = demo_seeds()[0]

@@ -36,17 +36,17 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from probemde_core.arm.batch import SteppedBatch
 from probemde_core.arm.body import seen_tissue, std_of_m
-from probemde_core.arm.config import load_arm_configs
+from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
 from probemde_core.arm.ordering import check_order
 from probemde_core.arm.probe import ProbeResult, SimulatedArm, check_approach, check_transit
 from probemde_core.arm.tissue_map import TissueMapLimits, TissueMaps, map_camera
 from probemde_core.arm.touch import iter_probe_batch
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
-from probemde_core.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER, TOPICS, \
+from probemde_core.wire.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER, TOPICS, \
     ArmStatus, ServerStatus
 from probemde_core.errors import ProbeMDEError
-from probemde_core.scene import AirwayScene
+from probemde_core.sim.scene import scene_from_json
 from probemde_core.streams import run_generator
 
 from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
@@ -190,7 +190,7 @@ class ArmDriver(Node):
 
     def on_scene(self, msg: String) -> None:
         try:
-            self.scene = AirwayScene.from_json(msg.data)
+            self.scene = scene_from_json(msg.data)
         except ProbeMDEError as exc:
             self.get_logger().warning(f"ignoring scene description: {exc}")
             return
@@ -198,7 +198,7 @@ class ArmDriver(Node):
         self.points = np.zeros((0, 5))
         self.statuses.clear()
         self.publish_measurements(header(Time()))          # an empty set; stamp 0 answers no targets
-        self.get_logger().info(f"scene seed {self.scene.params['seed']} loaded")
+        self.get_logger().info(f"scene seed {self.scene.seed} loaded")
         self.answer_pending()
 
     def expire_pending(self) -> None:

@@ -15,12 +15,12 @@ from foxglove.websocket import ServerListener
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from probemde_core.bag import message_definition
-from probemde_core.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream
-from probemde_core.contract import (FOXGLOVE_VIEW, IMAGE_TYPE, MDE_SERVER, QOS_LATCHED, TOPIC_QOS, TOPIC_TYPES,
+from probemde_core.wire.bag import message_definition
+from probemde_core.wire.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream
+from probemde_core.wire.contract import (FOXGLOVE_VIEW, IMAGE_TYPE, MDE_SERVER, QOS_LATCHED, TOPIC_QOS, TOPIC_TYPES,
                                      TOPICS)
 from probemde_core.errors import ProbeMDEError
-from probemde_core.messages import status_records
+from probemde_core.wire.messages import status_records
 
 from ..connection_gate import ConnectionGate
 from ..foxglove_layout import U_TOTAL_TOPIC

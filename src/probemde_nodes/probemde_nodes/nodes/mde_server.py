@@ -4,10 +4,10 @@ mean depth (32FC1, metres, REP 118), its camera info, the variance U and the gra
 Every camera frame gets its outputs, stamped like that frame; the ensemble runs again only when the image
 content or the sparse set changed (a static scene streams the cached prediction), so a stack that
 subscribes late still receives depth. Depth, variance and their camera info come at ``output_resolution``
-(the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.upsample); the
+(the ensemble's grid, the camera's, or a given size; RGB-guided upsampling, probemde_core.model.upsample); the
 gradient, the planner's signal, stays on the ensemble's grid.
 
-Each prediction's map-sanity figure (probemde_core.map_sanity: how far it disagrees with its touches, and its
+Each prediction's map-sanity figure (probemde_core.model.map_sanity: how far it disagrees with its touches, and its
 U_total over that of the same image without touches, predicted once per image) goes out in its status;
 /diagnostics warns while it exceeds ``sanity_max_touch_residual`` or ``sanity_max_u_ratio`` (the arm driver
 refuses such a map under its own limits).
@@ -28,12 +28,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 
-from probemde_core.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
-from probemde_core.ensemble import Ensemble
-from probemde_core.map_sanity import MapSanity, MapSanityLimits, map_sanity
-from probemde_core.sparse import contacts_on_grid
+from probemde_core.wire.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.model.map_sanity import MapSanity, MapSanityLimits, map_sanity
+from probemde_core.model.sparse import contacts_on_grid
 from probemde_core.resolution import OUTPUT_RESOLUTION_FORMS, output_size
-from probemde_core.upsample import guided_upsample
+from probemde_core.model.upsample import guided_upsample
 
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)

@@ -1,4 +1,4 @@
-"""Probe planner: drives the core ProbingLoop (probemde_core.loop) with the MDE server's predictions.
+"""Probe planner: drives the core ProbingLoop (probemde_core.loop.probing_loop) with the MDE server's predictions.
 
 Targets go out as a PointCloud2 of (u, v) on the depth image grid and unit rays (x, y, z) in
 camera_optical; the arm driver answers with a measurements cloud (all contacts so far) stamped like the
@@ -18,16 +18,16 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from probemde_core.arm.config import load_arm_configs
-from probemde_core.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING,
+from probemde_core.arm.arm_config import load_arm_configs
+from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, PHASE_DONE, PHASE_PROBING, PHASE_WAITING,
                                     PROBE_PLANNER, REASON_EXHAUSTIVE, SESSION_MONITOR, SESSION_RECORDER, TOPICS,
                                     PlannerStatus)
-from probemde_core.ensemble import Ensemble
+from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.live_loop import (LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop,
+from probemde_core.loop.live import (LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop,
                                      needs_ensemble, with_inputs)
-from probemde_core.messages import status_records
-from probemde_core.planners import PLANNER_NAMES
+from probemde_core.wire.messages import status_records
+from probemde_core.planning.planners import PLANNER_NAMES
 from probemde_core.streams import run_generator
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from probemde_core.bag import (
+from probemde_core.wire.bag import (
     BagError,
     BagInfo,
     BagReading,
@@ -25,9 +25,9 @@ from probemde_core.bag import (
     playback_qos,
     read_bag,
 )
-from probemde_core.bag.allowlist import allowed_type, refused_note, shown
-from probemde_core.bag.errors import BagDamagedWarning
-from probemde_core.contract import REPLAY
+from probemde_core.wire.bag.allowlist import allowed_type, refused_note, shown
+from probemde_core.wire.bag.bag_errors import BagDamagedWarning
+from probemde_core.wire.contract import REPLAY
 from probemde_core.errors import ProbeMDEError
 
 

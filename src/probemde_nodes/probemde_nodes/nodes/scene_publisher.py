@@ -11,9 +11,10 @@ from std_srvs.srv import Trigger
 from sensor_msgs.msg import CameraInfo, Image
 from diagnostic_msgs.msg import DiagnosticArray
 
-from probemde_core.render import render_frame
-from probemde_core.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherStatus
-from probemde_core.scene import DEFAULT_FOV_DEG, AirwayScene
+from probemde_core.sim.scene import render_frame
+from probemde_core.wire.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherStatus
+from probemde_core.camera import DEFAULT_FOV_DEG
+from probemde_core.sim.scene import make_scene
 
 from ..conversions import camera_info, header, numpy_to_image, status_message
 from ..node_util import OK, Diagnostics, declare, run_node, topic_qos
@@ -40,7 +41,7 @@ class ScenePublisher(Node):
 
     def load_scene(self) -> None:
         """Render the current seed once; the scene is static, the stream republishes it."""
-        self.scene = AirwayScene.from_seed(self.seed, self.view, fov_deg=self.fov_deg)
+        self.scene = make_scene(self.seed, self.view, fov_deg=self.fov_deg)
         self.frame = render_frame(self.scene, self.width, self.height)
         self.scene_pub.publish(String(data=self.scene.to_json()))
         stamp = self.get_clock().now().to_msg()

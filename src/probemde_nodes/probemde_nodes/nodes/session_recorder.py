@@ -9,10 +9,10 @@ import sys
 
 from rclpy.node import Node
 
-from probemde_core.bag import BagWriter
-from probemde_core.bag.tf import TF_TYPE, TransformStream
-from probemde_core.bag.writer import FLUSH_INTERVAL_S
-from probemde_core.contract import SESSION_RECORDER, TOPIC_TYPES
+from probemde_core.wire.bag import BagWriter
+from probemde_core.wire.bag.tf import TF_TYPE, TransformStream
+from probemde_core.wire.bag.writer import FLUSH_INTERVAL_S
+from probemde_core.wire.contract import SESSION_RECORDER, TOPIC_TYPES
 from probemde_core.errors import ProbeMDEError
 
 from ..node_util import OK, Diagnostics, camera_reader_qos, declare, message_class, recording_qos, run_node, topic_qos

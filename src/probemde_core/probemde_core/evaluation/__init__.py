@@ -1,0 +1,1 @@
+"""Measuring a run: the benchmark, the exhaustive protocol, statistics, uncertainty quality, reports and figures."""

@@ -1,0 +1,1 @@
+"""The closed probing loop and the live session's version of it."""

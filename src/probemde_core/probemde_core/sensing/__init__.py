@@ -1,0 +1,1 @@
+"""Touch sensors a probing loop touches through: ground-truth depth and the simulated arms."""

@@ -1,0 +1,108 @@
+"""The scene-source door: what renderers' callers, the arms and the scene publisher need of a scene, and the
+registry scene sources fill themselves (``@scene_source`` on the class; docs/ARCHITECTURE.md, "Adding a scene
+source").
+
+A scene is one camera view of one anatomy. Its JSON description carries a ``kind`` naming its source, so a
+description published on the graph, stored with a dataset frame or written by ``probemde scene`` is rebuilt by
+the right source. Descriptions without a ``kind`` (recorded before there were several sources) are airways.
+"""
+from __future__ import annotations
+
+import json
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from ..camera import DEFAULT_FOV_DEG, PinholeCamera
+from ..errors import SceneError
+from ..validation import shown
+from .frame import Frame
+
+#: the source of descriptions that name none, and of seeds when no kind is asked for
+DEFAULT_SCENE_KIND = "airway"
+
+__all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "make_scene",
+           "scene_from_dict", "scene_from_json", "render_frame", "Frame"]
+
+
+@runtime_checkable
+class Scene(Protocol):
+    """One camera view of one anatomy, rendered and touched in the ``camera_optical`` frame (metres)."""
+
+    kind: ClassVar[str]
+
+    @property
+    def seed(self) -> int: ...            # the scene's seed (its random streams are keyed by it)
+
+    @property
+    def view(self) -> int: ...            # the camera view within the scene
+
+    def camera(self, width: int, height: int) -> PinholeCamera: ...
+
+    def render(self, width: int, height: int) -> Frame: ...
+
+    def signed_distance(self, points: Any) -> Any: ...   # (N, 3) m in camera_optical -> m, positive in the lumen
+
+    def to_dict(self) -> dict[str, Any]: ...             # plain JSON with "kind"; ``from_dict`` rebuilds it
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "Scene": ...
+
+    @classmethod
+    def from_seed(cls, seed: int, view: int = 0, fov_deg: float = DEFAULT_FOV_DEG) -> "Scene": ...
+
+
+_SOURCES: dict[str, type] = {}
+
+
+def scene_source(cls: type) -> type:
+    """Class decorator: register a scene source under its ``kind`` (one name, one class)."""
+    kind = getattr(cls, "kind", None)
+    if not isinstance(kind, str) or not kind:
+        raise TypeError(f"scene source {cls.__name__} needs a non-empty str 'kind'")
+    known = _SOURCES.get(kind)
+    if known is not None and known is not cls and known.__qualname__ != cls.__qualname__:
+        raise TypeError(f"scene kind '{kind}' is taken by {known.__module__}.{known.__qualname__}")
+    _SOURCES[kind] = cls
+    return cls
+
+
+def scene_kinds() -> list[str]:
+    """The registered scene sources' kinds, the default first."""
+    return sorted(_SOURCES, key=lambda k: (k != DEFAULT_SCENE_KIND, k))
+
+
+def scene_class(kind: str) -> type:
+    """The source registered under ``kind``; SceneError naming the known ones otherwise."""
+    try:
+        return _SOURCES[kind]
+    except (KeyError, TypeError):
+        raise SceneError(f"unknown scene kind {shown(kind)}; known: {', '.join(scene_kinds())}") from None
+
+
+def make_scene(seed: int, view: int = 0, kind: str = DEFAULT_SCENE_KIND, fov_deg: float = DEFAULT_FOV_DEG) -> Scene:
+    """The scene a source draws from ``seed`` (view ``view``)."""
+    return scene_class(kind).from_seed(seed, view, fov_deg=fov_deg)
+
+
+def scene_from_dict(d: Any) -> Scene:
+    """Rebuild a scene from its JSON description, by the source its ``kind`` names."""
+    if not isinstance(d, dict):
+        raise SceneError("scene description must be a JSON object")
+    return scene_class(d.get("kind", DEFAULT_SCENE_KIND)).from_dict(d)
+
+
+def scene_from_json(text: str) -> Scene:
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"scene description is not valid JSON: {exc}") from None
+    return scene_from_dict(d)
+
+
+def render_frame(scene: Scene, width: int, height: int) -> Frame:
+    """``scene``'s endoscope image and ground-truth depth (z in camera_optical, metres) at width x height."""
+    frame = scene.render(int(width), int(height))
+    if frame.rgb.shape != (height, width, 3) or frame.depth.shape != (height, width):
+        raise SceneError(f"scene kind '{scene.kind}' rendered {frame.rgb.shape[1]}x{frame.rgb.shape[0]}, "
+                         f"not the {width}x{height} asked for")
+    return frame
+
