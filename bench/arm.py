@@ -49,7 +49,7 @@ def run(scenes: int, probes: int, resolution: int, seed: int = 0, split: str = "
             continue
         arm = SimulatedArm(cfg, np.random.default_rng([seed, first + k]))
         for i in rng.choice(len(u), size=min(probes, len(u)), replace=False):
-            r = probe(scene, frame.camera, (u[i], v[i]), arm=arm, tissue=tissue)
+            r = probe(scene, frame.camera, (u[i], v[i]), arm=arm, tissue=tissue, transit="channel")
             records.append(r)
             if (example is None and r.status == "contact" and 0.015 < r.depth_m < 0.03
                     and abs(r.error_m) < 0.001 and not r.reason):

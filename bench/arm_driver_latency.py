@@ -8,6 +8,7 @@ latency of list_parameters while a 40-target batch probes, and the time from /pr
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -16,16 +17,18 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "tests" / "ros"), str(ROOT / "tests")]
-
-from rcl_interfaces.srv import ListParameters  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-import test_arm_failsafe as failsafe  # noqa: E402
-from rosgraph import Graph, isolate_domain, stop  # noqa: E402
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="python -m bench.arm_driver_latency", description=__doc__.split("\n")[0],
+                            epilog="Needs rclpy and the ROS test helpers (tests/ros).").parse_args(argv)
+    sys.path[:0] = [str(ROOT / "tests" / "ros"), str(ROOT / "tests")]   # the fail-safe test's Driver and rosgraph
+    from rcl_interfaces.srv import ListParameters
+    from std_msgs.msg import String
+
+    import test_arm_failsafe as failsafe
+    from rosgraph import Graph, isolate_domain, stop
+
     isolate_domain()
     graph = Graph()
     driver = failsafe.Driver(graph, Path(tempfile.mkdtemp()))

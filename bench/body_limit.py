@@ -63,10 +63,10 @@ def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float |
 def run_chunk(ensemble, seeds: list[int], split: str, cfgs: tuple, strategy: str, retries: int, jobs: int) -> dict:
     """One chunk's benchmark JSON under one rule (the arms' ``cfgs``), the rule and the limit in its config."""
     from probemde_core.evaluation import benchmark as bm
-    from probemde_core.sensing.arm_sensor import ArmWorld
-    from probemde_core.planning.planners import with_arm_touch_options
+    from probemde_core.sensing.arm_sensor import ArmSensor
+    from probemde_core.planning import with_arm_touch_options
 
-    result = bm.run_benchmark(ensemble, seeds, strategies=[strategy], split=split, world=ArmWorld(cfgs, seed=0),
+    result = bm.run_benchmark(ensemble, seeds, strategies=[strategy], split=split, world=ArmSensor(cfgs, seed=0),
                               planner_config=with_arm_touch_options({}, [strategy]), retries=retries, jobs=jobs,
                               extra_config={"probe": "arm", "body_margin_std": cfgs[0].safety.body_margin_std,
                                             "body_margin_m": cfgs[0].safety.body_margin_m,

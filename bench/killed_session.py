@@ -1,7 +1,7 @@
 """How often a session killed with SIGKILL leaves a finalised bag: each round starts `probemde session`, waits for
 its first metric row, kills it, waits for its nodes (they stop on the parent-death signal) and opens the bag with
-the mcap library's summary. Before commit f9956aa about one round in six left a bag without its footer (a second
-KeyboardInterrupt cut the recorder's shutdown short); the figures are in docs/BENCHMARKS.md.
+the mcap library's summary: a bag without its footer is a recorder whose shutdown was cut short (the figures are in
+docs/BENCHMARKS.md).
 
 With ``--recorder`` each round SIGKILLs the session's recorder alone (it cannot finalise its bag) right after the
 metric row of ``--after`` probes, runs `probemde bag repair` and `probemde eval` on the repaired copy, and says

@@ -1,4 +1,4 @@
-"""A live camera against the MDE server: depth rate, latency and dropped frames (issue 15, item 6).
+"""A live camera against the MDE server: depth rate, latency and dropped frames.
 
 This process plays a camera driver: it publishes a rendered endoscope image (default 640x480) and its camera info
 at --rate Hz with sensor-data QoS, changing one pixel per frame so every frame is new content, to an

@@ -1,4 +1,4 @@
-"""The live view under load (issue 36, item 6): many Foxglove clients connecting, subscribing and leaving.
+"""The live view under load: many Foxglove clients connecting, subscribing and leaving.
 
 This process plays a session: with the contract's QoS it publishes a rendered endoscope image (default 640x480),
 its camera info, depth and variance (32FC1) and joint states at --rate Hz, and the robot description (the system

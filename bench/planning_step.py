@@ -1,6 +1,6 @@
 """One planning step (K=3 members forward + dU_total/dS) of the paper-size network (widths 64-128-256) at 256x256
-and 512x512, by execution path, in one run: the bf16 per-member loop (the default on the AMX machine until
-precision ``auto``), fp32 loop (the default here), grouped members, channels_last, and ``torch.compile`` (on a CPU
+and 512x512, by execution path, in one run: the bf16 and fp32 per-member loops (precision ``auto`` picks bf16 where
+the CPU has native bf16), channels_last, and ``torch.compile`` (on a CPU
 with native bf16 also the bf16 loop with channels_last and compiled); and the fraction of this CPU's floor each
 reaches (conv FLOPs of the step over the FLOP/s of a large fp32 matmul).
 
@@ -15,7 +15,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from bench.ensemble import _timeit
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.precision import native_bf16
 from probemde_core.model.sparse import DEPTH_ENCODING
@@ -24,6 +23,18 @@ from probemde_core.model.unet import DepthUNet
 PAPER_WIDTHS = (64, 128, 256)
 #: a path whose first call takes longer than this is timed by that call alone
 SLOW_S = 30.0
+
+
+def _timeit(fn, repeats: int) -> dict:
+    """Min and median seconds of ``repeats`` calls of ``fn``, after two warm-up calls (oneDNN primitives, JIT)."""
+    fn()
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return {"min_s": min(ts), "median_s": float(np.median(ts))}
 
 
 def matmul_flops_per_s(n: int = 2048, repeats: int = 5) -> float:
@@ -63,16 +74,15 @@ def conv_flops(model: nn.Module, rgb: torch.Tensor, sparse: torch.Tensor) -> flo
 def variants(members: list[DepthUNet], cfg: dict, compile_members: bool) -> dict:
     """label -> a factory of the Ensemble for that execution path (built when measured)."""
     def channels_last(precision: str):
-        return lambda: Ensemble(_copies(members), cfg, precision=precision, batched="loop", channels_last=True)
+        return lambda: Ensemble(_copies(members), cfg, precision=precision, channels_last=True)
 
     def compiled(precision: str):
         return lambda: Ensemble([torch.compile(m) for m in _copies(members)], cfg, precision=precision,
-                                batched="loop", channels_last=False)
+                                channels_last=False)
 
     # the plain paths as they ran before the Ensemble took channels_last by itself at this size (the 1x rows)
-    out = {"bf16 loop": lambda: Ensemble(members, cfg, precision="bf16", batched="loop", channels_last=False),
-           "fp32 loop": lambda: Ensemble(members, cfg, precision="fp32", batched="loop", channels_last=False),
-           "fp32 grouped": lambda: Ensemble(members, cfg, precision="fp32", batched="grouped", channels_last=False),
+    out = {"bf16 loop": lambda: Ensemble(members, cfg, precision="bf16", channels_last=False),
+           "fp32 loop": lambda: Ensemble(members, cfg, precision="fp32", channels_last=False),
            "fp32 loop, channels_last": channels_last("fp32")}
     out["the default (precision auto, channels_last from 256 px)"] = lambda: Ensemble(_copies(members), cfg)
     if compile_members:

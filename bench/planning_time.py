@@ -12,8 +12,8 @@ import numpy as np
 
 from bench.validation import STUDY_WEIGHTS, validation_seeds
 from probemde_core.model.ensemble import Ensemble
-from probemde_core.planning.planners import make_planner
-from probemde_core.sensing.touch_sensor import GroundTruthWorld
+from probemde_core.planning import make_planner
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 
 #: label -> (planner, options)
 VARIANTS = {
@@ -30,11 +30,11 @@ VARIANTS = {
 
 def main(argv: list[str] | None = None) -> int:
     seeds = validation_seeds(__doc__, argv, default="100000:100005")
-    ens, world = Ensemble.load(STUDY_WEIGHTS), GroundTruthWorld()
+    ens, world = Ensemble.load(STUDY_WEIGHTS), GroundTruthSensor()
     w, h = ens.resolution
     planners = {k: make_planner(name, **opts) for k, (name, opts) in VARIANTS.items()}
     for p in planners.values():
-        if hasattr(p, "bind"):
+        if p.predicts_itself:
             p.bind(ens)
     times: dict[str, list[float]] = {k: [] for k in VARIANTS}
     for seed in seeds:

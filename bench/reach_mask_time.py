@@ -1,7 +1,7 @@
 """How long the planners' reach mask (both arms, tube-body check) takes per prediction, in one run, and whether
 the masks are equal: today's path (arm.workspace.reachability_mask: the seen tissue's distances capped where no
-check needs them, each pixel's reachable run from a table per camera and arm) against tracing the runs again in
-every call (before 2026-12-22) and, further back, that with the tissue searched out to 5 mm (before 2026-12-20).
+check needs them, each pixel's reachable run from a table per camera and arm) against the earlier paths: tracing
+the runs again in every call, and that with the tissue searched out to 5 mm.
 
     python -m bench.reach_mask_time [--seeds 100000:100010] [--resolutions 64,128] [--threads 1]
 
@@ -24,7 +24,7 @@ from probemde_core.arm import workspace
 from probemde_core.arm.body import DepthMapTissue
 from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.model.ensemble import Ensemble
-from probemde_core.sensing.touch_sensor import GroundTruthWorld
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 
 from bench.validation import arm_study_weights
 
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         times: dict[str, dict[str, list[float]]] = {"ground truth": {}, "predicted": {}}
         equal = {"ground truth": 0, "predicted": 0}
         for seed in range(lo, hi):
-            frame = GroundTruthWorld().render(seed, res, res)
+            frame = GroundTruthSensor().render(seed, res, res)
             for c in cfgs:
                 workspace.pixel_first_runs_m(frame.camera, c)              # the table, built once per camera
             predicted = ensemble.predict(np.asarray(frame.rgb), np.zeros((0, 3)), gradient=False).depth

@@ -1,4 +1,4 @@
-"""Why clustered exact touches make the prediction run away (issue 37, item 1), on validation scenes only.
+"""Why clustered exact touches make the prediction run away, on validation scenes only.
 
 Part 1, dense clusters: per scene, N exact touches (ground truth) on distinct valid pixels within a disc of radius r
 around a centre (the pixel of highest zero-touch variance, where greedy variance goes first, and a random valid
@@ -28,7 +28,7 @@ from probemde_core.metrics import depth_metrics
 from probemde_core.model.sparse import disc_indices, draw_training_indices
 from probemde_core.evaluation.stats import json_clean, mean_ci95
 from probemde_core.training.profile import load_profile
-from probemde_core.sensing.touch_sensor import GroundTruthWorld
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 
 #: edges of the rings of distance from the cluster's centre [px at the ensemble's resolution]
 RING_EDGES_PX = (0.0, 5.0, 15.0, 30.0, 60.0, np.inf)
@@ -69,7 +69,7 @@ def set_shape(uv: np.ndarray) -> dict:
 def cluster_rows(ensemble: Ensemble, seeds: list[int], points: list[int], radii: list[float]) -> list[dict]:
     """Part 1: one row per scene, centre kind, N and r."""
     w, h = ensemble.resolution
-    world = GroundTruthWorld()
+    world = GroundTruthSensor()
     rows = []
     for seed in seeds:
         frame = world.render(seed, w, h)
@@ -123,7 +123,7 @@ def training_shapes(ensemble: Ensemble, seeds: list[int], profile: str, dense: f
     if dense is not None:
         density["dense_cluster_probability"] = dense
     w, h = ensemble.resolution
-    world, rng, out = GroundTruthWorld(), np.random.default_rng(0), []
+    world, rng, out = GroundTruthSensor(), np.random.default_rng(0), []
     for seed in seeds:
         gt = np.asarray(world.render(seed, w, h).depth, dtype=np.float64)
         for j, flat in enumerate(draw_training_indices(gt, sets_per_image, rng, density)):

@@ -1,4 +1,4 @@
-"""Do touches ever hurt? (issue 37, item 3) Per strategy and number of exact touches k, the mean AbsRel and RMSE
+"""Do touches ever hurt? Per strategy and number of exact touches k, the mean AbsRel and RMSE
 against no touches, and, with a second run of the same scenes, the new ensemble against today's, paired per scene.
 
     python -m bench.touch_monotone NEW.json [--before OLD.json] [--label NAME] [--markdown PATH]

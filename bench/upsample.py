@@ -1,6 +1,6 @@
 """Depth at the camera's resolution: RGB-guided (joint bilateral) upsampling against plain bilinear.
 
-The shipped 64x64 `cpu` ensemble (the default until 2026-12-22) predicts from a camera image rendered at --size
+The shipped 64x64 `cpu` ensemble predicts from a camera image rendered at --size
 (default 256x256); its depth is brought to the camera's grid both ways and scored against the simulated ground
 truth at that size, over all valid pixels and within 2 px of a depth discontinuity (adjacent gt depths differing
 by > 5 %, or a valid pixel next to an invalid one), with 0 and 25 random ground-truth touches. Paired across scenes.
@@ -59,8 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--native", metavar="DIR", default=None,
                    help="also an ensemble that predicts at the camera's size (its resolution must be NxN)")
     p.add_argument("--weights", metavar="DIR", default="cpu",
-                   help="the ensemble that is upsampled (default: cpu, the shipped 64x64 one), e.g. a one-member "
-                        "snapshot (python -m bench.training_snapshot) to compare with a one-member --native")
+                   help="the ensemble that is upsampled (default: cpu, the shipped 64x64 one)")
     args = p.parse_args(argv)
     lo, hi = (int(x) for x in args.seeds.split(":"))
     ens = Ensemble.load(args.weights)

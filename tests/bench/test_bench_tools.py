@@ -9,6 +9,8 @@ import pytest
 from bench import block, compare_runs
 from probemde_core.metrics import METRIC_KEYS
 
+from helpers import assert_figure
+
 PLAN = {"seeds": [100, 130], "chunk": 10, "benchmark_args": ["--probe", "arm"]}
 
 
@@ -79,8 +81,8 @@ def test_a_block_reports_every_strategy_and_draws_its_figures(tmp_path, capsys):
     # random's AbsRel per scene 0 -> budget: -50 %, -50 %, -40 %, -40 %: mean -45 %; 8 contacts of 10 attempts
     assert "| random | 0.1250 | 0.0675 | -45.0 ± " in out and "| 10.0 | 8.0 | 30.0 |" in out
     assert "| lookahead | 0.1250 | 0.0500 | -60.0 ± 0.0 % |" in out     # the same change on every scene
-    assert (figures / "metrics_vs_probes.png").stat().st_size > 0
-    assert (figures / "metrics_vs_seconds.png").stat().st_size > 0
+    assert_figure(figures / "metrics_vs_probes.png", (1352, 520), (1, 2))
+    assert_figure(figures / "metrics_vs_seconds.png", (1352, 520), (1, 2))
 
 
 def test_touch_monotone_flags_every_k_worse_than_no_touches_and_pairs_the_runs(capsys):

@@ -1,0 +1,162 @@
+"""bench/ holds only its maintained tools, each answers `python -m bench.<name> --help` with the options its
+docstring lists, and the cheap ones run: on committed data they reproduce the figures docs/RESULTS.md quotes
+(the pre-registered block, the body limit, the touches-never-hurt table), on hand-built inputs known answers."""
+import json
+import math
+import re
+import runpy
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from helpers import _cdr_string
+from probemde_core.wire.bag import BagWriter
+
+ROOT = Path(__file__).resolve().parents[2]
+RUNS = ROOT / "runs"
+
+#: The tools (docs/BENCHMARKS.md, "Studies that left main", for the scripts that answered their question and left).
+TOOLS = ["arm", "arm_driver_latency", "bag_flush", "block", "body_limit", "compare_runs", "killed_session",
+         "live_camera", "live_view_load", "planning_step", "planning_time", "power", "reach_mask_time", "render",
+         "startup", "touch_clusters", "touch_monotone", "touch_noise", "upsample"]
+#: Modules the tools import, not run by themselves.
+HELPERS = ["validation"]
+#: An option in a docstring's usage line, not a word with a dash in it.
+OPTION = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+
+
+def run_tool(name: str, args: list[str], monkeypatch, capsys) -> tuple[int, str]:
+    """(exit status, stdout) of `python -m bench.<name> ARGS`, run in this process (the imports are shared)."""
+    monkeypatch.setattr(sys, "argv", [name, *args])
+    with warnings.catch_warnings():
+        # runpy warns when another test imported the module already; it runs afresh as __main__ all the same
+        warnings.filterwarnings("ignore", message=".*found in sys.modules", category=RuntimeWarning)
+        with pytest.raises(SystemExit) as stop:
+            runpy.run_module(f"bench.{name}", run_name="__main__", alter_sys=True)
+    code = stop.value.code
+    return (0 if code is None else code), capsys.readouterr().out
+
+
+def documented_options(name: str) -> set[str]:
+    """The options in the usage lines of a tool's docstring (`python -m bench.<name> ...` and the lines that go on
+    with it), up to a `--` after which the arguments belong to another command."""
+    doc = (ROOT / "bench" / f"{name}.py").read_text().split('"""')[1]
+    options, going_on = set(), False
+    for line in doc.splitlines():
+        going_on = line.strip().startswith(f"python -m bench.{name}") or (going_on and line.startswith(" " * 8))
+        if going_on:
+            options |= set(OPTION.findall(line.split(" -- ")[0]))
+    return options
+
+
+def argument_lists(help_text: str) -> str:
+    """An argparse help's usage and argument lists, without its description (which may quote the docstring)."""
+    usage, _, rest = help_text.partition("\n\n")
+    lists = re.search(r"^(positional arguments|options|optional arguments):", rest, re.M)
+    return usage + "\n" + (rest[lists.start():] if lists else "")
+
+
+def test_bench_holds_the_tools_and_their_helpers_only():
+    found = sorted(p.stem for p in (ROOT / "bench").glob("*.py") if p.stem != "__init__")
+    assert found == sorted(TOOLS + HELPERS)
+
+
+@pytest.mark.parametrize("name", TOOLS)
+def test_a_tool_answers_help_with_the_options_its_docstring_lists(name, monkeypatch, capsys):
+    code, out = run_tool(name, ["--help"], monkeypatch, capsys)
+    assert code == 0 and out.startswith("usage:"), out[:300]        # the help, not a run of the tool
+    listed = argument_lists(out)
+    commands = re.search(r"\{(\w+(?:,\w+)+)\}", out.splitlines()[0])
+    for command in commands.group(1).split(",") if commands else []:
+        code, sub = run_tool(name, [command, "--help"], monkeypatch, capsys)
+        assert code == 0 and sub.startswith("usage:"), sub[:300]
+        listed += argument_lists(sub)
+    missing = sorted(o for o in documented_options(name) if not re.search(rf"{o}(?![\w-])", listed))
+    assert not missing, f"bench/{name}.py's docstring lists options its parser does not have: {missing}"
+
+
+def test_a_tool_starts_from_the_repository_root_as_its_docstring_says():
+    """The one check without this test folder's sys.path: a fresh interpreter in the checkout's root."""
+    done = subprocess.run([sys.executable, "-m", "bench.startup", "--help"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.startswith("usage:") and "--modes" in done.stdout, done.stderr
+
+
+def test_block_report_reproduces_the_pre_registered_block_from_its_committed_chunks(monkeypatch, capsys):
+    code, out = run_tool("block", ["report", str(RUNS / "block470"), "--planner", "lookahead",
+                                   "--baselines", "spaced_random,farthest_point"], monkeypatch, capsys)
+    assert code == 0
+    assert "470 scenes (200880–201349)" in out
+    # docs/RESULTS.md, "Do touches help?" and "Does uncertainty choose better touches?"
+    assert "| spaced_random | 0.0701 | 0.0683 | -0.0017 ± 0.0012 | 0.00608 | 0.00193 | -2.5 % |" in out
+    assert "| farthest_point | 0.0694 | 0.0683 | -0.0011 ± 0.0011 | 0.0448 | 0.367 | -1.6 % |" in out
+    assert "| spaced_random | 0.1270 | 0.0701 | -37.4 ± 2.3 % | 2.925 → 2.176 | 35.9 | 23.5 | 261.0 |" in out
+    assert "| lookahead | 0.1270 | 0.0683 | -38.5 ± 2.4 % | 2.925 → 2.206 | 37.4 | 22.8 | 267.9 |" in out
+
+
+def test_body_limit_report_reproduces_the_shipped_margins_row_from_the_committed_runs(monkeypatch, capsys):
+    code, out = run_tool("body_limit", ["report", str(RUNS / "body_limit" / "val")], monkeypatch, capsys)
+    assert code == 0
+    # docs/RESULTS.md, "How safe is the arm?": k = 0, 30 validation scenes, 6 of 1,145 attempts past, 1.488 mm
+    assert re.search(r"^\| k0: k=0; 0\.30 \| 30 \| 1145 \| 1\.488 \| [\d.]+ \| 6 \(0\.52 %\) \|", out, re.M), out
+
+
+@pytest.mark.parametrize("block", ["val", "test_201410"])
+def test_touch_monotone_remakes_the_committed_tables(block, monkeypatch, capsys, tmp_path):
+    folder = RUNS / "touches_never_hurt"
+    code, _ = run_tool("touch_monotone", [str(folder / f"{block}_standard_dense.json"),
+                                          "--before", str(folder / f"{block}_standard.json"),
+                                          "--label", "fine-tuned", "--markdown", str(tmp_path / "table.md")],
+                       monkeypatch, capsys)
+    assert code == 0
+    assert (tmp_path / "table.md").read_text() == (folder / f"{block}_table.md").read_text()
+
+
+def end_doc(per_strategy: dict[str, list[float]]) -> dict:
+    """A benchmark JSON's per-scene AbsRel after a one-iteration budget (what power reads)."""
+    return {"config": {}, "per_scene": {s: {"seeds": list(range(len(v))), "metrics": [[{"abs_rel": a}] for a in v]}
+                                        for s, v in per_strategy.items()}}
+
+
+def test_power_sizes_a_paired_test_by_the_normal_approximation(monkeypatch, capsys, tmp_path):
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(end_doc({"lookahead": [0.09, 0.11, 0.08, 0.10], "random": [0.10] * 4})))
+    # differences -0.01, +0.01, -0.02, 0: mean -0.005, sd 0.0129099 (by hand); z 1.959964 + 0.841621 at 0.05 / 0.8,
+    # + 1.281552 at power 0.9: n = (z sd / mean)^2 = 52.33 -> 53 and 70.05 -> 71 scenes
+    code, out = run_tool("power", [str(path), "--baselines", "random"], monkeypatch, capsys)
+    assert code == 0 and "| random | -0.00500 | -5.0 % | 0.01291 | 53 |" in out, out
+    code, out = run_tool("power", [str(path), "--baselines", "random", "--power", "0.9"], monkeypatch, capsys)
+    assert code == 0 and "| random | -0.00500 | -5.0 % | 0.01291 | 71 |" in out, out
+    code, _ = run_tool("power", [str(path), "--planner", "greedy_gradient"], monkeypatch, capsys)
+    assert "no per-scene 'greedy_gradient'" in str(code)             # a clear exit, no traceback
+
+
+def test_bag_flush_ends_a_chunk_at_every_interval_of_log_time(monkeypatch, capsys, tmp_path):
+    bag = tmp_path / "session.mcap"
+    with BagWriter(bag) as writer:                       # 20 messages 0.1 s apart: 0.0 ... 1.9 s of log time
+        for k in range(20):
+            writer.add_message("/chatter", "std_msgs/msg/String", _cdr_string(f"message {k}"),
+                               1_000_000_000 + k * 100_000_000)
+    code, out = run_tool("bag_flush", [str(bag), "--interval", "0.5"], monkeypatch, capsys)
+    assert code == 0, out
+    assert re.search(r"^by size alone \(1 MiB chunks\): [\d.]+ MB in 1 chunks", out, re.M), out
+    # flushed at 0.5, 1.0 and 1.5 s: four chunks
+    assert re.search(r"^flushed every 0.5 s: [\d.]+ MB in 4 chunks", out, re.M), out
+    assert math.isfinite(float(re.search(r"cost: ([+-][\d.]+) % file size", out).group(1)))
+
+
+def test_touch_noise_writes_a_config_the_trainer_reads(monkeypatch, capsys, tmp_path):
+    from probemde_core.training.profile import load_touch_noise
+    path = tmp_path / "touch_noise.yaml"
+    code, out = run_tool("touch_noise", ["--scenes", "1", "--probes", "4", "--resolution", "16", "--write", str(path)],
+                         monkeypatch, capsys)
+    assert code == 0, out
+    contacts = int(re.search(r"^(\d+) contacts of 4 probes on 1 training scenes at 16x16$", out, re.M).group(1))
+    assert 1 <= contacts <= 4
+    model = load_touch_noise(str(path))                  # what `probemde train --touch-noise` loads
+    bias_mm = float(re.search(r"after the configured offset: bias ([+-][\d.]+) mm", out).group(1))
+    assert model["bias_m"] * 1e3 == pytest.approx(bias_mm, abs=5e-4) and model["std_m"] >= 0
+    assert "# Written by: python -m bench.touch_noise --scenes 1 --probes 4 --resolution 16" in path.read_text()
