@@ -101,3 +101,46 @@ def crafted_bag(path: Path, crafted: dict[str, str], messages: int = 3, string_t
                 w.add_message(channel, t0 + k * 10_000_000 + j, _cdr_string(f"message {k}"), t0 + k * 10_000_000 + j)
         w.finish()
     return path
+
+
+# -- figures: checked by what they show, not by their header ------------------------------------------------
+
+def figure_panels(path: Path, panels: tuple[int, int] = (1, 1)) -> tuple[np.ndarray, list[dict]]:
+    """A written figure as an RGB array (H, W, 3) and, per cell of a ``panels`` (rows, cols) grid over it (row by
+    row), its ``ink`` (share of pixels away from the background, the corner colour), ``colour`` (share of
+    chromatic pixels: channels spread > 40, so data, not black axes and grey text) and ``colours`` (distinct)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.format == "PNG", f"{path}: {im.format}, not a PNG"
+        rgb = np.asarray(im.convert("RGB"), dtype=np.int16)
+    background = rgb[0, 0]
+    rows, cols = panels
+    h, w = rgb.shape[0] // rows, rgb.shape[1] // cols
+    cells = []
+    for r in range(rows):
+        for c in range(cols):
+            cell = rgb[r * h:(r + 1) * h, c * w:(c + 1) * w].reshape(-1, 3)
+            ink = np.abs(cell - background).max(axis=1) > 24
+            chroma = (cell.max(axis=1) - cell.min(axis=1)) > 40
+            cells.append({"ink": float(ink.mean()), "colour": float(chroma.mean()),
+                          "colours": int(len(np.unique(cell, axis=0)))})
+    return rgb.astype(np.uint8), cells
+
+
+def assert_figure(path: Path, size_px: tuple[int, int] | None = None, panels: tuple[int, int] = (1, 1),
+                  min_ink: float = 0.02, min_colour: float = 0.002, min_colours: int = 16,
+                  size_tolerance: float = 0.3) -> np.ndarray:
+    """Fail unless ``path`` is a PNG figure of about ``size_px`` (width, height; within ``size_tolerance``, as
+    bbox_inches='tight' trims) whose every cell of the ``panels`` grid is drawn on: ``min_ink`` of it off the
+    background, ``min_colour`` of it chromatic and ``min_colours`` distinct colours. Returns the RGB array."""
+    rgb, cells = figure_panels(path, panels)
+    if size_px is not None:
+        (w, h), (got_h, got_w) = size_px, rgb.shape[:2]
+        assert abs(got_w - w) <= size_tolerance * w and abs(got_h - h) <= size_tolerance * h, \
+            f"{path}: {got_w}x{got_h} px, expected about {w}x{h}"
+    for i, cell in enumerate(cells):
+        where = f"{path}: panel {divmod(i, panels[1])} of {panels}"
+        assert cell["ink"] >= min_ink, f"{where} is blank: {cell}"
+        assert cell["colour"] >= min_colour and cell["colours"] >= min_colours, f"{where} shows no data: {cell}"
+    return rgb

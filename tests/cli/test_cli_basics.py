@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from helpers import assert_figure
+
 PROBEMDE = [sys.executable, "-m", "probemde_nodes.cli"]
 
 
@@ -39,9 +41,12 @@ def test_scene_writes_rgb_depth_and_preview(tmp_path):
     d = tmp_path / "200001_0"
     depth = np.load(d / "depth.npy")
     assert depth.shape == (40, 48) and depth.dtype == np.float32
-    for name in ("rgb.png", "depth_color.png", "depth_mm.png", "scene.json"):
+    for name in ("depth_mm.png", "scene.json"):
         assert (d / name).stat().st_size > 0
-    assert (tmp_path / "preview.png").stat().st_size > 1000
+    for name in ("rgb.png", "depth_color.png"):               # the scene's own pixels, drawn edge to edge
+        assert_figure(d / name, (48, 40), min_ink=0.5, min_colour=0.3, size_tolerance=0.0)
+    # two scenes: RGB above depth, every one of the four images drawn
+    assert_figure(tmp_path / "preview.png", (580, 540), (2, 2), min_ink=0.4, min_colour=0.2)
     report = json.loads((tmp_path / "r.json").read_text())
     assert [s["seed"] for s in report["scenes"]] == [200001, 200002]
     # the written scene.json renders the same image again

@@ -8,7 +8,7 @@ import torch
 
 from probemde_core.config import split_seed_ranges
 
-from helpers import tiny_ensemble
+from helpers import assert_figure, tiny_ensemble
 
 RES = (32, 32)
 TEST_LO = split_seed_ranges()["test"][0]
@@ -48,8 +48,10 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     assert list(uq["strategies"]) == ["random", "probemde"] and "delta method" in uq["variance"]
     assert [e["probes"] for e in uq["strategies"]["probemde"]["entries"]] == [0, 3, 6]
     assert len(doc["per_scene"]["random"]["u_total"]) == 2 and "uncertainty" not in doc["per_scene"]["no_sparse"]
-    for f in ("fig4.png", "plots/metrics_vs_probes.png", "plots/planning_time.png", "plots/calibration.png"):
-        assert (out / f).stat().st_size > 1000
+    assert_figure(out / "fig4.png", (1365, 858), (2, 3), min_ink=0.4, min_colour=0.15)      # six image panels
+    for f, size_px, panels in (("metrics_vs_probes", (1352, 520), (1, 2)), ("planning_time", (845, 494), (1, 1)),
+                               ("calibration", (1430, 572), (1, 2))):
+        assert_figure(out / "plots" / f"{f}.png", size_px, panels)
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -73,10 +73,10 @@ def test_without_weights_the_replay_reads_the_contacts_with_the_arm_touch_ensemb
     the tiny 32x32 one; the 128x128 default would refuse the 32x32 recording) and plans with the arm-touch
     options."""
     from probemde_core.model import ensemble
-    from probemde_core.planning import planners
+    from probemde_core.planning.lookahead import LookaheadPlanner
     monkeypatch.delenv(ensemble.WEIGHTS_ENV, raising=False)
     monkeypatch.setattr(ensemble, "ARM_TOUCH_WEIGHTS", str(weights))
-    monkeypatch.setattr(planners, "ARM_TOUCH_OPTIONS", {"lookahead": {"candidates": 8}})
+    monkeypatch.setattr(LookaheadPlanner, "arm_touch_options", {"candidates": 8})
     bag = write_bag(tmp_path / "in.mcap", frame, hand_probes(frame, 40), session_res=(32, 32))
     out = tmp_path / "r.json"
     rc = cli_main(["eval", str(bag), "--protocol", "exhaustive", "--iterations", "1",

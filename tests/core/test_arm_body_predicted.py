@@ -14,12 +14,12 @@ from probemde_core.evaluation import benchmark as bm
 from probemde_core.arm.body import body_penetration_m, checked_depth_m, seen_tissue, std_of_m
 from probemde_core.arm.arm_config import load_arm_config, load_arm_configs
 from probemde_core.arm.touch import ArmTouch
-from probemde_core.sensing.arm_sensor import ArmWorld
+from probemde_core.sensing.arm_sensor import ArmSensor
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
 from probemde_core.model.ensemble import Ensemble, arm_touch_weights
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planning.planners import with_arm_touch_options
+from probemde_core.planning import with_arm_touch_options
 from probemde_core.sim.airway import AirwayScene
 
 VAL_SEEDS = split_seed_ranges()["val"]
@@ -79,7 +79,7 @@ def test_arm_touch_sees_the_prediction_with_its_std():
     np.testing.assert_array_equal(touch.tissue.depth, depth)
 
 
-class RecordingArmWorld(ArmWorld):
+class RecordingArmWorld(ArmSensor):
     """The benchmark's arm world, keeping each strategy's sensor to read its probes afterwards."""
 
     def __init__(self, *args, **kwargs):

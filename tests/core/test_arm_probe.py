@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from probemde_core.arm.body import NO_BODY_CHECK, DepthMapTissue, body_penetration_m
 from probemde_core.arm.arm_config import DEFAULT_ARMS, load_arm_config, load_arm_configs
 from probemde_core.arm.contact import contact_signal_pf, detect_contact
+from probemde_core.arm.policy import ProbePolicy
 from probemde_core.arm.probe import STATUSES, SimulatedArm, probe
 from probemde_core.arm.touch import ArmTouch, probe_batch
 from probemde_core.arm.safety import path_length_from
@@ -81,7 +82,7 @@ def test_probing_reachable_pixels_gives_contact_with_small_error(world, mask, cf
     scene, frame = world
     arm = SimulatedArm(cfg, np.random.default_rng(1))
     for u, v in pick(mask, 4):
-        r = probe(scene, frame.camera, (u, v), arm=arm, tissue=NO_BODY_CHECK)      # the tip's accuracy alone
+        r = probe(scene, frame.camera, (u, v), arm=arm, tissue=NO_BODY_CHECK, transit="channel")      # the tip's accuracy alone
         assert r.status == "contact", r.reason
         assert abs(r.error_m) < 0.0025                    # model error + indentation: ~1 mm
         assert np.hypot(r.measured_uv[0] - u, r.measured_uv[1] - v) < 1.5
@@ -101,7 +102,7 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
     arm = SimulatedArm(cfg, np.random.default_rng(2))
     raw, reported = [], []
     for px in pick(mask, 3, seed=5):
-        r = probe(scene, frame.camera, px, arm=arm, tissue=NO_BODY_CHECK)     # the tip's measurement alone
+        r = probe(scene, frame.camera, px, arm=arm, tissue=NO_BODY_CHECK, transit="channel")     # the tip's measurement alone
         assert r.status == "contact"
         raw.append(r.error_m + cfg.sensor.depth_offset_m)
         reported.append(r.error_m)
@@ -138,7 +139,7 @@ def test_probe_never_breaks_the_penetration_or_joint_limits(arm_file, seed, u, v
     scene = AirwayScene.from_seed(seed)
     camera = scene.camera(24, 24)
     arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
-    _assert_within_limits(probe(scene, camera, (u, v), arm=arm, tissue=scene), arm, scene)
+    _assert_within_limits(probe(scene, camera, (u, v), arm=arm, tissue=scene, transit="channel"), arm, scene)
 
 
 @pytest.mark.parametrize("arm_file", DEFAULT_ARMS)
@@ -189,7 +190,7 @@ def test_pixel_with_tissue_nearer_than_the_arm_can_reach_is_unreachable(world, m
     v, u = np.nonzero(near)
     assert len(u)
     r = probe(scene, frame.camera, (u[0], v[0]), arm=SimulatedArm(cfg, np.random.default_rng(0)),
-              tissue=NO_BODY_CHECK)                           # the tip's approach alone
+              tissue=NO_BODY_CHECK, transit="channel")          # the tip's approach alone
     assert r.status == "unreachable", r.reason
     assert np.isnan(r.depth_m) and r.measured_uv is None and np.isnan(r.error_m)
     assert r.gt_depth_m == pytest.approx(frame.depth[v[0], u[0]], abs=5e-4)
@@ -206,7 +207,7 @@ def test_tissue_beyond_the_probing_range_gives_no_contact(world, mask):
     ok = ws.ray_reachable(frame.camera.rays(np.stack([u, v], 1)), t)[:, -3:].all(axis=1)
     assert ok.any()
     r = probe(scene, frame.camera, (u[ok][0], v[ok][0]), arm=SimulatedArm(cfg, np.random.default_rng(0)),
-              tissue=NO_BODY_CHECK)                           # the tip's range alone
+              tissue=NO_BODY_CHECK, transit="channel")          # the tip's range alone
     assert r.status == "no_contact", r.reason
     assert r.max_penetration_m == 0
 
@@ -223,7 +224,7 @@ def test_flaky_sensor_triggers_the_safety_stop(world, mask):
     bad = dataclasses.replace(cfg, sensor=dataclasses.replace(cfg.sensor, debounce_samples=10_000))
     scene, frame = world
     r = probe(scene, frame.camera, pick(mask, 1, seed=7)[0], arm=SimulatedArm(bad, np.random.default_rng(3)),
-              tissue=NO_BODY_CHECK)                           # the tip's monitor alone
+              tissue=NO_BODY_CHECK, transit="channel")          # the tip's monitor alone
     assert r.status == "safety_stop" and r.safety_stop == "tip"
     crossing = detect_contact(r.signal_pf, r.tare_pf, cfg.sensor).first_crossing
     assert crossing >= 0
@@ -235,9 +236,9 @@ def test_flaky_sensor_triggers_the_safety_stop(world, mask):
 def test_pixel_outside_the_image_is_a_clear_error(world):
     scene, frame = world
     with pytest.raises(ProbeMDEError, match="outside"):
-        probe(scene, frame.camera, (RES + 3, 2), tissue=NO_BODY_CHECK)           # the pixel check alone
+        probe(scene, frame.camera, (RES + 3, 2), tissue=NO_BODY_CHECK, transit="channel")           # the pixel check alone
     with pytest.raises(ProbeMDEError, match="pixel"):
-        probe(scene, frame.camera, (1.0, 2.0, 3.0), tissue=NO_BODY_CHECK)
+        probe(scene, frame.camera, (1.0, 2.0, 3.0), tissue=NO_BODY_CHECK, transit="channel")
 
 
 def test_a_batch_goes_on_past_a_probe_the_arm_model_refuses_when_asked_to(world, mask, cfg):
@@ -247,14 +248,15 @@ def test_a_batch_goes_on_past_a_probe_the_arm_model_refuses_when_asked_to(world,
     arms = [SimulatedArm(cfg, np.random.default_rng(4))]
     refused, probed = [], []
     # the batch's error handling alone: no tube-body check
-    results = probe_batch(arms, scene, frame.camera, batch, np.random.default_rng(4), NO_BODY_CHECK, order="given",
-                          on_result=lambda i, k, r: probed.append((i, k)), on_error=lambda i, e: refused.append((i, e)))
+    results = probe_batch(arms, scene, frame.camera, batch, np.random.default_rng(4), NO_BODY_CHECK,
+                          ProbePolicy(order="given"), on_result=lambda i, k, r: probed.append((i, k)),
+                          on_error=lambda i, e: refused.append((i, e)))
     assert [i for i, _ in refused] == [1] and "outside" in str(refused[0][1])
     assert results[1] is None and [r.status for r in (results[0], results[2])] == ["contact", "contact"]
     assert probed == [(0, 0), (2, 0)]                 # as each probe ended, with the arm that probed it
     with pytest.raises(ProbeMDEError, match="outside"):                     # the benchmark's sensor: raised
         probe_batch([SimulatedArm(cfg, np.random.default_rng(4))], scene, frame.camera, batch,
-                    np.random.default_rng(4), NO_BODY_CHECK, order="given")
+                    np.random.default_rng(4), NO_BODY_CHECK, ProbePolicy(order="given"))
 
 
 def test_touch_callable_reports_measurements_and_failures(world, mask, cfg):
@@ -351,7 +353,7 @@ def test_travel_order_is_per_arm_and_given_order_is_kept(world, arm_masks):
     order = travel.visiting_order(px)
     assert sorted(order.tolist()) == list(range(6))
     assert (assigned[order[:3]] == 0).all() and (assigned[order[3:]] == 1).all()    # the right arm first, then left
-    given = ArmTouch(scene, frame.camera, order="given", rng=np.random.default_rng(0),
+    given = ArmTouch(scene, frame.camera, policy=ProbePolicy(order="given"), rng=np.random.default_rng(0),
                      tissue=NO_BODY_CHECK)                    # the order alone
     np.testing.assert_array_equal(given.visiting_order(px), np.arange(6))
 
@@ -365,7 +367,7 @@ def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world
     px = np.array(pick(right | left, 4, seed=2), dtype=np.float64)
     runs = {}
     for approach, depth in (("ray", frame.depth), ("standoff", frame.depth), ("standoff", 3.0 * frame.depth)):
-        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(4), approach=approach)
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(4), policy=ProbePolicy(approach=approach))
         touch.see(depth, None)
         rows = touch(px)
         runs[approach, float(depth.mean())] = (rows, touch)
@@ -377,7 +379,7 @@ def test_the_standoff_approach_starts_the_trace_near_the_predicted_surface(world
     assert deep.simulated_s > ray.simulated_s                                         # the wasted approaches
     assert np.isfinite(deep_rows).all(1).sum() >= ok.sum() - 1                        # the retry still touches
     with pytest.raises(ProbeMDEError, match="approach must be one of standoff, ray"):
-        ArmTouch(scene, frame.camera, approach="fast")
+        ProbePolicy(approach="fast")
 
 
 def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_simulated_time(world, arm_masks):
@@ -388,7 +390,7 @@ def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_si
     px = np.array(pick(right | left, 8, seed=7), dtype=np.float64)
     runs = {}
     for transit in ("channel", "direct"):
-        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(8), transit=transit)
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(8), policy=ProbePolicy(transit=transit))
         touch.see(frame.depth, None)
         runs[transit] = (touch(px), touch)
     (rows, channel), (direct_rows, direct) = runs["channel"], runs["direct"]
@@ -402,7 +404,7 @@ def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_si
     assert direct.simulated_s < 0.9 * channel.simulated_s
     assert max(r.max_body_penetration_m for r in direct.results) <= load_arm_config().safety.max_body_penetration_m
     with pytest.raises(ProbeMDEError, match="transit must be one of channel, direct"):
-        ArmTouch(scene, frame.camera, transit="teleport")
+        ProbePolicy(transit="teleport")
 
 
 def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world, mask):
@@ -411,7 +413,8 @@ def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world
     shallow = np.asarray(frame.depth, dtype=np.float64) - 2e-3         # a prediction 2 mm too shallow: body stops
     rows = {}
     for stop_depths in (False, True):
-        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(6), stop_depths=stop_depths)
+        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(6),
+                         policy=ProbePolicy(stop_depths=stop_depths))
         touch.see(shallow, None)
         rows[stop_depths] = (touch(px), touch.results)
     (plain, results), (with_stops, again) = rows[False], rows[True]

@@ -5,9 +5,11 @@ import dataclasses
 import json
 import math
 import sys
+from statistics import NormalDist
 
 import numpy as np
 import pytest
+from scipy.stats import rankdata
 
 from probemde_core.evaluation import benchmark as bm
 from probemde_core.evaluation.benchmark_report import markdown_report
@@ -15,13 +17,13 @@ from probemde_core.config import split_seed_ranges
 from probemde_core.model.ensemble import Ensemble, load_rgb_only
 from probemde_core.errors import ProbeMDEError
 from probemde_core.metrics import METRIC_KEYS, depth_metrics
-from probemde_core.planning.planners import PLANNER_NAMES
+from probemde_core.planning import planner_names
 from probemde_core.model.sparse import encode_depth, sparse_map
 from probemde_core.evaluation.stats import mean_ci95, paired_comparison
-from probemde_core.evaluation.uncertainty_quality import NOMINAL_LEVELS, UNCERTAINTY_KEYS, uncertainty_metrics
-from probemde_core.sensing.touch_sensor import GroundTruthWorld, ground_truth_touch
+from probemde_core.evaluation.uncertainty_quality import NOMINAL_LEVELS, UNCERTAINTY_KEYS
+from probemde_core.sensing.ground_truth import GroundTruthSensor, ground_truth_touch
 
-from helpers import tiny_ensemble
+from helpers import assert_figure, tiny_ensemble
 
 RES = (32, 32)
 TEST_LO = split_seed_ranges()["test"][0]
@@ -35,10 +37,10 @@ def weights(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def frames():
-    return {s: GroundTruthWorld().render(s, *RES) for s in SEEDS}
+    return {s: GroundTruthSensor().render(s, *RES) for s in SEEDS}
 
 
-class CachedWorld(GroundTruthWorld):
+class CachedWorld(GroundTruthSensor):
     """Ground-truth touches on frames rendered once per module; ``touch`` swaps in another sensor."""
 
     def __init__(self, frames, touch=None):
@@ -79,12 +81,12 @@ def test_json_structure_and_probe_counts(result):
     res, ens = result
     doc = json.loads(json.dumps(res.to_json(), allow_nan=False))  # strict JSON
     assert set(doc) >= {"config", "results", "paired", "timing"}
-    assert list(doc["results"]) == list(bm.STRATEGY_NAMES)
+    assert list(doc["results"]) == list(bm.strategy_names())
     assert doc["config"]["seeds"] == [SEEDS[0], SEEDS[-1] + 1] and doc["config"]["split"] == "test"
     assert doc["config"]["units"] == "metres"
     assert doc["config"]["precision"] == ens.precision in ("fp32", "bf16")   # what 'auto' resolved to here
     assert len(doc["results"]["no_sparse"]) == 1 and doc["results"]["no_sparse"][0]["probes"] == 0
-    for name in PLANNER_NAMES:
+    for name in planner_names():
         entries = doc["results"][name]
         assert [e["probes"] for e in entries] == [0, 4, 8, 12]
         for e in entries:
@@ -92,9 +94,9 @@ def test_json_structure_and_probe_counts(result):
             assert e["scenes"] == 2
             assert 0 < e["mean"]["rmse"] < 1.0  # metres, not millimetres
     # every strategy starts from the same 0-probe prediction
-    first = {doc["results"][n][0]["mean"]["abs_rel"] for n in PLANNER_NAMES}
+    first = {doc["results"][n][0]["mean"]["abs_rel"] for n in planner_names()}
     assert len(first) == 1
-    assert set(doc["paired"]) == set(bm.STRATEGY_NAMES) - {"probemde"}
+    assert set(doc["paired"]) == set(bm.strategy_names()) - {"probemde"}
     c = doc["paired"]["random"]["metrics"]["rmse"]
     assert set(c) >= {"mean_difference", "ci95", "p_ttest", "p_wilcoxon", "reference_better"}
     assert doc["paired"]["random"]["probes"] == 12
@@ -115,7 +117,7 @@ def test_mean_and_ci_match_per_scene_metrics(result):
 
 def test_touched_pixels_get_exactly_their_ground_truth(result, frames, weights):
     res, ens = result
-    names = [n for n in bm.STRATEGY_NAMES if n != "no_sparse"]
+    names = [n for n in bm.strategy_names() if n != "no_sparse"]
     for scene in res.scenes:
         gt = frames[scene.seed].depth
         for n in names:
@@ -154,8 +156,8 @@ def test_uncertainty_section_shape(result):
     doc = json.loads(json.dumps(res.to_json(), allow_nan=False))
     uq = doc["uncertainty"]
     assert uq["nominal_levels"] == list(NOMINAL_LEVELS) and uq["u_total_units"] == "m^2"
-    assert list(uq["strategies"]) == list(PLANNER_NAMES)          # no_sparse has no U
-    for name in PLANNER_NAMES:
+    assert list(uq["strategies"]) == list(planner_names())          # no_sparse has no U
+    for name in planner_names():
         s = uq["strategies"][name]
         assert [e["probes"] for e in s["entries"]] == [0, 4, 8, 12]
         for e in s["entries"]:
@@ -176,25 +178,46 @@ def test_uncertainty_section_shape(result):
         assert s["entries"][2]["calibration"]["observed_mean"][9] == pytest.approx(
             np.mean([run[2]["coverage"][9] for run in per["uncertainty"]]))
     # every strategy starts from the same 0-probe prediction
-    assert len({json.dumps(uq["strategies"][n]["entries"][0]) for n in PLANNER_NAMES}) == 1
+    assert len({json.dumps(uq["strategies"][n]["entries"][0]) for n in planner_names()}) == 1
+
+
+def _uncertainty_by_hand(depth_m, variance_m2, gt_m):
+    """The uncertainty measures written out here from their definitions (uncertainty_quality's docstring), to check
+    the benchmark's against: Spearman as the Pearson correlation of ranks, Gaussian NLL with a (1 um)^2 floor,
+    coverage within z_p standard deviations, z_p from the standard library's normal."""
+    d, v, g = (np.asarray(a, dtype=np.float64).ravel() for a in (depth_m, variance_m2, gt_m))
+    ok = np.isfinite(g) & (g > 0)
+    d, v, g = d[ok], v[ok], g[ok]
+    err, std = np.abs(d - g), np.sqrt(v)
+    rho = float(np.corrcoef(rankdata(std), rankdata(err))[0, 1])
+    vf = np.maximum(v, 1e-12)
+    nll = float(np.mean(0.5 * np.log(2 * np.pi * vf) + err ** 2 / (2 * vf)))
+    coverage = [float(np.mean(err <= NormalDist().inv_cdf(0.5 + p / 2) * std)) for p in NOMINAL_LEVELS]
+    return {"spearman_std_abs_error": rho, "nll_gaussian": nll, "coverage": coverage,
+            "coverage_68": float(np.mean(err <= std)), "coverage_95": float(np.mean(err <= 1.959963984540054 * std)),
+            "pixels": int(ok.sum())}
 
 
 def test_uncertainty_is_of_the_kept_predictions(result, frames):
     res, _ = result
     scene = res.scenes[0]
     gt = frames[scene.seed].depth
-    doc = res.to_json()
-    for name in PLANNER_NAMES:
+    doc = json.loads(json.dumps(res.to_json(), allow_nan=False))
+    for name in planner_names():
         run = scene.runs[name]
         assert len(run.uncertainty) == len(run.u_total) == len(run.metrics) == len(run.predictions) == 4
+        # each iteration's prediction is another one (the touches change it), so an entry of the wrong one shows
+        assert all(not np.array_equal(a.variance, b.variance) for a, b in zip(run.predictions, run.predictions[1:]))
         for i, p in enumerate(run.predictions):
-            again = uncertainty_metrics(p.depth, p.variance, gt)
-            assert run.uncertainty[i] == again
-            assert run.u_total[i] == p.u_total
+            want = _uncertainty_by_hand(p.depth, p.variance, gt)
             kept = doc["per_scene"][name]["uncertainty"][0][i]
-            assert kept["coverage"] == [again["coverage"][lv] for lv in NOMINAL_LEVELS]
-            for k in UNCERTAINTY_KEYS:
-                assert kept[k] == (None if math.isnan(again[k]) else pytest.approx(again[k]))
+            assert kept["pixels"] == want["pixels"] == int(np.isfinite(gt).sum())
+            assert kept["coverage"] == pytest.approx(want["coverage"], abs=1e-12), (name, i)
+            for k in ("spearman_std_abs_error", "nll_gaussian", "coverage_68", "coverage_95"):
+                assert kept[k] == pytest.approx(want[k], rel=1e-9, abs=1e-12), (name, i, k)
+            # U_total: the mean of U over every pixel
+            assert run.u_total[i] == pytest.approx(float(np.mean(p.variance, dtype=np.float64)), rel=1e-5)
+            assert doc["per_scene"][name]["u_total"][0][i] == run.u_total[i]
 
 
 def test_markdown_and_figures(result, tmp_path):
@@ -212,11 +235,16 @@ def test_markdown_and_figures(result, tmp_path):
     nll = final["entries"][-1]["mean"]["nll_gaussian"]
     assert "| ProbeMDE (Ours) | 12 | " in md and f"{nll:.2f}" in md
     assert f"| {100 * final['u_total_fell_share']:.0f} | {final['u_total_ratio_mean']:.3f}" in md
-    for f, args in ((plot_metrics_vs_probes, (doc,)), (plot_planning_time, (doc,)), (plot_calibration, (doc,)),
-                    (plot_scene_figure, (res.scenes[0],))):
+    # each figure by its content: about its size (figsize x 130 dpi, trimmed) and every panel drawn on; the scene
+    # figure's six panels are images, filled with colour
+    images = {"min_ink": 0.4, "min_colour": 0.3}
+    for f, args, size_px, panels, kw in ((plot_metrics_vs_probes, (doc,), (1352, 520), (1, 2), {}),
+                                         (plot_planning_time, (doc,), (845, 494), (1, 1), {}),
+                                         (plot_calibration, (doc,), (1430, 572), (1, 2), {}),
+                                         (plot_scene_figure, (res.scenes[0],), (1365, 858), (2, 3), images)):
         out = tmp_path / f"{f.__name__}.png"
         f(*args, out)
-        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert_figure(out, size_px, panels, **kw)
     with pytest.raises(ValueError, match="no kept predictions"):
         plot_scene_figure(res.scenes[1], tmp_path / "x.png")
     with pytest.raises(ValueError, match="no simulated probing seconds"):      # ideal touches take no time
@@ -293,18 +321,65 @@ def test_mean_ci95_and_paired_statistics():
 
 
 
-def test_guided_planners_are_paired_with_every_uncertainty_free_design(result):
-    from probemde_core.evaluation.results import UNCERTAINTY_FREE, UNCERTAINTY_GUIDED
+#: The uncertainty-free designs (they look at no U) and the uncertainty-guided planners, listed by hand.
+UNCERTAINTY_FREE = ("random", "spaced_random", "farthest_point")
+UNCERTAINTY_GUIDED = ("greedy_variance", "stein_variance", "greedy_gradient", "probemde", "lookahead")
+#: t(0.975) with one degree of freedom (two scenes): tan(0.475 pi).
+T975_1DOF = 12.706204736174694
 
+
+def test_guided_planners_are_paired_with_every_uncertainty_free_design(result):
     res, _ = result
-    doc = res.to_json()
-    guided = [s for s in res.strategies if s in UNCERTAINTY_GUIDED]
-    free = [s for s in res.strategies if s in UNCERTAINTY_FREE]
-    assert set(free) == {"random", "spaced_random", "farthest_point"} and "probemde" in guided
+    doc = json.loads(json.dumps(res.to_json(), allow_nan=False))
     versus = doc["paired_uncertainty_free"]
-    assert set(versus) == set(guided) and all(set(v) == set(free) for v in versus.values())
-    expected = paired_comparison([run[-1] for run in res.per_scene("probemde")],
-                                 [run[-1] for run in res.per_scene("spaced_random")])
-    assert versus["probemde"]["spaced_random"]["metrics"]["abs_rel"]["mean_difference"] == pytest.approx(
-        expected["abs_rel"]["mean_difference"])
+    pairs = sorted((g, b) for g, row in versus.items() for b in row)
+    assert pairs == sorted((g, b) for g in UNCERTAINTY_GUIDED for b in UNCERTAINTY_FREE)     # 5 x 3, by hand
+    for g, b in pairs:
+        entry = versus[g][b]
+        assert entry["probes"] == 12
+        for k in METRIC_KEYS:
+            # brute force: the paired difference of the two planners' final values, scene by scene
+            d = np.array([s.runs[g].metrics[-1][k] - s.runs[b].metrics[-1][k] for s in res.scenes])
+            got = entry["metrics"][k]
+            assert got["scenes"] == 2
+            assert got["mean_difference"] == pytest.approx((d[0] + d[1]) / 2, rel=1e-12, abs=1e-15), (g, b, k)
+            # two scenes: the 95 % half-width is t(0.975, 1) * sd / sqrt(2) = t * |d0 - d1| / 2
+            assert got["ci95"] == pytest.approx(T975_1DOF * abs(d[0] - d[1]) / 2, rel=1e-9, abs=1e-15), (g, b, k)
+            if np.all(d != 0):
+                # one degree of freedom: t is Cauchy, P(|T| > t) = 1 - 2 atan(t) / pi; Wilcoxon's exact p of two
+                # differences is 0.5 with one sign, 1 with both
+                t = abs(d.mean()) / (abs(d[0] - d[1]) / 2)
+                assert got["p_ttest"] == pytest.approx(1 - 2 * math.atan(t) / math.pi, rel=1e-6), (g, b, k)
+                assert got["p_wilcoxon"] == pytest.approx(0.5 if np.sign(d[0]) == np.sign(d[1]) else 1.0)
+            mean = d.mean()
+            better = mean > 0 if k.startswith("delta") else mean < 0                   # a higher delta is better
+            assert got["reference_better"] is (bool(better) if np.any(d != 0) else None), (g, b, k)
     assert "Uncertainty-guided planners against the uncertainty-free designs" in markdown_report(doc)
+
+
+def test_the_figure_check_refuses_a_blank_or_half_drawn_figure(tmp_path):
+    from matplotlib.figure import Figure
+
+    def figure(draw_right: bool, path):
+        fig = Figure(figsize=(8.0, 3.0))
+        left, right = fig.subplots(1, 2)
+        left.plot([0, 1, 2], [1, 0, 2], color="tab:blue", lw=3)
+        left.fill_between([0, 1, 2], [0, 0, 0], [1, 0.5, 1.5], color="tab:orange", alpha=0.5)
+        if draw_right:
+            right.imshow(np.random.default_rng(0).random((16, 16)), cmap="viridis")
+        fig.savefig(path, format="png", dpi=100)
+        return path
+
+    rgb = assert_figure(figure(True, tmp_path / "both.png"), (800, 300), (1, 2))
+    assert rgb.shape == (300, 800, 3)
+    with pytest.raises(AssertionError, match=r"panel \(0, 1\) of \(1, 2\)"):
+        assert_figure(figure(False, tmp_path / "half.png"), (800, 300), (1, 2))
+    with pytest.raises(AssertionError, match="expected about 400x300"):
+        assert_figure(tmp_path / "both.png", (400, 300), (1, 2))
+    from PIL import Image
+    Image.new("RGB", (800, 300), "white").save(tmp_path / "white.png")          # a PNG, header and all
+    with pytest.raises(AssertionError, match="is blank"):
+        assert_figure(tmp_path / "white.png", (800, 300))
+    (tmp_path / "not.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 64)           # the header alone
+    with pytest.raises(Exception):
+        assert_figure(tmp_path / "not.png")

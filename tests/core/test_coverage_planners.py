@@ -1,7 +1,7 @@
 """The uncertainty-free coverage baselines: spaced random keeps its distance, farthest point is maximin."""
 import numpy as np
 
-from probemde_core.planning.planners import make_planner
+from probemde_core.planning import make_planner
 from probemde_core.model.prediction import Prediction
 
 SHAPE = (20, 24)

@@ -70,8 +70,7 @@ def test_log_depth_uncertainty_is_the_variance_of_log_depth(tmp_path, scene):
 
 def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
     members = [m.double() for m in _members()]
-    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, batched="grouped",
-                   precision="fp32")
+    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, precision="fp32")
     rgb, pts = scene
     p = ens.predict(rgb, pts)
     img, s0 = ens.inputs(rgb, pts)
@@ -96,21 +95,20 @@ def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
         assert p.gradient[v, u] == pytest.approx(fd, rel=1e-3, abs=1e-6 * float(np.abs(p.gradient).max()))
 
 
-def test_batched_modes_and_predict_batch_agree_with_the_per_member_loop(tmp_path, scene):
-    d = _write(tmp_path, _members())
-    ref = Ensemble.load(d, batched="loop", precision="fp32").predict(*scene)
-    for mode in ("grouped", "vmap"):
-        p = Ensemble.load(d, batched=mode, precision="fp32").predict(*scene)
-        np.testing.assert_allclose(p.members, ref.members, rtol=1e-5)
-        np.testing.assert_allclose(p.gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
+def test_predict_batch_agrees_with_one_prediction_at_a_time_and_with_each_member_run_alone(tmp_path, scene):
+    members = _members()
+    d = _write(tmp_path, members)
     ens = Ensemble.load(d, precision="fp32")
     rgb, pts = scene
+    ref = ens.predict(rgb, pts)
+    img, s = (torch.from_numpy(a) for a in ens.inputs(rgb, pts))
+    with torch.no_grad():                              # each member by hand: its log depth, exponentiated
+        alone = np.stack([np.exp(m.eval()(img.permute(2, 0, 1)[None], s[None, None])[0, 0].numpy())
+                          for m in members])
+    np.testing.assert_allclose(ref.members, alone, rtol=1e-5)
     batch = ens.predict_batch([rgb, rgb], [pts, np.zeros((0, 3))])
     np.testing.assert_allclose(batch[0].gradient, ref.gradient, rtol=1e-3, atol=1e-4 * np.abs(ref.gradient).max())
     np.testing.assert_allclose(batch[1].depth, ens.predict(rgb, []).depth, rtol=1e-5)
-    assert not np.allclose(batch[0].depth, batch[1].depth)  # touches change the prediction
-    no_grad = ens.predict(rgb, pts, gradient=False)
-    np.testing.assert_allclose(no_grad.depth, ref.depth, rtol=1e-5)
 
 
 def test_large_images_run_channels_last_on_a_cpu_with_the_same_outputs(tmp_path):
@@ -211,10 +209,6 @@ def test_heteroscedastic_members_add_their_variance_and_the_index_scale_multipli
     np.testing.assert_allclose(p.variance, p.epistemic_variance + p.aleatoric_variance, rtol=1e-5)
     assert p.u_total == pytest.approx(float(p.variance.astype(np.float64).mean()), rel=1e-5)
     assert np.abs(p.gradient).max() > 0
-    for mode in ("grouped", "vmap"):                   # every way of running the members gives the same U
-        q = Ensemble.load(path, precision="fp32", batched=mode).predict(*scene)
-        np.testing.assert_allclose(q.aleatoric_variance, p.aleatoric_variance, rtol=1e-4, atol=1e-12)
-        np.testing.assert_allclose(q.variance, p.variance, rtol=1e-4, atol=1e-12)
     index = json.loads((path / "ensemble.json").read_text())
     (path / "ensemble.json").write_text(json.dumps({**index, "variance_scale": 2.5}))
     scaled = Ensemble.load(path, precision="fp32").predict(*scene)

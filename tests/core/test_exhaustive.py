@@ -12,7 +12,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation.exhaustive import held_out_metrics, probed_region, run_exhaustive, snap_to_probes, voronoi_depth
 from probemde_core.planning.grid import exhaustive_grid
 from probemde_core.metrics import depth_metrics
-from probemde_core.planning.planners import PLANNER_NAMES
+from probemde_core.planning import planner_names
 
 from helpers import exhaustive_frame, hand_probes, tiny_ensemble
 
@@ -89,8 +89,8 @@ def test_voronoi_ground_truth_and_probed_region():
 def test_replay_gives_the_model_only_snapped_probes_and_evaluates_on_the_rest(weights, frame):
     ens = Ensemble.load(weights)
     ps = hand_probes(frame)
-    res = run_exhaustive(ens, ps, PLANNER_NAMES, iterations=2, per_iteration=5, seed=3,
-                         keep_predictions=PLANNER_NAMES)
+    res = run_exhaustive(ens, ps, planner_names(), iterations=2, per_iteration=5, seed=3,
+                         keep_predictions=planner_names())
     n = len(ps)
     w, h = ens.resolution
     grid = ps.uv_on_grid(w, h)
@@ -113,8 +113,8 @@ def test_replay_gives_the_model_only_snapped_probes_and_evaluates_on_the_rest(we
             cols = np.clip(np.rint(grid[held, 0]).astype(int), 0, w - 1)
             assert run.metrics[it] == depth_metrics(pred.depth[rows, cols], ps.depth_m[held])
     doc = res.to_json()
-    assert set(doc["results"]) == set(PLANNER_NAMES)
-    again = run_exhaustive(ens, ps, PLANNER_NAMES, iterations=2, per_iteration=5, seed=3).to_json()
+    assert set(doc["results"]) == set(planner_names())
+    again = run_exhaustive(ens, ps, planner_names(), iterations=2, per_iteration=5, seed=3).to_json()
     assert again["results"] == doc["results"] and again["runs"]["random"]["probe_indices"] == \
         doc["runs"]["random"]["probe_indices"]
     other = run_exhaustive(ens, ps, ["random"], iterations=2, per_iteration=5, seed=4).to_json()

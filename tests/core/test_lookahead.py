@@ -4,7 +4,7 @@ its ensemble and inputs. No rclpy."""
 import numpy as np
 import pytest
 
-from probemde_core.planning import planners
+from probemde_core.planning.lookahead import LookaheadPlanner
 from probemde_core.evaluation.benchmark import run_scene
 from probemde_core.camera import PinholeCamera
 from probemde_core.config import split_seed_ranges
@@ -12,8 +12,8 @@ from probemde_core.wire.contract import ServerStatus
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
 from probemde_core.loop.live import LiveLoopSettings, PendingPredictions, live_loop, needs_ensemble, with_inputs
-from probemde_core.planning.planners import make_planner, needs_ensemble as planner_needs_ensemble
-from probemde_core.sensing.touch_sensor import GroundTruthWorld
+from probemde_core.planning import make_planner, needs_ensemble as planner_needs_ensemble
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 
 from helpers import tiny_ensemble
 
@@ -29,7 +29,7 @@ def ens(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def scene():
-    world = GroundTruthWorld()
+    world = GroundTruthSensor()
     frame = world.render(SEED, 32, 32)
     return frame, np.asarray(world.allowed(frame), dtype=bool)
 
@@ -155,7 +155,7 @@ def test_the_live_loop_binds_the_ensemble_and_fills_the_inputs(ens, scene, monke
     rgb = np.repeat(np.repeat(frame.rgb, 2, axis=0), 2, axis=1)        # a 64 x 64 camera, the ensemble at 32
     settings = LiveLoopSettings(strategy="lookahead", iterations=1, per_iteration=3)
     # an arm-touch option that differs from the planner's defaults, so the test sees whether the loop applies them
-    monkeypatch.setitem(planners.ARM_TOUCH_OPTIONS, "lookahead", {"relative": True, "candidates": 5})
+    monkeypatch.setattr(LookaheadPlanner, "arm_touch_options", {"relative": True, "candidates": 5})
     assert needs_ensemble(settings) and not needs_ensemble(LiveLoopSettings(strategy="lookahead",
                                                                             exhaustive_points=30))
     pending = PendingPredictions(rgb=True)

@@ -8,7 +8,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.planning.grid import GridPlanner, exhaustive_grid
 from probemde_core.loop.live import LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop
 from probemde_core.loop.probing_loop import ProbingLoop
-from probemde_core.planning.planners import make_planner
+from probemde_core.planning import make_planner
 from probemde_core.model.prediction import Prediction
 
 SHAPE = (12, 16)

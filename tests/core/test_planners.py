@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.errors import ProbeMDEError
-from probemde_core.planning.planners import (ARM_TOUCH_OPTIONS, PLANNER_NAMES, arm_touch_options, free_pixels, make_planner,
-                                   planner_options, with_arm_touch_options)
+from probemde_core.planning import (arm_touch_options, free_pixels, make_planner, planner_names, planner_options,
+                                    with_arm_touch_options)
 from probemde_core.model.prediction import Prediction
 
 from helpers import tiny_ensemble
@@ -23,7 +23,7 @@ def tiny(tmp_path_factory):
 def bound_planner(name, ensemble, **kw):
     """make_planner(name, **kw), bound to ``ensemble`` when it predicts itself (lookahead)."""
     p = make_planner(name, **kw)
-    return p.bind(ensemble) if hasattr(p, "bind") else p
+    return p.bind(ensemble) if p.predicts_itself else p
 
 
 def prediction(variance, gradient):
@@ -58,7 +58,7 @@ def planning_problem(draw):
     return prediction(variance, gradient), measured, mask, n, seed, free
 
 
-@pytest.mark.parametrize("name", PLANNER_NAMES)
+@pytest.mark.parametrize("name", planner_names())
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problem=planning_problem(), mask_in_constructor=st.booleans())
 def test_rules_hold_for_every_planner(name, problem, mask_in_constructor, tiny):
@@ -85,7 +85,7 @@ def test_constructor_and_select_masks_combine(tiny):
     left[:, :3] = True
     top = np.zeros((6, 6), bool)
     top[:3] = True
-    for name in PLANNER_NAMES:
+    for name in planner_names():
         px = bound_planner(name, tiny, mask=left).select(pred, None, 9, np.random.default_rng(0), mask=top)
         assert {tuple(p) for p in px.tolist()} == {(u, v) for u in range(3) for v in range(3)}, name
 
@@ -273,7 +273,7 @@ def test_too_many_points_and_shape_mismatch(tiny):
     pred = prediction(np.ones((4, 4)), np.zeros((4, 4)))
     measured = np.zeros((4, 4), bool)
     measured[:2] = True
-    for name in PLANNER_NAMES:
+    for name in planner_names():
         with pytest.raises(ProbeMDEError, match="only 8 pixels are free"):
             bound_planner(name, tiny).select(pred, measured, 9, np.random.default_rng(0))
         with pytest.raises(ProbeMDEError, match="measured_mask has shape"):
@@ -286,8 +286,8 @@ def test_too_many_points_and_shape_mismatch(tiny):
 
 def test_arm_touch_options_go_under_the_users_own():
     assert arm_touch_options("lookahead") == {"relative": True} and arm_touch_options("probemde") == {}
-    for name, options in ARM_TOUCH_OPTIONS.items():          # every option is one its planner takes
-        assert set(options) <= set(planner_options(name))
+    for name in planner_names():                             # every option is one its planner takes
+        assert set(arm_touch_options(name)) <= set(planner_options(name))
     given = {"lookahead": {"candidates": 8}, "probemde": {"step_size": 0.02}}
     merged = with_arm_touch_options(given, ["random", "lookahead", "probemde", "no_sparse"])
     assert merged == {"lookahead": {"relative": True, "candidates": 8}, "probemde": {"step_size": 0.02}}

@@ -163,7 +163,7 @@ def test_every_body_check_function_needs_a_tissue_and_none_is_no_silent_skip(wor
     with pytest.raises(TypeError, match="tissue"):
         probe(scene, frame.camera, px[0], arm=arm)
     with pytest.raises(ProbeMDEError, match="no tissue to check the tube bodies against"):
-        probe(scene, frame.camera, px[0], arm=arm, tissue=None)
+        probe(scene, frame.camera, px[0], arm=arm, tissue=None, transit="channel")
     with pytest.raises(ProbeMDEError, match="no tissue to check"):
         probe_batch([arm], scene, frame.camera, px, np.random.default_rng(0), None)
     with pytest.raises(ProbeMDEError, match="no tissue to check"):
@@ -173,7 +173,7 @@ def test_every_body_check_function_needs_a_tissue_and_none_is_no_silent_skip(wor
     touch = ArmTouch(scene, frame.camera, cfg, np.random.default_rng(0))
     with pytest.raises(ProbeMDEError, match=r"see\(depth_m, std_m\) first"):
         touch(px)
-    assert probe(scene, frame.camera, px[0], arm=arm, tissue=NO_BODY_CHECK).status in probe_module.STATUSES
+    assert probe(scene, frame.camera, px[0], arm=arm, tissue=NO_BODY_CHECK, transit="channel").status in probe_module.STATUSES
     assert repr(NO_BODY_CHECK) == "NO_BODY_CHECK"
 
 

@@ -9,7 +9,7 @@ import numpy as np
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.metrics import depth_metrics
 from probemde_core.model.sparse import disc_indices
-from probemde_core.sensing.touch_sensor import GroundTruthWorld
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 
 #: validation scenes (config/dataset.yaml's val range)
 SCENES = (100000, 100001, 100002)
@@ -21,7 +21,7 @@ MAX_RISE_M = 20e-3
 def test_25_exact_touches_within_a_5_pixel_disc_do_not_make_the_default_run_away():
     ensemble = Ensemble.load("standard", precision="fp32")
     w, h = ensemble.resolution
-    world = GroundTruthWorld()
+    world = GroundTruthSensor()
     for seed in SCENES:
         frame = world.render(seed, w, h)
         rgb, gt = np.asarray(frame.rgb), np.asarray(frame.depth, dtype=np.float64)

@@ -1,9 +1,9 @@
-"""The sparse-conditioned U-Net of Fig. 2 and its grouped (all members at once) form."""
+"""The sparse-conditioned U-Net of Fig. 2."""
 import pytest
 import torch
 from torch.nn import functional as F
 
-from probemde_core.model.unet import TOUCH_RADII_FRAC, DepthUNet, GroupedUNet, build_unet, count_parameters
+from probemde_core.model.unet import TOUCH_RADII_FRAC, DepthUNet, build_unet, count_parameters
 
 
 def test_paper_widths_reach_h_over_8_with_256_channels_and_output_log_depth():
@@ -35,11 +35,6 @@ def test_a_fourth_stage_reaches_h_over_16_and_keeps_the_paper_layers_names():
         m(torch.rand(1, 3, 24, 32), -torch.ones(1, 1, 24, 32))
     with pytest.raises(ValueError, match="widths must be 3 or 4"):
         DepthUNet((4, 8, 8, 16, 32))
-    members = [m]
-    torch.manual_seed(1)
-    members.append(DepthUNet((4, 8, 8, 16), log_variance_head=True, log_variance_context=True).eval())
-    with torch.no_grad():
-        _assert_grouped_matches_members(members, x, s)
 
 
 def test_head_bias_sets_initial_log_depth_and_sparse_input_matters():
@@ -80,26 +75,6 @@ def test_bf16_autocast_keeps_a_float32_head():
     assert out.dtype == torch.float32
 
 
-def test_grouped_network_equals_members_run_one_by_one():
-    members = []
-    for k in range(3):
-        torch.manual_seed(k)
-        m = DepthUNet((4, 8, 12), init_log_depth=-3.0 + 0.1 * k)
-        with torch.no_grad():
-            m.rgb_mean.fill_(0.4 + 0.05 * k)
-        members.append(m.eval())
-    g = GroupedUNet(members).eval()
-    x, s = torch.rand(2, 3, 16, 24), -torch.ones(2, 1, 16, 24)
-    s[:, :, 3, 5] = 0.4
-    with torch.no_grad():
-        out = g(x, s)
-        ref = torch.stack([m(x, s) for m in members])
-    assert out.shape == (3, 2, 1, 16, 24)
-    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
-    with pytest.raises(ValueError, match="share one architecture"):
-        GroupedUNet([members[0], DepthUNet((4, 8, 8))])
-
-
 def test_architecture_round_trip_and_parameter_count():
     m = DepthUNet((8, 16, 32), sparse_channels=16)
     m2 = build_unet(m.architecture())
@@ -111,20 +86,19 @@ def test_architecture_round_trip_and_parameter_count():
         DepthUNet((8, 16))
 
 
-def test_two_convs_per_stage_round_trip_and_grouped_equivalence():
-    members = []
-    for k in range(2):
-        torch.manual_seed(k)
-        members.append(DepthUNet((4, 8, 8), convs_per_stage=2).eval())
-    assert hasattr(members[0], "enc1_2") and hasattr(members[0], "dec1_2")
-    assert build_unet(members[0].architecture()).convs_per_stage == 2
+def test_two_convs_per_stage_round_trip():
+    torch.manual_seed(0)
+    m = DepthUNet((4, 8, 8), convs_per_stage=2).eval()
+    assert hasattr(m, "enc1_2") and hasattr(m, "dec1_2")
+    again = build_unet(m.architecture())
+    assert again.convs_per_stage == 2
+    again.load_state_dict(m.state_dict())
     x, s = torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 16, 16)
     with torch.no_grad():
-        torch.testing.assert_close(GroupedUNet(members)(x, s), torch.stack([m(x, s) for m in members]),
-                                   rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(again.eval()(x, s), m(x, s))
 
 
-def test_log_variance_head_is_optional_recorded_and_grouped_alike():
+def test_log_variance_head_is_optional_and_recorded():
     plain = DepthUNet((4, 8, 8))
     with pytest.raises(ValueError, match="no log-variance head"):
         plain(torch.rand(1, 3, 16, 16), -torch.ones(1, 1, 16, 16), with_log_variance=True)
@@ -140,19 +114,9 @@ def test_log_variance_head_is_optional_recorded_and_grouped_alike():
     assert log_depth.shape == log_var.shape == (2, 1, 16, 16)
     torch.testing.assert_close(log_depth, members[0](x, s))            # the depth path is the paper's network
     assert float(log_var.detach().mean()) == pytest.approx(-4.0, abs=0.5)   # initialised near INIT_LOG_VARIANCE
-    _assert_grouped_matches_members(members, x, s)
 
 
-def _assert_grouped_matches_members(members, x, s):
-    """GroupedUNet over ``members`` gives each member's own depth and log-variance."""
-    g_depth, g_var = GroupedUNet(members)(x, s, with_log_variance=True)
-    for k, m in enumerate(members):
-        d, v = m(x, s, with_log_variance=True)
-        torch.testing.assert_close(g_depth[k], d, rtol=1e-5, atol=1e-5)
-        torch.testing.assert_close(g_var[k], v, rtol=1e-5, atol=1e-5)
-
-
-def test_context_variance_head_sees_where_the_touches_are_and_is_grouped_alike():
+def test_context_variance_head_sees_where_the_touches_are():
     members = []
     for k in range(2):
         torch.manual_seed(k)
@@ -172,7 +136,6 @@ def test_context_variance_head_sees_where_the_touches_are_and_is_grouped_alike()
     far[:, :, 4, 4], far[:, :, 28, 28] = -1.0, 5.0
     moved = members[0](x, far, with_log_variance=True)[1]
     assert not torch.allclose(moved[..., :10, :10], log_var[..., :10, :10]), "the head sees where the touch is"
-    _assert_grouped_matches_members(members, x, s)
 
 
 def test_touch_maps_equal_a_square_max_filter_at_every_radius():

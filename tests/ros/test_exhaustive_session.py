@@ -18,11 +18,11 @@ from probemde_core.wire.bag import decode_cdr, read_bag
 from probemde_core.evaluation.exhaustive import load_probe_set
 from probemde_core.wire.messages import cloud_to_numpy
 from probemde_core.metrics import METRIC_KEYS
-from probemde_core.planning.planners import PLANNER_NAMES
+from probemde_core.planning import planner_names
 from probemde_nodes.cli import main as cli_main
 
 from helpers import EXHAUSTIVE_SEED as SEED
-from helpers import exhaustive_frame, hand_probes, tiny_ensemble
+from helpers import assert_figure, exhaustive_frame, hand_probes, tiny_ensemble
 from rclpy_bags import write_bag
 from rosgraph import isolate_domain
 
@@ -106,7 +106,7 @@ def test_eval_exhaustive_on_the_session_bag(exhaustive_session, weights, capsys)
     np.testing.assert_allclose(doc["recorded_probes"]["uv"], recorded, rtol=1e-6)
     np.testing.assert_allclose(doc["recorded_probes"]["depth_m"], cols["z"], rtol=1e-6)
     n = len(recorded)
-    assert list(doc["results"]) == list(PLANNER_NAMES)
+    assert list(doc["results"]) == list(planner_names())
     for name, entries in doc["results"].items():
         assert [e["probes"] for e in entries] == [0, 5, 10]
         assert [e["held_out"] for e in entries] == [n, n - 5, n - 10]
@@ -118,7 +118,7 @@ def test_eval_exhaustive_on_the_session_bag(exhaustive_session, weights, capsys)
     table = (out / "table2.md").read_text()
     assert "| Method | AbsRel | SqRel (mm) | RMSE (mm)" in table and "ProbeMDE (Ours) (10 probes)" in table
     assert table.strip() in printed
-    assert (out / "fig5.png").stat().st_size > 10_000
+    assert_figure(out / "fig5.png", (1365, 858), (2, 3), min_ink=0.4, min_colour=0.15)           # six image panels
     assert cli_main(args + ["--json", str(out / "again.json")]) == 0
     again = json.loads((out / "again.json").read_text())
     assert again["results"] == doc["results"]                        # same seed, same numbers and choices

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import pytest
@@ -65,6 +66,47 @@ def logs_contain(log_dir: Path, *needles: str) -> bool:
     return all(n in text for n in needles)
 
 
+def test_topic_seeds_are_crc32_of_the_topic_mixed_with_the_base():
+    assert topic_seed("123456789", 0) == 0xCBF43926            # CRC-32's published check value
+    assert topic_seed("", 0) == 0
+    assert topic_seed(TOPICS["depth"], 0) == 3029426365         # pinned: a failure's seed replays in any process
+    assert topic_seed(TOPICS["depth"], 7) == 3029426365 ^ 7
+    assert topic_seed(TOPICS["measurements"], 0) == 4073988389
+    assert len({topic_seed(t, 0) for t in TOPICS.values()}) == len(set(TOPICS.values())), "one stream per topic"
+
+
+def test_the_base_seed_comes_from_the_environment(monkeypatch):
+    monkeypatch.delenv(FUZZ_SEED_ENV, raising=False)
+    assert base_seed() == 0
+    monkeypatch.setenv(FUZZ_SEED_ENV, "1234")
+    assert base_seed() == 1234
+
+
+_DRAW = """
+import json, sys
+sys.path.insert(0, {here!r})
+from std_msgs.msg import String
+from fuzzing import sample_mutants, topic_seed
+msg = String(data=json.dumps({{"seed": 200001, "view": 0, "kind": "airway", "radius_m": 0.01}}))
+print(json.dumps([topic_seed("/sim/scene_description", 5)] + [m.data for m in sample_mutants(msg, 6, seed=topic_seed(
+    "/sim/scene_description", 5))]))
+"""
+
+
+def test_the_draws_are_the_same_in_processes_with_different_hash_seeds():
+    """What a failure's seed names is what another process draws: Python's own hash() would differ here."""
+    code = _DRAW.format(here=str(Path(__file__).resolve().parent))
+    draws = []
+    for hash_seed in ("1", "2", "random"):
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                           env={**os.environ, "PYTHONHASHSEED": hash_seed})
+        assert r.returncode == 0, r.stderr
+        draws.append(json.loads(r.stdout))
+    assert draws[0] == draws[1] == draws[2]
+    assert draws[0][0] == zlib.crc32(b"/sim/scene_description") ^ 5 and len(draws[0]) == 7
+    assert len(set(draws[0][1:])) == 6, "six different mutants"
+
+
 @pytest.mark.slow
 def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(tmp_path):
     base = base_seed()
@@ -95,9 +137,12 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
         pubs = {t: node.create_publisher(message_class(topics[t]), t, topic_qos(t)) for t in topics}
         assert graph.wait_for(lambda: all(node.count_subscribers(t) > 0 for t in topics), 60), topics
         pids = node_processes(proc.pid)
+        seeds = {t: topic_seed(t, base) for t in topics}
+        replay = f"fuzz seed {base}: {FUZZ_SEED_ENV}={base} replays it; topic seeds {seeds}"
+        print(replay)
         sent = 0
         for topic in topics:
-            for i, bad in enumerate(sample_mutants(samples[topic], PER_TOPIC, seed=topic_seed(topic, base))):
+            for i, bad in enumerate(sample_mutants(samples[topic], PER_TOPIC, seed=seeds[topic])):
                 pubs[topic].publish(bad)
                 sent += 1
                 if i % 10 == 0:
@@ -139,14 +184,14 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
                     pub.publish(msg)
             return logs_contain(tmp_path / "logs", *needles)
 
-        assert graph.wait_for(warned, 60), f"no warning naming the refused values (fuzz seed {base})"
+        assert graph.wait_for(warned, 60), f"no warning naming the refused values ({replay})"
         before = len(depth)
         # still flowing after the fuzzing, every node alive, the session still running
         assert graph.wait_for(lambda: len(depth) >= before + 3, 120), \
-            f"depth stopped flowing after malformed input (fuzz seed {base})"
+            f"depth stopped flowing after malformed input ({replay})"
         assert all(os.path.exists(f"/proc/{p}") for p in pids) and proc.poll() is None, \
-            f"a node died (fuzz seed {base}): {proc.stderr.read()}"
-        assert sorted(node_processes(proc.pid)) == sorted(pids)
+            f"a node died ({replay}): {proc.stderr.read()}"
+        assert sorted(node_processes(proc.pid)) == sorted(pids), replay
     finally:
         graph.close()
         if proc.poll() is None:

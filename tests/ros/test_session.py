@@ -16,6 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from probemde_core.wire.bag.qos import qos_from_yaml
 
+from helpers import assert_figure
 from rosgraph import SESSION_PROCESSES, isolate_domain, node_processes, process_running, read_until
 
 SEED = "200001"
@@ -86,7 +87,7 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
                   "/arm/joint_states", "/arm/capacitance", "/probemde/status", "/probemde/markers"):
         assert counts.get(topic, 0) > 0, f"{topic} missing from the bag: {counts}"
     assert counts["/probemde/probe_targets"] == 5
-    assert (tmp_path / "fig4.png").stat().st_size > 10_000
+    assert_figure(tmp_path / "fig4.png", (1365, 858), (2, 3), min_ink=0.4, min_colour=0.15)      # six image panels
     # the robot in 3D: its URDF, static and moving transforms (written by the recorder), decoded by rosbags
     with RosbagsReader(Path(doc["bag"])) as bag:
         store = get_typestore(Stores.ROS2_JAZZY)

@@ -1,8 +1,7 @@
 """Which float precision the networks run in: bf16 autocast only where the hardware does bf16 natively.
 
-bf16 autocast paid off on the Intel Xeon with AMX the project was first measured on (1.06x at 64x64, 1.67x at
-512x512 for a planning step); on a CPU without native bf16 (AVX2 only, e.g. an AMD EPYC), oneDNN falls back to a
-reference path and one small conv took 32.5 ms in bf16 against 0.36 ms in fp32 (docs/BENCHMARKS.md). 'auto'
+bf16 autocast pays off on a CPU with native bf16 (AMX, AVX-512-BF16); on one without it, oneDNN falls back to a
+reference path many times slower than fp32 (docs/BENCHMARKS.md, "Precision on a CPU without native bf16"). 'auto'
 therefore picks bf16 on such hardware only: a CPU whose oneDNN reports bf16 support, or a CUDA device that has it.
 """
 from __future__ import annotations

@@ -18,6 +18,8 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from probemde_core.errors import ProbeMDEError
+from probemde_core.plugins import load_plugins, plugin_names
 from probemde_core.wire.contract import QOS_COMMAND, QOS_EVENT, QOS_LATCHED, QOS_PREDICTION, QOS_STREAM, TOPIC_QOS, TOPICS
 from probemde_core.wire.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
@@ -252,6 +254,11 @@ def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None =
     component container: each node's callbacks stay serialised (its default callback group), the nodes run
     side by side (torch and the compiled field release the GIL)."""
     if not stop_with_parent():
+        return 1
+    try:
+        load_plugins(plugin_names())     # the session's plug-ins (PROBEMDE_PLUGINS): their planners, sensors, scenes
+    except ProbeMDEError as exc:
+        print(f"[probemde] fatal: {exc}", file=sys.stderr)
         return 1
     sys.unraisablehook = _drop_interrupts_in_finalisers
     try:

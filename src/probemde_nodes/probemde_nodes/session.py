@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image, PointCloud2
 
+from probemde_core.arm.policy import DEFAULT_POLICY
 from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
                                      SESSION_MONITOR, SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus,
                                      StatusError, encode_status)
@@ -129,6 +130,7 @@ class SessionMonitor(Node):
 @dataclass
 class SessionOptions:
     seed: int = 200000
+    scene_kind: str = "airway"          # the scene source of the simulated camera (sim.scene; plug-ins add theirs)
     strategy: str = "probemde"
     iterations: int = 5
     per_iteration: int = 5
@@ -143,7 +145,7 @@ class SessionOptions:
     exhaustive_batch: int = 25
     timeout_s: float = 600.0
     arms: str = "both"                  # right | left | both: the arms that probe, and whose reach is planned for
-    arm_transit: str = "direct"         # direct | channel: how the simulated arms get from probe to probe
+    arm_transit: str = DEFAULT_POLICY.transit   # arm.policy.TRANSITS: how the simulated arms get from probe to probe
     min_gain: float = 0.0               # the planner's gain stop [m^2/s]; 0 = off
     retries: int = 0
     foxglove_port: int | None = None    # serve the live view (foxglove_view node) on this port
@@ -170,7 +172,8 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
     arms = list(arm_selection(opts.arms))
     p = {
         SESSION_RECORDER: {"bag": str(opts.bag)},
-        SCENE_PUBLISHER: {"seed": opts.seed, **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
+        SCENE_PUBLISHER: {"seed": opts.seed, **({"scene_kind": opts.scene_kind} if opts.scene_kind != "airway" else {}),
+                          **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
                                                if opts.camera_size else {})},
         MDE_SERVER: {"output_resolution": opts.output_resolution,
                      "first_readers": ",".join(depth_readers(opts)),

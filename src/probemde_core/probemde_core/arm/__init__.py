@@ -16,7 +16,7 @@
 - ``touch``: ``ArmTouch``, the arms as a touch sensor (targets to arms, batches in travel order);
   ``iter_probe_batch``, a batch one probe per step (``batch.SteppedBatch``: the live arm driver's, cancellable).
 - ``tissue_map``: whether a predicted map may be the tissue the bodies are checked against (else no probing).
-- ``world``: ``ArmWorld``, the benchmark's world whose touches are arm probes.
+- sensing.arm_sensor: ``ArmSensor``, the touch sensor whose touches are arm probes.
 """
 from importlib import import_module
 

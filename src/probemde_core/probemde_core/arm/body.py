@@ -78,7 +78,7 @@ def carved_penetration_m(points_m: np.ndarray, radius_m: np.ndarray, tissue: Tis
 def decisive_distance_m(cfgs: Sequence[ArmConfig]) -> float:
     """The largest |signed distance| (m) that can decide a check of these arms in a tissue map: a tube surface of
     radius r at distance d presses r - d, so distances beyond max(r - limit, limit) and the tip's limit never
-    change a verdict; a quarter millimetre more, for rounding. A DepthMapTissue capped there is ~3x faster."""
+    change a verdict; a quarter millimetre more, for rounding. A DepthMapTissue capped there is faster."""
     out = 0.0
     for c in cfgs:
         limit = controller_limit_m(c)

@@ -83,7 +83,7 @@ def serial_chain(urdf: bytes, end_link: str, root_link: str) -> pk.SerialChain:
     """pytorch_kinematics' SerialChain root_link -> end_link of a URDF, built without its quadratic copy.
 
     SerialChain deep-copies each ancestor frame with its whole subtree, then replaces the copy's children: for
-    our ~40-frame arms that was 1.1 s of 1.3 s per arm (most of a session's start-up). The frames of the chain
+    our arms that was most of a session's start-up. The frames of the chain
     built here are private, so each one copies without its children (link and joint still deep-copied); the
     result is the same chain.
     """

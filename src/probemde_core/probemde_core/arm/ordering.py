@@ -19,15 +19,8 @@ import numpy as np
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from .arm_config import ArmConfig
+from .policy import ORDERS, check_order  # noqa: F401  (re-exported)
 from .workspace import Workspace, joint_seconds, ray_samples_m, trace_start, wrap_angle
-
-#: How a batch of targets is probed: 'travel' (least arm motion first) or 'given' (the planner's order).
-ORDERS = ("travel", "given")
-def check_order(order: str) -> str:
-    """``order`` if it is one of ORDERS, else a ProbeMDEError naming the choices."""
-    if order not in ORDERS:
-        raise ProbeMDEError(f"probe order must be one of {', '.join(ORDERS)}, got '{order}'")
-    return order
 
 
 #: Workspace-table seeds per target whose actuators are candidates for its start.
@@ -91,7 +84,7 @@ def cheapest_tour(first_s: np.ndarray, between_s: np.ndarray) -> np.ndarray:
 
 
 def travel_order(pose: np.ndarray, tip_m: np.ndarray, points_m: np.ndarray, seeds: np.ndarray, cfg: ArmConfig,
-                 transit: str = "channel") -> np.ndarray:
+                 transit: str) -> np.ndarray:
     """Visiting order (a permutation of n) of targets starting at ``points_m`` (n, 3) with candidate actuators
     ``seeds`` (n, k, 4) (``start_poses``), for an arm at actuators ``pose`` (4,) with its tip at ``tip_m`` (3,): the
     cheapest tour in tube rotation (transit 'channel') or in ``transit_seconds`` from start to start (transit

@@ -20,6 +20,7 @@ import torch
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
+from .policy import APPROACHES, TRANSITS, check_approach, check_transit  # noqa: F401  (re-exported)
 from .arm_config import ArmConfig, load_arm_config
 from .body import DepthMapTissue, NoBodyCheck, Tissue, body_axis, body_penetration_m, carved_penetration_m, \
     controller_limit_m, known_tissue
@@ -31,31 +32,10 @@ from .workspace import Workspace, arm_workspace, joint_seconds, ray_samples_m, t
 STATUSES = ("contact", "unreachable", "no_contact", "safety_stop")
 #: what a safety stop prevented: the tip pressing past its limit, or a tube body pressing into the known tissue
 SAFETY_STOPS = ("tip", "body")
-#: where a probe's slow trace starts: 'standoff' (probing.standoff_m in front of the predicted surface, once a depth
-#: map was seen) or 'ray' (the ray's first reachable point)
-APPROACHES = ("standoff", "ray")
-#: how the tubes get from one probe to the next: 'channel' (every probe ends retracted into the channel and the next
-#: extends from there) or 'direct' (a probe ends backed off along its own path to a parked pose clear of the tissue,
-#: see _ProbeRun._park, and the next gets to its start by retracting only part of the way, then turning and
-#: extending at once, where that keeps clear of the known tissue; else via the channel)
-TRANSITS = ("channel", "direct")
 #: with transit 'direct': the fractions of the extensions retracted before the joint-space line to the next start,
 #: tried in this order (0: one line from pose to pose); the first clear one is taken
 TRANSIT_RETRACTIONS = (0.0, 0.25, 0.5, 0.75)
 
-
-def check_approach(approach: str) -> str:
-    """``approach`` if it is one of APPROACHES, else a ProbeMDEError naming the choices."""
-    if approach not in APPROACHES:
-        raise ProbeMDEError(f"approach must be one of {', '.join(APPROACHES)}, got '{approach}'")
-    return approach
-
-
-def check_transit(transit: str) -> str:
-    """``transit`` if it is one of TRANSITS, else a ProbeMDEError naming the choices."""
-    if transit not in TRANSITS:
-        raise ProbeMDEError(f"transit must be one of {', '.join(TRANSITS)}, got '{transit}'")
-    return transit
 
 CHUNK_WAYPOINTS = 16        # waypoints solved per IK batch (8 mm at 0.5 mm spacing)
 SUBNODES = 10               # FK nodes per waypoint interval; control samples interpolate between them
@@ -371,7 +351,7 @@ def _single_thread():
 
 def probe(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm | None = None,
           rng: np.random.Generator | None = None, *, tissue: Tissue | NoBodyCheck,
-          start_range_m: float | None = None, transit: str = "channel") -> ProbeResult:
+          start_range_m: float | None = None, transit: str) -> ProbeResult:
     """Trace the camera ray through ``pixel`` (u, v) with the probe tip until contact; see ProbeResult.
 
     ``scene`` needs ``signed_distance((N, 3) camera_optical m)``; ``camera`` is the frame's PinholeCamera.
@@ -403,7 +383,7 @@ def standoff_range_m(camera: PinholeCamera, pixel: Sequence[float], tissue: Tiss
 
 
 def probe_target(scene, camera: PinholeCamera, pixel: Sequence[float], arm: SimulatedArm, rng: np.random.Generator,
-                 tissue: Tissue | NoBodyCheck, approach: str = "standoff", transit: str = "channel") -> ProbeResult:
+                 tissue: Tissue | NoBodyCheck, approach: str, transit: str) -> ProbeResult:
     """One target as the benchmark and the arm driver probe it: with approach 'standoff' and a depth map, the trace
     starts in front of the predicted surface; if tissue is felt before the ray (the prediction was too deep), the
     target is probed again from the ray's first reachable point, and both durations and the deeper of both tip and

@@ -11,13 +11,14 @@ from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
 from ..model.sparse import contacts_on_grid, targets_as_sent
 from .body import NoBodyCheck, Tissue, seen_tissue
-from .ordering import check_order, start_poses, travel_order
-from .probe import ProbeResult, SimulatedArm, check_approach, check_transit, probe_target, standoff_range_m
+from .ordering import start_poses, travel_order
+from .policy import DEFAULT_POLICY, ProbePolicy, check_order, check_transit
+from .probe import ProbeResult, SimulatedArm, probe_target, standoff_range_m
 from .workspace import ArmConfigs, as_configs, assign_arms
 
 
 def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                tissue: Tissue | NoBodyCheck, approach: str = "standoff", transit: str = "channel") -> np.ndarray:
+                tissue: Tissue | NoBodyCheck, approach: str, transit: str) -> np.ndarray:
     """Travel order (a permutation of n) of pixels (n, 2) sent to ``arms[assigned]``: arm by arm, each arm's
     targets in the order that moves it least from where it is (arm.ordering), their starts where ``probe_target``
     with this ``tissue``, ``approach`` and ``transit`` begins them."""
@@ -38,8 +39,7 @@ def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.
 
 
 def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
-                   order: str, tissue: Tissue | NoBodyCheck, approach: str = "standoff",
-                   transit: str = "channel") -> np.ndarray:
+                   order: str, tissue: Tissue | NoBodyCheck, approach: str, transit: str) -> np.ndarray:
     """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
     ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
@@ -49,27 +49,25 @@ def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: 
 
 
 def iter_probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixels: np.ndarray,
-                     rng: np.random.Generator, tissue: Tissue | NoBodyCheck, order: str = "travel",
-                     approach: str = "standoff", transit: str = "direct"
+                     rng: np.random.Generator, tissue: Tissue | NoBodyCheck, policy: ProbePolicy = DEFAULT_POLICY
                      ) -> Iterator[tuple[int, int, ProbeResult | ProbeMDEError]]:
-    """``probe_batch`` one probe per step: yields (i, arm_index, result), or the arm model's ProbeMDEError in place
+    """``probe_batch`` one probe per step, as ``policy`` says (its order, approach and transit): yields (i, arm_index, result), or the arm model's ProbeMDEError in place
     of the result, in the ``visiting_order``, with the same draws from ``rng``. A caller may stop between steps: the
     arms are then as after any probe (the live arm driver steps it from a timer, so it can cancel a batch)."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     assigned = assign_arms(camera, px, [a.cfg for a in arms], tissue=tissue)
-    for i in visiting_order(arms, camera, px, assigned, order, tissue, approach, transit):
+    for i in visiting_order(arms, camera, px, assigned, policy.order, tissue, policy.approach, policy.transit):
         k = int(assigned[i])
         try:
-            result: ProbeResult | ProbeMDEError = probe_target(scene, camera, px[i], arms[k], rng, tissue, approach,
-                                                               transit)
+            result: ProbeResult | ProbeMDEError = probe_target(scene, camera, px[i], arms[k], rng, tissue,
+                                                               policy.approach, policy.transit)
         except ProbeMDEError as exc:
             result = exc
         yield int(i), k, result
 
 
 def probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixels: np.ndarray,
-                rng: np.random.Generator, tissue: Tissue | NoBodyCheck, order: str = "travel",
-                approach: str = "standoff", transit: str = "direct",
+                rng: np.random.Generator, tissue: Tissue | NoBodyCheck, policy: ProbePolicy = DEFAULT_POLICY,
                 on_result: Callable[[int, int, ProbeResult], None] | None = None,
                 on_error: Callable[[int, ProbeMDEError], None] | None = None) -> list[ProbeResult | None]:
     """Probe a batch of pixels (n, 2), each with an arm that reaches its ray (workspace.assign_arms), in the
@@ -78,7 +76,7 @@ def probe_batch(arms: Sequence[SimulatedArm], scene, camera: PinholeCamera, pixe
     each probe ends; an arm-model error (ProbeMDEError) goes to ``on_error(i, error)`` and the batch goes on (None in
     its place), or is raised."""
     results: list[ProbeResult | None] = [None] * len(np.asarray(pixels).reshape(-1, 2))
-    for i, k, result in iter_probe_batch(arms, scene, camera, pixels, rng, tissue, order, approach, transit):
+    for i, k, result in iter_probe_batch(arms, scene, camera, pixels, rng, tissue, policy):
         if isinstance(result, ProbeMDEError):
             if on_error is None:
                 raise result
@@ -110,14 +108,12 @@ class ArmTouch:
     every probe's duration. A row holds the re-projected measured pixel and depth on contact, NaN on any failure
     (unreachable, no contact, safety stop, or a sensed point that re-projects outside the image); every
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
-    ``order``: 'travel' probes a batch arm by arm, each arm's targets in the order that moves it least
-    (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked. ``approach``: see
-    probe.APPROACHES (the standoff needs a depth map from ``see``). ``transit``: how the tubes get from one probe to
-    the next (probe.TRANSITS; 'direct', the default, moves without the channel only where a seen depth map is
-    clear). ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m, std_m)``
+    ``policy`` (arm.policy.ProbePolicy): its ``order`` 'travel' probes a batch arm by arm, each arm's targets in the
+    order that moves it least (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked.
+    Its ``approach`` (the standoff needs a depth map from ``see``) and ``transit``: see arm.policy. ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m, std_m)``
     sets it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do;
     until then the sensor refuses to probe, unless built with ``tissue`` (a Tissue, or NO_BODY_CHECK on purpose).
-    ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
+    The policy's ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
     deeper) instead of a NaN row. ``rays_as_sent``: take each pixel as an arm driver reads it from
     /probemde/probe_targets, its float32 ray (``sparse.targets_as_sent``), as the benchmark does to probe what the
     live session probes. A contact comes back as the MDE server and the planner read it from the float32
@@ -125,13 +121,13 @@ class ArmTouch:
     """
 
     def __init__(self, scene, camera: PinholeCamera, cfg: ArmConfigs | None = None,
-                 rng: np.random.Generator | None = None, order: str = "travel", approach: str = "standoff",
-                 stop_depths: bool = False, transit: str = "direct", rays_as_sent: bool = False,
-                 tissue: Tissue | NoBodyCheck | None = None):
+                 rng: np.random.Generator | None = None, policy: ProbePolicy = DEFAULT_POLICY,
+                 rays_as_sent: bool = False, tissue: Tissue | NoBodyCheck | None = None):
         self.scene, self.camera = scene, camera
         self.rays_as_sent = bool(rays_as_sent)
-        self.stop_depths = bool(stop_depths)
-        self.order, self.approach, self.transit = check_order(order), check_approach(approach), check_transit(transit)
+        if not isinstance(policy, ProbePolicy):
+            raise ProbeMDEError(f"policy must be a ProbePolicy, got {type(policy).__name__}")
+        self.policy = policy
         self.rng = rng if rng is not None else np.random.default_rng()
         self.cfgs = as_configs(cfg)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)
@@ -173,13 +169,13 @@ class ArmTouch:
         """The order in which a batch of pixels (n, 2) is probed (a permutation of n)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         return visiting_order(self.arms, self.camera, px, self.assign(px) if assigned is None else assigned,
-                              self.order, self.checked_tissue(), self.approach, self.transit)
+                              self.policy.order, self.checked_tissue(), self.policy.approach, self.policy.transit)
 
     def probe_pixel(self, pixel: Sequence[float], arm_index: int | None = None) -> ProbeResult:
         """Probe one pixel with arm ``arm_index`` (None: the assigned arm); the result is kept in ``results``."""
         k = int(self.assign(np.asarray(pixel, dtype=np.float64)[None])[0]) if arm_index is None else int(arm_index)
         res = probe_target(self.scene, self.camera, pixel, self.arms[k], self.rng, self.checked_tissue(),
-                           self.approach, self.transit)
+                           self.policy.approach, self.policy.transit)
         self.results.append(res)
         return res
 
@@ -187,13 +183,13 @@ class ArmTouch:
         """Probe a batch of pixels (n, 2): (n, 3) contacts (u, v, depth_m), NaN rows where none was measured."""
         px = targets_as_sent(pixels, self.camera) if self.rays_as_sent else \
             np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        results = probe_batch(self.arms, self.scene, self.camera, px, self.rng, self.checked_tissue(), self.order,
-                              self.approach, self.transit, on_result=lambda i, k, res: self.results.append(res))
+        results = probe_batch(self.arms, self.scene, self.camera, px, self.rng, self.checked_tissue(), self.policy,
+                              on_result=lambda i, k, res: self.results.append(res))
         out = np.full((len(px), 3), np.nan)
         for i, res in enumerate(results):
             contact = measured_contact(res, self.camera)
             if contact is not None:
                 out[i] = contact
-            elif self.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
+            elif self.policy.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
                 out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
         return out

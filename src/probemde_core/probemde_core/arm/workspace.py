@@ -295,8 +295,8 @@ def predicted_reachability_mask(camera: PinholeCamera, depth_m: np.ndarray, vari
                                 cfg: ArmConfigs | None = None, margin_std: float = 0.0) -> np.ndarray:
     """reachability_mask in a predicted depth, and with ``margin_std`` > 0 also in that depth made ``margin_std``
     predicted standard deviations shallower: tissue nearer than predicted makes a pixel unreachable (it is felt on
-    the approach), so the planners keep to pixels an arm reaches either way (bench.reach_precision measures the
-    trade; it does not prevent the tube-body stops, whose surface lies deeper than predicted: bench.stop_causes)."""
+    the approach), so the planners keep to pixels an arm reaches either way (docs/BENCHMARKS.md measures the trade;
+    it does not prevent the tube-body stops, whose surface lies deeper than predicted)."""
     mask = reachability_mask(camera, depth_m, cfg)
     if margin_std > 0.0:
         if variance_m2 is None:

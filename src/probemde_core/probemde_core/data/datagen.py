@@ -19,6 +19,7 @@ from ..errors import DatasetError, ProbeMDEError
 from ..io_utils import ensure_writable_dir
 from ..sim.airway_render import render_views
 from ..sim.airway import DEFAULT_FOV_DEG, AirwayScene
+from ..sim.scene import scene_to_json
 
 Tracker = Callable[[Iterable, int], Iterable]
 
@@ -101,7 +102,7 @@ def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: in
         for v, scene, frame in zip(todo, scenes, render_views(scenes, width, height)):
             cam = frame.camera
             ds.write_frame(out / names[v], ds.FrameRecord(
-                frame.rgb, frame.depth, np.array([cam.fx, cam.fy, cam.cx, cam.cy]), scene.to_json(), scene_seed, v))
+                frame.rgb, frame.depth, np.array([cam.fx, cam.fy, cam.cx, cam.cy]), scene_to_json(scene), scene_seed, v))
     manifest["complete"] = True
     ds.write_manifest(out, manifest)
     return manifest

@@ -29,17 +29,14 @@ from ..errors import ProbeMDEError
 from ..loop.probing_loop import ProbingLoop
 from ..metrics import depth_metrics
 from ..parallel import map_in_processes
-from ..planning.planners import PLANNER_NAMES, make_planner
+from ..planning import make_planner, planner_names
 from .results import NO_SPARSE, REFERENCE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
 from ..streams import run_generator
 from .uncertainty_quality import depth_variance_m2, uncertainty_metrics
-from ..sensing.touch_sensor import GroundTruthWorld, World
+from ..sensing import TouchSensor, make_touch_sensor
 
-#: Every strategy name the benchmark knows, in the paper's row order.
-STRATEGY_NAMES = (NO_SPARSE,) + PLANNER_NAMES
-
-__all__ = ["NO_SPARSE", "REFERENCE", "STRATEGY_NAMES", "check_seeds", "resolve_strategies", "run_scene",
+__all__ = ["NO_SPARSE", "REFERENCE", "strategy_names", "check_seeds", "resolve_strategies", "run_scene",
            "run_benchmark", "make_planner", "BenchmarkResult", "SceneResult", "StrategyRun"]
 
 
@@ -57,15 +54,21 @@ def check_seeds(seeds: Sequence[int], split: str = "test") -> None:
                             + f"; {split} scenes only, e.g. --seeds {lo}:{lo + 50}")
 
 
+def strategy_names() -> tuple[str, ...]:
+    """Every strategy the benchmark knows, in the report's row order: no_sparse, then every registered planner."""
+    return (NO_SPARSE,) + planner_names()
+
+
 def resolve_strategies(names: Iterable[str]) -> list[str]:
     """Check strategy names and order them as the paper's table does."""
     names = list(dict.fromkeys(names))
-    unknown = [n for n in names if n not in STRATEGY_NAMES]
+    known = strategy_names()
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise ProbeMDEError(f"unknown strategy '{unknown[0]}' (expected some of {', '.join(STRATEGY_NAMES)})")
+        raise ProbeMDEError(f"unknown strategy '{unknown[0]}' (expected some of {', '.join(known)})")
     if not names:
         raise ProbeMDEError("no strategy to benchmark")
-    return [n for n in STRATEGY_NAMES if n in names]
+    return [n for n in known if n in names]
 
 
 def _uncertainty(prediction: Any, gt: np.ndarray, uncertainty: str) -> dict:
@@ -75,7 +78,7 @@ def _uncertainty(prediction: Any, gt: np.ndarray, uncertainty: str) -> dict:
 
 
 def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: int, per_iteration: int,
-              world: World | None = None, rgb_only: Any = None, generator_seed: int = 0,
+              world: TouchSensor | None = None, rgb_only: Any = None, generator_seed: int = 0,
               keep_arrays: bool = False, retries: int = 0, min_gain_m2_per_s: float = 0.0) -> SceneResult:
     """Run every planner on scene ``seed`` for ``iterations`` x ``per_iteration`` probes; metrics after each.
 
@@ -83,7 +86,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
     stop early (``ProbingLoop``'s gain stop): its last entry is then repeated for the iterations it skipped,
     with no probes and no probing time added, so every strategy reports the whole budget's entries.
     """
-    world = world if world is not None else GroundTruthWorld()
+    world = world if world is not None else make_touch_sensor("gt")
     w, h = ensemble.resolution
     t0 = time.perf_counter()
     frame = world.render(int(seed), w, h)
@@ -114,7 +117,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
         return result
 
     names = list(planners)
-    for planner in (p for p in planners.values() if hasattr(p, "bind")):
+    for planner in (p for p in planners.values() if p.predicts_itself):
         planner.bind(ensemble)               # planners that predict (lookahead) plan with the measured ensemble
     t0 = time.perf_counter()
     first = ensemble.predict(rgb, np.zeros((0, 3)), gradient=iterations > 0)
@@ -134,7 +137,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                                per_iteration=per_iteration, retries=retries, allowed=allowed,
                                min_gain_m2_per_s=min_gain_m2_per_s)
         touchers[n] = world.toucher(frame, n)
-        if hasattr(touchers[n], "simulated_s"):        # a sensor that simulates its probing time (the arm)
+        if world.simulates_time:                        # a sensor that simulates its probing time (the arm)
             run.probing_s.append(float(touchers[n].simulated_s))
         elif min_gain_m2_per_s > 0:
             raise ProbeMDEError("the gain stop needs probing times: touch with the simulated arm (--probe arm)")
@@ -147,7 +150,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 _repeat_last(run)
                 continue
             t0 = time.perf_counter()
-            targets = loop.next_targets(current[n], getattr(touchers[n], "simulated_s", None))
+            targets = loop.next_targets(current[n], touchers[n].simulated_s if world.simulates_time else None)
             plan_s = time.perf_counter() - t0
             if targets is None and loop.stop_reason in ("gain", "epsilon"):
                 run.stop_reason, run.stopped_at = loop.stop_reason, it - 1
@@ -158,7 +161,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
             run.planning_s.append(plan_s)
             probing.append(n)
             touch_s = 0.0
-            if hasattr(touchers[n], "see"):                # a sensor that checks its body against the prediction
+            if world.sees_predictions:                     # a sensor that checks its body against the prediction
                 touchers[n].see(current[n].depth, std_of_m(current[n].variance))
             while targets is not None:
                 t0 = time.perf_counter()
@@ -166,7 +169,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 touch_s += time.perf_counter() - t0
                 targets = loop.record(touched)
             run.touch_s.append(touch_s)
-            if hasattr(touchers[n], "simulated_s"):
+            if world.simulates_time:
                 run.probing_s.append(float(touchers[n].simulated_s))
             record = loop.history[-1]
             run.failed_touches.append(record.failures)
@@ -190,7 +193,7 @@ def run_scene(ensemble: Any, seed: int, planners: dict[str, Any], iterations: in
                 run.predictions.append(p)
             current[n] = p
     for n in names:
-        if hasattr(touchers[n], "results"):                  # a sensor that says why each probe ended (the arm)
+        if world.reports_results:                            # a sensor that says why each probe ended (the arm)
             result.runs[n].outcomes = dict(Counter(r.status for r in touchers[n].results))
             result.runs[n].safety_stops = dict(Counter(r.safety_stop for r in touchers[n].results
                                                        if r.status == "safety_stop"))
@@ -210,8 +213,8 @@ def _repeat_last(run: StrategyRun) -> None:
 
 
 def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_iteration: int = 5,
-                  strategies: Sequence[str] = STRATEGY_NAMES, rgb_only: Any = None,
-                  planner_config: dict[str, dict] | None = None, world: World | None = None,
+                  strategies: Sequence[str] | None = None, rgb_only: Any = None,
+                  planner_config: dict[str, dict] | None = None, world: TouchSensor | None = None,
                   split: str | None = "test", generator_seed: int = 0, keep_arrays_for: Iterable[int] = (),
                   progress: Callable[[Iterable], Iterable] | None = None, extra_config: dict | None = None,
                   retries: int = 0, min_gain_m2_per_s: float = 0.0, jobs: int = 1) -> BenchmarkResult:
@@ -223,7 +226,7 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
     ``jobs`` > 1 runs that many scenes at once in forked processes of one torch thread each
     (``parallel.map_in_processes``): the numbers of a one-thread run, each scene's timings its own process's.
     """
-    world = world if world is not None else GroundTruthWorld()
+    world = world if world is not None else make_touch_sensor("gt")
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ProbeMDEError("no scene seeds to benchmark")
@@ -236,11 +239,11 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
                       stacklevel=2)
     else:
         check_seeds(seeds, split)
-    names = resolve_strategies(strategies)
+    names = resolve_strategies(strategy_names() if strategies is None else strategies)
     if NO_SPARSE in names and rgb_only is None:
         raise ProbeMDEError("strategy no_sparse needs the RGB-only model (none given)")
     planner_config = dict(planner_config or {})
-    stray = sorted(set(planner_config) - set(PLANNER_NAMES))
+    stray = sorted(set(planner_config) - set(planner_names()))
     if stray:
         raise ProbeMDEError(f"planner options given for unknown strategy '{stray[0]}'")
     planners = {n: make_planner(n, **planner_config.get(n, {})) for n in names if n != NO_SPARSE}

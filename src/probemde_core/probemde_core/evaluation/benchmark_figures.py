@@ -9,20 +9,22 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .benchmark_report import LABELS, MM_METRICS
+from ..planning import planner_colour
+from .benchmark_report import MM_METRICS, strategy_label
 from ..config import split_seed_ranges
 from ..io_utils import atomic_write
 
-COLOURS = {"random": "#7f7f7f", "greedy_variance": "#1f77b4", "stein_variance": "#17becf",
-           "greedy_gradient": "#ff7f0e", "probemde": "#d62728", "no_sparse": "#2ca02c",
-           "spaced_random": "#8c564b", "farthest_point": "#bcbd22", "lookahead": "#9467bd"}
-#: Colours for strategies COLOURS does not name (new planners), picked by a hash of the name.
+#: the RGB-only baseline's colour (the planners' colours are their own: planning.planner_colour)
+NO_SPARSE_COLOUR = "#2ca02c"
+#: Colours for planners that name none, picked by a hash of the name.
 SPARE_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#1a55ff", "#6b8e23")
 
 
 def colour(strategy: str) -> str:
-    """The strategy's colour in every figure: COLOURS's, else a spare one fixed by its name."""
-    return COLOURS.get(strategy) or SPARE_COLOURS[zlib.crc32(strategy.encode()) % len(SPARE_COLOURS)]
+    """The strategy's colour in every figure: its own, else a spare one fixed by its name."""
+    if strategy == "no_sparse":
+        return NO_SPARSE_COLOUR
+    return planner_colour(strategy) or SPARE_COLOURS[zlib.crc32(strategy.encode()) % len(SPARE_COLOURS)]
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> None:
@@ -40,10 +42,10 @@ def plot_metrics_vs_probes(doc: dict[str, Any], path: str | os.PathLike,
             mean = np.array([np.nan if e["mean"][key] is None else e["mean"][key] for e in entries]) * scale
             half = np.array([np.nan if e["ci95"][key] is None else e["ci95"][key] for e in entries]) * scale
             if s == "no_sparse":
-                ax.axhline(mean[0], color=colour(s), ls="--", lw=1.2, label=LABELS.get(s, s))
+                ax.axhline(mean[0], color=colour(s), ls="--", lw=1.2, label=strategy_label(s))
                 continue
             probes = [e["probes"] for e in entries]
-            ax.plot(probes, mean, "-o", ms=3, color=colour(s), label=LABELS.get(s, s))
+            ax.plot(probes, mean, "-o", ms=3, color=colour(s), label=strategy_label(s))
             if np.isfinite(half).any():
                 ax.fill_between(probes, mean - half, mean + half, color=colour(s), alpha=0.15, lw=0)
         ax.set_xlabel("number of probes")
@@ -69,7 +71,7 @@ def plot_metrics_vs_seconds(runs: dict[str, dict[str, Any]], path: str | os.Path
             for s, seconds in doc["probing_seconds"].items():
                 mean = np.array([np.nan if e["mean"][key] is None else e["mean"][key]
                                  for e in doc["results"][s]]) * scale
-                name = LABELS.get(s, s) + (f", {label}" if len(runs) > 1 else "")
+                name = strategy_label(s) + (f", {label}" if len(runs) > 1 else "")
                 ax.plot(seconds["mean"], mean, styles[i % len(styles)], ms=3, color=colour(s), label=name)
         ax.set_xlabel("simulated probing time (s)")
         ax.set_ylabel({"abs_rel": "AbsRel", "rmse": "RMSE (mm)", "sq_rel": "SqRel (mm)"}.get(key, key))
@@ -94,7 +96,7 @@ def plot_planning_time(doc: dict[str, Any], path: str | os.PathLike) -> None:
     if single:
         ax.axhline(single, color="k", ls="--", lw=1, label=f"ensemble prediction + gradient ({single:.0f} ms)")
         ax.legend(fontsize=8)
-    ax.set_xticks(x, [LABELS.get(s, s).replace(" (Ours)", "") for s in names], rotation=20, fontsize=8)
+    ax.set_xticks(x, [strategy_label(s).replace(" (Ours)", "") for s in names], rotation=20, fontsize=8)
     ax.set_ylabel("planning time per iteration (ms)")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_ylim(0.0, 2.0 * max([single or 0.0, float(p95.max(initial=0.0)), 1.0]))
@@ -128,10 +130,10 @@ def plot_calibration(doc: dict[str, Any], path: str | os.PathLike) -> None:
     for s, v in per.items():
         if not shared:
             curve(v["entries"][0], color=colour(s), ls="--", marker="s", ms=3, lw=1.0, alpha=0.7,
-                  label=f"{LABELS.get(s, s)}, 0 probes")
+                  label=f"{strategy_label(s)}, 0 probes")
         last = v["entries"][-1]
         curve(last, color=colour(s), ls="-", marker="o", ms=3, lw=1.4,
-              label=f"{LABELS.get(s, s)}, {last['probes']} probes")
+              label=f"{strategy_label(s)}, {last['probes']} probes")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_aspect("equal")
@@ -165,7 +167,7 @@ def scene_figure_title(scene: Any, strategy: str, split: str | None = None) -> s
     split = split or scene_split(scene.seed)
     where = f"{SPLIT_WORDS.get(split, split)} scene" if split else "scene"
     m0, m1 = run.metrics[0], run.metrics[-1]
-    return (f"{LABELS.get(strategy, strategy)} on {where} {scene.seed}: AbsRel {m0['abs_rel']:.3f} -> "
+    return (f"{strategy_label(strategy)} on {where} {scene.seed}: AbsRel {m0['abs_rel']:.3f} -> "
             f"{m1['abs_rel']:.3f}, RMSE {m0['rmse'] * 1e3:.2f} -> {m1['rmse'] * 1e3:.2f} mm")
 
 

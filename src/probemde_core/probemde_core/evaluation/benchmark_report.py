@@ -5,6 +5,7 @@ import math
 from typing import Any
 
 from ..metrics import HIGHER_IS_BETTER, METRIC_KEYS
+from ..planning import planner_label
 from .uncertainty_quality import COVERAGE_68_NOMINAL, COVERAGE_95_NOMINAL
 
 HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel (mm)", "rmse": "RMSE (mm)", "log_rmse": "Log RMSE",
@@ -12,10 +13,13 @@ HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel (mm)", "rmse": "RMSE (mm)", "lo
 #: JSON holds metres; the tables show these metrics in millimetres.
 MM_METRICS = {"sq_rel": 1e3, "rmse": 1e3}
 LOWER_IS_BETTER = {k: not HIGHER_IS_BETTER[k] for k in METRIC_KEYS}
-LABELS = {"no_sparse": "No Sparse Ground-Truth", "random": "Random Selection", "greedy_variance": "Greedy Variance",
-          "stein_variance": "Stein Variance", "greedy_gradient": "Greedy Gradient", "probemde": "ProbeMDE (Ours)",
-          "spaced_random": "Spaced Random", "farthest_point": "Farthest Point",
-          "lookahead": "Look-ahead (beyond the paper)"}
+#: the RGB-only baseline's row (the planners' labels are their own: planning.planner_label)
+NO_SPARSE_LABEL = "No Sparse Ground-Truth"
+
+
+def strategy_label(strategy: str) -> str:
+    """A strategy's name in reports: the RGB-only baseline's, a planner's own label, else the name itself."""
+    return NO_SPARSE_LABEL if strategy == "no_sparse" else planner_label(strategy)
 
 
 def _scale(key: str, value: float | None) -> float | None:
@@ -57,7 +61,7 @@ def final_table(doc: dict[str, Any]) -> str:
                 m = _fmt(_scale(k, e["mean"][k]))
                 cell = cell.replace(m, f"**{m}**", 1)
             cells.append(cell)
-        label = LABELS.get(s, s) + ("" if s == "no_sparse" else f" ({e['probes']} probes)")
+        label = strategy_label(s) + ("" if s == "no_sparse" else f" ({e['probes']} probes)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -71,7 +75,7 @@ def per_probe_table(doc: dict[str, Any], key: str) -> str:
     lines = [f"| {HEADERS[key]} | " + " | ".join(f"{p} probes" for p in probes) + " |",
              "|---|" + "---:|" * len(probes)]
     for s, entries in results.items():
-        lines.append(f"| {LABELS.get(s, s)} | " + " | ".join(
+        lines.append(f"| {strategy_label(s)} | " + " | ".join(
             _pm(_scale(key, e["mean"][key]), _scale(key, e["ci95"][key])) for e in entries) + " |")
     return "\n".join(lines)
 
@@ -89,7 +93,7 @@ def paired_table(doc: dict[str, Any]) -> str:
             c = entry["metrics"][k]
             mark = "" if c["reference_better"] is None else (" ✓" if c["reference_better"] else " ✗")
             cells.append(f"{_pm(_scale(k, c['mean_difference']), _scale(k, c['ci95']))} (p {_p(c['p_ttest'])}){mark}")
-        lines.append(f"| vs {LABELS.get(s, s)} | " + " | ".join(cells) + " |")
+        lines.append(f"| vs {strategy_label(s)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -99,7 +103,7 @@ def guided_vs_free_table(doc: dict[str, Any]) -> str:
     if not paired:
         return ""
     free = list(next(iter(paired.values())))
-    lines = ["| planner − design | " + " | ".join(f"AbsRel vs {LABELS.get(b, b)} | RMSE (mm) vs {LABELS.get(b, b)}"
+    lines = ["| planner − design | " + " | ".join(f"AbsRel vs {strategy_label(b)} | RMSE (mm) vs {strategy_label(b)}"
                                                   for b in free) + " |",
              "|---|" + "---:|" * (2 * len(free))]
     for g, per in paired.items():
@@ -113,7 +117,7 @@ def guided_vs_free_table(doc: dict[str, Any]) -> str:
                     rel = f", {100 * c['mean_difference'] / base:+.1f} %"
                 cells.append(f"{_pm(_scale(k, c['mean_difference']), _scale(k, c['ci95']))} (p {_p(c['p_ttest'])}"
                              f"{rel})")
-        lines.append(f"| {LABELS.get(g, g)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {strategy_label(g)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -125,16 +129,16 @@ def timing_table(doc: dict[str, Any]) -> str:
     for s, v in per.items():
         plan = v["planning_per_iteration"]
         ens = v["ensemble_per_prediction"]
-        lines.append(f"| {LABELS.get(s, s)} | {_fmt(plan['median_ms'], 2)} ({_fmt(plan['p95_ms'], 2)}) | "
+        lines.append(f"| {strategy_label(s)} | {_fmt(plan['median_ms'], 2)} ({_fmt(plan['p95_ms'], 2)}) | "
                      f"{_fmt(ens['median_ms'], 1)} | {_fmt(v['wall_s'], 1)} |")
     failed = doc.get("failed_touches") or {}
     if any(failed.values()):
         lines.append("\nProbes that returned no depth (counted as attempts): " +
-                     ", ".join(f"{LABELS.get(k, k)} {v}" for k, v in failed.items()))
+                     ", ".join(f"{strategy_label(k)} {v}" for k, v in failed.items()))
         attempts, contacts = doc.get("attempts") or {}, doc.get("contacts") or {}
         if attempts and contacts:
             lines.append("\nAttempts / contacts per scene at the end (mean): " + ", ".join(
-                f"{LABELS.get(k, k)} {attempts[k][-1]:.1f} / {contacts[k][-1]:.1f}" for k in attempts if k in contacts))
+                f"{strategy_label(k)} {attempts[k][-1]:.1f} / {contacts[k][-1]:.1f}" for k in attempts if k in contacts))
     outcomes, stops = doc.get("outcomes") or {}, doc.get("safety_stops") or {}
     if outcomes:
         def ended(strategy: str, outcome: str, count: int) -> str:
@@ -142,7 +146,7 @@ def timing_table(doc: dict[str, Any]) -> str:
             return f"{outcome} {count}" + (" (" + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())) + ")"
                                            if kinds else "")
         lines.append("\nHow the probes ended (all scenes; a safety stop prevented a tip or a tube body from pressing "
-                     "past its limit): " + "; ".join(f"{LABELS.get(k, k)} " + ", ".join(
+                     "past its limit): " + "; ".join(f"{strategy_label(k)} " + ", ".join(
                          ended(k, o, c) for o, c in sorted(v.items())) for k, v in outcomes.items()))
     single = (t.get("ensemble_single_prediction") or {}).get("median_ms")
     if single is not None:
@@ -167,12 +171,12 @@ def probing_cost_table(doc: dict[str, Any]) -> str:
             continue
         a0, a1, sec = runs[0]["mean"]["abs_rel"], runs[-1]["mean"]["abs_rel"], v["mean"][-1]
         rate = _fmt(60.0 * (a0 - a1) / sec, 4) if sec else "–"
-        lines.append(f"| {LABELS.get(k, k)} | {attempts[k][-1]:.1f} | {contacts[k][-1]:.1f} | "
+        lines.append(f"| {strategy_label(k)} | {attempts[k][-1]:.1f} | {contacts[k][-1]:.1f} | "
                      f"{_pm(sec, v['ci95'][-1], 1)} | {a0:.3f} → {a1:.3f} | {rate} |")
     stops = doc.get("stops") or {}
     if stops:
         lines += ["", "Stopped before the budget: " + "; ".join(
-            f"{LABELS.get(k, k)} on {v['scenes']} scene(s), after {v['mean_iterations']:.1f} iterations on average "
+            f"{strategy_label(k)} on {v['scenes']} scene(s), after {v['mean_iterations']:.1f} iterations on average "
             f"({', '.join(v['reasons'])})" for k, v in stops.items()) + "."]
     return "\n".join(lines)
 
@@ -201,8 +205,8 @@ def uncertainty_table(doc: dict[str, Any]) -> str:
         lines.append(_uq_row("all strategies", firsts[0], "", ""))
     for s, v in per.items():
         if not shared:
-            lines.append(_uq_row(LABELS.get(s, s), v["entries"][0], "", ""))
-        lines.append(_uq_row(LABELS.get(s, s), v["entries"][-1], _fmt(100 * v["u_total_fell_share"], 0),
+            lines.append(_uq_row(strategy_label(s), v["entries"][0], "", ""))
+        lines.append(_uq_row(strategy_label(s), v["entries"][-1], _fmt(100 * v["u_total_fell_share"], 0),
                              _pm(v["u_total_ratio_mean"], v["u_total_ratio_ci95"])))
     return "\n".join(lines)
 

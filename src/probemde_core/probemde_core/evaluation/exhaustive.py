@@ -32,7 +32,7 @@ from ..errors import ProbeMDEError
 from ..loop.probing_loop import ProbingLoop
 from ..wire.messages import camera_from_info, cloud_to_numpy, image_to_numpy, status_records
 from ..metrics import depth_metrics
-from ..planning.planners import PLANNER_NAMES, make_planner
+from ..planning import make_planner, planner_names
 from ..model.prediction import Prediction
 from .stats import json_clean, summarise_runs
 
@@ -266,14 +266,14 @@ def resolve_exhaustive_strategies(names: Iterable[str]) -> list[str]:
     """Check strategy names (the five planners; Table II has no no-sparse row) in the paper's order."""
     names = list(dict.fromkeys(n.strip() for n in names if n.strip()))
     if not names:
-        raise ProbeMDEError("no strategy to replay (give some of " + ", ".join(PLANNER_NAMES) + ")")
+        raise ProbeMDEError("no strategy to replay (give some of " + ", ".join(planner_names()) + ")")
     for n in names:
         if n == "no_sparse":
             raise ProbeMDEError("no_sparse is not part of the exhaustive protocol (the paper's Table II has no "
-                                "such row); choose among " + ", ".join(PLANNER_NAMES))
-        if n not in PLANNER_NAMES:
-            raise ProbeMDEError(f"unknown strategy '{n}' (expected some of {', '.join(PLANNER_NAMES)})")
-    return [n for n in PLANNER_NAMES if n in names]
+                                "such row); choose among " + ", ".join(planner_names()))
+        if n not in planner_names():
+            raise ProbeMDEError(f"unknown strategy '{n}' (expected some of {', '.join(planner_names())})")
+    return [n for n in planner_names() if n in names]
 
 
 def check_profile(ensemble_resolution: tuple[int, int], probe_set: ProbeSet) -> None:
@@ -328,7 +328,7 @@ def run_exhaustive(ensemble: Any, probe_set: ProbeSet, strategies: Sequence[str]
                             "points, e.g. probemde session --exhaustive 300, or use fewer iterations)")
     planner_config = dict(planner_config or {})
     planners = {n: make_planner(n, **planner_config.get(n, {})) for n in names}
-    for planner in (p for p in planners.values() if hasattr(p, "bind")):
+    for planner in (p for p in planners.values() if p.predicts_itself):
         planner.bind(ensemble)               # planners that predict (lookahead) plan with the replayed ensemble
     keep = set(keep_predictions)
     t_start = time.perf_counter()

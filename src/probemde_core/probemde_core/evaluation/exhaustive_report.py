@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .benchmark_report import LABELS, final_table, per_probe_table
+from .benchmark_report import final_table, per_probe_table, strategy_label
 from .exhaustive import ExhaustiveResult, voronoi_depth
 from ..errors import ProbeMDEError
 from ..io_utils import atomic_write
@@ -88,7 +88,7 @@ def plot_exhaustive_figure(result: ExhaustiveResult, path: str | os.PathLike, st
     for a in (ax[0, 2], ax[1, 2]):
         a.scatter(given[:, 0], given[:, 1], s=16, facecolors="none", edgecolors="cyan", linewidths=1.0)
     m0, m1 = run.metrics[0], run.metrics[-1]
-    fig.suptitle(f"{LABELS.get(strategy, strategy)}, exhaustive protocol (held-out probes): AbsRel "
+    fig.suptitle(f"{strategy_label(strategy)}, exhaustive protocol (held-out probes): AbsRel "
                  f"{m0['abs_rel']:.3f} -> {m1['abs_rel']:.3f}, RMSE {m0['rmse'] * 1e3:.2f} -> "
                  f"{m1['rmse'] * 1e3:.2f} mm", fontsize=10)
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=130, bbox_inches="tight"))

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..model.prediction import Prediction
+from ..planning import uncertainty_free_names, uncertainty_guided_names
 from .stats import json_clean, mean_ci95, paired_comparison, summarise_runs, timing_summary
 from .uncertainty_quality import NOMINAL_LEVELS, aggregate_uncertainty
 
@@ -17,10 +18,8 @@ NO_SPARSE = "no_sparse"
 #: The method whose paired differences against each baseline are reported.
 REFERENCE = "probemde"
 #: planners that decide from the ensemble's uncertainty, and the designs that look at none
-UNCERTAINTY_GUIDED = ("greedy_variance", "stein_variance", "greedy_gradient", "probemde", "lookahead")
-UNCERTAINTY_FREE = ("random", "spaced_random", "farthest_point")
 
-__all__ = ["NO_SPARSE", "REFERENCE", "UNCERTAINTY_GUIDED", "UNCERTAINTY_FREE", "StrategyRun", "SceneResult",
+__all__ = ["NO_SPARSE", "REFERENCE", "StrategyRun", "SceneResult",
            "BenchmarkResult"]
 
 
@@ -105,8 +104,8 @@ class BenchmarkResult:
 
     def paired_uncertainty_free(self) -> dict[str, dict[str, dict]]:
         """Every uncertainty-guided planner vs every uncertainty-free design run, at the final probe count."""
-        guided = [s for s in self.strategies if s in UNCERTAINTY_GUIDED]
-        free = [s for s in self.strategies if s in UNCERTAINTY_FREE]
+        guided = [s for s in self.strategies if s in uncertainty_guided_names()]
+        free = [s for s in self.strategies if s in uncertainty_free_names()]
         if not self.scenes:
             return {}
         final = {s: [run[-1] for run in self.per_scene(s)] for s in guided + free}

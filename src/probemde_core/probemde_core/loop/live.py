@@ -18,7 +18,7 @@ from ..model.ensemble import scale_points
 from ..errors import ProbeMDEError
 from ..planning.grid import GridPlanner, exhaustive_grid
 from .probing_loop import ProbingLoop
-from ..planning.planners import arm_touch_options, make_planner, needs_ensemble as _planner_needs_ensemble
+from ..planning import arm_touch_options, make_planner, needs_ensemble as _planner_needs_ensemble
 from ..model.prediction import Prediction
 from ..model.sparse import contacts_on_grid   # the server's and the planner's mapping of contacts, kept in one place
 
@@ -64,7 +64,7 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
     """The session's loop on the first prediction's grid, and notes for the log.
 
     Planners choose only what ``settings.arm`` (one arm, or any of several) reaches in each predicted depth, with
-    the options for arm touches (planners.ARM_TOUCH_OPTIONS, as `probemde benchmark --probe arm`); one
+    the options for arm touches (each planner's arm_touch_options, as `probemde benchmark --probe arm`); one
     that predicts itself (:func:`needs_ensemble`) plans with ``ensemble``. In exhaustive mode the grid of about
     ``exhaustive_points`` pixels is laid over what the arms reach in ``prediction`` (the whole image if
     fewer are reachable) and sent ``exhaustive_batch`` at a time.
@@ -74,7 +74,7 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
     allowed = _reachable(cam, settings.arm)
     if not settings.exhaustive_points:
         planner = make_planner(settings.strategy, **arm_touch_options(settings.strategy))   # the arms touch
-        if hasattr(planner, "bind"):
+        if planner.predicts_itself:
             if ensemble is None:
                 raise ProbeMDEError(f"strategy '{settings.strategy}' plans with an ensemble; none was loaded")
             planner.bind(ensemble)

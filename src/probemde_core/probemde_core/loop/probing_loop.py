@@ -29,8 +29,7 @@ import numpy as np
 
 from ..camera import nearest_pixel, rescale_uv
 from ..errors import ProbeMDEError
-from ..planning.base import AllowedMask
-from ..planning.planners import Planner
+from ..planning.base import AllowedMask, Planner
 from ..model.prediction import Prediction
 
 __all__ = ["ProbingLoop", "IterationRecord", "AllowedMask", "STOP_REASONS"]

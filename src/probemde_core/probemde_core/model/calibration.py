@@ -19,7 +19,7 @@ from ..metrics import valid_ground_truth
 #: Nominal central coverage levels p of the calibration curve.
 NOMINAL_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 #: z_p of each nominal level: |N(0, 1)| <= z_p with probability p (the standard library's normal: no scipy
-#: import, which would cost the MDE server ~0.7 s of start-up).
+#: import on the MDE server's start-up path).
 NOMINAL_Z = np.array([NormalDist().inv_cdf(0.5 + 0.5 * p) for p in NOMINAL_LEVELS])
 
 #: Log10 range and resolution of the scale search.

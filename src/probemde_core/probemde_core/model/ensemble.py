@@ -6,13 +6,11 @@ ensemble's resolution: an image of another size is resized to it (area filter wh
 bilinear when enlarging) and each point's (u, v) is mapped with the same pixel-centre convention as
 :meth:`PinholeCamera.scaled`, ``u' = (u + 0.5) * W_e / W - 0.5``; all outputs are (H_e, W_e).
 
-Members run in a per-member loop, as one grouped-convolution network (:class:`GroupedUNet`), or
-with ``torch.func`` (stacked weights + ``vmap``); all give the same numbers and ``batched`` picks
-one. On the 2-core CPU the loop measured fastest (``python -m bench.ensemble``).
+Members run one after another (a grouped-convolution network and ``torch.func.vmap`` gave the same numbers
+and were slower on a CPU: docs/BENCHMARKS.md, "Depth ensemble").
 """
 from __future__ import annotations
 
-import copy
 import os
 from pathlib import Path
 from typing import Sequence
@@ -20,7 +18,6 @@ from typing import Sequence
 import cv2
 import numpy as np
 import torch
-from torch.func import functional_call, stack_module_state, vmap
 
 from .calibration import check_scale, scale_for_touches
 from ..camera import rescale_uv
@@ -29,7 +26,7 @@ from ..errors import CheckpointError, ProbeMDEError
 from .prediction import Prediction
 from ..precision import resolve_precision
 from .sparse import sparse_map
-from .unet import DepthUNet, GroupedUNet
+from .unet import DepthUNet
 
 #: The shipped ensemble loaded when none is named (also by the name 'default'): the 128x128 `standard` profile
 #: (it beat the 64x64 `cpu` ensemble on held-out scenes: docs/MODEL_CARD.md).
@@ -39,17 +36,11 @@ DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights" / DEFAULT_
 #: Environment variable that overrides the default ensemble directory.
 WEIGHTS_ENV = "PROBEMDE_WEIGHTS"
 #: Inference precision used when none is asked for: 'auto', bf16 autocast where the hardware does bf16 natively
-#: (probemde_core.precision), else fp32. bf16 (the S lift and the output head stay float32) changed every val
-#: metric by < 0.2 % (limit: 1 %); gradient correlation with fp32 0.99999 / 0.9992 at 64x64 / 512x512
-#: (bench.ensemble). Pass precision="fp32" for exact work (finite-difference checks).
+#: (probemde_core.precision), else fp32; the S lift and the output head stay float32 (docs/BENCHMARKS.md, "Depth
+#: ensemble", measures what bf16 changes). Pass precision="fp32" for exact work (finite-difference checks).
 DEFAULT_PRECISION = "auto"
-#: How members run by default: "loop" (one forward per member), "grouped" (one grouped-conv network)
-#: or "vmap". Measured on the 2-core CPU (bench.ensemble): the loop is fastest in fp32 at 64x64 and
-#: at 512x512 (grouped 0.84x / 0.69x, vmap 0.85x / 0.87x of its speed), so the loop is the default.
-DEFAULT_BATCHED = "loop"
 #: On a CPU, members whose images are at least this many pixels on the short side run in channels_last memory
-#: format: the paper-size planning step at 256x256 and 512x512 was 1.4-1.6x faster so, in fp32 and in bf16
-#: (docs/BENCHMARKS.md, "Planning step"); below it nothing was measured, and the shipped 64x64 path stays as it was.
+#: format, where the paper-size planning step measured faster so (docs/BENCHMARKS.md, "Planning step").
 CHANNELS_LAST_FROM_PX = 256
 
 
@@ -121,52 +112,22 @@ def scale_points(points_uvd: np.ndarray, from_size: tuple[int, int], to_size: tu
 
 
 class _Runner:
-    """Runs a list of same-architecture networks on one input: grouped, vmap, or as a loop."""
+    """Runs a list of same-architecture networks on one input, one after another."""
 
-    def __init__(self, models: Sequence[DepthUNet], batched: bool | str):
+    def __init__(self, models: Sequence[DepthUNet]):
         self.models = list(models)
-        self.mode = {True: "grouped", False: "loop"}.get(batched, batched) if len(self.models) > 1 else "loop"
-        if self.mode not in ("grouped", "vmap", "loop"):
-            raise ValueError(f"batched must be True, False, 'grouped', 'vmap' or 'loop', got {batched!r}")
-        self.batched = self.mode != "loop"
-        if self.mode == "grouped":
-            self.grouped = GroupedUNet(self.models).eval().requires_grad_(False)
-        if self.mode == "vmap":
-            params, buffers = stack_module_state(self.models)
-            self.params = {k: v.detach() for k, v in params.items()}
-            self.buffers = {k: v.detach() for k, v in buffers.items()}
-            base = copy.deepcopy(self.models[0]).to("meta")
-
-            def one(p, b, rgb, s, with_log_variance=False):
-                return functional_call(base, (p, b), (rgb, s), {"with_log_variance": with_log_variance})
-
-            self._vmapped = vmap(one, in_dims=(0, 0, None, None))
-            self._vmapped_var = vmap(lambda p, b, rgb, s: one(p, b, rgb, s, True), in_dims=(0, 0, None, None))
 
     def to(self, device: torch.device) -> "_Runner":
         for m in self.models:
             m.to(device)
-        if self.mode == "grouped":
-            self.grouped.to(device)
-        if self.mode == "vmap":
-            self.params = {k: v.to(device) for k, v in self.params.items()}
-            self.buffers = {k: v.to(device) for k, v in self.buffers.items()}
         return self
 
     def __call__(self, rgb: torch.Tensor, s: torch.Tensor, with_log_variance: bool = False):
         """(B,3,H,W), (B,1,H,W) -> (K, B, H, W) log-depth, float32 (and the members' log variance of ln depth)."""
-        if self.mode == "grouped":
-            out = self.grouped(rgb, s, with_log_variance)
-        elif self.mode == "vmap":
-            out = (self._vmapped_var if with_log_variance else self._vmapped)(self.params, self.buffers, rgb, s)
-        elif with_log_variance:
-            pairs = [m(rgb, s, with_log_variance=True) for m in self.models]
-            out = (torch.stack([p[0] for p in pairs]), torch.stack([p[1] for p in pairs]))
-        else:
-            out = torch.stack([m(rgb, s) for m in self.models])
         if with_log_variance:
-            return tuple(_squeeze(o) for o in out)
-        return _squeeze(out)
+            pairs = [m(rgb, s, with_log_variance=True) for m in self.models]
+            return _squeeze(torch.stack([p[0] for p in pairs])), _squeeze(torch.stack([p[1] for p in pairs]))
+        return _squeeze(torch.stack([m(rgb, s) for m in self.models]))
 
 
 def _squeeze(out: torch.Tensor) -> torch.Tensor:
@@ -189,8 +150,7 @@ class Ensemble:
     """
 
     def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
-                 precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
-                 variance_scale: float | dict | None = None, channels_last: bool | None = None):
+                 precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None):
         """``channels_last``: run the members in that memory format (None: on a CPU from CHANNELS_LAST_FROM_PX)."""
         if not members:
             raise ValueError("an ensemble needs at least one member")
@@ -213,13 +173,12 @@ class Ensemble:
             self.variance_scale = check_scale(scale, "Ensemble")
         except ProbeMDEError as exc:
             raise ValueError(str(exc)) from None
-        self._runner = _Runner(self.members, DEFAULT_BATCHED if batched is None else batched).to(self.device)
+        self._runner = _Runner(self.members).to(self.device)
         self.encoding = dict(self.config["depth_encoding"])
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-             precision: str | None = None, batched: bool | None = None, uncertainty: str = "depth",
-             variance_scale: float | dict | None = None, channels_last: bool | None = None) -> "Ensemble":
+             precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None) -> "Ensemble":
         """Load an ensemble directory (``None`` = the shipped default, or a name in SHIPPED_ENSEMBLES); CheckpointError
         if absent or broken.
 
@@ -237,7 +196,7 @@ class Ensemble:
         except ProbeMDEError as exc:
             raise CheckpointError(str(exc)) from None
         return cls(members, {**configs[0], "directory": str(d), "member_configs": configs, "variance_scale": scale},
-                   device=device, precision=precision, batched=batched, uncertainty=uncertainty,
+                   device=device, precision=precision, uncertainty=uncertainty,
                    variance_scale=variance_scale, channels_last=channels_last)
 
     @property

@@ -28,7 +28,8 @@ import numpy as np
 
 from ..model.ensemble import scale_points
 from ..errors import ProbeMDEError
-from .base import _BasePlanner, farthest_points, spaced_indices, spaced_points
+from .base import Planner, register_planner
+from .pixels import farthest_points, spaced_indices, spaced_points
 from ..model.prediction import Prediction
 
 __all__ = ["LookaheadPlanner", "HALLUCINATIONS", "OBJECTIVES", "POOLS"]
@@ -41,18 +42,20 @@ OBJECTIVES = ("u_total", "u_free")
 POOLS = ("spaced", "farthest")
 
 
-class LookaheadPlanner(_BasePlanner):
+@register_planner
+class LookaheadPlanner(Planner):
     """Pick the pixels whose hallucinated touch leaves the lowest predicted uncertainty (module docstring).
 
     Defaults: candidates=16, hallucination='mean', objective='u_total', rescore=0, exclusion_radius=0.15 (image
-    units, as the SVGD planners): the best AbsRel at 25 probes on validation scenes 100000-100029 among the
-    variants within ~10x ProbeMDE's planning time at 64x64 (16 forwards per iteration; 'members' costs K times
-    more). relative=True with the 128x128 default ensemble, chosen on validation scenes (docs/BENCHMARKS.md); the
-    arms' touches pin it (planners.ARM_TOUCH_OPTIONS).
+    units, as the SVGD planners), relative=True, chosen on validation scenes (docs/BENCHMARKS.md; 'members' costs
+    K times more forwards); the arms' touches pin ``relative`` (``arm_touch_options``).
     ``last_candidates`` (C, 2) and ``last_scores`` (C,) keep the pool and its first scores of the last select.
     """
 
-    name = "lookahead"
+    name, label, colour = "lookahead", "Look-ahead (beyond the paper)", "#9467bd"
+    predicts_itself = True
+    #: chosen on validation scenes with the arms, kept whatever the default for ideal touches is
+    arm_touch_options = {"relative": True}
 
     def __init__(self, mask: np.ndarray | None = None, *, ensemble: Any = None, candidates: int = 16,
                  exclusion_radius: float = 0.15, hallucination: str = "mean", objective: str = "u_total",

@@ -5,8 +5,7 @@ membrane, carina with two closed bronchus stubs, tumours) serves every caller: t
 it here, in parallel over rays, and ``AirwayScene.sdf_mm`` / ``components_mm`` / ``signed_distance`` (shading,
 camera placement, the arm's contact model) evaluate it on point arrays. Compiled with numba (``nogil`` serial
 kernels, run on one thread per core for large batches; cached on disk after the first run) because eager tensor
-code pays ~1 ms of dispatch per step for ~100 small ops, and the last grazing rays of a sphere trace need 100+
-steps. Millimetres in the airway's world frame, float64.
+code pays a dispatch per small op, and a sphere trace's grazing rays need many steps. Millimetres in the airway's world frame, float64.
 """
 from __future__ import annotations
 

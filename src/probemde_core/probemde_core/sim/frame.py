@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -16,3 +17,4 @@ class Frame:
     depth: np.ndarray      # (H, W) float32, z in camera_optical, metres, NaN where invalid
     camera: PinholeCamera
     tissue: np.ndarray     # (H, W) uint8: 0 none, 1 airway wall, 2 tumour
+    scene: Any = None      # the sim.scene.Scene it shows (set by sim.scene.render_frame)

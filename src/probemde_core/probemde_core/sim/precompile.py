@@ -1,6 +1,5 @@
 """Compile the numba kernels once (``make venv`` runs ``python -m probemde_core.sim.precompile``), so the first
-session, benchmark or test does not pay the ~10 s of compilation; later runs load them from numba's on-disk
-cache in well under a second."""
+session, benchmark or test does not pay for the compilation; later runs load them from numba's on-disk cache."""
 from __future__ import annotations
 
 import time

@@ -20,7 +20,7 @@ from .frame import Frame
 DEFAULT_SCENE_KIND = "airway"
 
 __all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "make_scene",
-           "scene_from_dict", "scene_from_json", "render_frame", "Frame"]
+           "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "Frame"]
 
 
 @runtime_checkable
@@ -98,9 +98,15 @@ def scene_from_json(text: str) -> Scene:
     return scene_from_dict(d)
 
 
+def scene_to_json(scene: Scene) -> str:
+    """The compact JSON of a scene's description (what ``/probemde/scene`` carries)."""
+    return json.dumps(scene.to_dict(), separators=(",", ":"))
+
+
 def render_frame(scene: Scene, width: int, height: int) -> Frame:
     """``scene``'s endoscope image and ground-truth depth (z in camera_optical, metres) at width x height."""
     frame = scene.render(int(width), int(height))
+    frame.scene = scene
     if frame.rgb.shape != (height, width, 3) or frame.depth.shape != (height, width):
         raise SceneError(f"scene kind '{scene.kind}' rendered {frame.rgb.shape[1]}x{frame.rgb.shape[0]}, "
                          f"not the {width}x{height} asked for")

@@ -52,8 +52,8 @@ class TrainSettings:
     max_frames: int | None = None
     device: str = "auto"
     threads: int | None = None
-    channels_last: bool = True        # train in the channels_last layout: steps 1.1-1.2x faster on a 2-core CPU at
-                                      # 64 and 128 px, epochs ~1.1x (docs/BENCHMARKS.md); equal up to rounding
+    channels_last: bool = True        # train in the channels_last layout: faster on a CPU (docs/BENCHMARKS.md);
+                                      # equal up to rounding
     only: tuple[str, ...] | None = None   # train just these of the run's models (e.g. one per core or machine);
                                           # the ensemble index is written by a run that covers all of them
     save_every_s: float = 600.0       # also write the resumable state within an epoch this often (s of training;

@@ -4,7 +4,7 @@ paper: ``reach_probability`` in a profile's sparse_density, ``probemde train --r
 The arms' touches cluster near the walls, unlike the paper's random, cluster and pixel-likelihood sets, and the
 arm-touch ensemble is overconfident after them (docs/MODEL_CARD.md). The masks are taken in the ground-truth depth
 without the tube-body check (``reachability_mask(..., body=False)``): far cheaper than with it, and a superset of
-the pixels reached with it (38 % of the image against 28 %, README), so no pixel an arm touches is left out.
+the pixels reached with it, so no pixel an arm touches is left out.
 Computed once per run and kept in its output directory (``reach_masks_<split>.npz``, reused while the frames and
 arms are the same).
 """

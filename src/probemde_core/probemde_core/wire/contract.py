@@ -68,11 +68,6 @@ TOPIC_QOS: dict[str, str] = {
 
 # ----------------------------------------------------------------------------- nodes
 
-#: the planners' names (the planner node's ``strategy``, ``probemde session --strategy``, the benchmark's rows): the
-#: paper's five (random, greedy_variance, stein_variance, greedy_gradient, probemde), the uncertainty-free coverage
-#: baselines (spaced_random, farthest_point) and lookahead (beyond the paper), in report order
-PLANNER_NAMES = ("random", "spaced_random", "farthest_point", "greedy_variance", "stein_variance", "greedy_gradient",
-                 "probemde", "lookahead")
 
 SCENE_PUBLISHER = "scene_publisher"
 MDE_SERVER = "mde_server"

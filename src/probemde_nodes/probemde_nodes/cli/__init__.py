@@ -3,7 +3,8 @@
 Each module ``probemde_nodes.cli.<name>`` defines ``register(subparsers)``, which adds its
 parser and sets ``func`` to a callable ``(args) -> int``. User errors (ProbeMDEError) print as
 one line and exit 2; Ctrl-C exits 130 (a stop signal 128 + its number). Neither dumps a traceback. Python
-warnings print as one ``warning: ...`` line each, without file and line.
+warnings print as one ``warning: ...`` line each, without file and line. ``--plugin MODULE`` (before the command,
+repeatable) imports a module that registers planners, touch sensors or scene sources (probemde_core.plugins).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import warnings
 
 from probemde_core import __version__
 from probemde_core.errors import ProbeMDEError
+from probemde_core.plugins import PLUGINS_ENV, load_plugins, plugin_names
 
 #: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
 ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag")
@@ -36,6 +38,10 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         epilog="Run 'probemde COMMAND --help' for the options of one command.",
     )
     parser.add_argument("--version", action="version", version=f"probemde {__version__}")
+    parser.add_argument("--plugin", metavar="MODULE", action="append", default=[],
+                        help="import MODULE first: a Python module that registers its own planners, touch sensors "
+                             "or scene sources (repeatable; also PROBEMDE_PLUGINS=mod1,mod2; a session's nodes load "
+                             "them too)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     names = _module_names()
     command = next((a for a in argv or [] if not a.startswith("-")), None)
@@ -59,7 +65,35 @@ def main(argv: list[str] | None = None) -> int:
         return _run(argv)
 
 
+def split_plugins(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(the modules of the ``--plugin`` options before the command, the command line without them)."""
+    plugins, rest, i = [], [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--plugin" and i + 1 < len(argv):
+            plugins.append(argv[i + 1])
+            i += 2
+            continue
+        if a.startswith("--plugin="):
+            plugins.append(a.split("=", 1)[1])
+        elif not a.startswith("-") or a in ("--", "-h", "--help", "--version"):
+            rest.extend(argv[i:])
+            break
+        else:
+            rest.append(a)
+        i += 1
+    return plugins, rest
+
+
 def _run(argv: list[str]) -> int:
+    plugins, argv = split_plugins(argv)
+    try:
+        names = load_plugins(plugin_names(plugins))
+    except ProbeMDEError as exc:
+        print(f"probemde: error: {exc}", file=sys.stderr)
+        return 2
+    if names:
+        os.environ[PLUGINS_ENV] = ",".join(names)       # the nodes a session starts load them too
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:

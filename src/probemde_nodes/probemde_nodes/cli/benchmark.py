@@ -6,8 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from probemde_core.arm.policy import APPROACHES, DEFAULT_POLICY, ORDERS, TRANSITS, ProbePolicy
 from probemde_core.errors import ProbeMDEError
-from probemde_core.wire.contract import PLANNER_NAMES
 
 from .common import (DEVICE_FORMS, add_json_option, check_device, device, non_negative_float, non_negative_int,
                      positive_int, progress, seed, seed_range)
@@ -22,16 +22,20 @@ RGB-only 'no_sparse' baseline. Prints Table I (mean +/- 95% CI; SqRel and RMSE i
 writes JSON (metres), Markdown and figures on request. Scenes must come from the test seed range of
 config/dataset.yaml (--split val benchmarks validation scenes, for choosing planner options)."""
 
-STRATEGIES = ("no_sparse",) + PLANNER_NAMES
+def _known_strategies() -> tuple[str, ...]:
+    """no_sparse and every registered planner (plug-ins included), in the report's order."""
+    from probemde_core.planning import planner_names
+    return ("no_sparse",) + planner_names()
 
 
 def _strategies(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
         raise argparse.ArgumentTypeError("expected a comma-separated list of strategies")
-    bad = [n for n in names if n not in STRATEGIES]
+    known = _known_strategies()
+    bad = [n for n in names if n not in known]
     if bad:
-        raise argparse.ArgumentTypeError(f"unknown strategy '{bad[0]}' (choose from {', '.join(STRATEGIES)})")
+        raise argparse.ArgumentTypeError(f"unknown strategy '{bad[0]}' (choose from {', '.join(known)})")
     return names
 
 
@@ -50,11 +54,17 @@ def planner_option(text: str) -> tuple[str, str, object]:
 
 
 #: the options that act with --probe arm only, and their defaults (a changed one without it is an error)
-ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": 0.0, "arm_stop_depths": False, "arm_order": "travel",
-                "arm_approach": "standoff", "arm_transit": "direct", "arms": "both"}
+#: the arm flags' defaults: the probing policy's (arm.policy.ProbePolicy), the predicted reach mask and both arms
+ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": DEFAULT_POLICY.reach_margin_std,
+                "arm_stop_depths": DEFAULT_POLICY.stop_depths, "arm_order": DEFAULT_POLICY.order,
+                "arm_approach": DEFAULT_POLICY.approach, "arm_transit": DEFAULT_POLICY.transit, "arms": "both"}
 
 
 def register(subparsers) -> None:
+    from probemde_core.sensing import touch_sensor_names
+    from probemde_core.sim.scene import DEFAULT_SCENE_KIND, scene_kinds
+
+    strategies = _known_strategies()
     p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
@@ -72,8 +82,8 @@ def register(subparsers) -> None:
                    help="probe iterations per strategy (default 5, as in the paper)")
     p.add_argument("--per-iteration", metavar="K", type=positive_int, default=5,
                    help="probe points added per iteration (default 5, as in the paper)")
-    p.add_argument("--strategies", metavar="LIST", type=_strategies, default=list(STRATEGIES),
-                   help=f"comma-separated strategies (default all: {','.join(STRATEGIES)})")
+    p.add_argument("--strategies", metavar="LIST", type=_strategies, default=list(strategies),
+                   help=f"comma-separated strategies (default all: {','.join(strategies)})")
     p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="set a planner option, e.g. probemde.step_size=0.02 (repeatable; VALUE parsed as JSON)")
     p.add_argument("--generator-seed", metavar="N", type=seed, default=0,
@@ -95,17 +105,21 @@ def register(subparsers) -> None:
                         "probes, probes marked) for one scene as a PNG")
     p.add_argument("--figure-seed", metavar="S", type=seed, default=None,
                    help="scene seed of --figure (default: the first benchmark seed; must be in the split)")
-    p.add_argument("--figure-strategy", choices=STRATEGIES[1:], default="probemde",
+    p.add_argument("--figure-strategy", choices=strategies[1:], default="probemde",
                    help="strategy shown in --figure (default probemde)")
     p.add_argument("--plots", metavar="DIR", type=Path, default=None,
                    help="write metrics_vs_probes.png, planning_time.png, calibration.png (observed vs "
                         "nominal coverage of the ensemble std) and, with --probe arm, metrics_vs_seconds.png (error "
                         "against simulated probing time) into DIR")
-    p.add_argument("--probe", choices=("gt", "arm"), default="gt",
+    p.add_argument("--scene-kind", choices=scene_kinds(), default=DEFAULT_SCENE_KIND,
+                   help=f"scene source the seeds are drawn from (default {DEFAULT_SCENE_KIND}: the procedural airway; "
+                        "a --plugin module may add its own)")
+    p.add_argument("--probe", choices=touch_sensor_names(), default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
                         "failed probes count as attempts, not contacts; the arm-touch ensemble, standard_noise, and "
-                        "the planner options for arm touches, e.g. lookahead.relative=true, unless given)")
+                        "the planner options for arm touches, e.g. lookahead.relative=true, unless given); a "
+                        "--plugin module may add its own sensor")
     p.add_argument("--arm-mask", choices=("predicted", "ground_truth"), default=ARM_DEFAULTS["arm_mask"],
                    help="with --probe arm: judge reach from each iteration's predicted depth (default, as a real "
                         "system must) or from the true depth (optimistic)")
@@ -115,14 +129,14 @@ def register(subparsers) -> None:
     p.add_argument("--arm-stop-depths", action="store_true",
                    help="with --probe arm: a probe that ends in a safety stop gives the depth its tip stopped at as "
                         "a touch (the surface lies at least that deep; an experiment: counted as a contact)")
-    p.add_argument("--arm-order", choices=("travel", "given"), default=ARM_DEFAULTS["arm_order"],
+    p.add_argument("--arm-order", choices=ORDERS, default=ARM_DEFAULTS["arm_order"],
                    help="with --probe arm: probe each batch in the order that moves the arms least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
-    p.add_argument("--arm-approach", choices=("standoff", "ray"), default=ARM_DEFAULTS["arm_approach"],
+    p.add_argument("--arm-approach", choices=APPROACHES, default=ARM_DEFAULTS["arm_approach"],
                    help="with --probe arm: start each probe's slow trace probing.standoff_m (config/arm.yaml) in "
                         "front of the predicted surface, the tubes extending there at approach speed (default), or "
                         "at the ray's first reachable point")
-    p.add_argument("--arm-transit", choices=("channel", "direct"), default=ARM_DEFAULTS["arm_transit"],
+    p.add_argument("--arm-transit", choices=TRANSITS, default=ARM_DEFAULTS["arm_transit"],
                    help="with --probe arm: how the tubes get from one probe to the next: 'direct' (default): backed "
                         "off along the last trace, then a partial retraction and one joint-space line wherever that "
                         "keeps probing.transit_clearance_m from the predicted tissue (else via the channel), or "
@@ -153,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.config import split_seed_ranges
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
-    from probemde_core.planning.planners import with_arm_touch_options
+    from probemde_core.planning import with_arm_touch_options
+    from probemde_core.sensing import make_touch_sensor
 
     if args.seeds is None:
         lo, hi = split_seed_ranges()[args.split]
@@ -194,19 +209,20 @@ def run(args: argparse.Namespace) -> int:
         if bm.NO_SPARSE in strategies else None
     figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
     keep = [figure_seed] if figure_seed in seeds else []
-    world = None                      # the default: ground-truth touches
+    sensor_options: dict = {}
     if args.probe == "arm":
         from probemde_core.arm.arm_config import arm_selection, load_arm_configs
-        from probemde_core.sensing.arm_sensor import ArmWorld
 
-        world = ArmWorld(load_arm_configs(arm_selection(args.arms)), seed=args.generator_seed,
-                         mask_from=args.arm_mask, order=args.arm_order, approach=args.arm_approach,
-                         margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths, transit=args.arm_transit)
+        policy = ProbePolicy(order=args.arm_order, approach=args.arm_approach, transit=args.arm_transit,
+                             reach_margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths)
+        sensor_options = dict(cfg=load_arm_configs(arm_selection(args.arms)), mask_from=args.arm_mask, policy=policy)
+    world = make_touch_sensor(args.probe, seed=args.generator_seed, scene_kind=args.scene_kind, **sensor_options)
     result = bm.run_benchmark(
         ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
         rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
         keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
-        extra_config={"probe": args.probe, **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
+        extra_config={"probe": args.probe, **({"scene_kind": args.scene_kind} if args.scene_kind != "airway" else {}),
+                      **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arm_approach": args.arm_approach, "arms": args.arms,
                                                "arm_transit": args.arm_transit,
                                                "arm_margin_std": args.arm_margin_std,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from probemde_core.wire.contract import PLANNER_NAMES
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import atomic_write, write_json
 
@@ -38,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the results as JSON to PATH")
     g = p.add_argument_group("exhaustive protocol")
     g.add_argument("--strategies", default=None, metavar="LIST",
-                   help=f"comma-separated strategies to replay (default: all of {','.join(PLANNER_NAMES)})")
+                   help="comma-separated strategies to replay (default: every planner, plug-ins included)")
     g.add_argument("--weights", default=None, metavar="DIR",
                    help="ensemble weights directory or shipped name (default: the shipped ensemble for arm "
                         "touches, as `probemde session` records them, or $PROBEMDE_WEIGHTS); must be the "
@@ -84,9 +83,9 @@ def run_exhaustive_protocol(args: argparse.Namespace) -> int:
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights
     from probemde_core.evaluation.exhaustive import load_probe_set, resolve_exhaustive_strategies, run_exhaustive
     from probemde_core.evaluation.exhaustive_report import check_writable, exhaustive_markdown, plot_exhaustive_figure
-    from probemde_core.planning.planners import with_arm_touch_options
+    from probemde_core.planning import planner_names, with_arm_touch_options
 
-    names = resolve_exhaustive_strategies((args.strategies or ",".join(PLANNER_NAMES)).split(","))
+    names = resolve_exhaustive_strategies((args.strategies or ",".join(planner_names())).split(","))
     check_writable([args.json, args.markdown, args.figure])       # fail before the replay, not after it
     probe_set = load_probe_set(args.bag)
     weights = args.weights or arm_touch_weights()     # recorded contacts are an arm's touches, noise and all

@@ -50,6 +50,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_core.arm.policy import ProbePolicy
     from probemde_core.arm.touch import ArmTouch              # torch, the arm model, the renderer: only when run
     from probemde_core.sim.scene import render_frame
     from probemde_core.sim.scene import make_scene
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         raise ProbeMDEError(f"pixel(s) {' '.join(outside)} outside the {width}x{height} image "
                             f"(u in [0, {width - 1}], v in [0, {height - 1}])")
     touch = ArmTouch(scene, camera, load_arm_configs(arm_selection(args.arms)),
-                     np.random.default_rng([args.arm_seed, 0xA24]), order="given")
+                     np.random.default_rng([args.arm_seed, 0xA24]), policy=ProbePolicy(order="given"))
     touch.see(render_frame(scene, width, height).depth, None)   # the tube bodies are checked against the visible surface
     results = [touch.probe_pixel(px) for px in progress(args.pixels, desc="probing", unit="probe")]
     several = len(touch.arms) > 1

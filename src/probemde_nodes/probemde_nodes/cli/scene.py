@@ -27,6 +27,9 @@ def register(sub) -> None:
                    help="image size, e.g. 256 or 320x256 (default: 256)")
     p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
+    p.add_argument("--kind", default="airway", metavar="KIND",
+                   help="scene source the seeds are drawn from (default airway: the procedural airway; a --plugin "
+                        "module may add its own)")
     p.add_argument("--from-json", type=Path, metavar="FILE", default=None,
                    help="render the scene described by FILE (a scene.json) instead of --seed")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
@@ -43,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     if args.from_json is not None:
         scenes = [scene_from_dict(read_json(args.from_json, "scene description"))]
     else:
-        scenes = [make_scene(args.seed + i, args.view, fov_deg=args.fov) for i in range(args.count)]
+        scenes = [make_scene(args.seed + i, args.view, kind=args.kind, fov_deg=args.fov) for i in range(args.count)]
     width, height = args.resolution
     frames, records = [], []
     for scene in progress(scenes, desc="rendering", unit="scene"):

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from probemde_core.wire.contract import PLANNER_NAMES
+from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
 
 from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
 
@@ -25,7 +25,11 @@ def register(sub) -> None:
     p.add_argument("--seed", type=seed, default=None,
                    help="scene seed, a held-out (val or test) scene (default: the first of demo_seeds in "
                         "config/dataset.yaml, 200000, a test scene)")
-    p.add_argument("--strategy", choices=PLANNER_NAMES, default="probemde", help="point-selection strategy")
+    p.add_argument("--scene-kind", default="airway", metavar="KIND",
+                   help="scene source of the simulated camera (default airway: the procedural airway; a --plugin "
+                        "module may add its own)")
+    from probemde_core.planning import planner_names
+    p.add_argument("--strategy", choices=planner_names(), default="probemde", help="point-selection strategy")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
     p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
     p.add_argument("--epsilon", type=non_negative_float, default=0.0,
@@ -38,7 +42,7 @@ def register(sub) -> None:
     p.add_argument("--arms", choices=("right", "left", "both"), default="both",
                    help="which arm(s) of the Virtuoso system probe and which reach the planner plans for "
                         "(default: both)")
-    p.add_argument("--arm-transit", choices=("direct", "channel"), default="direct",
+    p.add_argument("--arm-transit", choices=TRANSITS, default=DEFAULT_POLICY.transit,
                    help="how the simulated arms get from one probe to the next: 'direct' (default), a partial "
                         "retraction and one joint-space line wherever that keeps clear of the predicted depth, or "
                         "'channel', retracted into the channel after every probe (as benchmark --arm-transit)")
@@ -158,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
-    opts = SessionOptions(seed=args.seed, strategy=args.strategy, iterations=args.iterations,
+    opts = SessionOptions(seed=args.seed, scene_kind=args.scene_kind, strategy=args.strategy, iterations=args.iterations,
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,

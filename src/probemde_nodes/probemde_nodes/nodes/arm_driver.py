@@ -38,8 +38,8 @@ from probemde_core.arm.batch import SteppedBatch
 from probemde_core.arm.body import seen_tissue, std_of_m
 from probemde_core.arm.arm_config import load_arm_configs
 from probemde_core.arm.kinematics import actuators_to_joints
-from probemde_core.arm.ordering import check_order
-from probemde_core.arm.probe import ProbeResult, SimulatedArm, check_approach, check_transit
+from probemde_core.arm.policy import DEFAULT_POLICY, ProbePolicy
+from probemde_core.arm.probe import ProbeResult, SimulatedArm
 from probemde_core.arm.tissue_map import TissueMapLimits, TissueMaps, map_camera
 from probemde_core.arm.touch import iter_probe_batch
 from probemde_core.arm.urdf import base_link, joint_names, system_urdf
@@ -88,17 +88,18 @@ class ArmDriver(Node):
         self.trace_samples = declare(self, "trace_samples", 20, "joint-state/capacitance samples published per probe",
                                      (1, 10000))
         self.rng = run_generator(seed, scene_seed, stream) if scene_seed >= 0 else np.random.default_rng(seed)
-        self.order = declare(self, "probe_order", "travel", "how a batch of targets is probed: 'travel' (each arm's "
-                             "targets in least-rotation order, as the benchmark) or 'given' (the planner's order)")
-        check_order(self.order)                # "probe order must be one of travel, given": the parameter probe_order
-        self.approach = declare(self, "probe_approach", "standoff", "where each probe's slow trace starts: "
-                                "'standoff' (probing.standoff_m in front of the latest predicted depth, as the "
-                                "benchmark) or 'ray' (the ray's first reachable point)")
-        check_approach(self.approach)          # "approach must be one of standoff, ray": the parameter probe_approach
-        self.transit = declare(self, "probe_transit", "direct", "how the tubes get from one probe to the next: "
-                               "'direct' (a partial retraction and one joint-space line where that keeps clear of the "
-                               "latest predicted depth, as the benchmark) or 'channel' (retracted in between)")
-        check_transit(self.transit)            # "transit must be one of channel, direct": the parameter probe_transit
+        # the probing policy (arm.policy.ProbePolicy): one parameter per option, its default the policy's
+        self.policy = ProbePolicy.from_names({
+            "probe_order": declare(self, "probe_order", DEFAULT_POLICY.order, "how a batch of targets is probed: "
+                                   "'travel' (each arm's targets in least-rotation order, as the benchmark) or "
+                                   "'given' (the planner's order)"),
+            "probe_approach": declare(self, "probe_approach", DEFAULT_POLICY.approach, "where each probe's slow "
+                                      "trace starts: 'standoff' (probing.standoff_m in front of the latest "
+                                      "predicted depth, as the benchmark) or 'ray' (the ray's first reachable point)"),
+            "probe_transit": declare(self, "probe_transit", DEFAULT_POLICY.transit, "how the tubes get from one "
+                                     "probe to the next: 'direct' (a partial retraction and one joint-space line "
+                                     "where that keeps clear of the latest predicted depth, as the benchmark) or "
+                                     "'channel' (retracted in between)")}, prefix="probe_")
         self.max_targets = declare(self, "max_targets_per_batch", 64, "a batch of more targets is refused whole "
                                    "(the planner sends per_iteration or exhaustive_batch at a time)", (1, 100000))
         d = TissueMapLimits()
@@ -308,8 +309,7 @@ class ArmDriver(Node):
         self.fault, self.refusal, self.last_batch, self.markers = None, None, Counter(), MarkerArray()
         self.publish_status(PHASE_PROBING)
         # each target on an arm that reaches its ray, in travel order (or the planner's), as the benchmark's sensor
-        steps = iter_probe_batch(self.arms, self.scene, self.camera, uv[ok], self.rng, tissue, self.order,
-                                 self.approach, self.transit)
+        steps = iter_probe_batch(self.arms, self.scene, self.camera, uv[ok], self.rng, tissue, self.policy)
         self.batch, self.batch_msg = SteppedBatch(steps, int(ok.sum())), msg
         self.batch_pixels = uv[ok]
         self.step_timer.reset()

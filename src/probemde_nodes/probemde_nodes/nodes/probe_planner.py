@@ -27,7 +27,7 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.loop.live import (LiveLoopSettings, PendingPredictions, contacts_on_grid, live_loop,
                                      needs_ensemble, with_inputs)
 from probemde_core.wire.messages import status_records
-from probemde_core.planning.planners import PLANNER_NAMES
+from probemde_core.planning import planner_names
 from probemde_core.streams import run_generator
 
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
@@ -45,9 +45,9 @@ class ProbePlanner(Node):
     def __init__(self) -> None:
         super().__init__(PROBE_PLANNER)
         self.warn = Throttled(self.get_logger().warning)    # per-message warnings: one line per cause per 5 s
-        strategy = declare(self, "strategy", "probemde", f"point-selection strategy: {', '.join(PLANNER_NAMES)}")
-        if strategy not in PLANNER_NAMES:
-            raise ValueError(f"unknown strategy '{strategy}' (expected one of {', '.join(PLANNER_NAMES)})")
+        strategy = declare(self, "strategy", "probemde", f"point-selection strategy: {', '.join(planner_names())}")
+        if strategy not in planner_names():
+            raise ValueError(f"unknown strategy '{strategy}' (expected one of {', '.join(planner_names())})")
         per_iteration = declare(self, "per_iteration", 5, "probe targets chosen per iteration", (1, 1000))
         iterations = declare(self, "iterations", 5, "planning iterations (budget = iterations x per_iteration)",
                              (0, 1000))

@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from probemde_core.sim.scene import render_frame
 from probemde_core.wire.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherStatus
 from probemde_core.camera import DEFAULT_FOV_DEG
-from probemde_core.sim.scene import make_scene
+from probemde_core.sim.scene import DEFAULT_SCENE_KIND, make_scene, scene_to_json
 
 from ..conversions import camera_info, header, numpy_to_image, status_message
 from ..node_util import OK, Diagnostics, declare, run_node, topic_qos
@@ -25,6 +25,8 @@ class ScenePublisher(Node):
         super().__init__(SCENE_PUBLISHER)
         self.seed = declare(self, "seed", 200000, "scene seed of the simulated airway", (0, 2**31 - 1))
         self.view = declare(self, "view", 0, "camera view index within the scene", (0, 10000))
+        self.scene_kind = declare(self, "scene_kind", DEFAULT_SCENE_KIND,
+                                  "scene source the seed is drawn from (a plug-in's kind, or the procedural airway)")
         self.width = declare(self, "width", 128, "image width [px]", (8, 4096))
         self.height = declare(self, "height", 128, "image height [px]", (8, 4096))
         self.fov_deg = declare(self, "fov_deg", DEFAULT_FOV_DEG, "horizontal field of view [deg]", (20.0, 140.0))
@@ -41,9 +43,9 @@ class ScenePublisher(Node):
 
     def load_scene(self) -> None:
         """Render the current seed once; the scene is static, the stream republishes it."""
-        self.scene = make_scene(self.seed, self.view, fov_deg=self.fov_deg)
+        self.scene = make_scene(self.seed, self.view, kind=self.scene_kind, fov_deg=self.fov_deg)
         self.frame = render_frame(self.scene, self.width, self.height)
-        self.scene_pub.publish(String(data=self.scene.to_json()))
+        self.scene_pub.publish(String(data=scene_to_json(self.scene)))
         stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(status_message(stamp, ScenePublisherStatus(seed=self.seed, view=self.view,
                                                                            width=self.width, height=self.height)))
