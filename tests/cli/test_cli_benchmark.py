@@ -61,7 +61,7 @@ def test_cli_end_to_end(weights, tmp_path, capsys):
     (["--strategies", "random", "--figure", "F.png"], "--figure-strategy probemde is not among"),
     (["--planner-option", "probemde.stepsize=0.1", "--iterations", "1"], "no option stepsize"),
     (["--strategies", "random", "--min-gain", "1e-9"], "--min-gain needs probing times"),
-    (["--strategies", "random", "--arm-stop-depths", "--arms", "left"], "--arm-stop-depths, --arms: arm options"),
+    (["--strategies", "random", "--arm-order", "given", "--arms", "left"], "--arm-order, --arms: arm options"),
     (["--strategies", "random", "--arm-transit", "channel"], "--arm-transit: arm options"),
     # option values of the wrong kind, refused before the ensemble loads (issue 36: a TypeError traceback)
     (["--planner-option", "probemde.step_size={bad"], "planner 'probemde' option step_size = '{bad' is not a finite"),
@@ -102,7 +102,7 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     out = tmp_path / "arm"
     rc = _cli(["benchmark", "--weights", str(weights), "--seeds", f"{SEEDS[0]}:{SEEDS[0] + 1}", "--iterations", "2",
                "--per-iteration", "3", "--strategies", "random,lookahead", "--probe", "arm", "--arm-order", "given",
-               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-stop-depths", "--arm-transit", "channel",
+               "--min-gain", "1.0", "--arm-margin-std", "0.5", "--arm-transit", "channel",
                "--json", str(out / "b.json"), "--markdown", str(out / "b.md"), "--plots", str(out / "plots")])
     assert rc == 0
     doc = json.loads((out / "b.json").read_text())
@@ -111,7 +111,7 @@ def test_cli_arm_probing_reports_attempts_contacts_and_simulated_seconds(weights
     assert doc["config"]["arm_order"] == "given" and doc["attempts"]["random"] == [0.0, 3.0, 3.0]
     assert doc["config"]["planner_config"]["lookahead"] == {"relative": True}   # the option chosen for arm touches
     assert doc["config"]["arms"] == "both"                 # the default: both arms of the Virtuoso system
-    assert doc["config"]["arm_margin_std"] == 0.5 and doc["config"]["arm_stop_depths"] is True
+    assert doc["config"]["arm_margin_std"] == 0.5 and "arm_stop_depths" not in doc["config"]
     assert doc["config"]["arm_transit"] == "channel"
     seconds = doc["probing_seconds"]["random"]["mean"]
     assert seconds[0] == 0.0 and seconds[1] > 1.0 and seconds[2] == seconds[1]   # probes take simulated seconds

@@ -68,3 +68,18 @@ def test_a_missing_or_broken_plugin_is_one_line(plugin_env, tmp_path):
     env = {**plugin_env, "PYTHONPATH": os.pathsep.join([str(tmp_path), plugin_env["PYTHONPATH"]])}
     r = _probemde(env, "--plugin", "broken_lab", "scene", "--out", str(tmp_path / "y"))
     assert r.returncode == 2 and "plug-in 'broken_lab' failed to load: RuntimeError: half-written" in r.stderr
+
+
+def test_probemde_generate_renders_a_dataset_of_a_plugin_scene(plugin_env, tmp_path):
+    from probemde_core.data import dataset as ds
+
+    r = _probemde(plugin_env, "generate", "--out", str(tmp_path / "d"), "--scenes", "3", "--views", "1",
+                  "--kind", "tilted_wall", "--resolution", "32")
+    assert r.returncode == 0, r.stderr[-2000:]
+    manifest = ds.read_manifest(tmp_path / "d")
+    assert manifest["arguments"]["scene_kind"] == "tilted_wall"
+    train = ds.load_split(tmp_path / "d", "train")
+    seed = manifest["scene_seeds"]["train"][0]
+    wall_m = 0.02 + 0.002 * (seed % 5)                     # the plug-in's wall depth on the optical axis
+    assert abs(float(train.depth[0][16, 16]) - wall_m) < 0.001
+    assert (np.diff(train.depth[0][:, 16]) < 0).all()      # tilted towards the camera down the image

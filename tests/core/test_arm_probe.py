@@ -407,35 +407,6 @@ def test_direct_transit_moves_from_probe_to_probe_without_the_channel_in_less_si
         ProbePolicy(transit="teleport")
 
 
-def test_with_stop_depths_a_safety_stop_gives_the_depth_its_tip_stopped_at(world, mask):
-    scene, frame = world
-    px = np.asarray(pick(mask, 10, seed=3), dtype=np.float64)
-    shallow = np.asarray(frame.depth, dtype=np.float64) - 2e-3         # a prediction 2 mm too shallow: body stops
-    rows = {}
-    for stop_depths in (False, True):
-        touch = ArmTouch(scene, frame.camera, rng=np.random.default_rng(6),
-                         policy=ProbePolicy(stop_depths=stop_depths))
-        touch.see(shallow, None)
-        rows[stop_depths] = (touch(px), touch.results)
-    (plain, results), (with_stops, again) = rows[False], rows[True]
-    assert [r.status for r in results] == [r.status for r in again]   # the same probes; only the rows differ
-    by_pixel = {tuple(r.pixel): r for r in results}
-    stops = [i for i, p in enumerate(px) if by_pixel[tuple(p)].status == "safety_stop"]
-    assert stops, [r.status for r in results]
-    cfg = load_arm_config()
-    limit_m = cfg.safety.max_penetration_m
-    for i in stops:
-        assert np.isnan(plain[i]).all()
-        u, v, depth = with_stops[i]
-        stop = by_pixel[tuple(px[i])]
-        assert (u, v) == tuple(px[i]) and depth == stop.commanded_tip_m[-1][2]
-        assert depth > shallow[int(v), int(u)] - cfg.probing.standoff_m        # past where the slow trace began
-        # the surface lies at least that deep: the real tip there is not in tissue beyond the limit
-        assert float(scene.signed_distance(stop.tip_path_m[-1:])[0]) >= -limit_m
-    others = [i for i in range(len(px)) if i not in stops]
-    np.testing.assert_array_equal(plain[others], with_stops[others])
-
-
 def test_every_name_the_arm_package_exports_resolves_to_what_its_module_defines():
     import importlib
 

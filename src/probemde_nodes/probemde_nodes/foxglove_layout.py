@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from probemde_core.config import config_dir
 from probemde_core.wire.contract import TOPICS

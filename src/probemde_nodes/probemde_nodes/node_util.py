@@ -108,15 +108,11 @@ def declare(node: Node, name: str, default: Any, description: str,
 
 
 def declare_arm_configs(node: Node, purpose: str) -> list[str]:
-    """The arm parameter files (config/) a node uses: parameter ``arm_configs`` (default: every arm of the system);
-    the older one-arm ``arm_config``, if set, replaces it."""
+    """The arm parameter files (config/) a node uses: parameter ``arm_configs`` (default: every arm of the system)."""
     from probemde_core.arm.arm_config import DEFAULT_ARMS
 
-    configs = declare(node, "arm_configs", list(DEFAULT_ARMS),
-                      f"arm parameter files in config/, one per arm: {purpose}")
-    legacy = declare(node, "arm_config", "", "one arm's parameter file in config/ (older form; if set, it replaces "
-                     "arm_configs)")
-    return [legacy] if legacy else list(configs)
+    return list(declare(node, "arm_configs", list(DEFAULT_ARMS),
+                        f"arm parameter files in config/, one per arm: {purpose}"))
 
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR

@@ -3,7 +3,7 @@ targets in the order that moves the arm least between probes.
 
 With transit 'channel' every probe starts and ends retracted in the channel, so the extensions cost the same in any
 order; what the order changes is how far the two tube rotations travel from one probe's stop to the next probe's
-start (the arm keeps its rotations between probes). With transit 'direct' (probe.TRANSITS) the arm parks near each
+start (the arm keeps its rotations between probes). With transit 'direct' (arm.policy.TRANSITS) the arm parks near each
 probe's start and moves to the next start in one joint-space line: the move takes at least as long as its slowest
 joint and as the tip's straight distance at approach speed (``transit_seconds``). Each target's start (the point of
 its ray where the trace begins, and candidate actuators from the workspace table's seeds there; no IK) is estimated
@@ -17,9 +17,7 @@ import itertools
 import numpy as np
 
 from ..camera import PinholeCamera
-from ..errors import ProbeMDEError
 from .arm_config import ArmConfig
-from .policy import ORDERS, check_order  # noqa: F401  (re-exported)
 from .workspace import Workspace, joint_seconds, ray_samples_m, trace_start, wrap_angle
 
 

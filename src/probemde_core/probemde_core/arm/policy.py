@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 from ..errors import ProbeMDEError
-from ..validation import check_float, shown
+from ..validation import check_float
 
 #: how a batch is visited: in the order that moves each arm least ('travel'), or as the planner sent it ('given')
 ORDERS = ("travel", "given")
@@ -50,22 +50,19 @@ class ProbePolicy:
     """The arms' probing options. ``transit`` 'direct' and ``order`` 'travel' were chosen on validation scenes
     against 'channel' and 'given' (docs/BENCHMARKS.md, "From probe to probe without the channel" and "The travel
     order from start to start"); ``reach_margin_std`` > 0 keeps the planners to pixels also reached in the depth
-    that many predicted stds shallower; ``stop_depths`` gives a safety stop's depth as a touch (an experiment).
+    that many predicted stds shallower.
     The loop's re-plans of failed targets are the loop's own (``ProbingLoop(retries=)``)."""
 
     order: str = "travel"
     approach: str = "standoff"
     transit: str = "direct"
     reach_margin_std: float = 0.0
-    stop_depths: bool = False
 
     def __post_init__(self) -> None:
         check_order(self.order)
         check_approach(self.approach)
         check_transit(self.transit)
         check_float(self.reach_margin_std, "reach_margin_std", 0.0, 100.0, error=ProbeMDEError)
-        if not isinstance(self.stop_depths, bool):
-            raise ProbeMDEError(f"stop_depths must be true or false, got {shown(self.stop_depths)}")
 
     def replace(self, **changes: Any) -> "ProbePolicy":
         return replace(self, **changes)

@@ -20,7 +20,7 @@ import torch
 
 from ..camera import PinholeCamera
 from ..errors import ProbeMDEError
-from .policy import APPROACHES, TRANSITS, check_approach, check_transit  # noqa: F401  (re-exported)
+from .policy import check_transit
 from .arm_config import ArmConfig, load_arm_config
 from .body import DepthMapTissue, NoBodyCheck, Tissue, body_axis, body_penetration_m, carved_penetration_m, \
     controller_limit_m, known_tissue

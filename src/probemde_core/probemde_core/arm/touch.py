@@ -41,7 +41,7 @@ def batch_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.
 def visiting_order(arms: Sequence[SimulatedArm], camera: PinholeCamera, pixels: np.ndarray, assigned: np.ndarray,
                    order: str, tissue: Tissue | NoBodyCheck, approach: str, transit: str) -> np.ndarray:
     """The order (a permutation of n) in which a batch of pixels (n, 2), sent to ``arms[assigned]``, is probed:
-    ``batch_order`` for 'travel', as asked for 'given' (arm.ordering.ORDERS)."""
+    ``batch_order`` for 'travel', as asked for 'given' (arm.policy.ORDERS)."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     if check_order(order) == "given" or len(px) < 2:
         return np.arange(len(px))
@@ -110,12 +110,11 @@ class ArmTouch:
     ProbeResult is kept in ``results``, in the order probed, with the arm that probed it.
     ``policy`` (arm.policy.ProbePolicy): its ``order`` 'travel' probes a batch arm by arm, each arm's targets in the
     order that moves it least (arm.ordering); 'given' probes them as asked. Rows always come back in the order asked.
-    Its ``approach`` (the standoff needs a depth map from ``see``) and ``transit``: see arm.policy. ``tissue`` is what the controllers check the tube bodies against (see ``probe``); ``see(depth_m, std_m)``
-    sets it to the surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do;
-    until then the sensor refuses to probe, unless built with ``tissue`` (a Tissue, or NO_BODY_CHECK on purpose).
-    The policy's ``stop_depths``: a safety stop gives the asked pixel and the z its nominal tip stopped at (the surface lies
-    deeper) instead of a NaN row. ``rays_as_sent``: take each pixel as an arm driver reads it from
-    /probemde/probe_targets, its float32 ray (``sparse.targets_as_sent``), as the benchmark does to probe what the
+    Its ``approach`` (the standoff needs a depth map from ``see``) and ``transit``: see arm.policy. ``tissue`` is
+    what the controllers check the tube bodies against (see ``probe``); ``see(depth_m, std_m)`` sets it to the
+    surface of a (predicted) depth map before each batch, as the benchmark and the arm driver do; until then the
+    sensor refuses to probe, unless built with ``tissue`` (a Tissue, or NO_BODY_CHECK on purpose).
+    ``rays_as_sent``: take each pixel as an arm driver reads it from /probemde/probe_targets, its float32 ray (``sparse.targets_as_sent``), as the benchmark does to probe what the
     live session probes. A contact comes back as the MDE server and the planner read it from the float32
     /probemde/measurements cloud (``sparse.contacts_on_grid``).
     """
@@ -190,6 +189,4 @@ class ArmTouch:
             contact = measured_contact(res, self.camera)
             if contact is not None:
                 out[i] = contact
-            elif self.policy.stop_depths and res.status == "safety_stop" and len(res.commanded_tip_m):
-                out[i] = (px[i, 0], px[i, 1], float(res.commanded_tip_m[-1][2]))   # the surface lies deeper
         return out

@@ -25,11 +25,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from . import STAGES
 from ..validation import check_int, shown
-
-#: Encoder stages a network may have: the paper's three, or four (beyond the paper: a network at twice the
-#: resolution whose receptive field covers as much of the image as the three-stage one's)
-STAGES = (3, 4)
 
 #: Range the log-variance head's output is clamped to: ln-depth std from 0.03 % to 740 %.
 LOG_VARIANCE_RANGE = (-16.0, 4.0)

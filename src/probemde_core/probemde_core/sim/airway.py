@@ -19,7 +19,7 @@ import torch
 from .airway_field import FieldParams, field_components, field_sdf, pack_field
 from ..camera import DEFAULT_FOV_DEG, PinholeCamera
 from ..errors import SceneError
-from .airway_render import render_views
+from .airway_render import render_views as _render_views
 from .frame import Frame
 from .scene import scene_source
 from ..validation import MAX_SEED, check_int, shown
@@ -242,7 +242,12 @@ class AirwayScene:
 
     def render(self, width: int, height: int) -> Frame:
         """The endoscope frame (rgb, depth in metres with NaN where invalid, camera) at width x height."""
-        return render_views([self], width, height)[0]
+        return _render_views([self], width, height)[0]
+
+    @classmethod
+    def render_views(cls, views: list["AirwayScene"], width: int, height: int) -> list[Frame]:
+        """Several camera views of one airway in a single batched trace (same geometry, other poses)."""
+        return _render_views(views, width, height)
 
     @property
     def seed(self) -> int:

@@ -9,7 +9,7 @@ the right source. Descriptions without a ``kind`` (recorded before there were se
 from __future__ import annotations
 
 import json
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, Sequence, runtime_checkable
 
 from ..camera import DEFAULT_FOV_DEG, PinholeCamera
 from ..errors import SceneError
@@ -20,7 +20,7 @@ from .frame import Frame
 DEFAULT_SCENE_KIND = "airway"
 
 __all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "make_scene",
-           "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "Frame"]
+           "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "render_views", "Frame"]
 
 
 @runtime_checkable
@@ -101,6 +101,18 @@ def scene_from_json(text: str) -> Scene:
 def scene_to_json(scene: Scene) -> str:
     """The compact JSON of a scene's description (what ``/probemde/scene`` carries)."""
     return json.dumps(scene.to_dict(), separators=(",", ":"))
+
+
+def render_views(scenes: Sequence[Scene], width: int, height: int) -> list[Frame]:
+    """Frames of several views of one anatomy at width x height, each carrying its scene: the source's own batched
+    renderer where it offers one (an optional ``render_views`` classmethod), else one ``render`` each."""
+    scenes = list(scenes)
+    batched = getattr(type(scenes[0]), "render_views", None) if scenes else None
+    frames = batched(scenes, int(width), int(height)) if batched is not None else \
+        [s.render(int(width), int(height)) for s in scenes]
+    for frame, scene in zip(frames, scenes):
+        frame.scene = scene
+    return frames
 
 
 def render_frame(scene: Scene, width: int, height: int) -> Frame:

@@ -6,7 +6,7 @@ from typing import Any
 
 from ..config import load_yaml
 from ..errors import ProbeMDEError
-from ..model.unet import STAGES
+from ..model import STAGES
 from ..precision import PRECISIONS
 
 

@@ -13,8 +13,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..model.map_sanity import MapSanity
-from ..validation import (INT64_MAX, MAX_IMAGE_SIDE, MAX_MEASUREMENT_DEPTH_M, MAX_SEED, check_float, check_int,
-                          shown)
+from ..validation import INT64_MAX, MAX_IMAGE_SIDE, MAX_SEED, check_float, check_int, shown
 
 # ----------------------------------------------------------------------------- topics
 

@@ -56,15 +56,11 @@ def planner_option(text: str) -> tuple[str, str, object]:
 #: the options that act with --probe arm only, and their defaults (a changed one without it is an error)
 #: the arm flags' defaults: the probing policy's (arm.policy.ProbePolicy), the predicted reach mask and both arms
 ARM_DEFAULTS = {"arm_mask": "predicted", "arm_margin_std": DEFAULT_POLICY.reach_margin_std,
-                "arm_stop_depths": DEFAULT_POLICY.stop_depths, "arm_order": DEFAULT_POLICY.order,
+                "arm_order": DEFAULT_POLICY.order,
                 "arm_approach": DEFAULT_POLICY.approach, "arm_transit": DEFAULT_POLICY.transit, "arms": "both"}
 
 
 def register(subparsers) -> None:
-    from probemde_core.sensing import touch_sensor_names
-    from probemde_core.sim.scene import DEFAULT_SCENE_KIND, scene_kinds
-
-    strategies = _known_strategies()
     p = subparsers.add_parser("benchmark", help="the simulated Table I benchmark of every probe strategy",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", metavar="DIR", type=Path, default=None,
@@ -82,8 +78,10 @@ def register(subparsers) -> None:
                    help="probe iterations per strategy (default 5, as in the paper)")
     p.add_argument("--per-iteration", metavar="K", type=positive_int, default=5,
                    help="probe points added per iteration (default 5, as in the paper)")
-    p.add_argument("--strategies", metavar="LIST", type=_strategies, default=list(strategies),
-                   help=f"comma-separated strategies (default all: {','.join(strategies)})")
+    p.add_argument("--strategies", metavar="LIST", type=_strategies, default=None,
+                   help="comma-separated strategies (default all: no_sparse and every planner, the paper's random, "
+                        "greedy_variance, stein_variance, greedy_gradient and probemde, the coverage designs "
+                        "spaced_random and farthest_point, lookahead, and a --plugin module's)")
     p.add_argument("--planner-option", metavar="S.OPT=VALUE", type=planner_option, action="append", default=[],
                    help="set a planner option, e.g. probemde.step_size=0.02 (repeatable; VALUE parsed as JSON)")
     p.add_argument("--generator-seed", metavar="N", type=seed, default=0,
@@ -105,16 +103,16 @@ def register(subparsers) -> None:
                         "probes, probes marked) for one scene as a PNG")
     p.add_argument("--figure-seed", metavar="S", type=seed, default=None,
                    help="scene seed of --figure (default: the first benchmark seed; must be in the split)")
-    p.add_argument("--figure-strategy", choices=strategies[1:], default="probemde",
+    p.add_argument("--figure-strategy", metavar="NAME", default="probemde",
                    help="strategy shown in --figure (default probemde)")
     p.add_argument("--plots", metavar="DIR", type=Path, default=None,
                    help="write metrics_vs_probes.png, planning_time.png, calibration.png (observed vs "
                         "nominal coverage of the ensemble std) and, with --probe arm, metrics_vs_seconds.png (error "
                         "against simulated probing time) into DIR")
-    p.add_argument("--scene-kind", choices=scene_kinds(), default=DEFAULT_SCENE_KIND,
-                   help=f"scene source the seeds are drawn from (default {DEFAULT_SCENE_KIND}: the procedural airway; "
+    p.add_argument("--scene-kind", metavar="KIND", default="airway",
+                   help="scene source the seeds are drawn from (default airway: the procedural airway; "
                         "a --plugin module may add its own)")
-    p.add_argument("--probe", choices=touch_sensor_names(), default="gt",
+    p.add_argument("--probe", metavar="SENSOR", default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
                         "failed probes count as attempts, not contacts; the arm-touch ensemble, standard_noise, and "
@@ -126,9 +124,6 @@ def register(subparsers) -> None:
     p.add_argument("--arm-margin-std", metavar="K", type=non_negative_float, default=ARM_DEFAULTS["arm_margin_std"],
                    help="with --probe arm and the predicted mask: keep only pixels an arm also reaches in the "
                         "predicted depth made K predicted standard deviations shallower (default 0: the mean alone)")
-    p.add_argument("--arm-stop-depths", action="store_true",
-                   help="with --probe arm: a probe that ends in a safety stop gives the depth its tip stopped at as "
-                        "a touch (the surface lies at least that deep; an experiment: counted as a contact)")
     p.add_argument("--arm-order", choices=ORDERS, default=ARM_DEFAULTS["arm_order"],
                    help="with --probe arm: probe each batch in the order that moves the arms least (default) or "
                         "in the planner's order; the simulated probing seconds are reported")
@@ -168,14 +163,16 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights, load_rgb_only
     from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
     from probemde_core.planning import with_arm_touch_options
-    from probemde_core.sensing import make_touch_sensor
+    from probemde_core.sensing import make_touch_sensor, touch_sensor_class
+    from probemde_core.sim.scene import scene_class
 
     if args.seeds is None:
         lo, hi = split_seed_ranges()[args.split]
         args.seeds = (lo, min(lo + 50, hi))
     seeds = list(range(*args.seeds))
     bm.check_seeds(seeds, args.split)
-    strategies = bm.resolve_strategies(args.strategies)
+    strategies = bm.resolve_strategies(bm.strategy_names() if args.strategies is None else args.strategies)
+    touch_sensor_class(args.probe), scene_class(args.scene_kind)      # a name nothing registered: one line, now
     if args.figure_seed is not None:
         bm.check_seeds([args.figure_seed], args.split)
     if args.figure is not None and args.figure_strategy not in strategies:
@@ -214,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
         from probemde_core.arm.arm_config import arm_selection, load_arm_configs
 
         policy = ProbePolicy(order=args.arm_order, approach=args.arm_approach, transit=args.arm_transit,
-                             reach_margin_std=args.arm_margin_std, stop_depths=args.arm_stop_depths)
+                             reach_margin_std=args.arm_margin_std)
         sensor_options = dict(cfg=load_arm_configs(arm_selection(args.arms)), mask_from=args.arm_mask, policy=policy)
     world = make_touch_sensor(args.probe, seed=args.generator_seed, scene_kind=args.scene_kind, **sensor_options)
     result = bm.run_benchmark(
@@ -225,8 +222,7 @@ def run(args: argparse.Namespace) -> int:
                       **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arm_approach": args.arm_approach, "arms": args.arms,
                                                "arm_transit": args.arm_transit,
-                                               "arm_margin_std": args.arm_margin_std,
-                                               "arm_stop_depths": args.arm_stop_depths}
+                                               "arm_margin_std": args.arm_margin_std}
                                               if args.probe == "arm" else {})},
         world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain, jobs=args.jobs)
     doc = result.to_json()

@@ -36,6 +36,8 @@ def register(sub) -> None:
                     "safety.max_body_penetration_m, less body_margin_m, into the surface the camera sees.")
     p.add_argument("--seed", type=seed, required=True, help="scene seed")
     p.add_argument("--view", type=view_index, default=0, help="camera view index within the scene (default: 0)")
+    p.add_argument("--kind", default="airway", metavar="KIND",
+                   help="scene source the seed is drawn from (default airway; a --plugin module may add its own)")
     p.add_argument("--pixels", type=pixel, nargs="+", required=True, metavar="U,V",
                    help="pixels to probe as column,row of the --resolution image, e.g. 64,80 70.5,40")
     p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.sim.scene import make_scene
 
     width, height = args.resolution
-    scene = make_scene(args.seed, args.view)
+    scene = make_scene(args.seed, args.view, kind=args.kind)
     camera = scene.camera(width, height)          # the intrinsics render_frame(scene, width, height) uses
     outside = [f"{u:g},{v:g}" for u, v in args.pixels if not camera.contains(np.array([[u, v]]))[0]]
     if outside:

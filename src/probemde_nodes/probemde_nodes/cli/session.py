@@ -12,6 +12,14 @@ from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
 from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
 
 
+def _strategy(name: str) -> str:
+    """A registered planner's name (the registry is imported only when --strategy is given)."""
+    from probemde_core.planning import planner_names
+    if name not in planner_names():
+        raise argparse.ArgumentTypeError(f"unknown strategy '{name}' (choose from {', '.join(planner_names())})")
+    return name
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "session", help="run a closed-loop probing session over ROS 2",
@@ -28,8 +36,10 @@ def register(sub) -> None:
     p.add_argument("--scene-kind", default="airway", metavar="KIND",
                    help="scene source of the simulated camera (default airway: the procedural airway; a --plugin "
                         "module may add its own)")
-    from probemde_core.planning import planner_names
-    p.add_argument("--strategy", choices=planner_names(), default="probemde", help="point-selection strategy")
+    p.add_argument("--strategy", type=_strategy, default="probemde", metavar="NAME",
+                   help="point-selection strategy: a planner's name (default probemde; the others: random, "
+                        "spaced_random, farthest_point, greedy_variance, stein_variance, greedy_gradient, lookahead, "
+                        "and a --plugin module's)")
     p.add_argument("--iterations", type=non_negative_int, default=5, help="probing iterations (default: 5)")
     p.add_argument("--per-iteration", type=positive_int, default=5, help="probes per iteration (default: 5)")
     p.add_argument("--epsilon", type=non_negative_float, default=0.0,

@@ -28,7 +28,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 
-from probemde_core.wire.contract import MAX_MEASUREMENT_DEPTH_M, MDE_SERVER, TOPICS, ServerStatus
+from probemde_core.validation import MAX_MEASUREMENT_DEPTH_M
+from probemde_core.wire.contract import MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.model.map_sanity import MapSanity, MapSanityLimits, map_sanity
 from probemde_core.model.sparse import contacts_on_grid
