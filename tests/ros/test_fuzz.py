@@ -205,7 +205,7 @@ def test_malformed_messages_at_every_node_kill_nothing_and_depth_keeps_flowing(t
 def test_the_session_monitor_keeps_out_of_range_statuses_out_of_its_record():
     """What session.json reports of the arm, planner and server comes from the monitor's record: an injected status
     with simulated_s=-1 (issue 36), NaN or a count beyond int64 is dropped; a valid one after it is taken."""
-    from probemde_nodes.session import SessionMonitor
+    from probemde_nodes.session_runner import SessionMonitor
 
     isolate_domain()
     rclpy.init()

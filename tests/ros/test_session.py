@@ -238,7 +238,7 @@ def test_a_node_dying_under_keep_alive_is_reported_with_a_non_zero_exit(tmp_path
 
 
 def test_the_recorder_starts_before_the_composed_nodes_and_isolated_nodes_start_in_waves():
-    from probemde_nodes.session import start_order
+    from probemde_nodes.session_runner import start_order
 
     wanted = ["session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver", "foxglove_view"]
     assert start_order(wanted, isolate=False) == [

@@ -51,6 +51,8 @@ class Scene(Protocol):
 
 
 _SOURCES: dict[str, type] = {}
+#: what a scene source must define (its seed and view are properties)
+_REQUIRED = ("from_seed", "from_dict", "to_dict", "camera", "render", "signed_distance")
 
 
 def scene_source(cls: type) -> type:
@@ -58,6 +60,9 @@ def scene_source(cls: type) -> type:
     kind = getattr(cls, "kind", None)
     if not isinstance(kind, str) or not kind:
         raise TypeError(f"scene source {cls.__name__} needs a non-empty str 'kind'")
+    missing = [m for m in _REQUIRED if not callable(getattr(cls, m, None))]
+    if missing:
+        raise TypeError(f"scene source {cls.__name__} lacks {', '.join(missing)} (sim.scene.Scene)")
     known = _SOURCES.get(kind)
     if known is not None and known is not cls and known.__qualname__ != cls.__qualname__:
         raise TypeError(f"scene kind '{kind}' is taken by {known.__module__}.{known.__qualname__}")

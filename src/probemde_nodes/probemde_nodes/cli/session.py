@@ -155,7 +155,7 @@ def check_held_out(seed: int) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         check_held_out(args.seed)
-    from probemde_nodes.session import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
+    from probemde_nodes.session_runner import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
     from probemde_core.evaluation.benchmark_figures import plot_scene_figure
     from probemde_core.config import demo_seeds
