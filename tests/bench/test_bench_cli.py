@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs"
 
 #: The tools (docs/BENCHMARKS.md, "Studies that left main", for the scripts that answered their question and left).
-TOOLS = ["arm", "arm_driver_latency", "bag_flush", "block", "body_limit", "compare_runs", "killed_session",
+TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "block", "body_limit", "compare_runs", "killed_session",
          "live_camera", "live_view_load", "planning_step", "planning_time", "power", "reach_mask_time", "render",
          "startup", "touch_clusters", "touch_monotone", "touch_noise", "upsample"]
 #: Modules the tools import, not run by themselves.
@@ -146,6 +146,22 @@ def test_bag_flush_ends_a_chunk_at_every_interval_of_log_time(monkeypatch, capsy
     # flushed at 0.5, 1.0 and 1.5 s: four chunks
     assert re.search(r"^flushed every 0.5 s: [\d.]+ MB in 4 chunks", out, re.M), out
     assert math.isfinite(float(re.search(r"cost: ([+-][\d.]+) % file size", out).group(1)))
+
+
+def test_bag_writer_loss_bounds_ours_by_the_interval_and_rosbags_by_its_chunk_size(monkeypatch, capsys, tmp_path):
+    bag = tmp_path / "session.mcap"
+    with BagWriter(bag) as writer:                       # 20 small messages 0.1 s apart: 0.0 ... 1.9 s of log time
+        for k in range(20):
+            writer.add_message("/chatter", "std_msgs/msg/String", _cdr_string(f"message {k}"),
+                               1_000_000_000 + k * 100_000_000)
+    code, out = run_tool("bag_writer_loss", [str(bag), "--interval", "0.5"], monkeypatch, capsys)
+    assert code == 0, out
+    # rosbags closes a chunk at 1 MiB: 20 short strings never fill one, so a kill loses all logged so far
+    assert "rosbags' rosbag2 Writer (MCAP): a kill loses median 0.95 s, at most 1.90 s of messages; nothing reaches " \
+           "the disk before the bag is closed" in out, out
+    # ours flushes at 0.5, 1.0, 1.5 s: a kill just before a flush loses the 0.4 s since the last one
+    assert "ours, flushed every 0.5 s: a kill loses median 0.20 s, at most 0.40 s of messages; the first 5 " \
+           "messages' kills leave nothing on disk" in out, out
 
 
 def test_touch_noise_writes_a_config_the_trainer_reads(monkeypatch, capsys, tmp_path):
