@@ -1,4 +1,4 @@
-"""The simulated arms as a touch sensor (the ``world.Toucher`` the benchmark's ``--probe arm`` mode and the
+"""The simulated arms as a touch sensor (the ``sensing.touch_sensor.Toucher`` the benchmark's ``--probe arm`` mode and the
 sessions use): each pixel sent to an arm that reaches it, batches visited in the order that moves the arms
 least, one ``probe_target`` per pixel."""
 from __future__ import annotations
@@ -99,7 +99,7 @@ def measured_contact(result: ProbeResult | None, camera: PinholeCamera) -> np.nd
 
 class ArmTouch:
     """The simulated arms as a touch sensor: ``touch(pixels (n, 2)) -> (n, 3)`` rows (u, v, depth_m), NaN rows
-    on failure -- the ``world.Toucher`` form the benchmark's ``--probe arm`` mode uses.
+    on failure -- the ``sensing.touch_sensor.Toucher`` form the benchmark's ``--probe arm`` mode uses.
 
     Built from (scene, camera, arm config(s), rng): ``cfg`` is one ArmConfig, a sequence (one SimulatedArm each,
     with its own model errors and tube state, drawn from ``rng`` in order), or None for every arm of the system

@@ -4,7 +4,7 @@ normals and the light at the camera, for the surface points of a sphere trace.
 The textures are band-limited wave noise (sums of random plane waves, with an analytic gradient for the bump
 map), drawn from the scene's ``noise_seed`` with torch's generator so that every scene keeps the look it had in
 the eager torch shader this replaced. Compiled with numba for the same reason as the field (airway_field): eager
-tensor code paid half of a 256x256 frame in dispatch and temporaries. render.py owns the camera response.
+tensor code pays a dispatch per small op. airway_render.py owns the camera response.
 """
 from __future__ import annotations
 
