@@ -17,21 +17,30 @@ from mcap.reader import make_reader
 from probemde_core.wire.bag import BagWriter, bag_info, read_bag
 
 
-def rewrite(src: Path, dst: Path, interval_s: float) -> tuple[int, int, float]:
-    """(bytes, chunks, seconds to write) of ``src`` written to ``dst``, flushed every ``interval_s`` of log time."""
+def write_again(src: Path, dst: Path, interval_s: float) -> list[int]:
+    """Write ``src``'s messages to ``dst`` with our writer, its chunk ended every ``interval_s`` of log time; for each
+    message in order, how many messages were written out (in ended chunks) once it was added."""
     info = bag_info(src)
     messages = list(read_bag(src, info=info))
-    start = time.perf_counter()
+    written_after, out = [], 0
     with BagWriter(dst, flush_interval_s=math.inf) as w:
         for t in info.topics.values():
             w.add_topic(t.name, t.type_name, list(t.qos) or None, definition=t.definition or None,
                         type_hash=t.type_hash)
         last = messages[0].log_time_ns if messages else 0
-        for m in messages:
+        for i, m in enumerate(messages):
             if m.log_time_ns - last >= interval_s * 1e9:
                 w.flush()
-                last = m.log_time_ns
+                out, last = i, m.log_time_ns
             w.add_message(m.topic, m.type_name, m.data, m.log_time_ns)
+            written_after.append(out)
+    return written_after
+
+
+def rewrite(src: Path, dst: Path, interval_s: float) -> tuple[int, int, float]:
+    """(bytes, chunks, seconds to write) of ``src`` written to ``dst``, flushed every ``interval_s`` of log time."""
+    start = time.perf_counter()
+    write_again(src, dst, interval_s)
     seconds = time.perf_counter() - start
     with open(dst, "rb") as fh:
         chunks = len(make_reader(fh).get_summary().chunk_indexes)

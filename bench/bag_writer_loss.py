@@ -9,13 +9,14 @@ message's time as the kill time, the log time of the messages not yet written ou
 from __future__ import annotations
 
 import argparse
-import math
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from probemde_core.wire.bag import BagWriter, bag_info, read_bag
+from probemde_core.wire.bag import bag_info, read_bag
+
+from .bag_flush import write_again
 
 
 def rosbags_written(src: Path, dst: Path) -> list[int]:
@@ -47,25 +48,6 @@ def rosbags_written(src: Path, dst: Path) -> list[int]:
     return written_after
 
 
-def ours_written(src: Path, dst: Path, interval_s: float) -> list[int]:
-    """The same for our writer, its chunk flushed every ``interval_s`` of log time."""
-    info = bag_info(src)
-    messages = list(read_bag(src, info=info))
-    written_after, out = [], 0
-    with BagWriter(dst, flush_interval_s=math.inf) as w:
-        for t in info.topics.values():
-            w.add_topic(t.name, t.type_name, list(t.qos) or None, definition=t.definition or None,
-                        type_hash=t.type_hash)
-        last = messages[0].log_time_ns if messages else 0
-        for i, m in enumerate(messages):
-            if m.log_time_ns - last >= interval_s * 1e9:
-                w.flush()
-                out, last = i, m.log_time_ns
-            w.add_message(m.topic, m.type_name, m.data, m.log_time_ns)
-            written_after.append(out)
-    return written_after
-
-
 def loss_s(log_ns: np.ndarray, written_after: list[int]) -> np.ndarray:
     """Seconds of log time lost by a kill just after each message: from the first message not written out."""
     first_lost = np.minimum(np.asarray(written_after), len(log_ns) - 1)
@@ -82,8 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.bag}: {info.message_count} messages over {info.duration_ns / 1e9:.1f} s")
     with tempfile.TemporaryDirectory() as tmp:
         rows = {"rosbags' rosbag2 Writer (MCAP)": rosbags_written(args.bag, Path(tmp) / "rosbags"),
-                f"ours, flushed every {args.interval:g} s": ours_written(args.bag, Path(tmp) / "ours.mcap",
-                                                                         args.interval)}
+                f"ours, flushed every {args.interval:g} s": write_again(args.bag, Path(tmp) / "ours.mcap",
+                                                                        args.interval)}
     for name, written in rows.items():
         lost = loss_s(log_ns, written)
         never = int(np.sum(np.asarray(written) == 0))

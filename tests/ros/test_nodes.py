@@ -22,7 +22,7 @@ from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, LATCHED_QOS, PREDICTION_QOS, STREAM_QOS
 
 from helpers import tiny_ensemble
-from rosgraph import Graph, diagnostics_of, isolate_domain, process_running, start_node, stop
+from rosgraph import diagnostics_of, process_running, start_node, stop
 
 RES = 32
 
@@ -30,14 +30,6 @@ RES = 32
 @pytest.fixture(scope="module")
 def weights(tmp_path_factory):
     return tiny_ensemble(tmp_path_factory.mktemp("weights"), (RES, RES))
-
-
-@pytest.fixture()
-def graph():
-    isolate_domain()
-    g = Graph()
-    yield g
-    g.close()
 
 
 def _with_info(got: dict) -> tuple | None:

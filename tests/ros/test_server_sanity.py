@@ -14,19 +14,11 @@ from probemde_nodes import conversions as cv
 from probemde_nodes.node_util import EVENT_QOS, PREDICTION_QOS, STATUS_READER_QOS
 
 from helpers import tiny_ensemble
-from rosgraph import Graph, diagnostics_of, isolate_domain, start_node, stop
+from rosgraph import diagnostics_of, start_node, stop
 
 RES = 32
 #: the server's sanity_max_touch_residual in the test: any prediction with a touch exceeds it
 TINY_LIMIT = 1e-6
-
-
-@pytest.fixture()
-def graph():
-    isolate_domain()
-    g = Graph()
-    yield g
-    g.close()
 
 
 def test_the_server_publishes_the_map_sanity_figure_and_warns_beyond_its_limit(graph, tmp_path):

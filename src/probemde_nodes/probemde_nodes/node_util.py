@@ -115,6 +115,20 @@ def declare_arm_configs(node: Node, purpose: str) -> list[str]:
                         f"arm parameter files in config/, one per arm: {purpose}"))
 
 
+def declare_sanity_limits(node: Node, prefix: str, what: str, consequence: str) -> dict[str, float]:
+    """The two map-sanity limits (model.map_sanity.MapSanityLimits) as parameters ``<prefix>max_touch_residual`` and
+    ``<prefix>max_u_ratio``: keyword arguments of MapSanityLimits or TissueMapLimits. ``what`` names the map, and
+    ``consequence`` says what happens to one beyond a limit."""
+    from probemde_core.model.map_sanity import MapSanityLimits
+
+    d = MapSanityLimits()
+    return {"max_touch_residual": declare(node, f"{prefix}max_touch_residual", d.max_touch_residual,
+                                          f"{what} whose median |ln predicted - ln touched depth| over its touched "
+                                          f"pixels exceeds this {consequence}", (1e-6, 1e3)),
+            "max_u_ratio": declare(node, f"{prefix}max_u_ratio", d.max_u_ratio, f"{what} whose U_total exceeds this "
+                                   f"times that of the same image without touches {consequence}", (1e-6, 1e12))}
+
+
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 

@@ -52,7 +52,7 @@ from probemde_core.streams import run_generator
 from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
     stamp_ns, status_message, status_records
 from ..node_util import ERROR, OK, STATUS_READER_QOS, WARN, Diagnostics, Throttled, camera_reader_qos, declare, \
-    declare_arm_configs, run_node, topic_qos
+    declare_arm_configs, declare_sanity_limits, run_node, topic_qos
 
 #: outcomes of targets that were never probed: refused (no valid map, or too many), cancelled (stop, newer batch)
 REFUSED, CANCELLED = "refused", "cancelled"
@@ -113,12 +113,7 @@ class ArmDriver(Node):
             max_age_s=declare(self, "map_max_age_s", d.max_age_s, "how far a tissue map's stamp may lie from its "
                               "targets' [s]; also how long targets wait for the prediction they were planned from",
                               (0.1, 3600.0)),
-            max_touch_residual=declare(self, "map_max_touch_residual", d.max_touch_residual, "a map whose MDE server "
-                                       "status gives a median |ln predicted - ln touched depth| over its touched "
-                                       "pixels above this is refused", (1e-6, 1e3)),
-            max_u_ratio=declare(self, "map_max_u_ratio", d.max_u_ratio, "a map whose MDE server status gives a "
-                                "U_total above this times that of the same image without touches is refused",
-                                (1e-6, 1e12)))
+            **declare_sanity_limits(self, "map_", "a map", "(in its MDE server's status) is refused"))
         self.cfgs = load_arm_configs(configs)
         self.arms = tuple(SimulatedArm(c, self.rng) for c in self.cfgs)   # own model errors and tube state each
         self.scene = None

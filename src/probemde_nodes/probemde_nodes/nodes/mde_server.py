@@ -39,7 +39,7 @@ from probemde_core.model.upsample import guided_upsample
 from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
                            stamp_ns, status_message)
 from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, Throttled, camera_reader_qos, declare,
-                         run_node, topic_qos)
+                         declare_sanity_limits, run_node, topic_qos)
 
 #: no camera image for this long: /diagnostics warns
 STALE_CAMERA_S = 3.0
@@ -61,14 +61,8 @@ class MDEServer(Node):
         self.first_readers = {n.strip() for n in readers.split(",") if n.strip()}
         self.first_image_s = None                 # monotonic time of the first image (bounds the wait)
         self.published = False
-        d = MapSanityLimits()
-        self.sanity_limits = MapSanityLimits(
-            max_touch_residual=declare(self, "sanity_max_touch_residual", d.max_touch_residual, "a prediction whose "
-                                       "median |ln predicted - ln touched depth| over its touched pixels exceeds this "
-                                       "is warned about on /diagnostics", (1e-6, 1e3)),
-            max_u_ratio=declare(self, "sanity_max_u_ratio", d.max_u_ratio, "a prediction whose U_total exceeds this "
-                                "times that of the same image without touches is warned about on /diagnostics",
-                                (1e-6, 1e12)))
+        self.sanity_limits = MapSanityLimits(**declare_sanity_limits(
+            self, "sanity_", "a prediction", "is warned about on /diagnostics"))
         self.ensemble = Ensemble.load(weights or None, device=device)
         self.camera = None
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
