@@ -17,11 +17,11 @@ from statistics import NormalDist
 
 import numpy as np
 
-from bench.compare_runs import end_values
+from probemde_core.evaluation.paired_runs import end_values
 
 
 def final_metric(doc: dict, strategy: str, metric: str) -> np.ndarray:
-    """Per-scene ``metric`` after the last iteration of ``strategy`` (compare_runs.end_values, with a clear exit)."""
+    """Per-scene ``metric`` after the last iteration of ``strategy`` (paired_runs.end_values, with a clear exit)."""
     try:
         return end_values(doc, strategy, metric)
     except KeyError as exc:

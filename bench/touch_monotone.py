@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.compare_runs import paired
 from probemde_core.errors import ProbeMDEError
+from probemde_core.evaluation.paired_runs import paired
 
 METRICS = (("abs_rel", "AbsRel", 1.0, "{:.4f}", "{:+.4f}"), ("rmse", "RMSE [mm]", 1e3, "{:.2f}", "{:+.2f}"))
 

@@ -74,7 +74,7 @@ sensor:
   tare_samples: 20                 # samples averaged at home, in free space, to tare the baseline
   # Calibrated depth offset, subtracted from every sensed depth (the sensed point moves back along its camera
   # ray): the tissue gives way by indentation_m before contact registers, so raw touches read deep. Calibrated
-  # on training scenes, whose geometry is known as a phantom's would be: python -m bench.touch_noise (the median
+  # on training scenes, whose geometry is known as a phantom's would be: probemde calibrate (the median
   # error of raw touches).
   depth_offset_m: 0.00041          # calibrated 2026-12-20: +0.406 mm (265 contacts, training scenes 0-19)
 

@@ -2,7 +2,7 @@
 # ground truth at the pixel it re-projects to, after the sensor's depth offset (0.410 mm, config/arm.yaml).
 # `probemde train` adds noise drawn from it to the touched depths of training sparse sets
 # (profile key training.touch_noise; docs/MODEL_CARD.md).
-# Written by: python -m bench.touch_noise --scenes 20 --probes 15 --resolution 64 --write config/touch_noise.yaml
+# Written by: probemde calibrate --scenes 20 --probes 15 --resolution 64 --write config/touch_noise.yaml
 # on 2026-12-20, x86_64 CPU, from 265 contacts of 300 probes on training scenes (every arm, body check and standoff).
 bias_m: -0.0000036            # median error left after the offset
 std_m: 0.0002314             # robust spread (1.4826 MAD): calibration, curvature, encoders

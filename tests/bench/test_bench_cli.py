@@ -1,6 +1,6 @@
 """bench/ holds only its maintained tools, each answers `python -m bench.<name> --help` with the options its
 docstring lists, and the cheap ones run: on committed data they reproduce the figures docs/RESULTS.md quotes
-(the pre-registered block, the body limit, the touches-never-hurt table), on hand-built inputs known answers."""
+(the body limit, the touches-never-hurt table), on hand-built inputs known answers."""
 import json
 import math
 import re
@@ -19,9 +19,10 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs"
 
 #: The tools (docs/BENCHMARKS.md, "Studies that left main", for the scripts that answered their question and left).
-TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "block", "body_limit", "compare_runs", "killed_session",
-         "live_camera", "live_view_load", "planning_step", "planning_time", "power", "reach_mask_time", "render",
-         "startup", "touch_clusters", "touch_monotone", "touch_noise", "upsample"]
+#: The calibration, the block runner and the run comparison are `probemde` commands (tests/cli/test_cli_tools.py).
+TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "killed_session", "live_camera",
+         "live_view_load", "planning_step", "planning_time", "power", "reach_mask_time", "render", "startup",
+         "touch_clusters", "touch_monotone", "upsample"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.
@@ -83,18 +84,6 @@ def test_a_tool_starts_from_the_repository_root_as_its_docstring_says():
     done = subprocess.run([sys.executable, "-m", "bench.startup", "--help"], cwd=ROOT, capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.startswith("usage:") and "--modes" in done.stdout, done.stderr
-
-
-def test_block_report_reproduces_the_pre_registered_block_from_its_committed_chunks(monkeypatch, capsys):
-    code, out = run_tool("block", ["report", str(RUNS / "block470"), "--planner", "lookahead",
-                                   "--baselines", "spaced_random,farthest_point"], monkeypatch, capsys)
-    assert code == 0
-    assert "470 scenes (200880–201349)" in out
-    # docs/RESULTS.md, "Do touches help?" and "Does uncertainty choose better touches?"
-    assert "| spaced_random | 0.0701 | 0.0683 | -0.0017 ± 0.0012 | 0.00608 | 0.00193 | -2.5 % |" in out
-    assert "| farthest_point | 0.0694 | 0.0683 | -0.0011 ± 0.0011 | 0.0448 | 0.367 | -1.6 % |" in out
-    assert "| spaced_random | 0.1270 | 0.0701 | -37.4 ± 2.3 % | 2.925 → 2.176 | 35.9 | 23.5 | 261.0 |" in out
-    assert "| lookahead | 0.1270 | 0.0683 | -38.5 ± 2.4 % | 2.925 → 2.206 | 37.4 | 22.8 | 267.9 |" in out
 
 
 def test_body_limit_report_reproduces_the_shipped_margins_row_from_the_committed_runs(monkeypatch, capsys):
@@ -162,17 +151,3 @@ def test_bag_writer_loss_bounds_ours_by_the_interval_and_rosbags_by_its_chunk_si
     # ours flushes at 0.5, 1.0, 1.5 s: a kill just before a flush loses the 0.4 s since the last one
     assert "ours, flushed every 0.5 s: a kill loses median 0.20 s, at most 0.40 s of messages; the first 5 " \
            "messages' kills leave nothing on disk" in out, out
-
-
-def test_touch_noise_writes_a_config_the_trainer_reads(monkeypatch, capsys, tmp_path):
-    from probemde_core.training.profile import load_touch_noise
-    path = tmp_path / "touch_noise.yaml"
-    code, out = run_tool("touch_noise", ["--scenes", "1", "--probes", "4", "--resolution", "16", "--write", str(path)],
-                         monkeypatch, capsys)
-    assert code == 0, out
-    contacts = int(re.search(r"^(\d+) contacts of 4 probes on 1 training scenes at 16x16$", out, re.M).group(1))
-    assert 1 <= contacts <= 4
-    model = load_touch_noise(str(path))                  # what `probemde train --touch-noise` loads
-    bias_mm = float(re.search(r"after the configured offset: bias ([+-][\d.]+) mm", out).group(1))
-    assert model["bias_m"] * 1e3 == pytest.approx(bias_mm, abs=5e-4) and model["std_m"] >= 0
-    assert "# Written by: python -m bench.touch_noise --scenes 1 --probes 4 --resolution 16" in path.read_text()

@@ -11,6 +11,9 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from omegaconf import OmegaConf
+from omegaconf import errors as oc_errors
+
 from ..config import config_dir, load_yaml
 from ..errors import ProbeMDEError
 
@@ -153,7 +156,8 @@ class ArmConfig:
 
     def replace(self, **sections: Any) -> "ArmConfig":
         """A copy with whole sections or dotted fields replaced, e.g. replace(**{'sensor.noise_std_pf': 0.1})."""
-        return arm_config_from_dict(_merge(to_dict(self), sections), source=self.source + " (modified)")
+        return arm_config_from_dict(_apply_overrides(to_dict(self), sections, self.source),
+                                    source=self.source + " (modified)")
 
 
 #: top-level string keys of an arm config besides its sections
@@ -281,34 +285,23 @@ def resolve_arm_yaml(name: str, directory: Path | None = None, _chain: tuple[str
 
 
 def _apply_overrides(base: dict[str, Any], overrides: dict[str, Any], where: str) -> dict[str, Any]:
-    """A copy of ``base`` with each dotted key replaced; an unknown key is a ProbeMDEError naming it."""
-    out = _deep_copy(base)
+    """A copy of ``base`` with each dotted key replaced (OmegaConf in struct mode: a key the base lacks is a
+    ProbeMDEError naming it); a section given as a mapping is merged field by field."""
+    out = OmegaConf.create(base)
+    OmegaConf.set_struct(out, True)
     for key, value in overrides.items():
         if not isinstance(key, str) or not key:
             raise ProbeMDEError(f"arm config ({where}): override keys are dotted names, got {key!r}")
-        parts = key.split(".")
-        if parts[0] in ("outer", "inner"):
-            parts = ["tubes", *parts]
-        node: Any = out
-        for i, p in enumerate(parts):
-            if not isinstance(node, dict) or p not in node:
-                raise ProbeMDEError(f"arm config ({where}): override '{key}' names no key of the base config "
-                                    f"('{'.'.join(parts[:i + 1])}' does not exist)")
-            if i < len(parts) - 1:
-                node = node[p]
-        if isinstance(node[parts[-1]], dict):
-            if not isinstance(value, dict):
-                raise ProbeMDEError(f"arm config ({where}): override '{key}' replaces a section; give its "
-                                    "fields as dotted keys instead")
-            nested = {f"{key}.{k}": v for k, v in value.items()}
-            out = _apply_overrides(out, nested, where)
-        else:
-            node[parts[-1]] = value
-    return out
-
-
-def _deep_copy(d: Any) -> Any:
-    return {k: _deep_copy(v) for k, v in d.items()} if isinstance(d, dict) else d
+        path = f"tubes.{key}" if key.split(".")[0] in ("outer", "inner") else key
+        if OmegaConf.is_dict(OmegaConf.select(out, path)) and not isinstance(value, dict):
+            raise ProbeMDEError(f"arm config ({where}): override '{key}' replaces a section; give its "
+                                "fields as dotted keys instead")
+        try:
+            OmegaConf.update(out, path, value, merge=True)
+        except (oc_errors.ConfigKeyError, oc_errors.ConfigAttributeError) as exc:
+            raise ProbeMDEError(f"arm config ({where}): override '{key}' names no key of the base config "
+                                f"('{exc.full_key or key}' does not exist)") from None
+    return OmegaConf.to_container(out, resolve=False)
 
 
 def to_dict(cfg: ArmConfig) -> dict[str, Any]:
@@ -324,23 +317,6 @@ def to_dict(cfg: ArmConfig) -> dict[str, Any]:
     d = plain(cfg)
     d["tubes"] = {"outer": d.pop("outer"), "inner": d.pop("inner")}
     return d
-
-
-def _merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
-    out["tubes"] = {k: dict(v) for k, v in base["tubes"].items()}
-    for key, value in changes.items():
-        parts = key.split(".")
-        if parts[0] in ("outer", "inner"):
-            parts = ["tubes", *parts]
-        node = out
-        for p in parts[:-1]:
-            node = node[p]
-        if isinstance(value, dict) and isinstance(node.get(parts[-1]), dict):
-            node[parts[-1]] = {**node[parts[-1]], **value}
-        else:
-            node[parts[-1]] = value
-    return out
 
 
 def detection_band_m(cfg: ArmConfig) -> tuple[float, float]:

@@ -234,8 +234,8 @@ class BenchmarkResult:
         """{"config", "results", "paired", "timing", "failed_touches", "attempts", "contacts", "outcomes",
         "safety_stops", "body_press", "probing_seconds", "uncertainty", "stops"[, "per_scene"]}; metres, seconds.
         ``per_scene`` has, per strategy, the scenes' metrics (and where measured their uncertainty, U_total, attempts,
-        contacts and simulated probing seconds) after each iteration, for paired comparisons of runs
-        (bench.compare_runs), and where measured each attempt's real tube-body press (``body_press_m``)."""
+        contacts and simulated probing seconds) after each iteration, for paired comparisons of runs (probemde
+        compare), and where measured each attempt's real tube-body press (``body_press_m``)."""
         doc = {"config": self.config, "results": self.results(), "paired": self.paired(),
                "paired_uncertainty_free": self.paired_uncertainty_free(), "timing": self.timing(),
                "failed_touches": self.failed_touches(), "attempts": self.attempts(), "contacts": self.contacts(),

@@ -64,7 +64,7 @@ MIN_TOUCH_DEPTH_M = 1e-4
 
 
 def touch_noise_m(n: int, model: dict | None, rng: np.random.Generator) -> torch.Tensor:
-    """(n,) float32 depth errors (m) of n touches under a touch-noise model (bench.touch_noise's fit; zeros if none):
+    """(n,) float32 depth errors (m) of n touches under a touch-noise model (probemde calibrate's fit; zeros if none):
     bias + N(0, std^2), or with slip_probability a slip, bias + N(0, slip_std^2)."""
     if not model:
         return torch.zeros(n)

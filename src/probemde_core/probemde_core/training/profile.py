@@ -45,7 +45,7 @@ class TrainSettings:
     val_sets_per_image: int = 4
     density: dict = field(default_factory=dict)
     stretch: dict = field(default_factory=dict)      # depth stretch augmentation: probability, range
-    touch_noise: dict = field(default_factory=dict)  # touch-noise model (bench.touch_noise); empty = exact touches
+    touch_noise: dict = field(default_factory=dict)  # touch-noise model (probemde calibrate); empty = exact touches
     precision: str = "fp32"           # training autocast: auto (bf16 where native), fp32 or bf16
     sparse_encoding: str = "linear"   # how depths are written into S (see probemde_core.model.sparse)
     seed: int = 0

@@ -20,7 +20,8 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.plugins import PLUGINS_ENV, load_plugins, plugin_names
 
 #: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
-ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag")
+ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag",
+         "calibrate", "block", "compare")
 _HELPERS = {"common", "__main__"}
 
 

@@ -63,7 +63,7 @@ def register(sub) -> None:
                         "(also the coarser decoder stages and where the touches are) (default: the profile's)")
     p.add_argument("--touch-noise", metavar="YAML", default=None,
                    help="touch-noise model in config/ added to the training touches, e.g. touch_noise.yaml "
-                        "(measured from the arm by python -m bench.touch_noise); 'none' trains on exact touches "
+                        "(measured from the arm by probemde calibrate); 'none' trains on exact touches "
                         "(default: the profile's)")
     p.add_argument("--reach-touches", type=probability, default=None, metavar="P",
                    help="draw this share (0-1) of the training and validation sparse sets among the pixels the "
