@@ -22,7 +22,7 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
     package_data={package_name: ["weights/standard/*", "weights/standard_noise/*", "weights/cpu/*",
-                                 "weights/cpu_si/*", "weights/noise_aware/*"]},
+                                 "weights/cpu_si/*", "weights/noise_aware/*", "sim/meshes/*.ply"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -21,6 +21,7 @@ from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
 from probemde_core.sim.scene import render_frame
 from probemde_core.sim.airway import AirwayScene
+from probemde_core.sim.mesh_scene import MeshScene
 
 RES = 40
 TEST_SEEDS = split_seed_ranges()["test"]
@@ -117,8 +118,8 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
     assert np.mean(np.abs(reported)) < np.mean(raw)      # the offset brings the touches nearer the surface
 
 
-#: probes per arm the safety property test draws: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all):
-#: PROBEMDE_PROPERTY_PROBES=500 python -m pytest tests/core/test_arm_probe.py -k never_breaks
+#: probes per arm the safety property tests draw: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all, and
+#: as many on the branching mesh): PROBEMDE_PROPERTY_PROBES=500 python -m pytest tests/core/test_arm_probe.py -k never_breaks
 PROPERTY_PROBES = int(os.environ.get("PROBEMDE_PROPERTY_PROBES", "10"))
 
 
@@ -164,6 +165,43 @@ def test_direct_transits_between_probes_never_break_the_limits(arm_file, seed, p
             assert contact_signal_pf(rest_sd, cfg.sensor)[0] < 0.5 * cfg.sensor.threshold_pf
         else:
             np.testing.assert_array_equal(arm.pose(), start)                    # nothing moved: still there
+
+
+@pytest.mark.parametrize("arm_file", DEFAULT_ARMS)
+@settings(max_examples=PROPERTY_PROBES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(TEST_SEEDS[0], TEST_SEEDS[0] + 50), view=st.integers(0, 7), u=st.floats(0, 23),
+       v=st.floats(0, 23), arm_seed=st.integers(0, 10_000))
+def test_probe_on_a_branching_mesh_never_breaks_the_limits(arm_file, seed, view, u, v, arm_seed):
+    """The same guarantee inside the shipped branching airway mesh (views along its lumen, bronchi included): the
+    contact model and the body check read the mesh's signed distance."""
+    cfg = _perfect(load_arm_config(arm_file))
+    scene = MeshScene.from_seed(seed, view)
+    arm = SimulatedArm(cfg, np.random.default_rng(arm_seed))
+    _assert_within_limits(probe(scene, scene.camera(24, 24), (u, v), arm=arm, tissue=scene, transit="channel"),
+                          arm, scene)
+
+
+def test_a_perfect_arm_touches_a_mesh_at_its_surface():
+    """On a mesh as on the procedural airway, a contact is felt at the sensor's indentation into the exact surface
+    (within 0.05 mm), and the reported depth is the rendered depth of the ray within the sensor's error."""
+    cfg = load_arm_config().replace(**{"model_error.curvature_rel_std": 0.0, "model_error.base_offset_std_m": 0.0,
+                                       "model_error.base_rotation_std_deg": 0.0, "encoder.rotation_std_rad": 0.0,
+                                       "encoder.translation_std_m": 0.0})
+    contacts = 0
+    for view in range(4):
+        scene = MeshScene.from_seed(TEST_SEEDS[0], view)
+        frame = render_frame(scene, 32, 32)
+        mask = reachability_mask(frame.camera, frame.depth, (cfg,))
+        for px in pick(mask, 2, seed=view) if mask.sum() >= 2 else []:
+            r = probe(scene, frame.camera, px, arm=SimulatedArm(cfg, np.random.default_rng(view)),
+                      tissue=NO_BODY_CHECK, transit="channel")
+            if r.status != "contact":
+                continue
+            contacts += 1
+            sd = float(scene.signed_distance(r.true_contact_m[None])[0])
+            assert abs(-sd - cfg.sensor.indentation_m) < 5e-5
+            assert abs(r.error_m) < 2e-3
+    assert contacts >= 3
 
 
 def _assert_within_limits(r, arm, scene):

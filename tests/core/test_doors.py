@@ -83,5 +83,9 @@ def test_a_scene_source_must_define_the_whole_protocol_and_descriptions_find_the
     desc = airway.to_dict()
     assert desc["kind"] == "airway"
     assert scene_from_dict({k: v for k, v in desc.items() if k != "kind"}).to_dict() == desc   # old: no kind
-    with pytest.raises(SceneError, match="unknown scene kind 'mesh'"):
-        scene_from_dict({**desc, "kind": "mesh"})
+    with pytest.raises(SceneError, match="unknown scene kind 'voxels'"):
+        scene_from_dict({**desc, "kind": "voxels"})
+    with pytest.raises(SceneError, match="takes no option"):                      # a scene spec's options
+        make_scene(100003, kind="airway:somewhere.stl")
+    with pytest.raises(SceneError, match="options are key=value"):
+        make_scene(100003, kind="mesh:somewhere.stl?units")

@@ -17,7 +17,7 @@ from ..camera import DEFAULT_FOV_DEG, PinholeCamera
 from ..config import load_yaml, split_seed_ranges
 from ..errors import DatasetError, ProbeMDEError
 from ..io_utils import ensure_writable_dir
-from ..sim.scene import DEFAULT_SCENE_KIND, make_scene, render_views, scene_class, scene_to_json
+from ..sim.scene import DEFAULT_SCENE_KIND, make_scene, render_views, scene_to_json
 
 Tracker = Callable[[Iterable, int], Iterable]
 
@@ -73,10 +73,12 @@ def _prepare(out: Path, manifest: dict) -> dict:
 
 def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: int,
                      resolution: tuple[int, int], fov_deg: float = DEFAULT_FOV_DEG,
-                     track: Tracker = _no_progress, scene_kind: str = DEFAULT_SCENE_KIND) -> dict:
+                     track: Tracker = _no_progress, scene_kind: str | Sequence[str] = DEFAULT_SCENE_KIND) -> dict:
     """Render ``n_scenes`` scenes of the ``scene_kind`` source x ``views`` camera poses into a dataset at ``out``;
-    return its manifest."""
-    scene_class(scene_kind)                         # an unknown source: one line, before anything is written
+    return its manifest. Several scene specs (e.g. one per airway mesh) take the scenes of each split in turn."""
+    kinds = [scene_kind] if isinstance(scene_kind, str) else list(scene_kind)
+    if not kinds:
+        raise ProbeMDEError("no scene source given")
     if n_scenes <= 0 or views <= 0:
         raise ProbeMDEError(f"--scenes and --views must be positive, got {n_scenes} and {views}")
     if seed < 0:
@@ -84,11 +86,14 @@ def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: in
     out = Path(out)
     width, height = resolution
     seeds = scene_seeds(n_scenes, seed)
+    for kind in kinds:                               # a bad source: one line, before anything is written
+        make_scene(seeds[ds.SPLITS[0]][0], 0, kind=kind, fov_deg=fov_deg)
     jobs = [(split, i, s) for split in ds.SPLITS for i, s in enumerate(seeds[split])]
     manifest = ds.new_manifest(
         "generate", resolution, fov_deg=fov_deg,
         arguments={"scenes": n_scenes, "views": views, "seed": seed, "fov_deg": fov_deg,
-                   **({"scene_kind": scene_kind} if scene_kind != DEFAULT_SCENE_KIND else {})},
+                   **({"scene_kind": kinds[0] if len(kinds) == 1 else kinds} if kinds != [DEFAULT_SCENE_KIND]
+                      else {})},
         scene_seeds=seeds,
     )
     for split, i, _ in jobs:
@@ -99,7 +104,7 @@ def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: in
         todo = [v for v, n in enumerate(names) if not ds.frame_is_complete(out / n)]
         if not todo:
             continue
-        scenes = [make_scene(scene_seed, v, kind=scene_kind, fov_deg=fov_deg) for v in todo]
+        scenes = [make_scene(scene_seed, v, kind=kinds[i % len(kinds)], fov_deg=fov_deg) for v in todo]
         for v, scene, frame in zip(todo, scenes, render_views(scenes, width, height)):
             cam = frame.camera
             ds.write_frame(out / names[v], ds.FrameRecord(

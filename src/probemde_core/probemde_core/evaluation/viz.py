@@ -74,3 +74,38 @@ def scene_preview(frames: Sequence, titles: Sequence[str], path: str | os.PathLi
     axes[1, 0].set_ylabel("ground-truth depth")
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def mesh_path_figure(scenes: Sequence, path: str | os.PathLike, max_points: int = 20000) -> None:
+    """The airway mesh of mesh scenes (a point cloud of its vertices), the lumen's centreline graph and each view's
+    camera with its viewing direction, in three orthogonal projections (millimetres, the mesh's world frame)."""
+    from ..sim.centreline import lumen_graph
+
+    plt = _plt()
+    mesh = scenes[0].airway_mesh
+    vertices = np.asarray(mesh.mesh.vertices) * 1e3
+    pick = np.random.default_rng(0).choice(len(vertices), size=min(max_points, len(vertices)), replace=False)
+    graph = lumen_graph(mesh)
+    nodes = graph.positions * 1e3
+    poses = np.stack([s.camera_to_world for s in scenes])
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.8))
+    for ax, (a, b), names in zip(axes, ((0, 1), (0, 2), (1, 2)), (("x", "y"), ("x", "z"), ("y", "z"))):
+        ax.scatter(vertices[pick, a], vertices[pick, b], s=0.3, c="0.75", lw=0, rasterized=True)
+        child = np.flatnonzero(graph.parent >= 0)
+        for i in child:                                   # the centreline, edge by edge
+            j = graph.parent[i]
+            ax.plot(nodes[[i, j], a], nodes[[i, j], b], c="tab:blue", lw=1.2)
+        bifurcations = graph.degree >= 3
+        ax.scatter(nodes[bifurcations, a], nodes[bifurcations, b], s=18, c="tab:blue", marker="D", zorder=3)
+        pos, fwd = poses[:, :3, 3] * 1e3, poses[:, :3, 2]
+        ax.quiver(pos[:, a], pos[:, b], fwd[:, a], fwd[:, b], color="tab:red", scale=18, width=0.006, zorder=4)
+        for s, p in zip(scenes, pos):
+            ax.annotate(str(s.view), (p[a], p[b]), fontsize=7, color="tab:red", xytext=(3, 3),
+                        textcoords="offset points")
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"{names[0]} [mm]")
+        ax.set_ylabel(f"{names[1]} [mm]")
+    fig.suptitle(f"{len(scenes)} view(s) of {os.path.basename(str(mesh.path))}: mesh (grey), centreline (blue, "
+                 "◆ branches), cameras and their viewing directions (red, numbered by view)", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path)

@@ -9,6 +9,7 @@ import numpy as np
 from .airway_field import PARALLEL_MIN_POINTS, field_components, field_normals, field_sdf, trace_rays
 from .airway_render import render_views
 from .airway import AirwayScene
+from .mesh_scene import MeshScene
 from .shading import pack_shading, shade_hits
 
 
@@ -24,6 +25,9 @@ def compile_kernels() -> float:
     dirs = np.tile([0.0, 0.0, 1.0], (PARALLEL_MIN_POINTS, 1))
     t, _ = trace_rays(scene.field, points, dirs, np.full(PARALLEL_MIN_POINTS, 50.0), 8, 0.8)   # trace alone
     shade_hits(scene.field, pack_shading(scene.params), points, dirs, t)                      # shading alone
+    mesh = MeshScene.from_seed(0)                                       # the mesh's ray cast, shading, distance
+    mesh.render(32, 32)
+    mesh.signed_distance(np.zeros((4, 3)))
     return time.perf_counter() - t0
 
 

@@ -5,9 +5,15 @@ source").
 A scene is one camera view of one anatomy. Its JSON description carries a ``kind`` naming its source, so a
 description published on the graph, stored with a dataset frame or written by ``probemde scene`` is rebuilt by
 the right source. Descriptions without a ``kind`` (recorded before there were several sources) are airways.
+
+Where scenes are drawn from seeds (datasets, benchmarks, the scene publisher), the source is named by a *scene
+spec*: its kind alone (``airway``), or the kind with what it is drawn from and options,
+``KIND:SOURCE?key=value&key=value`` (``mesh:airway.stl?units=mm&frame=LPS``), passed to its ``from_seed`` as
+keywords (``source=...``, ``units=...``).
 """
 from __future__ import annotations
 
+import inspect
 import json
 from typing import Any, ClassVar, Protocol, Sequence, runtime_checkable
 
@@ -19,7 +25,7 @@ from .frame import Frame
 #: the source of descriptions that name none, and of seeds when no kind is asked for
 DEFAULT_SCENE_KIND = "airway"
 
-__all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "make_scene",
+__all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "parse_scene_spec", "make_scene",
            "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "render_views", "Frame"]
 
 
@@ -75,17 +81,43 @@ def scene_kinds() -> list[str]:
     return sorted(_SOURCES, key=lambda k: (k != DEFAULT_SCENE_KIND, k))
 
 
+def parse_scene_spec(spec: str) -> tuple[str, dict[str, str]]:
+    """A scene spec's kind and its keyword options: ``KIND[:SOURCE][?key=value&...]`` -> (KIND, {"source": SOURCE,
+    key: value, ...})."""
+    if not isinstance(spec, str) or not spec:
+        raise SceneError(f"a scene spec is a kind such as '{DEFAULT_SCENE_KIND}' or KIND:SOURCE, got {shown(spec)}")
+    kind, _, rest = spec.partition(":")
+    source, _, query = rest.partition("?") if rest else ("", "", spec.partition("?")[2])
+    kind = kind.partition("?")[0]
+    options = {"source": source} if source else {}
+    for item in filter(None, query.split("&")):
+        key, eq, value = item.partition("=")
+        if not eq or not key.isidentifier() or key == "source":
+            raise SceneError(f"scene spec {shown(spec)}: options are key=value pairs after '?', got {shown(item)}")
+        options[key] = value
+    return kind, options
+
+
 def scene_class(kind: str) -> type:
-    """The source registered under ``kind``; SceneError naming the known ones otherwise."""
+    """The source registered under ``kind`` (a kind or a scene spec); SceneError naming the known ones otherwise."""
+    name = parse_scene_spec(kind)[0] if isinstance(kind, str) and kind else kind
     try:
-        return _SOURCES[kind]
+        return _SOURCES[name]
     except (KeyError, TypeError):
-        raise SceneError(f"unknown scene kind {shown(kind)}; known: {', '.join(scene_kinds())}") from None
+        raise SceneError(f"unknown scene kind {shown(name)}; known: {', '.join(scene_kinds())}") from None
 
 
 def make_scene(seed: int, view: int = 0, kind: str = DEFAULT_SCENE_KIND, fov_deg: float = DEFAULT_FOV_DEG) -> Scene:
-    """The scene a source draws from ``seed`` (view ``view``)."""
-    return scene_class(kind).from_seed(seed, view, fov_deg=fov_deg)
+    """The scene a source draws from ``seed`` (view ``view``); ``kind`` is a scene spec (its options go to the
+    source's ``from_seed``)."""
+    name, options = parse_scene_spec(kind)
+    cls = scene_class(name)
+    try:
+        inspect.signature(cls.from_seed).bind(seed, view, fov_deg=fov_deg, **options)
+    except TypeError:
+        raise SceneError(f"scene kind '{name}' takes no option(s) {', '.join(sorted(options))} "
+                         f"(scene spec {shown(kind)})") from None
+    return cls.from_seed(seed, view, fov_deg=fov_deg, **options)
 
 
 def scene_from_dict(d: Any) -> Scene:

@@ -17,7 +17,8 @@ from numba import njit
 
 from .airway_field import OMEGA, FieldParams, _nearest_tumour, _normal, _points, _run, _trace_ray, _wall
 
-__all__ = ["ShadingParams", "pack_shading", "shade_hits", "trace_and_shade", "wave_noise"]
+__all__ = ["ShadingParams", "pack_shading", "shade_hits", "shade_surface_points", "trace_and_shade",
+           "wave_noise"]
 
 #: Light falloff is inverse-square, 1 at this distance from the camera (mm).
 REFERENCE_DISTANCE_MM = 10.0
@@ -91,11 +92,21 @@ def _clamp01(v: float) -> float:
 def _shade(x: float, y: float, z: float, dx: float, dy: float, dz: float, dist: float, waves: np.ndarray,
            first: np.ndarray, c: np.ndarray, s, bend, br, tum, zt) -> tuple[float, float, float, int]:
     """Linear RGB radiance and tissue class (1 wall, 2 tumour) of surface point (x, y, z) seen along unit
-    (dx, dy, dz) from ``dist`` mm away."""
-    contrast = c[0]
+    (dx, dy, dz) from ``dist`` mm away: the airway field's geometry, then :func:`_radiance`."""
     wall = _wall(x, y, z, s, bend, br, zt)
     is_tumour = _nearest_tumour(x, y, z, tum, wall) < wall    # tumours bound to lie beyond the wall: skipped
     nx, ny, nz = _normal(x, y, z, NORMAL_STEP_MM, s, bend, br, tum, zt)
+    r, g, b = _radiance(x, y, z, nx, ny, nz, dx, dy, dz, dist, is_tumour, waves, first, c)
+    return r, g, b, 2 if is_tumour else 1
+
+
+@njit(cache=True, inline="always")
+def _radiance(x: float, y: float, z: float, nx: float, ny: float, nz: float, dx: float, dy: float, dz: float,
+              dist: float, is_tumour: bool, waves: np.ndarray, first: np.ndarray, c: np.ndarray
+              ) -> tuple[float, float, float]:
+    """Linear RGB radiance of surface point (x, y, z) (mm, world) with unit geometric normal (nx, ny, nz), seen
+    along unit (dx, dy, dz) from ``dist`` mm away by a camera carrying the light: any source's surfaces."""
+    contrast = c[0]
     # bump map: tilt the normal against the tangential gradient of the relief noise
     gx = gy = gz = 0.0
     for j in range(first[4], first[5]):
@@ -128,7 +139,7 @@ def _shade(x: float, y: float, z: float, dx: float, dy: float, dz: float, dist: 
     diffuse = 0.92 * cos + 0.06
     spec = c[4] * cos ** c[5]
     return ((_clamp01(r) * diffuse + spec) * falloff, (_clamp01(g) * diffuse + 0.97 * spec) * falloff,
-            (_clamp01(b) * diffuse + 0.92 * spec) * falloff, 2 if is_tumour else 1)
+            (_clamp01(b) * diffuse + 0.92 * spec) * falloff)
 
 
 @njit(cache=True, nogil=True)
@@ -140,6 +151,16 @@ def _shade_strided(origins: np.ndarray, dirs: np.ndarray, t: np.ndarray, first_i
         radiance[i, 0], radiance[i, 1], radiance[i, 2], tissue[i] = _shade(
             origins[i, 0] + t[i] * dx, origins[i, 1] + t[i] * dy, origins[i, 2] + t[i] * dz, dx, dy, dz, t[i],
             waves, first, c, s, bend, br, tum, zt)
+
+
+@njit(cache=True, nogil=True)
+def _shade_surface_strided(points: np.ndarray, normals: np.ndarray, dirs: np.ndarray, dist: np.ndarray,
+                           tissue: np.ndarray, first_i: int, step_i: int, waves: np.ndarray, first: np.ndarray,
+                           c: np.ndarray, radiance: np.ndarray) -> None:
+    for i in range(first_i, dirs.shape[0], step_i):
+        radiance[i, 0], radiance[i, 1], radiance[i, 2] = _radiance(
+            points[i, 0], points[i, 1], points[i, 2], normals[i, 0], normals[i, 1], normals[i, 2], dirs[i, 0],
+            dirs[i, 1], dirs[i, 2], dist[i], tissue[i] == 2, waves, first, c)
 
 
 @njit(cache=True, nogil=True)
@@ -184,3 +205,17 @@ def shade_hits(field: FieldParams, shading: ShadingParams, origins_mm: np.ndarra
     radiance, tissue = np.empty((len(d), 3)), np.empty(len(d), dtype=np.uint8)
     _run(_shade_strided, len(d), (o, d, t), (*shading, radiance, tissue, *field))
     return radiance, tissue
+
+
+def shade_surface_points(shading: ShadingParams, points_mm: np.ndarray, normals: np.ndarray, dirs: np.ndarray,
+                         dist_mm: np.ndarray, tissue: np.ndarray) -> np.ndarray:
+    """Linear radiance (N, 3) of surface points ``points_mm`` (N, 3; world, mm) with unit normals (N, 3) facing the
+    camera's side and tissue classes (N,: 1 wall, 2 tumour), seen along unit ``dirs`` (N, 3) from ``dist_mm`` (N,)
+    away: the procedural airway's look for surfaces another source found (a mesh's ray hits)."""
+    d = _points(dirs)
+    p, n = _points(points_mm), _points(normals)
+    t = np.ascontiguousarray(dist_mm, dtype=np.float64).reshape(-1)
+    k = np.ascontiguousarray(tissue, dtype=np.uint8).reshape(-1)
+    radiance = np.empty((len(d), 3))
+    _run(_shade_surface_strided, len(d), (p, n, d, t, k), (*shading, radiance))
+    return radiance

@@ -9,8 +9,8 @@ from pathlib import Path
 from probemde_core.arm.policy import APPROACHES, DEFAULT_POLICY, ORDERS, TRANSITS, ProbePolicy
 from probemde_core.errors import ProbeMDEError
 
-from .common import (DEVICE_FORMS, add_json_option, check_device, device, non_negative_float, non_negative_int,
-                     positive_int, progress, seed, seed_range)
+from .common import (DEVICE_FORMS, add_json_option, add_scene_options, check_device, device, non_negative_float,
+                     non_negative_int, positive_int, progress, scene_spec, seed, seed_range)
 
 DESCRIPTION = """\
 Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
@@ -109,9 +109,7 @@ def register(subparsers) -> None:
                    help="write metrics_vs_probes.png, planning_time.png, calibration.png (observed vs "
                         "nominal coverage of the ensemble std) and, with --probe arm, metrics_vs_seconds.png (error "
                         "against simulated probing time) into DIR")
-    p.add_argument("--scene-kind", metavar="KIND", default="airway",
-                   help="scene source the seeds are drawn from (default airway: the procedural airway; "
-                        "a --plugin module may add its own)")
+    add_scene_options(p, "--scene-kind")
     p.add_argument("--probe", metavar="SENSOR", default="gt",
                    help="touched depth: 'gt' = ground truth at the chosen pixel (the paper's simulation, default); "
                         "'arm' = the simulated concentric-tube arm probes it (planners choose reachable pixels; "
@@ -172,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
     seeds = list(range(*args.seeds))
     bm.check_seeds(seeds, args.split)
     strategies = bm.resolve_strategies(bm.strategy_names() if args.strategies is None else args.strategies)
+    args.scene_kind = scene_spec(args)
     touch_sensor_class(args.probe), scene_class(args.scene_kind)      # a name nothing registered: one line, now
     if args.figure_seed is not None:
         bm.check_seeds([args.figure_seed], args.split)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from probemde_core.errors import ProbeMDEError
 from probemde_core.validation import MAX_SEED
 
 #: Largest count any option takes (iterations, probes, scenes, jobs ...): far beyond any run, within the nodes'
@@ -125,6 +126,47 @@ def seed_range(text: str) -> tuple[int, int]:
 def add_json_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", type=Path, default=None,
                         help="also write the results as JSON to PATH")
+
+
+def add_scene_options(parser: argparse.ArgumentParser, flag: str = "--kind", many_meshes: bool = False) -> None:
+    """The scene source the seeds are drawn from: ``flag`` names a scene spec (sim.scene), ``--mesh FILE`` the
+    views of a triangle-mesh airway (repeatable with ``many_meshes``: see :func:`scene_specs`); read them with
+    :func:`scene_spec`."""
+    parser.add_argument(flag, dest="scene_kind", default="airway", metavar="SPEC",
+                        help="scene source the seeds are drawn from: a kind (default airway, the procedural airway; "
+                             "mesh, the shipped branching airway mesh; a --plugin module may add its own) or a spec "
+                             "KIND:SOURCE?key=value such as mesh:airway.stl?units=m&frame=RAS")
+    parser.add_argument("--mesh", type=Path, default=None, metavar="FILE", action="append" if many_meshes else "store",
+                        help="draw the scenes as views along the lumen of this airway mesh (STL, OBJ or PLY, e.g. a "
+                             "CT segmentation exported from 3D Slicer); same as --kind mesh:FILE"
+                             + ("; repeat it for several meshes, which take the scenes of each split in turn"
+                                if many_meshes else ""))
+    parser.add_argument("--mesh-units", choices=("mm", "m"), default="mm",
+                        help="units of the mesh file's coordinates (default mm, as 3D Slicer exports)")
+    parser.add_argument("--mesh-frame", choices=("LPS", "RAS"), default="LPS",
+                        help="anatomical frame of the mesh file's coordinates (default LPS, 3D Slicer's default)")
+
+
+def scene_spec(args: argparse.Namespace) -> str:
+    """The scene spec of :func:`add_scene_options`' options (a mesh path made absolute: nodes may run elsewhere)."""
+    (spec,) = scene_specs(args)
+    return spec
+
+
+def scene_specs(args: argparse.Namespace) -> list[str]:
+    """The scene specs of :func:`add_scene_options`' options: one, or one per ``--mesh`` where it repeats."""
+    meshes = getattr(args, "mesh", None)
+    if meshes is None:
+        return [args.scene_kind]
+    if args.scene_kind != "airway":
+        raise ProbeMDEError("give either --mesh or a scene spec, not both")
+    specs = []
+    for mesh in meshes if isinstance(meshes, list) else [meshes]:
+        path = Path(mesh).expanduser().resolve()
+        if "?" in str(path):
+            raise ProbeMDEError(f"mesh path {path} contains '?', which a scene spec cannot carry: rename the file")
+        specs.append(f"mesh:{path}?units={args.mesh_units}&frame={args.mesh_frame}")
+    return specs
 
 
 def progress(iterable=None, *, total: int | None = None, desc: str = "", unit: str = "it", disable=None):

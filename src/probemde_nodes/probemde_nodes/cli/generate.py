@@ -8,7 +8,8 @@ from pathlib import Path
 from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import write_json
 
-from .common import add_json_option, field_of_view, positive_int, progress, resolution, seed
+from .common import (add_json_option, add_scene_options, field_of_view, positive_int, progress, resolution,
+                     scene_specs, seed)
 
 
 def register(sub) -> None:
@@ -24,9 +25,7 @@ def register(sub) -> None:
                    help="offset into each split's seed range (default: 0)")
     p.add_argument("--resolution", type=resolution, default=(64, 64), metavar="WxH",
                    help="frame size, e.g. 64 or 160x128 (default: 64, the cpu profile; the paper profile is 512)")
-    p.add_argument("--kind", default="airway", metavar="KIND",
-                   help="scene source the seeds are drawn from (default airway: the procedural airway; a --plugin "
-                        "module may add its own)")
+    add_scene_options(p, many_meshes=True)
     p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
     add_json_option(p)
@@ -42,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         return progress(it, total=total, desc="scenes", unit="scene")
 
     m = generate_dataset(args.out, args.scenes, args.views, args.seed, args.resolution, args.fov, track,
-                         scene_kind=args.kind)
+                         scene_kind=scene_specs(args))
     n = {s: len(v) for s, v in m["splits"].items()}
     dt = time.perf_counter() - t0
     print(f"dataset {args.out}: {n['train']} train, {n['val']} val, {n['test']} test frames at "

@@ -10,7 +10,7 @@ from probemde_core.arm.arm_config import ARM_SELECTIONS, arm_selection, load_arm
 from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 
-from .common import add_json_option, progress, resolution, seed, view_index
+from .common import add_json_option, add_scene_options, progress, resolution, scene_spec, seed, view_index
 
 
 def pixel(text: str) -> tuple[float, float]:
@@ -36,8 +36,7 @@ def register(sub) -> None:
                     "safety.max_body_penetration_m, less body_margin_m, into the surface the camera sees.")
     p.add_argument("--seed", type=seed, required=True, help="scene seed")
     p.add_argument("--view", type=view_index, default=0, help="camera view index within the scene (default: 0)")
-    p.add_argument("--kind", default="airway", metavar="KIND",
-                   help="scene source the seed is drawn from (default airway; a --plugin module may add its own)")
+    add_scene_options(p)
     p.add_argument("--pixels", type=pixel, nargs="+", required=True, metavar="U,V",
                    help="pixels to probe as column,row of the --resolution image, e.g. 64,80 70.5,40")
     p.add_argument("--resolution", type=resolution, default=(128, 128), metavar="WxH",
@@ -58,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.sim.scene import make_scene
 
     width, height = args.resolution
-    scene = make_scene(args.seed, args.view, kind=args.kind)
+    scene = make_scene(args.seed, args.view, kind=scene_spec(args))
     camera = scene.camera(width, height)          # the intrinsics render_frame(scene, width, height) uses
     outside = [f"{u:g},{v:g}" for u, v in args.pixels if not camera.contains(np.array([[u, v]]))[0]]
     if outside:

@@ -1,4 +1,5 @@
-"""`probemde scene`: render simulated airway scenes to RGB, depth (float + colour-mapped) and a preview."""
+"""`probemde scene`: render simulated airway scenes (procedural or views of a mesh) to RGB, depth (float +
+colour-mapped) and a preview; for a mesh, also a picture of the camera path over it."""
 from __future__ import annotations
 
 import argparse
@@ -10,26 +11,30 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import atomic_write, ensure_writable_dir, read_json, write_json
 
-from .common import add_json_option, field_of_view, positive_int, progress, resolution, seed, view_index
+from .common import (add_json_option, add_scene_options, field_of_view, positive_int, progress, resolution, scene_spec,
+                     seed, view_index)
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "scene", help="render simulated airway scenes",
-        description="Render procedural airway scenes (trachea, cartilage rings, tumour surrogates, carina) as the "
-                    "endoscope sees them. For each scene DIR/<seed>_<view>/ gets rgb.png, depth.npy (float32 "
-                    "metres, NaN invalid), depth_mm.png (16-bit millimetres, 0 invalid), depth_color.png and "
-                    "scene.json; DIR/preview.png shows all of them.")
+        description="Render airway scenes as the endoscope sees them: procedural airways (trachea, cartilage rings, "
+                    "tumour surrogates, carina) or, with --mesh FILE, views along the lumen of your own airway "
+                    "mesh (a CT segmentation as STL, OBJ or PLY). For each scene DIR/<seed>_<view>/ gets rgb.png, "
+                    "depth.npy (float32 metres, NaN invalid), depth_mm.png (16-bit millimetres, 0 invalid), "
+                    "depth_color.png and scene.json; DIR/preview.png shows all of them, and for a mesh "
+                    "DIR/path.png the lumen's centreline and the cameras over the mesh.")
     p.add_argument("--seed", type=seed, default=200000, help="scene seed (default: 200000)")
     p.add_argument("--count", type=positive_int, default=1, help="render seeds SEED .. SEED+COUNT-1 (default: 1)")
     p.add_argument("--view", type=view_index, default=0, help="camera view index within the scene (default: 0)")
+    p.add_argument("--views", type=positive_int, default=1, metavar="N",
+                   help="render views VIEW .. VIEW+N-1 of each seed (default: 1; of a mesh: N camera places along "
+                        "its lumen)")
     p.add_argument("--resolution", type=resolution, default=(256, 256), metavar="WxH",
                    help="image size, e.g. 256 or 320x256 (default: 256)")
     p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
-    p.add_argument("--kind", default="airway", metavar="KIND",
-                   help="scene source the seeds are drawn from (default airway: the procedural airway; a --plugin "
-                        "module may add its own)")
+    add_scene_options(p)
     p.add_argument("--from-json", type=Path, metavar="FILE", default=None,
                    help="render the scene described by FILE (a scene.json) instead of --seed")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
@@ -46,7 +51,9 @@ def run(args: argparse.Namespace) -> int:
     if args.from_json is not None:
         scenes = [scene_from_dict(read_json(args.from_json, "scene description"))]
     else:
-        scenes = [make_scene(args.seed + i, args.view, kind=args.kind, fov_deg=args.fov) for i in range(args.count)]
+        spec = scene_spec(args)
+        scenes = [make_scene(args.seed + i, args.view + v, kind=spec, fov_deg=args.fov)
+                  for i in range(args.count) for v in range(args.views)]
     width, height = args.resolution
     frames, records = [], []
     for scene in progress(scenes, desc="rendering", unit="scene"):
@@ -74,6 +81,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"seed {r['seed']} view {r['view']}: depth {lo:.1f}-{hi:.1f} mm, "
               f"{100 * r['valid_fraction']:.1f}% valid -> {r['dir']}")
     print(f"preview: {out / 'preview.png'}")
+    meshes = [s for s in scenes if getattr(s, "kind", None) == "mesh"]
+    if meshes:
+        from probemde_core.evaluation.viz import mesh_path_figure
+        mesh_path_figure(meshes, out / "path.png")
+        print(f"camera path: {out / 'path.png'}")
     if args.json:
         write_json(args.json, {"scenes": records, "preview": str(out / "preview.png")})
     return 0

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
 
-from .common import non_negative_float, non_negative_int, positive_float, positive_int, seed
+from .common import (add_scene_options, non_negative_float, non_negative_int, positive_float, positive_int, scene_spec,
+                     seed)
 
 
 def _strategy(name: str) -> str:
@@ -33,9 +34,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=seed, default=None,
                    help="scene seed, a held-out (val or test) scene (default: the first of demo_seeds in "
                         "config/dataset.yaml, 200000, a test scene)")
-    p.add_argument("--scene-kind", default="airway", metavar="KIND",
-                   help="scene source of the simulated camera (default airway: the procedural airway; a --plugin "
-                        "module may add its own)")
+    add_scene_options(p, "--scene-kind")
     p.add_argument("--strategy", type=_strategy, default="probemde", metavar="NAME",
                    help="point-selection strategy: a planner's name (default probemde; the others: random, "
                         "spaced_random, farthest_point, greedy_variance, stein_variance, greedy_gradient, lookahead, "
@@ -172,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
-    opts = SessionOptions(seed=args.seed, scene_kind=args.scene_kind, strategy=args.strategy, iterations=args.iterations,
+    opts = SessionOptions(seed=args.seed, scene_kind=scene_spec(args), strategy=args.strategy, iterations=args.iterations,
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
