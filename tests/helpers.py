@@ -17,6 +17,7 @@ from probemde_core.planning.grid import exhaustive_grid
 from probemde_core.sim.scene import render_frame
 from probemde_core.sim.airway import AirwayScene
 from probemde_core.model.sparse import DEPTH_ENCODING
+from probemde_core.metrics import METRIC_KEYS
 from probemde_core.model.unet import DepthUNet
 
 
@@ -144,3 +145,13 @@ def assert_figure(path: Path, size_px: tuple[int, int] | None = None, panels: tu
         assert cell["ink"] >= min_ink, f"{where} is blank: {cell}"
         assert cell["colour"] >= min_colour and cell["colours"] >= min_colours, f"{where} shows no data: {cell}"
     return rgb
+
+
+def run_doc(scenes, curves, seconds, **config):
+    """A benchmark JSON's parts these tools read: per scene, every metric per iteration (AbsRel as given, the
+    others derived from it), attempts, contacts and probing seconds."""
+    metrics = [[{**{k: a / 3 for k in METRIC_KEYS}, "abs_rel": a, "rmse": a / 40} for a in curve] for curve in curves]
+    attempts = [[5 * i for i in range(len(curve))] for curve in curves]
+    return {"config": {"touch": "arm", **config},
+            "per_scene": {"random": {"seeds": list(scenes), "metrics": metrics, "probing_s": seconds,
+                                     "attempts": attempts, "contacts": [[n - n // 5 for n in a] for a in attempts]}}}

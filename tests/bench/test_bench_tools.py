@@ -4,17 +4,7 @@ comparison and the touch-noise calibration are `probemde` commands: tests/cli/te
 import numpy as np
 import pytest
 
-from probemde_core.metrics import METRIC_KEYS
-
-
-def run_doc(scenes, curves, seconds, **config):
-    """A benchmark JSON's parts these tools read: per scene, every metric per iteration (AbsRel as given, the
-    others derived from it), attempts, contacts and probing seconds."""
-    metrics = [[{**{k: a / 3 for k in METRIC_KEYS}, "abs_rel": a, "rmse": a / 40} for a in curve] for curve in curves]
-    attempts = [[5 * i for i in range(len(curve))] for curve in curves]
-    return {"config": {"touch": "arm", **config},
-            "per_scene": {"random": {"seeds": list(scenes), "metrics": metrics, "probing_s": seconds,
-                                     "attempts": attempts, "contacts": [[n - n // 5 for n in a] for a in attempts]}}}
+from helpers import run_doc
 
 
 def test_touch_monotone_flags_every_k_worse_than_no_touches_and_pairs_the_runs(capsys):

@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import assert_figure
+from helpers import assert_figure, run_doc
 from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation import block, paired_runs
-from probemde_core.metrics import METRIC_KEYS
 from probemde_nodes.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -78,16 +77,6 @@ def test_the_general_help_lists_the_tools_after_bag(capsys):
     assert [n for n in ("bag", "calibrate", "block", "compare") if re.search(rf"^    {n} ", out, re.M)] == [
         "bag", "calibrate", "block", "compare"]
     assert out.index("    bag ") < out.index("    calibrate ") < out.index("    block ") < out.index("    compare ")
-
-
-def run_doc(scenes, curves, seconds, **config):
-    """A benchmark JSON's parts these tools read: per scene, every metric per iteration (AbsRel as given, the
-    others derived from it), attempts, contacts and probing seconds."""
-    metrics = [[{**{k: a / 3 for k in METRIC_KEYS}, "abs_rel": a, "rmse": a / 40} for a in curve] for curve in curves]
-    attempts = [[5 * i for i in range(len(curve))] for curve in curves]
-    return {"config": {"touch": "arm", **config},
-            "per_scene": {"random": {"seeds": list(scenes), "metrics": metrics, "probing_s": seconds,
-                                     "attempts": attempts, "contacts": [[n - n // 5 for n in a] for a in attempts]}}}
 
 
 def test_equal_time_reads_the_other_run_where_it_had_probed_as_long(tmp_path, capsys):

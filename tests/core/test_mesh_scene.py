@@ -86,8 +86,8 @@ def _write(tmp_path, name, text):
     (lambda d: _write(d, "empty.obj", "# nothing\n"), {}, "no triangles"),
     (lambda d: _write(d, "flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"), {}, "degenerate"),
     (lambda d: _box_file(d, "box.stl", (20, 20, 60), (0, 0, 0)), {"max_triangles": 10}, "more than the 10"),
-    (lambda d: _box_file(d, "box_m.stl", (20, 20, 60), (0, 0, 0), 1e-3), {"units": "mm"}, "pass --units m"),
-    (lambda d: _box_file(d, "box_mm.stl", (20, 20, 60), (0, 0, 0)), {"units": "m"}, "pass --units mm"),
+    (lambda d: _box_file(d, "box_m.stl", (20, 20, 60), (0, 0, 0), 1e-3), {"units": "mm"}, "pass --mesh-units m"),
+    (lambda d: _box_file(d, "box_mm.stl", (20, 20, 60), (0, 0, 0)), {"units": "m"}, "pass --mesh-units mm"),
 ])
 def test_bad_meshes_get_one_line_naming_the_problem(tmp_path, make, kwargs, message):
     with pytest.raises(SceneError, match=message) as err:

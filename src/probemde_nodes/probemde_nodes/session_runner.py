@@ -130,6 +130,7 @@ class SessionMonitor(Node):
 @dataclass
 class SessionOptions:
     seed: int = 200000
+    view: int = 0                       # the camera view within the scene (of a mesh: a place along its lumen)
     scene_kind: str = "airway"          # the scene source of the simulated camera (sim.scene; plug-ins add theirs)
     strategy: str = "probemde"
     iterations: int = 5
@@ -172,7 +173,8 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
     arms = list(arm_selection(opts.arms))
     p = {
         SESSION_RECORDER: {"bag": str(opts.bag)},
-        SCENE_PUBLISHER: {"seed": opts.seed, **({"scene_kind": opts.scene_kind} if opts.scene_kind != "airway" else {}),
+        SCENE_PUBLISHER: {"seed": opts.seed, **({"view": opts.view} if opts.view else {}),
+                          **({"scene_kind": opts.scene_kind} if opts.scene_kind != "airway" else {}),
                           **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
                                                if opts.camera_size else {})},
         MDE_SERVER: {"output_resolution": opts.output_resolution,

@@ -17,11 +17,11 @@ import numpy as np
 import torch
 
 from .airway_field import FieldParams, field_components, field_sdf, pack_field
-from ..camera import DEFAULT_FOV_DEG, PinholeCamera
+from ..camera import DEFAULT_FOV_DEG
 from ..errors import SceneError
 from .airway_render import render_views as _render_views
 from .frame import Frame
-from .scene import scene_source
+from .scene import SeededView, scene_source
 from ..validation import MAX_SEED, check_int, shown
 from ..validation import is_number as _is_number       # JSON's numbers: finite, a bool is not one
 
@@ -73,7 +73,7 @@ def _is_grid(v: Any, rows: int, cols: int) -> bool:
 
 
 @scene_source
-class AirwayScene:
+class AirwayScene(SeededView):
     """A deterministic procedural airway with an endoscope camera inside it."""
 
     kind = "airway"
@@ -248,17 +248,6 @@ class AirwayScene:
     def render_views(cls, views: list["AirwayScene"], width: int, height: int) -> list[Frame]:
         """Several camera views of one airway in a single batched trace (same geometry, other poses)."""
         return _render_views(views, width, height)
-
-    @property
-    def seed(self) -> int:
-        return int(self.params["seed"])
-
-    @property
-    def view(self) -> int:
-        return int(self.params["view"])
-
-    def camera(self, width: int, height: int) -> PinholeCamera:
-        return PinholeCamera.from_fov(width, height, self.params["fov_deg"])
 
     def _centerline_np(self, z: np.ndarray) -> np.ndarray:
         a, lam, ph = self._bend

@@ -6,7 +6,6 @@ by hand instead.
 from __future__ import annotations
 
 import csv
-import math
 import threading
 from dataclasses import dataclass
 from pathlib import Path

@@ -184,8 +184,8 @@ def _check_size(mesh: trimesh.Trimesh, path: Path, units: str) -> None:
         float(np.sort(np.ptp(mesh.vertices, axis=0))[1])
     size = f"mesh {path.name} read in {units} is {extent:.3g} m across with a {width:.3g} m wide lumen"
     if extent > EXTENT_RANGE_M[1] or width > WIDTH_RANGE_M[1]:
-        raise SceneError(f"{size}, too large for an airway: " + ("pass --units mm" if units == "m" else
+        raise SceneError(f"{size}, too large for an airway: " + ("pass --mesh-units mm" if units == "m" else
                                                                  "is it an airway, in mm?"))
     if extent < EXTENT_RANGE_M[0] or width < WIDTH_RANGE_M[0]:
-        raise SceneError(f"{size}, too small for an airway: " + ("pass --units m" if units == "mm" else
+        raise SceneError(f"{size}, too small for an airway: " + ("pass --mesh-units m" if units == "mm" else
                                                                  "is it an airway, in m?"))

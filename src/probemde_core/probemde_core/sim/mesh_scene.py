@@ -22,11 +22,11 @@ from ..errors import SceneError
 from ..validation import MAX_SEED, check_int, shown
 from ..validation import is_number as _is_number
 from .airway import _rotation
-from .centreline import camera_path, lumen_graph, waypoints_from_file
+from .centreline import lumen_graph, waypoints_from_file
 from .frame import Frame
 from .mesh import FRAMES, UNITS, AirwayMesh, file_sha256, load_airway_mesh
 from .mesh_render import cast_rays, pixel_rays, render_mesh_view
-from .scene import scene_source
+from .scene import SeededView, scene_source
 from .shading import ShadingParams, pack_shading
 
 __all__ = ["MeshScene", "MESH_SCENE_VERSION", "BRANCHING_MESH_PATH", "SAMPLE_PREFIX", "CAMERA_CLEARANCE_M"]
@@ -80,7 +80,7 @@ def _appearance(seed: int) -> dict[str, Any]:
 
 
 @scene_source
-class MeshScene:
+class MeshScene(SeededView):
     """A camera view inside a triangle-mesh airway."""
 
     kind = "mesh"
@@ -187,17 +187,6 @@ class MeshScene:
         return cls(dict(d), mesh)
 
     # ------------------------------------------------------------------ the Scene door
-    @property
-    def seed(self) -> int:
-        return int(self.params["seed"])
-
-    @property
-    def view(self) -> int:
-        return int(self.params["view"])
-
-    def camera(self, width: int, height: int) -> PinholeCamera:
-        return PinholeCamera.from_fov(width, height, self.params["fov_deg"])
-
     def render(self, width: int, height: int) -> Frame:
         """The endoscope frame (rgb, depth in metres with NaN where invalid, tissue) at width x height."""
         return render_mesh_view(self, width, height)

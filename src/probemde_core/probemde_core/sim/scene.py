@@ -25,7 +25,7 @@ from .frame import Frame
 #: the source of descriptions that name none, and of seeds when no kind is asked for
 DEFAULT_SCENE_KIND = "airway"
 
-__all__ = ["Scene", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "parse_scene_spec", "make_scene",
+__all__ = ["Scene", "SeededView", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class", "parse_scene_spec", "make_scene",
            "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "render_views", "Frame"]
 
 
@@ -54,6 +54,23 @@ class Scene(Protocol):
 
     @classmethod
     def from_seed(cls, seed: int, view: int = 0, fov_deg: float = DEFAULT_FOV_DEG) -> "Scene": ...
+
+
+class SeededView:
+    """The seed, view and camera of a scene source that keeps them in ``self.params`` ("seed", "view", "fov_deg")."""
+
+    params: dict[str, Any]
+
+    @property
+    def seed(self) -> int:
+        return int(self.params["seed"])
+
+    @property
+    def view(self) -> int:
+        return int(self.params["view"])
+
+    def camera(self, width: int, height: int) -> PinholeCamera:
+        return PinholeCamera.from_fov(width, height, self.params["fov_deg"])
 
 
 _SOURCES: dict[str, type] = {}

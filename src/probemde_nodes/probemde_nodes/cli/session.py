@@ -10,7 +10,7 @@ from pathlib import Path
 from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
 
 from .common import (add_scene_options, non_negative_float, non_negative_int, positive_float, positive_int, scene_spec,
-                     seed)
+                     seed, view_index)
 
 
 def _strategy(name: str) -> str:
@@ -34,6 +34,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=seed, default=None,
                    help="scene seed, a held-out (val or test) scene (default: the first of demo_seeds in "
                         "config/dataset.yaml, 200000, a test scene)")
+    p.add_argument("--view", type=view_index, default=0,
+                   help="camera view within the scene (default 0; of a --mesh, a camera place along its lumen)")
     add_scene_options(p, "--scene-kind")
     p.add_argument("--strategy", type=_strategy, default="probemde", metavar="NAME",
                    help="point-selection strategy: a planner's name (default probemde; the others: random, "
@@ -171,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
-    opts = SessionOptions(seed=args.seed, scene_kind=scene_spec(args), strategy=args.strategy, iterations=args.iterations,
+    opts = SessionOptions(seed=args.seed, view=args.view, scene_kind=scene_spec(args), strategy=args.strategy, iterations=args.iterations,
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
@@ -183,8 +185,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")
     else:
-        print(f"session: seed {args.seed}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} "
-              f"probes, arms {args.arms}, ensemble {args.weights}; bag {bag}")
+        where = f"seed {args.seed}" + (f" view {args.view}" if args.view else "")
+        print(f"session: {where}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} probes, arms "
+              f"{args.arms}, ensemble {args.weights}; bag {bag}")
     if args.foxglove:
         print(f"live view: ws://localhost:{args.foxglove} (Foxglove: Open connection > Foxglove WebSocket)")
     print(TABLE_HEADER)
@@ -197,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
         if monitor is None:                # stopped before the graph existed: nothing was recorded
             raise
     assembler = monitor.assembler
-    config = {"seed": args.seed, "strategy": args.strategy, "iterations": args.iterations,
+    config = {"seed": args.seed, **({"view": args.view} if args.view else {}), "strategy": args.strategy, "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "arm_transit": args.arm_transit, "retries": args.retries,
               "min_gain_m2_per_s": args.min_gain,

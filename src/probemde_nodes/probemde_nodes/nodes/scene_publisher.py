@@ -1,7 +1,7 @@
 """Simulated endoscope camera: streams a rendered airway scene's image, camera info and ground truth.
 
 Publishes the scene description latched so the arm driver builds the same world; the
-``~/next_scene`` Trigger service moves to the next scene seed.
+``~/next_scene`` Trigger service moves to the next scene seed, ``~/next_view`` to the next view of the same one.
 """
 from __future__ import annotations
 
@@ -37,6 +37,7 @@ class ScenePublisher(Node):
         self.scene_pub = self.create_publisher(String, TOPICS["scene"], topic_qos(TOPICS["scene"]))
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
         self.create_service(Trigger, "~/next_scene", self.on_next_scene)
+        self.create_service(Trigger, "~/next_view", self.on_next_view)
         self.load_scene()
         Diagnostics(self, lambda: (OK, f"streaming scene {self.seed} view {self.view} at {self.width}x{self.height}"))
         self.create_timer(1.0 / rate, self.publish_frame)
@@ -61,6 +62,14 @@ class ScenePublisher(Node):
         self.seed += 1
         self.load_scene()
         response.success, response.message = True, f"scene seed {self.seed}"
+        return response
+
+
+    def on_next_view(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """The next camera view of the same anatomy (of a mesh: the camera moves to another place along its lumen)."""
+        self.view += 1
+        self.load_scene()
+        response.success, response.message = True, f"scene seed {self.seed} view {self.view}"
         return response
 
 
