@@ -97,7 +97,7 @@ def test_bad_meshes_get_one_line_naming_the_problem(tmp_path, make, kwargs, mess
 
 def test_a_camera_outside_the_lumen_is_refused(tmp_path):
     box = _box_file(tmp_path, "box.stl", (20, 20, 60), (0, 0, 0))
-    outside = _write(tmp_path, "w.csv", "x,y,z,dx,dy,dz\n0.05,0.05,0.05,0,0,1\n")     # m: beyond the box
+    outside = _write(tmp_path, "w.csv", "x,y,z,dx,dy,dz\n50,50,80,0,0,1\n")     # mm: beyond the box
     with pytest.raises(SceneError, match="no camera place"):
         MeshScene.from_mesh(box, waypoints=outside)
     d = MeshScene.from_seed(0).to_dict()
@@ -247,12 +247,15 @@ def test_the_branching_centreline_branches_at_the_bifurcations_and_stays_in_the_
 
 
 def test_waypoint_files_place_the_camera(tmp_path):
-    csv_file = _write(tmp_path, "w.csv", "x,y,z,dx,dy,dz\n0.0,0.0,0.07,0,0,-1\n")
+    csv_file = _write(tmp_path, "w.csv", "x,y,z,dx,dy,dz\n0.0,0.0,70.0,0,0,-1\n")     # the mesh file's mm, RAS
     yaml_file = _write(tmp_path, "w.yaml", "waypoints:\n  - {position: [0.0, 0.0, 0.07], forward: [0, 0, -2]}\n")
     assert np.allclose(waypoints_from_file(yaml_file)[0][1], [0, 0, -1])
     scene = MeshScene.from_mesh(sm.BRANCHING_MESH_PATH, seed=1, frame="RAS", waypoints=csv_file)
     pose = scene.camera_to_world
     assert np.linalg.norm(pose[:3, 3] - [0, 0, 0.07]) < 0.42 * 0.008 + 1e-9
     assert pose[2, 2] < -np.cos(np.radians(22.0)) + 1e-9                        # looks down, tilted at most 22 deg
+    lps = waypoints_from_file(_write(tmp_path, "l.csv", "x,y,z,dx,dy,dz\n1.0,2.0,70.0,1,0,0\n"), 1e-3,
+                              np.array([-1.0, -1.0, 1.0]))          # LPS mm -> RAS m
+    assert np.allclose(lps[0][0], [-0.001, -0.002, 0.07]) and np.allclose(lps[0][1], [-1, 0, 0])
     with pytest.raises(SceneError, match="malformed"):
         waypoints_from_file(_write(tmp_path, "bad.csv", "x,y\n1,2\n"))

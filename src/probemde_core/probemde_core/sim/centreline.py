@@ -180,9 +180,11 @@ def camera_path(mesh: AirwayMesh) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(g.positions[i].copy(), fwd[i].copy()) for i in g.order]
 
 
-def waypoints_from_file(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
+def waypoints_from_file(path: str | Path, scale: float = 1.0,
+                        flip: np.ndarray = np.ones(3)) -> list[tuple[np.ndarray, np.ndarray]]:
     """Camera waypoints (position [m, world], unit forward) from a CSV with columns x, y, z, dx, dy, dz or a YAML
-    list of {position: [x, y, z], forward: [dx, dy, dz]} (under a ``waypoints`` key or at the top)."""
+    list of {position: [x, y, z], forward: [dx, dy, dz]} (under a ``waypoints`` key or at the top), written in the
+    mesh file's units and frame: positions times ``scale`` (to metres), both times the frame's axis ``flip``."""
     p = Path(path)
     if not p.is_file():
         raise SceneError(f"waypoint file {p} does not exist")
@@ -197,7 +199,7 @@ def waypoints_from_file(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]
     except (KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
         raise SceneError(f"waypoint file {p} is malformed (need x, y, z, dx, dy, dz per waypoint): "
                          f"{' '.join(str(exc).split())[:80]}") from None
-    a = np.asarray(rows, np.float64).reshape(-1, 6)
+    a = np.asarray(rows, np.float64).reshape(-1, 6) * np.concatenate([scale * np.asarray(flip), flip])
     if not len(a) or not np.isfinite(a).all() or (np.linalg.norm(a[:, 3:], axis=1) < 1e-9).any() or \
             np.abs(a[:, :3]).max() > 1.0:
         raise SceneError(f"waypoint file {p} needs finite positions within 1 m and non-zero directions")

@@ -228,7 +228,7 @@ def _sample_pose(mesh: AirwayMesh, g: np.random.Generator, waypoints: str | Path
         if (ahead >= MIN_LUMEN_AHEAD_M).any():          # not at a branch's blind end, facing its cap
             radii = np.where(ahead >= MIN_LUMEN_AHEAD_M, radii, 0.0)
     else:
-        path = waypoints_from_file(waypoints)
+        path = waypoints_from_file(waypoints, UNITS[mesh.units], FRAMES[mesh.frame])
         nodes, forward = np.array([p for p, _ in path]), np.array([f for _, f in path])
         radii = np.maximum(mesh.signed_distance_world(nodes), 0.0)
     usable, holes = np.flatnonzero(radii > CAMERA_CLEARANCE_M), 0.0
