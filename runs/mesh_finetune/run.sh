@@ -19,6 +19,13 @@ mkdir -p $W && cp -r $D/standard_trees/member_* $W/ && cp src/probemde_core/prob
 import json, sys
 d = json.load(open(sys.argv[1])); d["rgb_only"] = "rgb_only"; json.dump(d, open(sys.argv[2], "w"), indent=1)
 PY
+[ -f $D/val_before.json ] || $P benchmark --scene-kind mesh --split val --seeds 100000:100020 \
+    --json $D/val_before.json --markdown $D/val_before.md
 [ -f $D/val_after.json ] || $P benchmark --scene-kind mesh --split val --seeds 100000:100020 --weights $W \
     --json $D/val_after.json --markdown $D/val_after.md
+# the held-out views, run once (2026-12-24, test block 201430-201449): before and after, side by side
+[ -f $D/test_201430_shipped.json ] || $P benchmark --scene-kind mesh --seeds 201430:201450 \
+    --json $D/test_201430_shipped.json --markdown $D/test_201430_shipped.md
+[ -f $D/test_201430_trees.json ] || $P benchmark --scene-kind mesh --seeds 201430:201450 --weights $W \
+    --json $D/test_201430_trees.json --markdown $D/test_201430_trees.md
 echo done
