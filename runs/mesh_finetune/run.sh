@@ -23,6 +23,8 @@ PY
     --json $D/val_before.json --markdown $D/val_before.md
 [ -f $D/val_after.json ] || $P benchmark --scene-kind mesh --split val --seeds 100000:100020 --weights $W \
     --json $D/val_after.json --markdown $D/val_after.md
+[ -f $D/val_arm.json ] || $P benchmark --scene-kind mesh --probe arm --split val --seeds 100000:100010 \
+    --strategies random,spaced_random,farthest_point,probemde,lookahead --json $D/val_arm.json --markdown $D/val_arm.md
 # the held-out views, run once (2026-12-24, test block 201430-201449): before and after, side by side
 [ -f $D/test_201430_shipped.json ] || $P benchmark --scene-kind mesh --seeds 201430:201450 \
     --json $D/test_201430_shipped.json --markdown $D/test_201430_shipped.md
