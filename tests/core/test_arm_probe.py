@@ -119,7 +119,8 @@ def test_perfect_arm_measures_the_indented_surface(world, mask):
 
 
 #: probes per arm the safety property tests draw: 10 in `make test`; the slow sweep sets 500 (1,000 probes in all, and
-#: as many on the branching mesh): PROBEMDE_PROPERTY_PROBES=500 python -m pytest tests/core/test_arm_probe.py -k never_breaks
+#: as many on the branching mesh):
+#: PROBEMDE_PROPERTY_PROBES=500 python -m pytest tests/core/test_arm_probe.py -k never_breaks
 PROPERTY_PROBES = int(os.environ.get("PROBEMDE_PROPERTY_PROBES", "10"))
 
 

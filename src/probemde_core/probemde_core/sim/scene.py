@@ -26,7 +26,8 @@ from .frame import Frame
 DEFAULT_SCENE_KIND = "airway"
 
 __all__ = ["Scene", "SeededView", "DEFAULT_SCENE_KIND", "scene_source", "scene_kinds", "scene_class",
-           "parse_scene_spec", "make_scene", "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame", "render_views", "Frame"]
+           "parse_scene_spec", "make_scene", "scene_from_dict", "scene_from_json", "scene_to_json", "render_frame",
+           "render_views", "Frame"]
 
 
 @runtime_checkable

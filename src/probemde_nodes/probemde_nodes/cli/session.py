@@ -173,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     mode = "exhaustive" if args.exhaustive else args.strategy
     out = args.out or Path("out") / f"session_{args.seed}_{mode}"
     bag = args.bag or out / "bag"
-    opts = SessionOptions(seed=args.seed, view=args.view, scene_kind=scene_spec(args), strategy=args.strategy, iterations=args.iterations,
+    opts = SessionOptions(seed=args.seed, view=args.view, scene_kind=scene_spec(args), strategy=args.strategy,
+                          iterations=args.iterations,
                           per_iteration=args.per_iteration, epsilon=args.epsilon, weights=args.weights, bag=bag,
                           log_dir=out / "logs", sim_camera=not args.no_sim_camera, sim_arm=not args.no_sim_arm,
                           keep_alive=args.keep_alive, timeout_s=args.timeout, exhaustive=args.exhaustive or 0,
@@ -200,7 +201,8 @@ def run(args: argparse.Namespace) -> int:
         if monitor is None:                # stopped before the graph existed: nothing was recorded
             raise
     assembler = monitor.assembler
-    config = {"seed": args.seed, **({"view": args.view} if args.view else {}), "strategy": args.strategy, "iterations": args.iterations,
+    config = {"seed": args.seed, **({"view": args.view} if args.view else {}), "strategy": args.strategy,
+              "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "arm_transit": args.arm_transit, "retries": args.retries,
               "min_gain_m2_per_s": args.min_gain,
