@@ -81,6 +81,11 @@ def test_benchmark_runs_table_one_on_views_of_a_mesh(mesh_files, tmp_path, capsy
         first, last = doc["results"][strategy][0], doc["results"][strategy][-1]
         assert (first["probes"], last["probes"]) == (0, 3)
         assert 0.0 < first["mean"]["abs_rel"] < 2.0          # a prediction of mesh views, finite and not absurd
+    airway = tmp_path / "airway.json"                        # the same seeds as procedural airways: other scenes
+    assert main(["benchmark", "--weights", "cpu", "--split", "val", "--seeds", "100000:100002", "--strategies",
+                 "random", "--iterations", "1", "--per-iteration", "3", "--json", str(airway)]) == 0
+    assert json.loads(airway.read_text())["results"]["random"][0]["mean"]["abs_rel"] != \
+        doc["results"]["random"][0]["mean"]["abs_rel"]
 
 
 def test_probe_touches_a_mesh_within_the_arm_noise_of_its_depth(mesh_files, tmp_path):

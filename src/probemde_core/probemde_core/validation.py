@@ -53,6 +53,20 @@ def check_int(value: Any, name: str, lo: int = 0, hi: int = INT64_MAX,
     return int(value)
 
 
+def check_number_fields(d: dict, scalars: dict, vectors: dict, error: type[Exception] = ValueError) -> None:
+    """Fields of a description that are one finite number in its [lo, hi] (``scalars``: name -> (lo, hi)) or a list
+    with one such number per span (``vectors``: name -> ((lo, hi), ...)); ``error`` names the first that is not."""
+    for key, (lo, hi) in scalars.items():
+        if not is_number(d[key]) or not lo <= d[key] <= hi:
+            raise error(f"scene field '{key}'={shown(d[key])} must be a finite number in [{lo:g}, {hi:g}]")
+    for key, spans in vectors.items():
+        v = d[key]
+        if not isinstance(v, list) or len(v) != len(spans) or not all(
+                is_number(x) and lo <= x <= hi for x, (lo, hi) in zip(v, spans)):
+            raise error(f"scene field '{key}'={shown(v, 80)} must be a list of {len(spans)} finite numbers in "
+                        + ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in spans))
+
+
 def check_float(value: Any, name: str, lo: float = 0.0, hi: float = math.inf, *, lo_open: bool = False,
                 unit: str = "", error: type[Exception] = ValueError) -> float:
     """``value`` as a finite float in [lo, hi] ((lo, hi] with ``lo_open``); ``unit`` names its unit in the error."""

@@ -22,7 +22,7 @@ def end_values(doc: dict, strategy: str, key: str) -> np.ndarray:
     per = doc["per_scene"][strategy]
     if key in COUNT_KEYS:
         if key not in per:
-            raise ProbeMDEError(f"the run has no per-scene '{key}' for {strategy} (written since 2026-12-22)")
+            raise ProbeMDEError(f"the run has no per-scene '{key}' for {strategy} (older benchmark JSONs lack it: run it again)")
         return np.array([run[-1] for run in per[key]], dtype=np.float64)
     return np.array([run[-1][key] for run in per["metrics"]], dtype=np.float64)
 

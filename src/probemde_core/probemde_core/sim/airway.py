@@ -22,7 +22,7 @@ from ..errors import SceneError
 from .airway_render import render_views as _render_views
 from .frame import Frame
 from .scene import SeededView, scene_source
-from ..validation import MAX_SEED, check_int, shown
+from ..validation import MAX_SEED, check_int, check_number_fields, shown
 from ..validation import is_number as _is_number       # JSON's numbers: finite, a bool is not one
 
 SCENE_VERSION = 1
@@ -196,15 +196,7 @@ class AirwayScene(SeededView):
                 raise SceneError(f"scene field '{key}'={shown(v)} is outside [{lo}, {hi}]")
         for key in ("seed", "view", "noise_seed"):
             check_int(d[key], f"scene field '{key}'", 0, MAX_SEED, error=SceneError)
-        for key, (lo, hi) in _SCALARS.items():
-            if not _is_number(d[key]) or not lo <= d[key] <= hi:
-                raise SceneError(f"scene field '{key}'={shown(d[key])} must be a finite number in [{lo:g}, {hi:g}]")
-        for key, spans in _VECTORS.items():
-            v = d[key]
-            if not isinstance(v, list) or len(v) != len(spans) or not all(
-                    _is_number(x) and lo <= x <= hi for x, (lo, hi) in zip(v, spans)):
-                raise SceneError(f"scene field '{key}'={shown(v, 80)} must be a list of {len(spans)} finite numbers in "
-                                 + ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in spans))
+        check_number_fields(d, _SCALARS, _VECTORS, SceneError)
         try:
             if not _is_grid(d["bend"], 3, 2) or not all(
                     lo <= x <= hi for row, (lo, hi) in zip(d["bend"], _BEND) for x in row):

@@ -88,8 +88,20 @@ _CACHE: dict[tuple, AirwayMesh] = {}
 _CACHE_LOCK = threading.Lock()
 
 
+_HASHES: dict[tuple, str] = {}
+
+
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    """The file's SHA-256, read again only when its size or modification time changed (every scene rebuilt from a
+    description checks the hash, and loading checks it again)."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    with _CACHE_LOCK:
+        if key in _HASHES:
+            return _HASHES[key]
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    with _CACHE_LOCK:
+        return _HASHES.setdefault(key, digest)
 
 
 def file_sha256(path: str | Path) -> str:

@@ -19,7 +19,7 @@ import torch
 
 from ..camera import DEFAULT_FOV_DEG, PinholeCamera
 from ..errors import SceneError
-from ..validation import MAX_SEED, check_int, shown
+from ..validation import MAX_SEED, check_int, check_number_fields, shown
 from ..validation import is_number as _is_number
 from .airway import _rotation
 from .centreline import lumen_graph, waypoints_from_file
@@ -53,7 +53,7 @@ _SCALARS: dict[str, tuple[float, float]] = {
     "fov_deg": (20.0, 140.0), "exposure": (0.05, 20.0), "vignetting": (0.0, 1.0), "sensor_noise": (0.0, 0.5),
     "texture_contrast": (0.0, 2.0), "vessel_density": (0.0, 1.0), "specular": (0.0, 2.0), "shininess": (1.0, 500.0),
     "ring_pitch_mm": (1.0, 10.0), "ring_sharpness": (0.1, 20.0)}
-_VECTORS = {"mucosa_rgb": 3, "tumour_rgb": 3}
+_VECTORS = {"mucosa_rgb": (_UNIT,) * 3, "tumour_rgb": (_UNIT,) * 3}
 
 
 def _mesh_file(name: str) -> Path:
@@ -146,13 +146,7 @@ class MeshScene(SeededView):
             raise SceneError(f"scene description lacks {', '.join(missing)}")
         for key in ("seed", "view", "noise_seed"):
             check_int(d[key], f"scene field '{key}'", 0, MAX_SEED, error=SceneError)
-        for key, (lo, hi) in _SCALARS.items():
-            if not _is_number(d[key]) or not lo <= d[key] <= hi:
-                raise SceneError(f"scene field '{key}'={shown(d[key])} must be a finite number in [{lo:g}, {hi:g}]")
-        for key, n in _VECTORS.items():
-            v = d[key]
-            if not isinstance(v, list) or len(v) != n or not all(_is_number(x) and 0.0 <= x <= 1.0 for x in v):
-                raise SceneError(f"scene field '{key}'={shown(v, 80)} must be a list of {n} finite numbers in [0, 1]")
+        check_number_fields(d, _SCALARS, _VECTORS, SceneError)
         if d["units"] not in UNITS or d["frame"] not in FRAMES:
             raise SceneError(f"scene fields units={shown(d['units'])} frame={shown(d['frame'])} must be one of "
                              f"{'/'.join(UNITS)} and {'/'.join(FRAMES)}")
