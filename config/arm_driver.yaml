@@ -7,6 +7,7 @@ arm_driver:
                            # the predicted depth (as the benchmark); 'channel': retract into the channel every time
     seed: 0
     trace_samples: 20     # joint-state / capacitance samples published per probe
+    joint_state_rate_hz: 10.0  # /arm/joint_states with every joint of all arms this often, probing or not (0: off)
     max_targets_per_batch: 64  # a larger batch is refused whole (the planner sends per_iteration, or
                                # exhaustive_batch in exhaustive mode, at a time)
     # a predicted map is the tissue the tube bodies are checked against only if it passes these checks; an

@@ -9,3 +9,8 @@ mde_server:
     # each prediction's sanity figure goes out in the status; /diagnostics warns above these limits
     sanity_max_touch_residual: 0.25  # median |ln predicted - ln touched depth| over the touched pixels
     sanity_max_u_ratio: 1.5          # U_total over that of the same image without touches
+    # a real camera (docs/USER_GUIDE.md, "A real endoscope camera")
+    image_transport: raw   # raw (/camera/image_raw) or compressed (JPEG/PNG on /camera/image_raw/compressed)
+    camera_info_file: ""   # camera_info_manager YAML used for every image and published on /camera/camera_info
+                           # (the driver must then not publish its own); distortion is undistorted onto K;
+                           # "" = read /camera/camera_info

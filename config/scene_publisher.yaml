@@ -8,3 +8,6 @@ scene_publisher:
     height: 128
     fov_deg: 85.0
     rate_hz: 4.0          # a static scene re-streamed like a live camera
+    compressed_format: ""  # also publish /camera/image_raw/compressed: png or jpeg ("" = raw images only)
+    jpeg_quality: 90
+    publish_camera_info: true   # false when the MDE server publishes a camera_info_file's

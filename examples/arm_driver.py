@@ -18,7 +18,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from probemde_nodes.conversions import cloud_to_numpy, image_to_numpy, numpy_to_cloud
-from probemde_nodes.node_util import COMMAND_QOS, EVENT_QOS, STREAM_QOS
+from probemde_nodes.node_util import CAMERA_READER_QOS, COMMAND_QOS, EVENT_QOS, STREAM_QOS
 
 
 class MyArmDriver(Node):
@@ -30,7 +30,8 @@ class MyArmDriver(Node):
         self.waiting = None                         # targets that came before the camera and depth
         self.pub = self.create_publisher(PointCloud2, "/probemde/measurements", EVENT_QOS)
         self.create_subscription(Image, "/sim/depth_ground_truth", self.on_depth, STREAM_QOS)
-        self.create_subscription(CameraInfo, "/camera/camera_info", self.on_info, STREAM_QOS)
+        # best-effort: matches sensor-data camera drivers (most of them, and examples/camera_publisher.py) too
+        self.create_subscription(CameraInfo, "/camera/camera_info", self.on_info, CAMERA_READER_QOS)
         self.create_subscription(PointCloud2, "/probemde/probe_targets", self.on_targets, COMMAND_QOS)
 
     def on_depth(self, msg: Image) -> None:

@@ -1,4 +1,5 @@
 """The probemde CLI as a user meets it: help, scene rendering, generation, and one-line errors."""
+import io
 import json
 import os
 import subprocess
@@ -141,3 +142,27 @@ def test_import_refuses_implausible_depth_and_warns_of_negative_depth(tmp_path):
     assert r.returncode == 0, r.stderr
     assert [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")] == [
         "warning: 1 of 2 depth maps hold negative depths, stored as NaN (invalid): check the depth's sign convention"]
+
+
+class _Stream(io.StringIO):
+    def __init__(self, tty: bool) -> None:
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+@pytest.mark.parametrize("tty", [False, True])
+def test_progress_bars_draw_only_on_a_terminal(monkeypatch, tty):
+    """`probemde replay 2> file` (or any command piped) gets no bar redraws; a terminal still gets its bar."""
+    from probemde_nodes.cli.common import progress
+
+    monkeypatch.delenv("PROBEMDE_NO_PROGRESS", raising=False)
+    stream = _Stream(tty)
+    monkeypatch.setattr(sys, "stderr", stream)
+    bar = progress(total=50, desc="replay x1", unit="msg")
+    for _ in range(50):
+        bar.update(1)
+    bar.close()
+    assert ("replay x1" in stream.getvalue()) == tty, stream.getvalue()

@@ -315,3 +315,26 @@ def test_urdf_joint_limits_hold_over_the_actuator_box(cfg, kin):
     corners = np.array(np.meshgrid(*zip(kin.lower.numpy(), kin.upper.numpy()), indexing="ij")).reshape(4, -1).T
     q = kin.joints(np.concatenate([corners, random_actuators(kin, 200, seed=5)])).numpy()
     assert (q >= lo - 1e-9).all() and (q <= hi + 1e-9).all()
+
+
+def test_a_copy_of_config_alone_still_finds_the_shipped_urdfs(tmp_path, monkeypatch):
+    """PROBEMDE_CONFIG_DIR at a copy of config/ with no urdf/ beside it: the arms load and their URDFs come from
+    the package's own urdf/; one the package lacks is refused with the folders searched."""
+    from probemde_core.arm.kinematics import ArmKinematics
+
+    copy = tmp_path / "lab" / "config"
+    shutil.copytree(config_dir(), copy)
+    monkeypatch.setenv("PROBEMDE_CONFIG_DIR", str(copy))
+    config_dir.cache_clear()
+    try:
+        arms = load_arm_configs()
+        assert [urdf_path(a).parent for a in arms] == [urdf_path(arms[0]).parent] * 2
+        assert urdf_path(arms[0]).is_file() and not (tmp_path / "lab" / "urdf").exists()
+        assert "left_probe_tip" in system_urdf(arms)
+        ArmKinematics(arms[0])                           # not arm_kinematics: its cache holds the checkout's
+        (copy / "arm.yaml").write_text((copy / "arm.yaml").read_text().replace("virtuoso_arm.urdf", "lab_arm.urdf"))
+        lab = load_arm_config("arm.yaml")
+        with pytest.raises(ProbeMDEError, match=r"'lab_arm.urdf' is in none of .*lab/urdf.*python -m probemde_core"):
+            ArmKinematics(lab)
+    finally:
+        config_dir.cache_clear()

@@ -27,7 +27,7 @@ WIRE_TOPICS = {
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
     "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
-    "stop": "/probemde/stop",
+    "stop": "/probemde/stop", "image_compressed": "/camera/image_raw/compressed",
 }
 
 

@@ -34,7 +34,7 @@ class Driver:
         self.procs = (start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0",
                                  f"seed:={SCENE}"),
                       start_node("arm_driver", tmp_path, "trace_samples:=2", f"max_targets_per_batch:={MAX_TARGETS}",
-                                 *params))
+                                 "joint_state_rate_hz:=0.0", *params))   # joint states only along probes
         self.log = tmp_path / "arm_driver.log"
         node = self.node = graph.node("failsafe_probe")
         self.got = {"measurements": [], "diagnostics": [], "status": [], "joints": [], "info": []}

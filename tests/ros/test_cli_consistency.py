@@ -46,3 +46,30 @@ def test_session_takes_validation_and_test_scenes():
 
     for seed in (100000, 109999, 200000, 209999):
         check_held_out(seed)
+
+
+def test_a_session_with_an_external_camera_claims_no_simulated_seed_and_passes_ros_args(tmp_path, monkeypatch,
+                                                                                          capsys):
+    """`probemde session --no-sim-camera`: the header and session.json name an external camera, no simulated seed
+    or camera size; `--ros-args ...` after the options reaches the session (for every node) and not argparse."""
+    import json
+    from types import SimpleNamespace
+
+    from probemde_core.evaluation.session_record import SessionAssembler
+    from probemde_nodes import session_runner
+    from probemde_nodes.cli import main as cli_main
+
+    seen = {}
+
+    def run_session(opts, on_snapshot, log=print):
+        seen["opts"] = opts
+        return SimpleNamespace(assembler=SessionAssembler(expect_ground_truth=False), arm_status={}), {}
+
+    monkeypatch.setattr(session_runner, "run_session", run_session)
+    assert cli_main(["session", "--no-sim-camera", "--out", str(tmp_path), "--ros-args", "-p",
+                     "mde_server:device:=cpu"]) == 0
+    header = capsys.readouterr().out.splitlines()[0]
+    assert "external camera" in header and "seed" not in header, header
+    config = json.loads((tmp_path / "session.json").read_text())["config"]
+    assert config["seed"] is None and config["camera_source"] == "external" and config["camera_size"] is None
+    assert not seen["opts"].sim_camera and seen["opts"].ros_args == ("-p", "mde_server:device:=cpu")

@@ -103,7 +103,7 @@ def test_node_parameters_reach_the_command_line_as_typed_yaml():
     assert param_text(["arm.yaml", "arm_left.yaml"]) == "['arm.yaml', 'arm_left.yaml']"
     assert param_text(True) == "true" and param_text(3) == "3" and param_text(1e-8) == "1e-08"
     cmd = node_command("session_recorder", {"bag": "123"})
-    assert cmd[-2:] == ["-p", "bag:='123'"]
+    assert cmd[-2:] == ["-p", "session_recorder:bag:='123'"]
 
 
 def test_container_parameters_reach_each_node_typed_as_rcl_parses_them(tmp_path):
@@ -135,3 +135,63 @@ def test_container_parameters_reach_each_node_typed_as_rcl_parses_them(tmp_path)
     assert seen["arm_driver"] == params["arm_driver"]
     assert seen["mde_server"]["weights"] == "123"                     # a string, not the integer 123
     assert seen["mde_server"]["first_readers"] == "session_recorder,probe_planner"
+
+
+def test_a_users_ros_args_reach_every_node_after_the_packages_config(tmp_path):
+    """`probemde session ... --ros-args --params-file FILE -p NODE:NAME:=VALUE`: the user's file comes after the
+    package's config/<node>.yaml and the session's own values, so it overrides both, alone or composed (rcl itself
+    parses the command lines here); a -p beats any file."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from probemde_core.config import config_dir
+    from probemde_nodes.processes import container_command, node_command
+
+    user = tmp_path / "lab.yaml"
+    user.write_text("mde_server:\n  ros__parameters:\n    weights: lab_ensemble\n    device: cuda:0\n")
+    ros_args = ["--params-file", str(user), "-p", "mde_server:output_resolution:=camera"]
+    params = {"mde_server": {"weights": "standard_noise", "output_resolution": "model"},
+              "probe_planner": {"weights": "standard_noise"}}
+    alone = node_command("mde_server", params["mde_server"], ros_args)
+    composed = container_command(["probe_planner", "mde_server"], params, tmp_path, ros_args)
+    package = str(config_dir() / "mde_server.yaml")
+    assert alone.index(package) < alone.index("mde_server:weights:='standard_noise'") < alone.index(str(user))
+    assert composed.index(package) < composed.index(str(tmp_path / "container_params.yaml")) < \
+        composed.index(str(user))
+    for cmd, names in ((alone, ["mde_server"]), (composed, ["probe_planner", "mde_server"])):
+        context = Context()
+        rclpy.init(args=["node", *cmd[cmd.index("--ros-args"):]], context=context)
+        try:
+            seen = {}
+            for name in names:
+                node = Node(name, context=context, automatically_declare_parameters_from_overrides=True)
+                seen[name] = {k: node.get_parameter(k).value for k in ("weights", "device", "output_resolution")
+                              if node.has_parameter(k)}
+                node.destroy_node()
+        finally:
+            rclpy.shutdown(context=context)
+        assert seen["mde_server"] == {"weights": "lab_ensemble", "device": "cuda:0", "output_resolution": "camera"}
+        if "probe_planner" in seen:
+            assert seen["probe_planner"]["weights"] == "standard_noise"
+
+
+@pytest.mark.parametrize("text, args, needle", [
+    ("foo:\n  ros__parameters: {a: 1}\n", [], "section 'foo' is not a node of the session"),
+    ("mde_server: {weights: x}\n", [], "must hold 'ros__parameters:'"),
+    ("mde_server: [\n", [], "is not valid YAML"),
+    (None, ["-p", "weights"], "is not NAME:=VALUE"),
+    (None, ["--params-file"], "needs a value"),
+])
+def test_bad_ros_args_of_a_session_are_one_line_errors_before_anything_starts(tmp_path, text, args, needle):
+    from probemde_core.errors import ProbeMDEError
+    from probemde_nodes.ros_args import check_ros_args, split_ros_args
+
+    assert split_ros_args(["session", "--seed", "1", "--ros-args", "-p", "a:=1", "--", "--iterations", "0"]) == \
+        (["session", "--seed", "1", "--iterations", "0"], ["-p", "a:=1"])
+    if text is not None:
+        (tmp_path / "p.yaml").write_text(text)
+        args = ["--params-file", str(tmp_path / "p.yaml")]
+    with pytest.raises(ProbeMDEError, match=needle) as exc:
+        check_ros_args(args)
+    assert "\n" not in str(exc.value)

@@ -1,15 +1,20 @@
 """examples/ run as a lab would run them, against a real session: a best-effort camera publisher feeds a session
 without the simulated camera and another stack's depth consumer gets depth back; a bring-your-own arm driver
 replaces the simulated arm and the loop still improves depth."""
+import importlib.util
 import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 
 from probemde_core.model.ensemble import arm_touch_weights, ensemble_resolution
 from probemde_core.sim.scene import render_frame
@@ -84,3 +89,40 @@ def test_own_arm_driver_closes_the_loop(tmp_path):
         stop(proc, arm)
     log = (tmp_path / "arm.log").read_text()
     assert "answered 5 targets, 10 contacts so far" in log and "Traceback" not in log, log[-2000:]
+
+
+def example(name: str):
+    """The module of examples/<name>.py, imported as another stack's code would be run."""
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_best_effort_camera_is_heard_by_the_session_monitor_and_the_example_arm_driver():
+    """examples/camera_publisher.py publishes sensor-data QoS (best-effort): the session's monitor (its image for
+    the snapshots, --no-sim-camera) and examples/arm_driver.py (camera info) must match it."""
+    from probemde_nodes.session_runner import SessionMonitor
+
+    rclpy.init()
+    nodes, executor = [], SingleThreadedExecutor()
+    try:
+        nodes.append(example("camera_publisher").CameraPublisher(np.full((16, 16, 3), 90, np.uint8), 90.0, 20.0))
+        arm = example("arm_driver").MyArmDriver()
+        monitor = SessionMonitor(lambda snapshot: None, expect_ground_truth=False)
+        nodes += [arm, monitor]
+        images = []
+        monitor.on_image = lambda kind, encoding, msg: images.append(kind)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = time.monotonic() + 30
+        while not ("rgb" in images and arm.k is not None) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert "rgb" in images, "the monitor got no image from a best-effort camera"
+        assert arm.k is not None, "examples/arm_driver.py got no camera info from a best-effort camera"
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()

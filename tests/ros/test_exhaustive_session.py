@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from probemde_core.arm.arm_config import load_arm_configs
-from probemde_core.arm.urdf import base_link, joint_names
+from probemde_core.arm.urdf import ROOT_LINK, joint_names
 from probemde_core.wire.bag import decode_cdr, read_bag
 from probemde_core.evaluation.exhaustive import load_probe_set
 from probemde_core.wire.messages import cloud_to_numpy
@@ -80,11 +80,16 @@ def test_exhaustive_session_records_a_grid_of_probes(exhaustive_session):
     assert [e["probes"] for e in entries][-2:] == [32, ex["targets"]]
     targets = [m for m in read_bag(out / "bag", "/probemde/probe_targets")]
     assert len(targets) == 2, "batches of 32, then done"
-    # a grid over the image: both arms probe, each with its own URDF joints in its own base frame
+    # every joint state names every joint of both arms (robot_state_publisher places all links from each one); a
+    # grid over the image: both arms probe
     states = [decode_cdr(m.type_name, m.data) for m in read_bag(out / "bag", "/arm/joint_states")]
     frames = {(js.header.frame_id, tuple(js.name)) for js in states}
     arms = load_arm_configs()
-    assert frames == {(base_link(a), tuple(joint_names(a))) for a in arms}, frames
+    assert frames == {(ROOT_LINK, tuple(n for a in arms for n in joint_names(a)))}, frames
+    sizes = [len(joint_names(a)) for a in arms]
+    moved = [np.ptp(np.array([js.position for js in states]), 0)[sum(sizes[:k]):sum(sizes[:k + 1])].max()
+             for k in range(len(arms))]
+    assert min(moved) > 0, moved
 
 
 @pytest.mark.slow

@@ -179,3 +179,44 @@ def test_a_flood_of_bad_messages_logs_one_line_per_interval_with_a_count(tmp_pat
     lines = [ln for ln in (tmp_path / "foxglove_view.log").read_text().splitlines() if "cannot show" in ln]
     assert 1 <= len(lines) <= 1 + elapsed_s / 5.0, lines     # one per 5 s interval, not one per message
     assert all("more in" in ln for ln in lines[1:]), lines
+
+
+def test_a_late_client_gets_the_latest_transforms_of_the_arms(tmp_path):
+    """The arms stand still after the loop, so no /tf comes: a Foxglove client that subscribes then still gets the
+    latest transform of every moving frame (else the arms' links have none, three tree roots)."""
+    import math
+
+    from sensor_msgs.msg import JointState
+
+    from probemde_core.arm.arm_config import load_arm_configs
+    from probemde_core.arm.urdf import system_urdf
+    from probemde_nodes.node_util import EVENT_QOS, LATCHED_QOS
+
+    isolate_domain()
+    port = free_port()
+    view = start_node("foxglove_view", tmp_path, f"port:={port}")
+    graph = Graph()
+    try:
+        node = graph.node("late_arm")
+        description = node.create_publisher(String, TOPICS["robot_description"], LATCHED_QOS)
+        joints = node.create_publisher(JointState, TOPICS["joint_states"], EVENT_QOS)
+        assert graph.wait_for(lambda: joints.get_subscription_count() > 0 and description.get_subscription_count()
+                              > 0, 60, (view,)), (tmp_path / "foxglove_view.log").read_text()[-2000:]
+        description.publish(String(data=system_urdf(load_arm_configs())))
+
+        def latest_rotation() -> float:
+            _, got = asyncio.run(watch(port, (TF_TOPIC,), timeout_s=20))
+            tf = decode_cdr("tf2_msgs/msg/TFMessage", got[TF_TOPIC])
+            by_child = {t.child_frame_id: t for t in tf.transforms}
+            assert "left_outer_rotation_link" in by_child, sorted(by_child)       # every moving frame
+            return by_child["outer_rotation_link"].transform.rotation.z
+
+        assert latest_rotation() == 0.0        # the description's home pose: the view holds the description
+        joints.publish(JointState(name=["outer_rotation"], position=[0.7]))
+        deadline = time.monotonic() + 30       # the view may take the joint state after a client came
+        while abs(latest_rotation() - math.sin(0.35)) > 1e-6 and time.monotonic() < deadline:
+            graph.wait_for(lambda: False, 0.2, (view,))
+        assert abs(latest_rotation() - math.sin(0.35)) < 1e-6
+    finally:
+        graph.close()
+        stop(view)

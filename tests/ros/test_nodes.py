@@ -178,9 +178,10 @@ def test_the_first_prediction_waits_for_the_named_readers(graph, weights, tmp_pa
 
 
 def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(graph, tmp_path):
-    """/robot_description holds the URDF of both arms; every joint state names joints of it (robot_state_publisher
-    can draw the arm); targets are volatile, so they are sent once the driver's reader is matched. Targets that
-    come before any predicted depth wait (/diagnostics says so): no probe runs without the tube-body check."""
+    """/robot_description holds the URDF of both arms; every joint state names all its movable joints, steadily and
+    along the probes (robot_state_publisher can draw the arms); targets are volatile, so they are sent once the
+    driver's reader is matched. Targets that come before any predicted depth wait (/diagnostics says so): no probe
+    runs without the tube-body check."""
     procs = [start_node("scene_publisher", tmp_path, f"width:={RES}", f"height:={RES}", "rate_hz:=5.0",
                         "seed:=200004"),
              start_node("arm_driver", tmp_path, "trace_samples:=3")]
@@ -200,6 +201,14 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
         root = ET.fromstring(got["urdf"][0].data)
         movable = {j.get("name") for j in root.iter("joint") if j.get("type") != "fixed"}
         assert {"outer_rotation", "left_inner_bend_0"} <= movable and len(movable) > 8
+        # before any probe, every movable joint of both arms in each message at joint_state_rate_hz (10 Hz), as
+        # joint_state_broadcaster: robot_state_publisher places every link
+        seen = len(got["joints"])
+        assert graph.wait_for(lambda: len(got["joints"]) >= seen + 6, 10, procs), "no steady joint states"
+        steady = got["joints"][seen:seen + 6]
+        assert all(sorted(js.name) == sorted(movable) and len(js.position) == len(movable) for js in steady)
+        spacing_s = np.diff([cv.stamp_ns(js.header.stamp) for js in steady]) / 1e9
+        assert 0.05 < np.median(spacing_s) < 0.2, spacing_s
         cam = cv.camera_from_info(got["info"][0])
         pixels = np.array([[RES * 0.3, RES * 0.5], [RES * 0.7, RES * 0.5]])
         rays = cam.rays(pixels)
@@ -219,12 +228,31 @@ def test_the_arm_driver_describes_the_robot_and_its_joint_states_use_its_joints(
         depth.publish(cv.numpy_to_image(truth.astype(np.float32), "32FC1", cv.header(Time(sec=41))))
         assert graph.wait_for(lambda: any(m.header.stamp.sec == 42 for m in got["measurements"]), 300, procs), \
             (tmp_path / "arm_driver.log").read_text()[-2000:]
-        assert got["joints"], "no joint states along the probes"
+        assert any(js.position != steady[0].position for js in got["joints"]), "no joint states along the probes"
         for js in got["joints"]:
             assert set(js.name) <= movable and len(js.name) == len(js.position) > 4, js.name
             assert np.isfinite(js.position).all()
     finally:
         stop(*procs)
+
+
+def test_where_tf2_msgs_is_installed_the_arm_driver_publishes_tf_on_dds(graph, tmp_path):
+    """A full ROS install has tf2_msgs (no wheel exists): the arm driver then puts /tf_static and /tf of every
+    moving frame of both arms on DDS, as robot_state_publisher would."""
+    tf2 = pytest.importorskip("tf2_msgs.msg")
+    driver = start_node("arm_driver", tmp_path)
+    try:
+        node = graph.node("tf_listener")
+        got = {"tf": [], "static": []}
+        node.create_subscription(tf2.TFMessage, "/tf", got["tf"].append, 10)
+        node.create_subscription(tf2.TFMessage, "/tf_static", got["static"].append, LATCHED_QOS)
+        assert graph.wait_for(lambda: got["tf"] and got["static"], 90, (driver,)), "no /tf or /tf_static on DDS"
+        children = {t.child_frame_id for t in got["tf"][-1].transforms}
+        assert {"outer_rotation_link", "left_outer_rotation_link"} <= children, children
+        assert ("endoscope_tip", "camera_optical") in {(t.header.frame_id, t.child_frame_id)
+                                                       for t in got["static"][0].transforms}
+    finally:
+        stop(driver)
 
 
 def test_the_planner_holds_volatile_targets_until_an_arm_driver_listens(graph, weights, tmp_path):

@@ -1,13 +1,15 @@
 """The colcon workspace: it builds without a ROS install, `ros2 run` would find every node, one starts,
 installed nodes find their config/ and urdf/ under share/ when run outside the checkout, and the launch file
-names only executables and parameter files that exist."""
-import ast
+starts the session's graph with its parameters, naming only executables and parameter files that exist."""
+import importlib.util
 import os
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 
@@ -126,13 +128,66 @@ def test_an_installed_node_runs_outside_the_checkout(copied_install, tmp_path):
     assert "Traceback" not in text and "fatal" not in text, text[-2000:]
 
 
-def test_launch_file_names_existing_executables_and_parameter_files():
+class _Recorded:
+    """A stand-in for a launch action or substitution: it keeps what it was built with."""
+
+    def __init__(self, *args, **kw) -> None:
+        self.args, self.kw = args, kw
+
+
+def _stub_launch(monkeypatch) -> None:
+    """`launch` and `launch_ros` as modules of _Recorded classes, where the real ones are not installed."""
+    if importlib.util.find_spec("launch") is not None and importlib.util.find_spec("launch_ros") is not None:
+        return
+    for module, names in (("launch", ("LaunchDescription",)), ("launch.actions", ("DeclareLaunchArgument",)),
+                          ("launch.substitutions", ("LaunchConfiguration",)), ("launch_ros", ()),
+                          ("launch_ros.actions", ("Node",))):
+        stub = types.ModuleType(module)
+        for name in names:
+            setattr(stub, name, type(name, (_Recorded,), {}))
+        monkeypatch.setitem(sys.modules, module, stub)
+
+
+def test_the_launch_file_starts_the_sessions_graph_with_its_defaults(monkeypatch, capsys):
+    """The installed launch file is `probemde session`'s graph: its nodes, executables and config files exist, and
+    with its arguments' defaults each node gets the parameters a plain `probemde session` gives it (but the
+    bag's path, and the session's monitor among the server's first readers: there is none under ros2 launch)."""
+    from probemde_nodes import session_runner
+    from probemde_nodes.cli import main as cli_main
+    from probemde_nodes.session_runner import SESSION_MONITOR, node_params
+
+    _stub_launch(monkeypatch)
     launch = ROOT / "src" / "probemde_nodes" / "launch" / "probemde_session.launch.py"
-    tree = ast.parse(launch.read_text())
-    nodes = next(n for n in ast.walk(tree) if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES")
-    executables = [elt.elts[0].value for elt in nodes.value.elts]
+    spec = importlib.util.spec_from_file_location("probemde_session_launch", launch)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    entities = module.generate_launch_description().args[0]
+    defaults = {a.args[0]: a.kw["default_value"] for a in entities if type(a).__name__ == "DeclareLaunchArgument"}
     setup = (ROOT / "src" / "probemde_nodes" / "setup.py").read_text()
-    for exe in executables:
+    launched = {}
+    for node in (e for e in entities if type(e).__name__ == "Node"):
+        exe = node.kw["executable"]
         assert f'"{exe} = probemde_nodes.nodes.{exe}:main"' in setup, f"{exe} is no console script"
-        assert (ROOT / "config" / f"{exe}.yaml").is_file(), f"config/{exe}.yaml is missing"
-        assert (ROOT / "src" / "probemde_nodes" / "probemde_nodes" / "nodes" / f"{exe}.py").is_file()
+        *files, extra = node.kw["parameters"]
+        assert files == [str(ROOT / "config" / f"{exe}.yaml")], files
+        # launch_ros reads a substitution's text as YAML
+        launched[exe] = {k: yaml.safe_load(defaults[v.args[0]]) if isinstance(v, _Recorded) else v
+                         for k, v in extra.items()}
+
+    class Started(Exception):
+        pass
+
+    def run_session(opts, on_snapshot, log=print):
+        raise Started(opts)
+
+    monkeypatch.setattr(session_runner, "run_session", run_session)
+    with pytest.raises(Started) as started:
+        cli_main(["session"])
+    capsys.readouterr()
+    session = node_params(started.value.args[0])
+    readers = session["mde_server"]["first_readers"].split(",")
+    session["mde_server"]["first_readers"] = ",".join(n for n in readers if n != SESSION_MONITOR)
+    session["session_recorder"]["bag"] = module.BAG
+    assert launched == {name: session[name] for name in launched}
+    assert set(launched) == {"session_recorder", "scene_publisher", "mde_server", "probe_planner", "arm_driver"}
+    assert launched["probe_planner"]["scene_seed"] == launched["scene_publisher"]["seed"] == 200000

@@ -40,6 +40,19 @@ def config_dir() -> Path:
 
 def _installed_config_dirs(here: Path) -> list[Path]:
     """share/probemde_core/config of an installed package: ament_index's prefix, then the module's own prefix."""
+    return _installed_dirs(here, "config")
+
+
+def package_data_dirs(folder: str) -> list[Path]:
+    """Where the package's own ``folder`` (e.g. 'urdf') may be: the checkout's, then the installed
+    share/probemde_core/<folder> (as _installed_config_dirs); each one that exists, in that order."""
+    here = Path(os.path.realpath(__file__)).parent
+    candidates = [(parent / folder).resolve() for parent in here.parents] + _installed_dirs(here, folder)
+    return list(dict.fromkeys(c for c in candidates if c.is_dir()))
+
+
+def _installed_dirs(here: Path, folder: str) -> list[Path]:
+    """share/probemde_core/<folder> of an installed package: ament_index's prefix, then the module's own prefix."""
     found = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -47,11 +60,11 @@ def _installed_config_dirs(here: Path) -> list[Path]:
         pass
     else:
         try:
-            found.append(Path(get_package_share_directory(PACKAGE)) / "config")
+            found.append(Path(get_package_share_directory(PACKAGE)) / folder)
         except (LookupError, ValueError, OSError):  # not found, or AMENT_PREFIX_PATH unset
             pass
     # <prefix>/lib/pythonX.Y/site-packages/probemde_core -> <prefix>/share/probemde_core/config
-    found += [parent / "share" / PACKAGE / "config" for parent in here.parents]
+    found += [parent / "share" / PACKAGE / folder for parent in here.parents]
     return found
 
 

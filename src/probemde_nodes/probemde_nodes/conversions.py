@@ -8,16 +8,19 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from probemde_core.camera import PinholeCamera
+from probemde_core.camera_calibration import CameraCalibration, decode_compressed, encode_compressed
 from probemde_core.wire.contract import HARDWARE_ID, StatusRecord, encode_status, status_name
-from probemde_core.wire.messages import (ENCODINGS, camera_from_info, cloud_to_numpy, image_to_numpy, stamp_ns,
-                                    status_records, status_values)
+from probemde_core.wire.messages import (ENCODINGS, calibration_from_info, camera_from_info, cloud_to_numpy,
+                                         image_to_numpy, stamp_ns, status_records, status_values)
 
 __all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",
-           "numpy_to_cloud", "cloud_to_numpy", "status_array", "status_message", "status_values", "status_records"]
+           "calibration_info", "calibration_from_info", "numpy_to_compressed", "compressed_to_numpy", "numpy_to_cloud",
+           "cloud_to_numpy", "pose_stamped", "pose_to_numpy", "status_array", "status_message", "status_values", "status_records"]
 
 FRAME_ID = "camera_optical"
 
@@ -43,6 +46,26 @@ def camera_info(camera: PinholeCamera, hdr: Header) -> CameraInfo:
     p = [camera.fx, 0.0, camera.cx, 0.0, 0.0, camera.fy, camera.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     return CameraInfo(header=hdr, width=camera.width, height=camera.height, distortion_model="plumb_bob",
                       d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], p=p)
+
+
+def calibration_info(calibration: CameraCalibration, hdr: Header) -> CameraInfo:
+    """CameraInfo of a calibration as it is (distortion included), as camera_info_manager publishes it."""
+    return CameraInfo(header=hdr, width=calibration.width, height=calibration.height,
+                      distortion_model=calibration.distortion_model, d=list(calibration.d), k=list(calibration.k),
+                      r=list(calibration.r), p=list(calibration.p))
+
+
+def numpy_to_compressed(rgb: np.ndarray, codec: str, hdr: Header, jpeg_quality: int = 90) -> CompressedImage:
+    """(H, W, 3) uint8 RGB -> sensor_msgs/CompressedImage ('jpeg' or 'png'), as image_transport's plugin sends it."""
+    fmt, data = encode_compressed(rgb, codec, jpeg_quality)
+    msg = CompressedImage(header=hdr, format=fmt)
+    msg.data = data
+    return msg
+
+
+def compressed_to_numpy(msg: CompressedImage) -> np.ndarray:
+    """sensor_msgs/CompressedImage -> (H, W, 3) uint8 RGB; ValueError (CalibrationError) on undecodable data."""
+    return decode_compressed(bytes(msg.data), msg.format)
 
 
 def numpy_to_cloud(columns: dict[str, np.ndarray], hdr: Header) -> PointCloud2:
@@ -72,3 +95,22 @@ def status_message(stamp: Time, record: StatusRecord, level: int = 0) -> Diagnos
 def status_array(stamp: Time, node: str, phase: str, values: dict, level: int = 0) -> DiagnosticArray:
     """A DiagnosticArray with one status 'probemde/<node>' whose message is the phase (untyped values)."""
     return _status(stamp, status_name(node), phase, values, level)
+
+
+def pose_stamped(position_m: np.ndarray, frame_id: str, stamp: Time,
+                 orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)) -> PoseStamped:
+    """geometry_msgs/PoseStamped of a position (3,) [m] in ``frame_id`` (a CRTK setpoint or measured_cp)."""
+    msg = PoseStamped(header=header(stamp, frame_id))
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position_m)
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in orientation_xyzw)
+    return msg
+
+
+def pose_to_numpy(msg: PoseStamped) -> np.ndarray:
+    """The position (3,) [m] of a PoseStamped; ValueError if it is not finite."""
+    p = msg.pose.position
+    xyz = np.array([p.x, p.y, p.z], dtype=np.float64)
+    if not np.isfinite(xyz).all():
+        raise ValueError(f"pose position {xyz.tolist()} is not finite")
+    return xyz

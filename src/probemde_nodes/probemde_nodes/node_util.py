@@ -59,7 +59,7 @@ LATEST_FRAME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliabil
 QOS_PROFILES: dict[str, QoSProfile] = {QOS_STREAM: STREAM_QOS, QOS_PREDICTION: PREDICTION_QOS, QOS_LATCHED: LATCHED_QOS,
                                        QOS_EVENT: EVENT_QOS, QOS_COMMAND: COMMAND_QOS}
 #: topics a camera driver publishes: their readers accept either reliability
-CAMERA_TOPICS = (TOPICS["image"], TOPICS["camera_info"])
+CAMERA_TOPICS = (TOPICS["image"], TOPICS["camera_info"], TOPICS["image_compressed"])
 
 
 def topic_qos(topic: str) -> QoSProfile:

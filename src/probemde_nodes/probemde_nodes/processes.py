@@ -9,6 +9,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import yaml
 
@@ -38,8 +39,10 @@ class NodeProcess:
         return " | ".join(lines[-n:])
 
 
-def node_command(name: str, params: dict) -> list[str]:
-    """The command line of one node of the contract's NODES: its module, config/<name>.yaml, then -p overrides."""
+def node_command(name: str, params: dict, ros_args: Sequence[str] = ()) -> list[str]:
+    """The command line of one node of the contract's NODES: its module, config/<name>.yaml, -p overrides, then
+    the user's ``ros_args`` (ros_args.check_ros_args). The overrides name the node (-p name:key:=value): rcl keeps
+    them in the config file's section, where a later value wins, so the user's files and -p override them."""
     if name not in NODES + OPTIONAL_NODES:
         raise ValueError(f"unknown node '{name}' (expected one of {', '.join(NODES + OPTIONAL_NODES)})")
     cmd = [sys.executable, "-m", f"probemde_nodes.nodes.{name}", "--ros-args"]
@@ -47,8 +50,8 @@ def node_command(name: str, params: dict) -> list[str]:
     if params_file.is_file():
         cmd += ["--params-file", str(params_file)]
     for key, value in params.items():
-        cmd += ["-p", f"{key}:={param_text(value)}"]
-    return cmd
+        cmd += ["-p", f"{name}:{key}:={param_text(value)}"]
+    return cmd + list(ros_args)
 
 
 def param_text(value) -> str:
@@ -63,9 +66,11 @@ def param_text(value) -> str:
     return str(value)
 
 
-def container_command(names: list[str], params: dict[str, dict], log_dir: Path) -> list[str]:
+def container_command(names: list[str], params: dict[str, dict], log_dir: Path,
+                      ros_args: Sequence[str] = ()) -> list[str]:
     """The command line of a container running ``names`` (in that order): each node's config/<name>.yaml, then
-    ``params`` (node -> overrides) as one params file with a section per node, written to ``log_dir``."""
+    ``params`` (node -> overrides) as one params file with a section per node, written to ``log_dir``, then the
+    user's ``ros_args`` (their params files override both)."""
     unknown = [n for n in names if n not in NODES + OPTIONAL_NODES]
     if unknown:
         raise ValueError(f"unknown node(s) {', '.join(unknown)} (expected {', '.join(NODES + OPTIONAL_NODES)})")
@@ -78,7 +83,7 @@ def container_command(names: list[str], params: dict[str, dict], log_dir: Path) 
         path = log_dir / "container_params.yaml"
         path.write_text(yaml.dump(overrides, Dumper=_PlainDumper, sort_keys=False))
         cmd += ["--params-file", str(path)]
-    return cmd
+    return cmd + list(ros_args)
 
 
 class _PlainDumper(yaml.SafeDumper):
@@ -88,14 +93,15 @@ class _PlainDumper(yaml.SafeDumper):
         return True
 
 
-def start_node(name: str, params: dict, log_dir: Path) -> NodeProcess:
+def start_node(name: str, params: dict, log_dir: Path, ros_args: Sequence[str] = ()) -> NodeProcess:
     """One node in its own process, logging to log_dir/<name>.log."""
-    return _start(name, node_command(name, params), log_dir / f"{name}.log")
+    return _start(name, node_command(name, params, ros_args), log_dir / f"{name}.log")
 
 
-def start_container(names: list[str], params: dict[str, dict], log_dir: Path) -> NodeProcess:
+def start_container(names: list[str], params: dict[str, dict], log_dir: Path,
+                    ros_args: Sequence[str] = ()) -> NodeProcess:
     """The nodes ``names`` composed in one process (built in that order), logging to log_dir/container.log."""
-    proc = _start("container", container_command(names, params, log_dir), log_dir / "container.log")
+    proc = _start("container", container_command(names, params, log_dir, ros_args), log_dir / "container.log")
     proc.composed = tuple(names)
     return proc
 

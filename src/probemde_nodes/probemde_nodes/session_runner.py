@@ -19,7 +19,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 
 from probemde_core.arm.policy import DEFAULT_POLICY
 from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
@@ -30,8 +30,8 @@ from probemde_core.model.ensemble import ARM_TOUCH_WEIGHTS
 from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation.session_record import SessionAssembler, IterationSnapshot
 
-from .conversions import cloud_to_numpy, image_to_numpy, stamp_ns, status_records
-from .node_util import STATUS_READER_QOS, Throttled, recording_qos, topic_qos
+from .conversions import cloud_to_numpy, compressed_to_numpy, image_to_numpy, stamp_ns, status_records
+from .node_util import STATUS_READER_QOS, Throttled, camera_reader_qos, recording_qos, topic_qos
 from .processes import NodeProcess, start_container, start_node, stop_nodes
 
 # the graph's nodes are contract.NODES: run_session starts the recorder (and the live view), then the rest composed in
@@ -73,7 +73,8 @@ class SessionInterrupted(KeyboardInterrupt):
 class SessionMonitor(Node):
     """Listens to the graph like any other stack and rebuilds the per-iteration record."""
 
-    def __init__(self, on_snapshot: Callable[[IterationSnapshot], None], expect_ground_truth: bool = True):
+    def __init__(self, on_snapshot: Callable[[IterationSnapshot], None], expect_ground_truth: bool = True,
+                 image_transport: str = "raw"):
         super().__init__(SESSION_MONITOR)
         self.assembler = SessionAssembler(expect_ground_truth=expect_ground_truth)
         self.on_snapshot = on_snapshot
@@ -85,11 +86,25 @@ class SessionMonitor(Node):
         for key, kind, enc in (("depth", "depth", "32FC1"), ("variance", "variance", "32FC1"),
                                ("gradient", "gradient", "32FC1"), ("ground_truth", "ground_truth", "32FC1"),
                                ("image", "rgb", "rgb8")):
-            # queue deeply (like the recorder): a monitor starved of CPU must not lose the image of a snapshot
+            if key == "image" and image_transport == "compressed":
+                continue                           # the RGB comes compressed (below), as the MDE server reads it
+            # queue deeply (like the recorder): a monitor starved of CPU must not lose the image of a snapshot; the
+            # camera's image best-effort, so a sensor-data driver (--no-sim-camera) matches too
             self.create_subscription(Image, TOPICS[key], lambda m, k=kind, e=enc: self.on_image(k, e, m),
-                                     recording_qos(topic_qos(TOPICS[key])))
+                                     recording_qos(camera_reader_qos(TOPICS[key])))
+        if image_transport == "compressed":
+            self.create_subscription(CompressedImage, TOPICS["image_compressed"], self.on_compressed,
+                                     recording_qos(camera_reader_qos(TOPICS["image_compressed"])))
         self.create_subscription(DiagnosticArray, TOPICS["status"], self.on_status, STATUS_READER_QOS)
         self.create_subscription(PointCloud2, TOPICS["targets"], self.on_targets, topic_qos(TOPICS["targets"]))
+
+    def on_compressed(self, msg: CompressedImage) -> None:
+        """The camera's RGB from a compressed image (JPEG or PNG), for the figure."""
+        try:
+            rgb = compressed_to_numpy(msg)
+        except ValueError:
+            return
+        self.emit(self.assembler.add_image("rgb", stamp_ns(msg.header.stamp), rgb))
 
     def emit(self, snaps: list[IterationSnapshot]) -> None:
         for s in snaps:
@@ -154,6 +169,9 @@ class SessionOptions:
     output_resolution: str = "model"    # the MDE server's depth size: model | camera | WxH
     isolate: bool = False               # every node in its own process (default: COMPOSED share one)
     extra_params: dict = field(default_factory=dict)
+    image_transport: str = "raw"        # the camera images the MDE server and the monitor read: raw | compressed
+    camera_info_file: str = ""          # camera_info_manager YAML the MDE server uses and publishes ('' = the camera's)
+    ros_args: tuple[str, ...] = ()      # the user's --ros-args for every node process (ros_args.check_ros_args)
 
 
 def session_nodes(opts: SessionOptions) -> list[str]:
@@ -176,8 +194,12 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         SCENE_PUBLISHER: {"seed": opts.seed, **({"view": opts.view} if opts.view else {}),
                           **({"scene_kind": opts.scene_kind} if opts.scene_kind != "airway" else {}),
                           **({"width": int(opts.camera_size[0]), "height": int(opts.camera_size[1])}
-                                               if opts.camera_size else {})},
-        MDE_SERVER: {"output_resolution": opts.output_resolution,
+                                               if opts.camera_size else {}),
+                          # compressed: lossless PNG, so the depth is the raw images' to the last bit
+                          **({"compressed_format": "png"} if opts.image_transport == "compressed" else {}),
+                          **({"publish_camera_info": False} if opts.camera_info_file else {})},
+        MDE_SERVER: {"output_resolution": opts.output_resolution, "image_transport": opts.image_transport,
+                     **({"camera_info_file": opts.camera_info_file} if opts.camera_info_file else {}),
                      "first_readers": ",".join(depth_readers(opts)),
                      **({"weights": opts.weights} if opts.weights else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
@@ -195,6 +217,28 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
     for name, extra in opts.extra_params.items():
         p.setdefault(name, {}).update(extra)
     return p
+
+
+def cli_default_options(**changes) -> SessionOptions:
+    """The options of a plain `probemde session` (what its CLI fills in: the first demo seed, the arm-touch
+    ensemble and a camera at its grid), with ``changes``."""
+    from probemde_core.config import demo_seeds
+    from probemde_core.model.ensemble import arm_touch_weights, ensemble_resolution
+
+    weights = changes.pop("weights", None) or arm_touch_weights()
+    base = {"seed": demo_seeds()[0], "weights": weights, "camera_size": ensemble_resolution(weights)}
+    return SessionOptions(**{**base, **changes})
+
+
+def launch_params(opts: SessionOptions | None = None) -> dict[str, dict]:
+    """Each node's parameters when the graph runs without the session's monitor (the launch file, `ros2 launch`):
+    the session's own (node_params; default: cli_default_options()), the monitor left out of the server's first
+    readers, so the first prediction does not wait for a reader that never comes."""
+    opts = opts or cli_default_options()
+    p = node_params(opts)
+    readers = p[MDE_SERVER]["first_readers"].split(",")
+    p[MDE_SERVER]["first_readers"] = ",".join(n for n in readers if n != SESSION_MONITOR)
+    return {name: p[name] for name in session_nodes(opts)}
 
 
 #: (endpoint kind, topic) whose discovery shows that a node we started is up and listening
@@ -279,7 +323,7 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         if interrupted.is_set():
             raise SessionInterrupted(received[0])
 
-    monitor = SessionMonitor(on_snapshot, expect_ground_truth=opts.sim_camera)
+    monitor = SessionMonitor(on_snapshot, expect_ground_truth=opts.sim_camera, image_transport=opts.image_transport)
     procs: list[NodeProcess] = []
     t_start = time.perf_counter()
     timing = {}
@@ -293,9 +337,9 @@ def run_session(opts: SessionOptions, on_snapshot: Callable[[IterationSnapshot],
         ready_s: dict[str, float] = {}
         for group, composed in start_order(wanted, opts.isolate):
             if composed:
-                procs.append(start_container(group, params, opts.log_dir))
+                procs.append(start_container(group, params, opts.log_dir, opts.ros_args))
             else:
-                procs.extend(start_node(name, params[name], opts.log_dir) for name in group)
+                procs.extend(start_node(name, params[name], opts.log_dir, opts.ros_args) for name in group)
             while not graph_ready(monitor, group, ready_s, time.perf_counter() - t_start):
                 spin(0.05)
                 check_running(procs, deadline, opts, f"waiting for {', '.join(group)} to start")

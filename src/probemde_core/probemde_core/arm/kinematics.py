@@ -18,7 +18,7 @@ import torch
 from ..errors import ProbeMDEError
 from .arcs import N_ACTUATORS
 from .arm_config import ArmConfig, TubeConfig
-from .urdf import CAMERA_LINK, base_link, generate_urdf, joint_names, tip_link, urdf_path
+from .urdf import CAMERA_LINK, base_link, generate_urdf, joint_names, tip_link, urdf_missing, urdf_path
 
 DTYPE = torch.float64
 
@@ -109,7 +109,7 @@ class ArmKinematics:
         try:
             data = path.read_bytes()
         except OSError:
-            raise ProbeMDEError(f"arm URDF '{path}' is missing; run python -m probemde_core.arm") from None
+            raise ProbeMDEError(urdf_missing(cfg)) from None
         if data.decode("utf-8", "replace") != generate_urdf(cfg):
             raise ProbeMDEError(f"arm URDF '{path}' does not match {cfg.source}; regenerate it with "
                                 "python -m probemde_core.arm")

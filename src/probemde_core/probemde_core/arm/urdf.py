@@ -23,7 +23,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..config import config_dir
+from ..config import config_dir, package_data_dirs
 from ..errors import ProbeMDEError
 from .arm_config import DEFAULT_ARMS, ArmConfig, TubeConfig, load_arm_config
 
@@ -44,9 +44,23 @@ def tip_link(cfg: ArmConfig) -> str:
     return cfg.link_prefix + TIP_LINK
 
 
+def urdf_dirs() -> list[Path]:
+    """Where an arm's URDF is looked up, in order: urdf/ next to the config/ directory (a checkout, or a copy of
+    both), then the package's own urdf/ (the checkout's, or the installed share/probemde_core/urdf), so a
+    PROBEMDE_CONFIG_DIR copy of config/ alone still finds the shipped URDFs."""
+    return list(dict.fromkeys([config_dir().parent / "urdf", *package_data_dirs("urdf")]))
+
+
 def urdf_path(cfg: ArmConfig) -> Path:
-    """urdf/<cfg.urdf> next to the config/ directory."""
-    return config_dir().parent / "urdf" / cfg.urdf
+    """urdf/<cfg.urdf> in the first of urdf_dirs() that holds it (the first, next to config/, if none does)."""
+    dirs = urdf_dirs()
+    return next((d / cfg.urdf for d in dirs if (d / cfg.urdf).is_file()), dirs[0] / cfg.urdf)
+
+
+def urdf_missing(cfg: ArmConfig) -> str:
+    """Why an arm's URDF cannot be found: where it was looked for, and how to write it."""
+    return (f"arm URDF '{cfg.urdf}' is in none of {', '.join(map(str, urdf_dirs()))}; write it with "
+            "python -m probemde_core.arm (next to the config/ directory)")
 
 
 def chord_length_m(curvature_per_m: float, arc_m: float, segments: int) -> float:
@@ -167,6 +181,8 @@ def system_urdf(cfgs: list[ArmConfig]) -> str:
     seen: set[tuple[str, str]] = set()
     for cfg in cfgs:
         path = urdf_path(cfg)
+        if not path.is_file():
+            raise ProbeMDEError(urdf_missing(cfg))
         try:
             root = ET.fromstring(path.read_text())
         except (OSError, ET.ParseError) as exc:

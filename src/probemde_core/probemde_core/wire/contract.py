@@ -25,10 +25,11 @@ TOPICS: dict[str, str] = {
     "targets": "/probemde/probe_targets", "measurements": "/probemde/measurements",
     "joint_states": "/arm/joint_states", "capacitance": "/arm/capacitance", "status": "/probemde/status",
     "markers": "/probemde/markers", "diagnostics": "/diagnostics", "robot_description": "/robot_description",
-    "stop": "/probemde/stop",
+    "stop": "/probemde/stop", "image_compressed": "/camera/image_raw/compressed",
 }
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POINT_CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
@@ -45,6 +46,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPICS["measurements"]: POINT_CLOUD_TYPE, TOPICS["joint_states"]: JOINT_STATE_TYPE,
     TOPICS["capacitance"]: FLOAT64_TYPE, TOPICS["status"]: STATUS_TYPE, TOPICS["markers"]: MARKERS_TYPE,
     TOPICS["diagnostics"]: STATUS_TYPE, TOPICS["robot_description"]: STRING_TYPE, TOPICS["stop"]: STRING_TYPE,
+    TOPICS["image_compressed"]: COMPRESSED_IMAGE_TYPE,
 }
 
 #: QoS kinds (probemde_nodes.node_util maps each to its rclpy QoSProfile):
@@ -62,7 +64,7 @@ TOPIC_QOS: dict[str, str] = {
     TOPICS["variance"]: QOS_PREDICTION, TOPICS["gradient"]: QOS_PREDICTION, TOPICS["targets"]: QOS_COMMAND,
     TOPICS["measurements"]: QOS_EVENT, TOPICS["joint_states"]: QOS_EVENT, TOPICS["capacitance"]: QOS_EVENT,
     TOPICS["status"]: QOS_LATCHED, TOPICS["markers"]: QOS_EVENT, TOPICS["diagnostics"]: QOS_STREAM,
-    TOPICS["robot_description"]: QOS_LATCHED, TOPICS["stop"]: QOS_COMMAND,
+    TOPICS["robot_description"]: QOS_LATCHED, TOPICS["stop"]: QOS_COMMAND, TOPICS["image_compressed"]: QOS_STREAM,
 }
 
 # ----------------------------------------------------------------------------- nodes
@@ -77,7 +79,10 @@ SESSION_RECORDER = "session_recorder"
 NODES = (SESSION_RECORDER, SCENE_PUBLISHER, MDE_SERVER, PROBE_PLANNER, ARM_DRIVER)
 #: the live view (`probemde session --foxglove PORT`): started only when asked for
 FOXGLOVE_VIEW = "foxglove_view"
-OPTIONAL_NODES = (FOXGLOVE_VIEW,)
+#: `probemde session --arm crtk`: the CRTK arm driver in the arm driver's place, and the simulated CRTK device it drives
+CRTK_ARM_DRIVER = "crtk_arm_driver"
+SIM_CRTK_ARM = "sim_crtk_arm"
+OPTIONAL_NODES = (FOXGLOVE_VIEW, CRTK_ARM_DRIVER, SIM_CRTK_ARM)
 #: the node `probemde replay` publishes from, and the one a session watches the graph with (no status of their own)
 REPLAY = "probemde_replay"
 SESSION_MONITOR = "session_monitor"

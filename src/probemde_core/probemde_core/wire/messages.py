@@ -11,6 +11,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..camera import PinholeCamera
+from ..camera_calibration import CalibrationError, CameraCalibration
+from ..validation import shown
 from .contract import STATUS_RECORDS, StatusError, StatusRecord, decode_status
 
 FLOAT32 = 7                       # sensor_msgs/PointField.FLOAT32
@@ -42,14 +44,31 @@ def image_to_numpy(msg: Any, expected_encoding: str | tuple[str, ...]) -> np.nda
 
 def camera_from_info(msg: Any) -> PinholeCamera:
     """The pinhole camera of a sensor_msgs/CameraInfo; ValueError naming the field for a size, focal length or
-    principal point that no camera has (zero, negative, NaN, infinite or implausible: PinholeCamera's checks)."""
+    principal point that no camera has (zero, negative, NaN, infinite or implausible: PinholeCamera's checks), and
+    for non-zero distortion: such a camera is no pinhole (``calibration_from_info`` reads it for undistortion)."""
     k = list(msg.k)
     if len(k) != 9:
         raise ValueError(f"camera info k has {len(k)} entries, not 9")
+    d = list(getattr(msg, "d", ()))
+    if any(x != 0.0 for x in d):
+        raise ValueError(f"camera info has {shown(getattr(msg, 'distortion_model', ''))} distortion d = {shown(d, 60)}: no pinhole "
+                         f"camera (its images must be undistorted first, as the MDE server does)")
     try:
         return PinholeCamera(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"camera info: {exc}") from None
+
+
+def calibration_from_info(msg: Any) -> CameraCalibration:
+    """The calibration of a sensor_msgs/CameraInfo, distortion included (its ``undistorted`` camera is the pinhole
+    camera its images are undistorted onto); CalibrationError (a ValueError) naming the field that is wrong."""
+    r, p = tuple(msg.r), tuple(msg.p)         # all zero: not given (a CameraInfo's defaults)
+    optional = {**({"r": r} if any(r) else {}), **({"p": p} if any(p) else {})}
+    try:
+        return CameraCalibration(int(msg.width), int(msg.height), tuple(msg.k),
+                                 str(msg.distortion_model or "plumb_bob"), tuple(msg.d), **optional)
+    except CalibrationError as exc:
+        raise CalibrationError(f"camera info: {str(exc).removeprefix('calibration ')}") from None
 
 
 def cloud_to_numpy(msg: Any, required: tuple[str, ...]) -> dict[str, np.ndarray]:

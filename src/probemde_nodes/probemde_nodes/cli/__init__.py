@@ -5,6 +5,7 @@ parser and sets ``func`` to a callable ``(args) -> int``. User errors (ProbeMDEE
 one line and exit 2; Ctrl-C exits 130 (a stop signal 128 + its number). Neither dumps a traceback. Python
 warnings print as one ``warning: ...`` line each, without file and line. ``--plugin MODULE`` (before the command,
 repeatable) imports a module that registers planners, touch sensors or scene sources (probemde_core.plugins).
+``--ros-args ... [--]`` is split off before argparse; a command that takes them has a ``ros_args`` default.
 """
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ import warnings
 from probemde_core import __version__
 from probemde_core.errors import ProbeMDEError
 from probemde_core.plugins import PLUGINS_ENV, load_plugins, plugin_names
+
+from ..ros_args import split_ros_args
 
 #: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
 ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag",
@@ -95,8 +98,13 @@ def _run(argv: list[str]) -> int:
         return 2
     if names:
         os.environ[PLUGINS_ENV] = ",".join(names)       # the nodes a session starts load them too
+    argv, ros_args = split_ros_args(argv)        # `... --ros-args ARGS [--]`: rcl's, not argparse's
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    if ros_args and not hasattr(args, "ros_args"):
+        parser.error(f"'probemde {args.command}' takes no --ros-args (probemde session passes them to its nodes)")
+    if ros_args:
+        args.ros_args = ros_args
     try:
         return int(args.func(args) or 0)
     except ProbeMDEError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 from pathlib import Path
 
 from tqdm import tqdm
@@ -170,7 +171,16 @@ def scene_specs(args: argparse.Namespace) -> list[str]:
 
 
 def progress(iterable=None, *, total: int | None = None, desc: str = "", unit: str = "it", disable=None):
-    """A tqdm bar on stderr; hidden when PROBEMDE_NO_PROGRESS is set (logs, CI)."""
+    """A tqdm bar on stderr; hidden when PROBEMDE_NO_PROGRESS is set (logs, CI) or stderr is not a terminal (a
+    file or pipe would fill with the bar's redraws)."""
     if disable is None:
-        disable = bool(os.environ.get("PROBEMDE_NO_PROGRESS"))
+        disable = bool(os.environ.get("PROBEMDE_NO_PROGRESS")) or not _is_terminal(sys.stderr)
     return tqdm(iterable, total=total, desc=desc, unit=unit, dynamic_ncols=True, leave=False, disable=disable)
+
+
+def _is_terminal(stream) -> bool:
+    """Whether ``stream`` is a terminal (False for a closed or replaced stream without isatty)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False

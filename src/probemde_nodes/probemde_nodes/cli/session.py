@@ -91,12 +91,23 @@ def register(sub) -> None:
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
     p.add_argument("--no-sim-camera", action="store_true",
                    help="do not start the simulated camera: an external driver publishes /camera/*")
+    p.add_argument("--image-transport", choices=("raw", "compressed"), default="raw",
+                   help="camera images the MDE server reads: 'raw' (/camera/image_raw, the default) or 'compressed' "
+                        "(JPEG or PNG on /camera/image_raw/compressed, image_transport's topic; the simulated camera "
+                        "then also sends lossless PNG)")
+    p.add_argument("--camera-info", type=Path, default=None, metavar="FILE",
+                   help="camera_info_manager calibration YAML of the camera: the MDE server uses it for every image "
+                        "and publishes it on /camera/camera_info (the camera driver must not); a distorted "
+                        "calibration's images are undistorted onto the pinhole camera of its K")
     p.add_argument("--isolate", action="store_true",
                    help="run every node in its own process, as ros2 launch would (default: the planner, arm "
                         "driver, MDE server and camera share one process, as in a ROS 2 component container, "
                         "which starts about twice as fast; the recorder and live view always run alone)")
     p.add_argument("--timeout", type=positive_float, default=600.0, help="give up after this many seconds")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, ros_args=[])
+    p.epilog = ("ROS arguments for every node, after all options: --ros-args [--params-file FILE] "
+                "[-p [NODE:]NAME:=VALUE] [-r FROM:=TO] ... (a params file holds sections 'NODE: ros__parameters: "
+                "...'; it and -p override config/<node>.yaml and the session's own values).")
 
 
 def port_number(text: str) -> int:
@@ -134,6 +145,16 @@ def output_resolution(text: str) -> str:
     return text
 
 
+def check_camera_info(path: Path | None):
+    """The calibration of --camera-info (None without one); ProbeMDEError, one line, for a file that is unreadable
+    or holds a value no camera has."""
+    if path is None:
+        return None
+    from probemde_core.camera_calibration import load_calibration
+
+    return load_calibration(path)
+
+
 #: the splits whose scenes a session may show: the ensemble never trained on them
 HELD_OUT_SPLITS = ("val", "test")
 
@@ -154,6 +175,10 @@ def check_held_out(seed: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from probemde_nodes.ros_args import check_ros_args
+
+    ros_args = tuple(check_ros_args(args.ros_args))     # before anything starts: one line if a file is bad
+    calibration = check_camera_info(args.camera_info)   # likewise a bad calibration file
     if args.seed is not None:
         check_held_out(args.seed)
     from probemde_nodes.session_runner import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
@@ -162,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
     from probemde_core.config import demo_seeds
     from probemde_core.model.ensemble import arm_touch_weights, ensemble_resolution
     from probemde_core.io_utils import write_json
+    from probemde_core.errors import ProbeMDEError
     from probemde_core.evaluation.session_record import TABLE_HEADER, metrics_line, results_doc, scene_result
 
     if args.seed is None:
@@ -170,8 +196,13 @@ def run(args: argparse.Namespace) -> int:
         args.weights = arm_touch_weights()
     if args.camera_size is None:           # the camera renders what the ensemble sees, as in the benchmark
         args.camera_size = ensemble_resolution(args.weights)
+    if calibration is not None and not args.no_sim_camera and \
+            (calibration.width, calibration.height) != tuple(args.camera_size):
+        raise ProbeMDEError(f"--camera-info {args.camera_info} is a {calibration.width}x{calibration.height} camera "
+                            f"but the simulated camera renders {args.camera_size[0]}x{args.camera_size[1]} "
+                            f"(--camera-size)")
     mode = "exhaustive" if args.exhaustive else args.strategy
-    out = args.out or Path("out") / f"session_{args.seed}_{mode}"
+    out = args.out or Path("out") / f"session_{'external' if args.no_sim_camera else args.seed}_{mode}"
     bag = args.bag or out / "bag"
     opts = SessionOptions(seed=args.seed, view=args.view, scene_kind=scene_spec(args), strategy=args.strategy,
                           iterations=args.iterations,
@@ -182,11 +213,14 @@ def run(args: argparse.Namespace) -> int:
                           min_gain=args.min_gain,
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
                           output_resolution=args.output_resolution, isolate=args.isolate)
+    opts.ros_args = ros_args
+    opts.image_transport = args.image_transport
+    opts.camera_info_file = str(args.camera_info.resolve()) if args.camera_info else ""
     if args.exhaustive:
-        print(f"session: seed {args.seed}, exhaustive probing of about {args.exhaustive} reachable grid points in "
+        print(f"session: {scene_words(args)}, exhaustive probing of about {args.exhaustive} reachable grid points in "
               f"batches of {args.exhaustive_batch}; bag {bag}")
     else:
-        where = f"seed {args.seed}" + (f" view {args.view}" if args.view else "")
+        where = scene_words(args)
         print(f"session: {where}, strategy {args.strategy}, {args.iterations} x {args.per_iteration} probes, arms "
               f"{args.arms}, ensemble {args.weights}; bag {bag}")
     if args.foxglove:
@@ -201,12 +235,12 @@ def run(args: argparse.Namespace) -> int:
         if monitor is None:                # stopped before the graph existed: nothing was recorded
             raise
     assembler = monitor.assembler
-    config = {"seed": args.seed, **({"view": args.view} if args.view else {}), "strategy": args.strategy,
+    config = {**scene_config(args), "strategy": args.strategy,
               "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "arm_transit": args.arm_transit, "retries": args.retries,
               "min_gain_m2_per_s": args.min_gain,
-              "camera_size": list(args.camera_size) if args.camera_size else None,
+              "camera_size": list(args.camera_size) if args.camera_size and not args.no_sim_camera else None,
               "output_resolution": args.output_resolution,
               "timing": timing, "wall_s": time.perf_counter() - t0,
               "stopped_by": interrupted.signal_name if interrupted else assembler.done_reason}
@@ -214,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
         config.update(exhaustive_summary(args, monitor.arm_status, assembler))
         for key in ("strategy", "iterations", "per_iteration", "epsilon", "retries", "min_gain_m2_per_s"):
             config.pop(key)
+    if args.image_transport != "raw" or args.camera_info:
+        config["camera"] = {"image_transport": args.image_transport, "camera_info": opts.camera_info_file or None}
     doc = {**results_doc(assembler, config), "bag": str(bag)}
     json_path = args.json or out / "session.json"
     write_json(json_path, doc)
@@ -240,6 +276,20 @@ def run(args: argparse.Namespace) -> int:
     if "kept_alive_until" in timing:        # the graph ran until a stop signal: the shell's 128 + the signal
         return 128 + signal.Signals[timing["kept_alive_until"]]
     return 0
+
+
+def scene_words(args: argparse.Namespace) -> str:
+    """How the header names the scene: the simulated camera's seed (and view); an external camera has neither."""
+    if args.no_sim_camera:
+        return "external camera (--no-sim-camera: /camera/* from your driver)"
+    return f"seed {args.seed}" + (f" view {args.view}" if args.view else "")
+
+
+def scene_config(args: argparse.Namespace) -> dict:
+    """session.json's scene: the simulated seed (and view), or no seed for an external camera."""
+    if args.no_sim_camera:
+        return {"seed": None, "camera_source": "external"}
+    return {"seed": args.seed, **({"view": args.view} if args.view else {})}
 
 
 def exhaustive_summary(args: argparse.Namespace, arm_status: dict, assembler) -> dict:

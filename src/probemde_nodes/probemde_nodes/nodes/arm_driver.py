@@ -1,9 +1,9 @@
 """Concentric-tube arm driver (simulated Virtuoso arms, right and left by default): sends each target ray to an
-arm that reaches it, probes it until capacitance contact, and publishes joint states (per arm: the URDF's
-joint names and values, in its base frame), the capacitance signal, markers, all measurements so far, the
-URDF of the endoscope with its arms on /robot_description, and its health on /diagnostics (WARN on safety
-stops or targets waiting for a scene, camera info or depth; ERROR when a probe fails in the arm model or a batch is
-refused).
+arm that reaches it, probes it until capacitance contact, and publishes joint states (every movable joint of all
+arms in each message, at joint_state_rate_hz and along each probe), the capacitance signal, markers, all
+measurements so far, the URDF of the endoscope with its arms on /robot_description, and its health on /diagnostics
+(WARN on safety stops or targets waiting for a scene, camera info or depth; ERROR when a probe fails in the arm
+model or a batch is refused).
 
 The tube bodies are checked against the tissue of a predicted map (/probemde/depth with its /probemde/variance of
 the same stamp, the surface moved nearer by the arm config's safety.body_margin_std of its std; arm/body.py): the
@@ -42,17 +42,19 @@ from probemde_core.arm.policy import DEFAULT_POLICY, ProbePolicy
 from probemde_core.arm.probe import ProbeResult, SimulatedArm
 from probemde_core.arm.tissue_map import TissueMapLimits, TissueMaps, map_camera
 from probemde_core.arm.touch import iter_probe_batch
-from probemde_core.arm.urdf import base_link, joint_names, system_urdf
+from probemde_core.arm.urdf import ROOT_LINK, joint_names, system_urdf
+from probemde_core.wire.bag.tf import TransformStream
 from probemde_core.wire.contract import ARM_DRIVER, PHASE_IDLE, PHASE_PROBING, PHASE_WAITING, PROBE_PLANNER, TOPICS, \
     ArmStatus, ServerStatus
 from probemde_core.errors import ProbeMDEError
 from probemde_core.sim.scene import scene_from_json
 from probemde_core.streams import run_generator
 
-from ..conversions import FRAME_ID, camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, \
-    stamp_ns, status_message, status_records
+from ..conversions import FRAME_ID, calibration_from_info, camera_from_info, cloud_to_numpy, header, image_to_numpy, \
+    numpy_to_cloud, stamp_ns, status_message, status_records
 from ..node_util import ERROR, OK, STATUS_READER_QOS, WARN, Diagnostics, Throttled, camera_reader_qos, declare, \
     declare_arm_configs, declare_sanity_limits, run_node, topic_qos
+from ..transforms import dds_tf_publisher
 
 #: outcomes of targets that were never probed: refused (no valid map, or too many), cancelled (stop, newer batch)
 REFUSED, CANCELLED = "refused", "cancelled"
@@ -132,6 +134,12 @@ class ArmDriver(Node):
         self.markers = MarkerArray()
         self.refusal = None                    # why the last batch was refused, if it was
         self.joint_pub = self.create_publisher(JointState, TOPICS["joint_states"], topic_qos(TOPICS["joint_states"]))
+        self.joints = [self.rest_joints(k) for k in range(len(self.arms))]   # each arm's joint values now
+        joint_rate_hz = declare(self, "joint_state_rate_hz", 10.0, "how often /arm/joint_states repeats every "
+                                "movable joint of all arms at its latest value, as joint_state_broadcaster does "
+                                "(0: only along probes)", (0.0, 1000.0))
+        if joint_rate_hz > 0:
+            self.create_timer(1.0 / joint_rate_hz, self.publish_joint_states)
         self.cap_pub = self.create_publisher(Float64, TOPICS["capacitance"], topic_qos(TOPICS["capacitance"]))
         self.meas_pub = self.create_publisher(PointCloud2, TOPICS["measurements"], topic_qos(TOPICS["measurements"]))
         self.marker_pub = self.create_publisher(MarkerArray, TOPICS["markers"], topic_qos(TOPICS["markers"]))
@@ -151,6 +159,11 @@ class ArmDriver(Node):
         self.description_pub = self.create_publisher(String, TOPICS["robot_description"],
                                                      topic_qos(TOPICS["robot_description"]))
         self.description_pub.publish(String(data=system_urdf(list(self.cfgs))))
+        # /tf_static and /tf on DDS too where tf2_msgs is installed (a full ROS install), as robot_state_publisher
+        self.tf_stream, self.publish_tf = TransformStream(), dds_tf_publisher(self)
+        if self.publish_tf is not None:
+            self.publish_tf(self.tf_stream.description(system_urdf(list(self.cfgs)),
+                                                       self.get_clock().now().nanoseconds))
         self.fault = None                      # why the last batch failed in the arm model, if it did
         self.last_batch: Counter = Counter()   # outcomes of the last batch
         self.step_timer = self.create_timer(STEP_PERIOD_S, self.step)
@@ -212,8 +225,10 @@ class ArmDriver(Node):
                         f"{self.limits.max_age_s:g} s")
 
     def on_camera_info(self, msg: CameraInfo) -> None:
+        """The camera targets are projected with: the undistorted pinhole camera of /camera/camera_info (its K), onto
+        which the MDE server undistorts a distorted camera's images, so targets, maps and contacts share it."""
         try:
-            self.camera = camera_from_info(msg)
+            self.camera = calibration_from_info(msg).undistorted
         except ValueError as exc:
             self.get_logger().warning(f"ignoring camera info: {exc}")
             return
@@ -371,19 +386,39 @@ class ArmDriver(Node):
         self.diagnostics.update()
 
     def publish_trace(self, result, cfg) -> None:
-        """Joint states (the URDF's joints of the arm, nominal model, in its base frame) and capacitance along one
-        probe."""
+        """Joint states (joint_state_message: the probing arm's joints along the probe, nominal model) and
+        capacitance along one probe."""
         n = len(result.time_s)
         if not n:
             return
-        names = joint_names(cfg)
+        k = next(i for i, c in enumerate(self.cfgs) if c is cfg)
         samples = np.unique(np.linspace(0, n - 1, min(n, self.trace_samples)).astype(int))
         joints = actuators_to_joints(torch.as_tensor(result.actuators[samples], dtype=torch.float64), cfg).numpy()
         for i, q in zip(samples, joints):
-            stamp = self.get_clock().now().to_msg()
-            self.joint_pub.publish(JointState(header=header(stamp, base_link(cfg)), name=names,
-                                              position=q.tolist()))
+            self.joints[k] = q
+            self.publish_joint_states()
             self.cap_pub.publish(Float64(data=float(result.signal_pf[i])))
+
+    def rest_joints(self, k: int) -> np.ndarray:
+        """Arm ``k``'s joint values where it rests now (retracted, or parked after a probe; nominal model)."""
+        actuators = torch.as_tensor(self.arms[k].pose()[None], dtype=torch.float64)
+        return actuators_to_joints(actuators, self.cfgs[k]).numpy()[0]
+
+    def joint_state_message(self, stamp) -> JointState:
+        """Every movable joint of every arm (the URDF's names, arm by arm) at its latest value, in the system URDF's
+        root frame: each message alone places all links, as joint_state_broadcaster's do for robot_state_publisher."""
+        names = [name for cfg in self.cfgs for name in joint_names(cfg)]
+        return JointState(header=header(stamp, ROOT_LINK), name=names,
+                          position=[float(q) for joints in self.joints for q in joints])
+
+    def publish_joint_states(self) -> None:
+        """The arms' latest joint values (the joint_state_rate_hz timer, probing or not, and each trace sample);
+        their /tf on DDS where tf2_msgs is installed."""
+        now = self.get_clock().now()
+        msg = self.joint_state_message(now.to_msg())
+        self.joint_pub.publish(msg)
+        if self.publish_tf is not None:
+            self.publish_tf(self.tf_stream.joint_state(msg.name, msg.position, now.nanoseconds))
 
     def path_marker(self, result, index: int) -> Marker:
         """The tip's path of one probe as a line strip (green on contact, red otherwise)."""

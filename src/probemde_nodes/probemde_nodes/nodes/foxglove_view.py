@@ -1,6 +1,7 @@
 """Live view: serves every session topic over the Foxglove WebSocket protocol (foxglove-sdk; ``cdr`` channels
 with ``ros2msg`` schemas, bound to localhost by default), plus /tf_static and /tf from the robot description and
-joint states and /probemde/u_total (JSON) from the server's status, so Foxglove shows a session as it runs.
+joint states (a late client gets the latest of both) and /probemde/u_total (JSON) from the server's status, so
+Foxglove shows a session as it runs.
 config/foxglove/probemde.json is a layout for it (`probemde session --foxglove PORT`; README). The SDK's server
 listens on loopback behind a ConnectionGate, which serves ``port`` to at most ``max_clients`` clients at a time;
 each client's outgoing queue holds at most ``message_backlog`` messages (the oldest go first).
@@ -17,8 +18,8 @@ from rclpy.serialization import deserialize_message
 
 from probemde_core.wire.bag import message_definition
 from probemde_core.wire.bag.tf import TF_STATIC_TOPIC, TF_TOPIC, TF_TYPE, TransformStream
-from probemde_core.wire.contract import (FOXGLOVE_VIEW, IMAGE_TYPE, MDE_SERVER, QOS_LATCHED, TOPIC_QOS, TOPIC_TYPES,
-                                     TOPICS)
+from probemde_core.wire.contract import (COMPRESSED_IMAGE_TYPE, FOXGLOVE_VIEW, IMAGE_TYPE, MDE_SERVER, QOS_LATCHED,
+                                     TOPIC_QOS, TOPIC_TYPES, TOPICS)
 from probemde_core.errors import ProbeMDEError
 from probemde_core.wire.messages import status_records
 
@@ -42,7 +43,7 @@ class FoxgloveView(Node):
                           "loses the oldest", (8, 100000))
         self.warn = Throttled(self.get_logger().warning)
         self.fox_context = foxglove.Context()
-        self.pending: set[str] = set()     # latched topics a client just subscribed to: resend their last message
+        self.pending: set[str] = set()     # topics a client just subscribed to: resend the latched ones and /tf
         self.last: dict[str, bytes] = {}   # last message of each latched topic
         try:
             self.server = foxglove.start_server(name="probemde", host="127.0.0.1", port=0, context=self.fox_context,
@@ -107,11 +108,14 @@ class FoxgloveView(Node):
                 self.u_total.log({"u_total_m2": record.u_total, "measurements": record.measurements}, log_time=now)
 
     def resend_latched(self) -> None:
-        """What a late client missed of the latched topics (robot description, scene, status, tf_static)."""
+        """What a late client missed of the latched topics (robot description, scene, status, tf_static), and of /tf
+        the latest transform of every moving frame (the arms stand still after the loop: no /tf would come)."""
         while self.pending:
             topic = self.pending.pop()
-            if topic in self.last:
-                self.channels[topic].log(self.last[topic], log_time=self.get_clock().now().nanoseconds)
+            now = self.get_clock().now().nanoseconds
+            data = self.transforms.current(now) if topic == TF_TOPIC else self.last.get(topic)
+            if data is not None:
+                self.channels[topic].log(data, log_time=now)
 
     def destroy_node(self) -> None:
         self.gate.close()
@@ -124,7 +128,7 @@ def view_qos(topic: str):
     as the view shows the newest and a deep queue would hold stale frames, and their memory, whenever it falls
     behind; every other topic with a deep one, so no small message is lost."""
     qos = camera_reader_qos(topic)
-    return qos if TOPIC_TYPES[topic] == IMAGE_TYPE else recording_qos(qos)
+    return qos if TOPIC_TYPES[topic] in (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE) else recording_qos(qos)
 
 
 class _Resend(ServerListener):

@@ -16,6 +16,12 @@ With ``first_readers`` (node names; ``probemde session`` names its recorder, pla
 the first prediction waits until those nodes' readers are in the graph and every reader of the outputs the
 graph shows is matched (at most FIRST_READERS_WAIT_S): a server started together with its camera then cannot
 publish its first depth before the recorder listens.
+
+Real cameras: ``image_transport`` 'compressed' reads sensor_msgs/CompressedImage (JPEG, PNG) on
+/camera/image_raw/compressed; ``camera_info_file`` (camera_info_manager YAML) replaces /camera/camera_info, and the
+server publishes it there stamped like each image. A distorted calibration's images are undistorted onto the pinhole
+camera of its K (probemde_core.camera_calibration), so depth, its camera info and every target and contact are of
+that camera, whose intrinsics the arm driver reads from /camera/camera_info's K.
 """
 from __future__ import annotations
 
@@ -25,9 +31,11 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_srvs.srv import Trigger
 
+from probemde_core.camera_calibration import CameraCalibration, Undistorter, load_calibration
+from probemde_core.errors import ProbeMDEError
 from probemde_core.validation import MAX_MEASUREMENT_DEPTH_M
 from probemde_core.wire.contract import MDE_SERVER, TOPICS, ServerStatus
 from probemde_core.model.ensemble import Ensemble
@@ -36,8 +44,8 @@ from probemde_core.model.sparse import contacts_on_grid
 from probemde_core.resolution import OUTPUT_RESOLUTION_FORMS, output_size
 from probemde_core.model.upsample import guided_upsample
 
-from ..conversions import (camera_from_info, camera_info, cloud_to_numpy, header, image_to_numpy, numpy_to_image,
-                           stamp_ns, status_message)
+from ..conversions import (calibration_from_info, calibration_info, camera_info, cloud_to_numpy, compressed_to_numpy,
+                           header, image_to_numpy, numpy_to_image, stamp_ns, status_message)
 from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, Throttled, camera_reader_qos, declare,
                          declare_sanity_limits, run_node, topic_qos)
 
@@ -45,6 +53,8 @@ from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, Throttl
 STALE_CAMERA_S = 3.0
 #: the first prediction waits at most this long (from the first image) for the first_readers to be matched
 FIRST_READERS_WAIT_S = 10.0
+#: the image transports the server reads (image_transport's names): raw sensor_msgs/Image or CompressedImage
+IMAGE_TRANSPORTS = {"raw": "image", "compressed": "image_compressed"}
 
 
 class MDEServer(Node):
@@ -63,8 +73,20 @@ class MDEServer(Node):
         self.published = False
         self.sanity_limits = MapSanityLimits(**declare_sanity_limits(
             self, "sanity_", "a prediction", "is warned about on /diagnostics"))
+        transport = declare(self, "image_transport", "raw", f"camera images to read: 'raw' ({TOPICS['image']}) or "
+                            f"'compressed' (JPEG or PNG sensor_msgs/CompressedImage on {TOPICS['image_compressed']})")
+        if transport not in IMAGE_TRANSPORTS:
+            raise ProbeMDEError(f"image_transport '{transport}' is not one of {', '.join(IMAGE_TRANSPORTS)}")
+        self.image_topic = TOPICS[IMAGE_TRANSPORTS[transport]]
+        info_file = declare(self, "camera_info_file", "", "camera_info_manager YAML of the camera, used for every "
+                            f"image and published on {TOPICS['camera_info']} stamped like it (the camera driver then "
+                            f"must not publish its own); '' = read {TOPICS['camera_info']}")
+        self.calibration: CameraCalibration | None = None
+        self.undistort: Undistorter | None = None
+        if info_file:
+            self.set_calibration(load_calibration(info_file))   # a bad file stops the node here, in one line
         self.ensemble = Ensemble.load(weights or None, device=device)
-        self.camera = None
+        self.camera = None if self.calibration is None else self.calibration.undistorted
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
         self.reset_offset = 0
         self.measurements_stamp = 0
@@ -77,11 +99,17 @@ class MDEServer(Node):
         self.variance_pub = self.create_publisher(Image, TOPICS["variance"], topic_qos(TOPICS["variance"]))
         self.gradient_pub = self.create_publisher(Image, TOPICS["gradient"], topic_qos(TOPICS["gradient"]))
         self.status_pub = self.create_publisher(DiagnosticArray, TOPICS["status"], topic_qos(TOPICS["status"]))
-        self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
-                                 camera_reader_qos(TOPICS["camera_info"]))
+        self.file_info_pub = None
+        if info_file:
+            self.file_info_pub = self.create_publisher(CameraInfo, TOPICS["camera_info"],
+                                                       topic_qos(TOPICS["camera_info"]))
+        else:
+            self.create_subscription(CameraInfo, TOPICS["camera_info"], self.on_camera_info,
+                                     camera_reader_qos(TOPICS["camera_info"]))
         self.create_subscription(PointCloud2, TOPICS["measurements"], self.on_measurements,
                                  topic_qos(TOPICS["measurements"]))
-        self.create_subscription(Image, TOPICS["image"], self.on_image, LATEST_FRAME_QOS)   # predict on the newest
+        self.create_subscription(CompressedImage if transport == "compressed" else Image, self.image_topic,
+                                 self.on_image, LATEST_FRAME_QOS)   # predict on the newest
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.last_image_s = None                  # monotonic time of the last camera image
         self.image_error = None                   # why the last image was refused, if it was
@@ -93,7 +121,7 @@ class MDEServer(Node):
         """WARN without a camera (no camera info, no images for STALE_CAMERA_S), on refused images, or while the
         first prediction waits for its readers."""
         if self.last_image_s is None:
-            return WARN, f"no camera image yet on {TOPICS['image']}"
+            return WARN, f"no camera image yet on {self.image_topic}"
         missing = self.readers_missing() if self.first_readers and not self.published else []
         if missing:
             return WARN, f"first prediction waits for {', '.join(missing)}"
@@ -112,9 +140,22 @@ class MDEServer(Node):
 
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
-            self.camera = camera_from_info(msg)
+            calibration = calibration_from_info(msg)
         except ValueError as exc:
             self.warn(f"ignoring camera info: {exc}")
+            return
+        if calibration != self.calibration:
+            self.set_calibration(calibration)
+
+    def set_calibration(self, calibration: CameraCalibration) -> None:
+        """Use ``calibration`` for the images to come: its undistortion maps are computed here, once."""
+        self.calibration = calibration
+        self.camera = calibration.undistorted
+        self.undistort = Undistorter(calibration) if calibration.distorted else None
+        if self.undistort is not None:
+            self.get_logger().info(f"undistorting {calibration.width}x{calibration.height} images of the "
+                                   f"{calibration.distortion_model} calibration onto its pinhole camera (K, no "
+                                   f"distortion; {self.undistort.valid.mean():.1%} of its pixels see the image)")
 
     def on_measurements(self, msg: PointCloud2) -> None:
         try:
@@ -169,16 +210,23 @@ class MDEServer(Node):
             return False
         return True
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, msg: Image | CompressedImage) -> None:
         self.last_image_s = time.monotonic()
+        if self.file_info_pub is not None:       # the calibration file's camera info, stamped like the image
+            self.file_info_pub.publish(calibration_info(self.calibration, msg.header))
         if self.camera is None or self.hold_first():
             self.diagnostics.update()
             return
         try:
-            rgb = image_to_numpy(msg, ("rgb8", "bgr8"))
+            if isinstance(msg, CompressedImage):
+                rgb = compressed_to_numpy(msg)
+            else:
+                rgb = image_to_numpy(msg, ("rgb8", "bgr8"))
             if rgb.shape[:2] != (self.camera.height, self.camera.width):
                 raise ValueError(f"image {rgb.shape[1]}x{rgb.shape[0]} does not match camera info "
                                  f"{self.camera.width}x{self.camera.height}")
+            if self.undistort is not None:
+                rgb = self.undistort(rgb)
         except ValueError as exc:
             self.warn(f"ignoring image: {exc}")
             self.image_error = str(exc)

@@ -2,13 +2,15 @@
 
 Publishes the scene description latched so the arm driver builds the same world; the
 ``~/next_scene`` Trigger service moves to the next scene seed, ``~/next_view`` to the next view of the same one.
+With ``compressed_format`` it also publishes each frame as a CompressedImage (image_transport's compressed topic),
+so a session runs on compressed images as it would on a real camera's.
 """
 from __future__ import annotations
 
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from diagnostic_msgs.msg import DiagnosticArray
 
 from probemde_core.sim.scene import render_frame
@@ -16,7 +18,7 @@ from probemde_core.wire.contract import SCENE_PUBLISHER, TOPICS, ScenePublisherS
 from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.sim.scene import DEFAULT_SCENE_KIND, make_scene, scene_to_json
 
-from ..conversions import camera_info, header, numpy_to_image, status_message
+from ..conversions import camera_info, header, numpy_to_compressed, numpy_to_image, status_message
 from ..node_util import OK, Diagnostics, declare, run_node, topic_qos
 
 
@@ -31,6 +33,16 @@ class ScenePublisher(Node):
         self.height = declare(self, "height", 128, "image height [px]", (8, 4096))
         self.fov_deg = declare(self, "fov_deg", DEFAULT_FOV_DEG, "horizontal field of view [deg]", (20.0, 140.0))
         rate = declare(self, "rate_hz", 4.0, "frame rate of the (static) camera stream [Hz]", (0.1, 60.0))
+        self.compressed_format = declare(self, "compressed_format", "", "also publish each frame compressed on "
+                                         f"{TOPICS['image_compressed']}: 'png' or 'jpeg' ('' = raw images only)")
+        if self.compressed_format not in ("", "png", "jpeg"):
+            raise ValueError(f"compressed_format '{self.compressed_format}' is not '', 'png' or 'jpeg'")
+        self.jpeg_quality = declare(self, "jpeg_quality", 90, "JPEG quality of the compressed frames (1-100)", (1, 100))
+        self.publish_info = declare(self, "publish_camera_info", True, f"publish {TOPICS['camera_info']} (False "
+                                    "when the MDE server publishes a calibration file's, camera_info_file)")
+        self.compressed_pub = self.create_publisher(CompressedImage, TOPICS["image_compressed"],
+                                                    topic_qos(TOPICS["image_compressed"])) \
+            if self.compressed_format else None
         self.image_pub = self.create_publisher(Image, TOPICS["image"], topic_qos(TOPICS["image"]))
         self.info_pub = self.create_publisher(CameraInfo, TOPICS["camera_info"], topic_qos(TOPICS["camera_info"]))
         self.gt_pub = self.create_publisher(Image, TOPICS["ground_truth"], topic_qos(TOPICS["ground_truth"]))
@@ -55,7 +67,11 @@ class ScenePublisher(Node):
     def publish_frame(self) -> None:
         hdr = header(self.get_clock().now().to_msg())
         self.image_pub.publish(numpy_to_image(self.frame.rgb, "rgb8", hdr))
-        self.info_pub.publish(camera_info(self.frame.camera, hdr))
+        if self.compressed_pub is not None:
+            self.compressed_pub.publish(numpy_to_compressed(self.frame.rgb, self.compressed_format, hdr,
+                                                            self.jpeg_quality))
+        if self.publish_info:
+            self.info_pub.publish(camera_info(self.frame.camera, hdr))
         self.gt_pub.publish(numpy_to_image(self.frame.depth, "32FC1", hdr))
 
     def on_next_scene(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

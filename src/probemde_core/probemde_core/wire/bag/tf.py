@@ -31,13 +31,20 @@ class TransformStream:
 
     def __init__(self) -> None:
         self.frames: RobotFrames | None = None
+        self.latest: dict[str, FrameTransform] = {}     # child frame -> its latest moving transform
 
     def description(self, urdf_text: str, stamp_ns: int) -> list[tuple[str, bytes]]:
         """A new robot description: its fixed joints on /tf_static, its movable ones at zero on /tf."""
         self.frames = RobotFrames(urdf_text)
         home = self.frames.moving({name: 0.0 for name in self.frames.movable})
+        self.latest = {f.child: f for f in home}
         return [(TF_STATIC_TOPIC, tf_message_cdr(self.frames.static(), stamp_ns)),
                 (TF_TOPIC, tf_message_cdr(home, stamp_ns))]
+
+    def current(self, stamp_ns: int) -> bytes | None:
+        """One /tf message with the latest transform of every moving frame, stamped ``stamp_ns``: what a late
+        joiner needs to place all links (None before a description)."""
+        return tf_message_cdr(list(self.latest.values()), stamp_ns) if self.latest else None
 
     def joint_state(self, names: Sequence[str], positions: Sequence[float], stamp_ns: int) -> list[tuple[str, bytes]]:
         """The named joints' transforms on /tf (nothing before a description, for unknown joints or non-finite
@@ -45,4 +52,5 @@ class TransformStream:
         if self.frames is None or len(names) != len(positions):
             return []
         moving = self.frames.moving({n: q for n, q in zip(names, positions) if math.isfinite(q)})
+        self.latest.update((f.child, f) for f in moving)
         return [(TF_TOPIC, tf_message_cdr(moving, stamp_ns))] if moving else []
