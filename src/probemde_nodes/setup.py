@@ -28,6 +28,8 @@ setup(
             "mde_server = probemde_nodes.nodes.mde_server:main",
             "probe_planner = probemde_nodes.nodes.probe_planner:main",
             "arm_driver = probemde_nodes.nodes.arm_driver:main",
+            "crtk_arm_driver = probemde_nodes.nodes.crtk_arm_driver:main",
+            "sim_crtk_arm = probemde_nodes.nodes.sim_crtk_arm:main",
             "session_recorder = probemde_nodes.nodes.session_recorder:main",
             "foxglove_view = probemde_nodes.nodes.foxglove_view:main",
         ],

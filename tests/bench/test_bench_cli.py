@@ -22,7 +22,7 @@ RUNS = ROOT / "runs"
 #: The calibration, the block runner and the run comparison are `probemde` commands (tests/cli/test_cli_tools.py).
 TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "killed_session", "live_camera",
          "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time", "render",
-         "startup", "touch_clusters", "touch_monotone", "upsample"]
+         "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.

@@ -109,10 +109,11 @@ def test_compressed_png_gives_the_raw_depth_and_a_distorted_calibration_is_undis
 
 
 @pytest.mark.slow
-def test_a_session_runs_on_compressed_images_with_a_calibration_file(tmp_path):
-    """`probemde session --image-transport compressed --camera-info FILE`: the simulated camera sends PNG, the
-    server reads it with the file's calibration (published on /camera/camera_info in its place) and the first
-    prediction's metrics are those of the raw image's depth to the last bit."""
+def test_a_session_runs_on_compressed_images_with_a_calibration_file_and_a_crtk_arm(tmp_path):
+    """`probemde session --image-transport compressed --camera-info FILE --arm crtk`, the lab's rig simulated: the
+    simulated camera sends PNG, the server reads it with the file's calibration (published on /camera/camera_info in
+    its place) and the first prediction's metrics are those of the raw image's depth to the last bit; the CRTK arm
+    driver probes the targets with the simulated CRTK device (four times real time) and the loop closes on them."""
     from probemde_core.metrics import depth_metrics
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights
     from probemde_core.sim.scene import make_scene
@@ -121,11 +122,12 @@ def test_a_session_runs_on_compressed_images_with_a_calibration_file(tmp_path):
     from rosgraph import isolate_domain
 
     isolate_domain()
-    frame = render_frame(make_scene(200001, 0), 128, 128)
+    frame = render_frame(make_scene(200000, 0), 128, 128)
     calib = save_calibration(CameraCalibration.from_pinhole(frame.camera), tmp_path / "camera.yaml")
-    cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", "200001", "--iterations", "1",
-           "--per-iteration", "2", "--image-transport", "compressed", "--camera-info", str(calib),
-           "--out", str(tmp_path / "s"), "--timeout", "300"]
+    cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", "200000", "--iterations", "1",
+           "--per-iteration", "3", "--image-transport", "compressed", "--camera-info", str(calib),
+           "--arm", "crtk", "--out", str(tmp_path / "s"), "--timeout", "300",
+           "--ros-args", "-p", "sim_crtk_arm:real_time_factor:=4", "-p", "crtk_arm_driver:max_speed_m_s:=0.1"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=400,
                           env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"})
     assert done.returncode == 0, done.stderr[-3000:]
@@ -136,3 +138,18 @@ def test_a_session_runs_on_compressed_images_with_a_calibration_file(tmp_path):
     topics = bag_info(tmp_path / "s" / "bag").topics
     assert topics["/camera/image_raw/compressed"].type_name == "sensor_msgs/msg/CompressedImage"
     assert (tmp_path / "s" / "fig4.png").is_file()
+    assert doc["config"]["arm"] == "crtk" and (tmp_path / "s" / "logs" / "crtk_arm_driver.log").is_file()
+    last = doc["results"]["probemde"][-1]
+    arm = arm_statuses(tmp_path / "s" / "bag")[-1]         # the CRTK driver's last status, as recorded
+    outcomes = {k[len("status_"):]: int(v) for k, v in arm.items() if k.startswith("status_")}
+    assert last["probes"] == 3 and sum(outcomes.values()) == 3, (outcomes, done.stdout[-2000:])
+    assert last["measurements"] == int(arm["contacts"]) == outcomes.get("contact", 0), (last, outcomes)
+
+
+def arm_statuses(bag: Path) -> list[dict]:
+    """The values of every arm-driver status in a bag, in order."""
+    from probemde_core.wire.bag import read_bag
+    from probemde_core.wire.bag.cdr import decode_cdr
+
+    return [{kv.key: kv.value for kv in st.values} for m in read_bag(bag, topics=["/probemde/status"])
+            for st in decode_cdr(m.type_name, m.data).status if st.name == "probemde/arm_driver"]

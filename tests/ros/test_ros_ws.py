@@ -17,7 +17,8 @@ from rosgraph import Graph, isolate_domain, stop
 from probemde_nodes.node_util import LATCHED_QOS, STATUS_READER_QOS, TOPICS
 
 ROOT = Path(__file__).resolve().parents[2]
-EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "session_recorder", "foxglove_view",
+EXECUTABLES = ("scene_publisher", "mde_server", "probe_planner", "arm_driver", "crtk_arm_driver", "sim_crtk_arm",
+               "session_recorder", "foxglove_view",
                "probemde")
 
 

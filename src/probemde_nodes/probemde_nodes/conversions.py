@@ -20,7 +20,8 @@ from probemde_core.wire.messages import (ENCODINGS, calibration_from_info, camer
 
 __all__ = ["FRAME_ID", "header", "stamp_ns", "numpy_to_image", "image_to_numpy", "camera_info", "camera_from_info",
            "calibration_info", "calibration_from_info", "numpy_to_compressed", "compressed_to_numpy", "numpy_to_cloud",
-           "cloud_to_numpy", "pose_stamped", "pose_to_numpy", "status_array", "status_message", "status_values", "status_records"]
+           "cloud_to_numpy", "pose_stamped", "pose_orientation", "pose_to_numpy", "status_array", "status_message",
+           "status_values", "status_records"]
 
 FRAME_ID = "camera_optical"
 
@@ -105,6 +106,12 @@ def pose_stamped(position_m: np.ndarray, frame_id: str, stamp: Time,
     o = msg.pose.orientation
     o.x, o.y, o.z, o.w = (float(v) for v in orientation_xyzw)
     return msg
+
+
+def pose_orientation(msg: PoseStamped) -> tuple[float, float, float, float]:
+    """The orientation [qx, qy, qz, qw] of a PoseStamped."""
+    o = msg.pose.orientation
+    return (o.x, o.y, o.z, o.w)
 
 
 def pose_to_numpy(msg: PoseStamped) -> np.ndarray:

@@ -22,9 +22,9 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 
 from probemde_core.arm.policy import DEFAULT_POLICY
-from probemde_core.wire.contract import (ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER, SCENE_PUBLISHER,
-                                     SESSION_MONITOR, SESSION_RECORDER, TOPICS, ArmStatus, PlannerStatus, ServerStatus,
-                                     StatusError, encode_status)
+from probemde_core.wire.contract import (ARM_DRIVER, CRTK_ARM_DRIVER, FOXGLOVE_VIEW, MDE_SERVER, NODES, PROBE_PLANNER,
+                                         SCENE_PUBLISHER, SESSION_MONITOR, SESSION_RECORDER, SIM_CRTK_ARM, TOPICS,
+                                         ArmStatus, PlannerStatus, ServerStatus, StatusError, encode_status)
 from probemde_core.arm.arm_config import arm_selection
 from probemde_core.model.ensemble import ARM_TOUCH_WEIGHTS
 from probemde_core.errors import ProbeMDEError
@@ -37,6 +37,10 @@ from .processes import NodeProcess, start_container, start_node, stop_nodes
 # the graph's nodes are contract.NODES: run_session starts the recorder (and the live view), then the rest composed in
 # one process (COMPOSED, built readers first); or, isolated, the recorder, planner and arm, then the MDE server, then
 # the camera, each group once the previous one is discovered. stop_nodes stops them in reverse, the recorder last
+
+#: which arm driver answers the targets: the simulated arms' own, or the CRTK driver of a CRTK robot
+ARM_SIM, ARM_CRTK = "sim", "crtk"
+ARMS = (ARM_SIM, ARM_CRTK)
 
 #: the nodes that share one process unless the session is isolated: those that import torch, in build order
 COMPOSED = (PROBE_PLANNER, ARM_DRIVER, MDE_SERVER, SCENE_PUBLISHER)
@@ -172,19 +176,24 @@ class SessionOptions:
     image_transport: str = "raw"        # the camera images the MDE server and the monitor read: raw | compressed
     camera_info_file: str = ""          # camera_info_manager YAML the MDE server uses and publishes ('' = the camera's)
     ros_args: tuple[str, ...] = ()      # the user's --ros-args for every node process (ros_args.check_ros_args)
+    arm: str = "sim"                    # ARMS: the simulated arm driver, or the CRTK driver (and its simulated device)
+    sim_device: bool = True             # with arm 'crtk': start the simulated CRTK device (False: a real robot's)
 
 
 def session_nodes(opts: SessionOptions) -> list[str]:
     """The nodes the session starts: contract.NODES less the simulated camera / arm where external drivers
     replace them, plus the live view when it has a port."""
     wanted = [n for n in NODES if (n != SCENE_PUBLISHER or opts.sim_camera) and (n != ARM_DRIVER or opts.sim_arm)]
+    if opts.arm == ARM_CRTK and ARM_DRIVER in wanted:     # the CRTK driver in its place, and the device it drives
+        wanted[wanted.index(ARM_DRIVER)] = CRTK_ARM_DRIVER
+        wanted += [SIM_CRTK_ARM] if opts.sim_device else []
     return wanted + ([FOXGLOVE_VIEW] if opts.foxglove_port else [])
 
 
 def depth_readers(opts: SessionOptions) -> list[str]:
     """The session's nodes that read /probemde/depth (all but the server and the camera) and its monitor: the
     server's first prediction waits for them."""
-    return [n for n in session_nodes(opts) if n not in (MDE_SERVER, SCENE_PUBLISHER)] + [SESSION_MONITOR]
+    return [n for n in session_nodes(opts) if n not in (MDE_SERVER, SCENE_PUBLISHER, SIM_CRTK_ARM)] + [SESSION_MONITOR]
 
 
 def node_params(opts: SessionOptions) -> dict[str, dict]:
@@ -212,6 +221,11 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                      "probe_transit": opts.arm_transit,
                      # the most its planner sends at once: a larger batch is refused
                      "max_targets_per_batch": max(int(opts.per_iteration), int(opts.exhaustive_batch))},
+        # --arm crtk: the driver probes with the arm configs' nominal models; the device simulates the arms as the
+        # simulated driver does (its model errors drawn from the same generator)
+        CRTK_ARM_DRIVER: {"arm_configs": arms, "transit": opts.arm_transit,
+                          "max_targets_per_batch": max(int(opts.per_iteration), int(opts.exhaustive_batch))},
+        SIM_CRTK_ARM: {"seed": 0, "scene_seed": opts.seed, "stream": opts.strategy, "arm_configs": arms},
         FOXGLOVE_VIEW: {"port": int(opts.foxglove_port or 0)},
     }
     for name, extra in opts.extra_params.items():
@@ -245,6 +259,8 @@ def launch_params(opts: SessionOptions | None = None) -> dict[str, dict]:
 READY_ENDPOINT = {SESSION_RECORDER: ("subscription", TOPICS["depth"]),
                   PROBE_PLANNER: ("subscription", TOPICS["depth"]),
                   ARM_DRIVER: ("subscription", TOPICS["targets"]),
+                  CRTK_ARM_DRIVER: ("subscription", TOPICS["targets"]),
+                  SIM_CRTK_ARM: ("subscription", TOPICS["scene"]),
                   FOXGLOVE_VIEW: ("subscription", TOPICS["depth"]),
                   MDE_SERVER: ("publisher", TOPICS["depth"]),
                   SCENE_PUBLISHER: ("publisher", TOPICS["ground_truth"])}

@@ -177,7 +177,7 @@ def _unwrap_from(prev: np.ndarray, sol: np.ndarray) -> np.ndarray:
     return out
 
 
-def _nearest_turn(home: np.ndarray, sols: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def nearest_turn(home: np.ndarray, sols: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Each solution's rotations shifted by whole turns to the equivalent inside the limits nearest home."""
     out = sols.copy()
     for j in (0, 2):
@@ -527,7 +527,7 @@ class _ProbeRun:
             target = self.t_grid_m[j] * self.ray
             cands = arm.ws.seed_candidates(target[None], SEED_CANDIDATES)[0]
             sol = arm.kin.solve(np.repeat(target[None], len(cands), 0), cands)
-            ok = _nearest_turn(current, sol.actuators[sol.success], arm.lower, arm.upper)
+            ok = nearest_turn(current, sol.actuators[sol.success], arm.lower, arm.upper)
             ok = ok[np.isfinite(ok).all(1)]
             if avoid is not None and len(ok):
                 ok = ok[_motion_cost(avoid[None], ok, cfg) > BRANCH_SEPARATION_S]

@@ -87,6 +87,14 @@ def register(sub) -> None:
                    help="size of /probemde/depth, its variance and camera info: 'model' (the ensemble's grid, the "
                         "default), 'camera' (the camera's image, RGB-guided upsampling) or WxH; the planner and "
                         "the session's metrics stay on the ensemble's grid")
+    p.add_argument("--arm", choices=("sim", "crtk"), default="sim",
+                   help="what answers the targets: 'sim', the simulated arm driver (default), or 'crtk', the CRTK arm "
+                        "driver driving a CRTK robot (move_cp / servo_cp / measured_cp under /ves/right and "
+                        "/ves/left), by default the simulated CRTK device, which runs in real time "
+                        "(docs/HARDWARE.md); --arms still picks which arms")
+    p.add_argument("--no-sim-device", action="store_true",
+                   help="with --arm crtk: do not start the simulated CRTK device; a real robot's CRTK interface "
+                        "answers")
     p.add_argument("--no-sim-arm", action="store_true",
                    help="do not start the simulated arm: an external driver answers /probemde/probe_targets")
     p.add_argument("--no-sim-camera", action="store_true",
@@ -181,6 +189,9 @@ def run(args: argparse.Namespace) -> int:
     calibration = check_camera_info(args.camera_info)   # likewise a bad calibration file
     if args.seed is not None:
         check_held_out(args.seed)
+    if args.no_sim_device and args.arm != "crtk":
+        from probemde_core.errors import ProbeMDEError
+        raise ProbeMDEError("--no-sim-device is for --arm crtk (a real CRTK robot in place of the simulated device)")
     from probemde_nodes.session_runner import SessionInterrupted, SessionOptions, run_session   # rclpy only when run
 
     from probemde_core.evaluation.benchmark_figures import plot_scene_figure
@@ -214,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
                           output_resolution=args.output_resolution, isolate=args.isolate)
     opts.ros_args = ros_args
+    opts.arm, opts.sim_device = args.arm, not args.no_sim_device
     opts.image_transport = args.image_transport
     opts.camera_info_file = str(args.camera_info.resolve()) if args.camera_info else ""
     if args.exhaustive:
@@ -238,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
     config = {**scene_config(args), "strategy": args.strategy,
               "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
-              "arms": args.arms, "arm_transit": args.arm_transit, "retries": args.retries,
+              "arms": args.arms, "arm_transit": args.arm_transit, "arm": args.arm, "retries": args.retries,
               "min_gain_m2_per_s": args.min_gain,
               "camera_size": list(args.camera_size) if args.camera_size and not args.no_sim_camera else None,
               "output_resolution": args.output_resolution,
