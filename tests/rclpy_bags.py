@@ -25,16 +25,23 @@ T0 = 1_700_000_000_000_000_000
 
 # -- the exhaustive protocol's input (tests/cli/test_cli_exhaustive.py, tests/ros/test_exhaustive_session.py) ---
 
-def write_bag(path: Path, frame, probes: ProbeSet | None, session_res=None, skip=(), custom_measurements=False):
-    """A bag with the camera, its info and one measurements cloud (as a lab's own stack could record)."""
+def write_bag(path: Path, frame, probes: ProbeSet | None, session_res=None, skip=(), custom_measurements=False,
+              compressed: str = "", calibration=None, rgb=None):
+    """A bag with the camera, its info and one measurements cloud (as a lab's own stack could record); the camera's
+    images ``compressed`` ('png', 'jpeg') on image_transport's topic, its info a ``calibration`` (distortion
+    included), its image ``rgb`` in place of the frame's."""
     hdr = cv.header(Time(sec=1_700_000_000))
+    rgb = frame.rgb if rgb is None else rgb
     with BagWriter(path) as w:
-        if "image" not in skip:
+        if "image" not in skip and compressed:
+            w.add_message("/camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage",
+                          serialize_message(cv.numpy_to_compressed(rgb, compressed, hdr)), T0)
+        elif "image" not in skip:
             w.add_message("/camera/image_raw", "sensor_msgs/msg/Image",
-                          serialize_message(cv.numpy_to_image(frame.rgb, "rgb8", hdr)), T0)
+                          serialize_message(cv.numpy_to_image(rgb, "rgb8", hdr)), T0)
         if "info" not in skip:
-            w.add_message("/camera/camera_info", "sensor_msgs/msg/CameraInfo",
-                          serialize_message(cv.camera_info(frame.camera, hdr)), T0)
+            info = cv.camera_info(frame.camera, hdr) if calibration is None else cv.calibration_info(calibration, hdr)
+            w.add_message("/camera/camera_info", "sensor_msgs/msg/CameraInfo", serialize_message(info), T0)
         if session_res is not None:
             w.add_message("/probemde/camera_info", "sensor_msgs/msg/CameraInfo",
                           serialize_message(cv.camera_info(frame.camera.scaled(*session_res), hdr)), T0 + 1)

@@ -5,6 +5,7 @@ The protocol's core is tested in tests/core/test_exhaustive.py, the end to end s
 tests/ros/test_exhaustive_session.py."""
 import json
 
+import numpy as np
 import pytest
 
 from probemde_nodes.cli import main as cli_main
@@ -85,3 +86,23 @@ def test_without_weights_the_replay_reads_the_contacts_with_the_arm_touch_ensemb
     config = json.loads(out.read_text())["config"]
     assert config["weights"] == str(weights)
     assert config["planner_options"] == {"lookahead": {"candidates": 8}}
+
+
+def test_a_compressed_distorted_cameras_bag_is_read_as_the_server_saw_it(tmp_path, frame):
+    """A lab's camera: PNG images on /camera/image_raw/compressed and a plumb_bob calibration. The exhaustive
+    protocol reads the image (PNG: the raw one to the bit) and undistorts it onto the pinhole camera of K, as the
+    MDE server did, in which the contacts are; a bag of the raw, undistorted images gives the same probe set."""
+    from dataclasses import replace
+
+    from probemde_core.camera_calibration import CameraCalibration, Undistorter
+    from probemde_core.evaluation.exhaustive import load_probe_set
+
+    probes = hand_probes(frame, 20)
+    plain = load_probe_set(write_bag(tmp_path / "raw.mcap", frame, probes))
+    png = load_probe_set(write_bag(tmp_path / "png.mcap", frame, probes, compressed="png"))
+    assert (png.rgb == plain.rgb).all() and png.camera == plain.camera
+    lens = replace(CameraCalibration.from_pinhole(frame.camera), d=(-0.2, 0.05, 0.0, 0.0, 0.0))
+    distorted = load_probe_set(write_bag(tmp_path / "lens.mcap", frame, probes, compressed="png", calibration=lens))
+    assert distorted.camera == frame.camera                  # the undistorted camera: K, no distortion
+    assert (distorted.rgb == Undistorter(lens)(frame.rgb)).all() and not (distorted.rgb == frame.rgb).all()
+    assert np.allclose(distorted.uv, plain.uv) and np.allclose(distorted.depth_m, plain.depth_m)

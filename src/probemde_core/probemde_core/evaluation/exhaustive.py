@@ -30,20 +30,24 @@ from ..camera import PinholeCamera, nearest_pixel, rescale_uv
 from ..wire.contract import SCENE_PUBLISHER, TOPIC_TYPES, TOPICS
 from ..errors import ProbeMDEError
 from ..loop.probing_loop import ProbingLoop
-from ..wire.messages import camera_from_info, cloud_to_numpy, image_to_numpy, status_records
+from ..camera_calibration import CameraCalibration, Undistorter, decode_compressed
+from ..wire.messages import calibration_from_info, cloud_to_numpy, image_to_numpy, status_records
 from ..metrics import depth_metrics
 from ..planning import make_planner, planner_names
 from ..model.prediction import Prediction
 from .stats import json_clean, summarise_runs
 
 IMAGE_TOPIC = TOPICS["image"]
+#: a compressed camera's images (image_transport's topic), read where the bag has no raw ones
+COMPRESSED_TOPIC = TOPICS["image_compressed"]
 INFO_TOPIC = TOPICS["camera_info"]
 MEASUREMENTS_TOPIC = TOPICS["measurements"]
 #: the session's ensemble outputs, to tell which profile (resolution) recorded the bag
 SESSION_INFO_TOPIC = TOPICS["depth_info"]
 STATUS_TOPIC = TOPICS["status"]
-REQUIRED = (IMAGE_TOPIC, INFO_TOPIC, MEASUREMENTS_TOPIC)
-EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (*REQUIRED, SESSION_INFO_TOPIC, STATUS_TOPIC)}
+REQUIRED = (INFO_TOPIC, MEASUREMENTS_TOPIC)          # and the camera's images, raw or compressed
+EXPECTED_TYPES = {t: TOPIC_TYPES[t] for t in (*REQUIRED, IMAGE_TOPIC, COMPRESSED_TOPIC, SESSION_INFO_TOPIC,
+                                               STATUS_TOPIC)}
 #: a planner's region reaches this many median probe spacings beyond the recorded probes
 REGION_SPACINGS = 1.5
 
@@ -75,11 +79,16 @@ class ProbeSet:
         return np.column_stack([self.uv[i], self.depth_m[i]]).astype(np.float64)
 
 
-def _camera_from_info(msg: Any, where: str) -> PinholeCamera:
+def _calibration_from_info(msg: Any, where: str) -> CameraCalibration:
     try:
-        return camera_from_info(msg)
+        return calibration_from_info(msg)
     except ValueError as exc:
         raise BagError(f"bad camera info in {where}: {exc}") from None
+
+
+def _camera_image(msg: Any, compressed: bool) -> np.ndarray:
+    """The RGB of a recorded camera message, raw or compressed (JPEG, PNG); ValueError if it cannot be read."""
+    return decode_compressed(bytes(msg.data), msg.format) if compressed else image_to_numpy(msg, ("rgb8", "bgr8"))
 
 
 def load_probe_set(path: str | os.PathLike) -> ProbeSet:
@@ -88,7 +97,9 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
     BagError when the bag lacks a needed topic, records one with another type, or holds no contact.
     """
     info = bag_info(path)
-    missing = [t for t in REQUIRED if t not in info.topics]
+    image_topic = IMAGE_TOPIC if IMAGE_TOPIC in info.topics or COMPRESSED_TOPIC not in info.topics else \
+        COMPRESSED_TOPIC
+    missing = [t for t in (image_topic, *REQUIRED) if t not in info.topics]
     if missing:
         raise BagError(f"bag '{path}' cannot be evaluated by the exhaustive protocol: it lacks "
                        f"{', '.join(missing)} (record the camera and the arm's measurements)")
@@ -96,7 +107,7 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
         if topic in info.topics and info.topics[topic].type_name != type_name:
             raise BagError(f"topic {topic} in '{path}' has message type {info.topics[topic].type_name}, "
                            f"expected {type_name}")
-    wanted = [t for t in (*REQUIRED, SESSION_INFO_TOPIC, STATUS_TOPIC) if t in info.topics]
+    wanted = [t for t in (image_topic, *REQUIRED, SESSION_INFO_TOPIC, STATUS_TOPIC) if t in info.topics]
     raw: dict[str, Any] = {}
     image_before = info_before = None
     session_info = None
@@ -105,7 +116,7 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
         if m.topic == MEASUREMENTS_TOPIC:
             raw["measurements"] = m
             image_before, info_before = raw.get("image"), raw.get("info")
-        elif m.topic == IMAGE_TOPIC:
+        elif m.topic == image_topic:
             raw["image"] = m
             raw.setdefault("first_image", m)
         elif m.topic == INFO_TOPIC:
@@ -117,21 +128,24 @@ def load_probe_set(path: str | os.PathLike) -> ProbeSet:
             for record in status_records(_decode(m), lambda exc: None):   # a bad status only hides the seed
                 if record.node == SCENE_PUBLISHER:
                     seed = record.seed
-    for key, topic in (("measurements", MEASUREMENTS_TOPIC), ("image", IMAGE_TOPIC), ("info", INFO_TOPIC)):
+    for key, topic in (("measurements", MEASUREMENTS_TOPIC), ("image", image_topic), ("info", INFO_TOPIC)):
         if key not in raw:
             raise BagError(f"bag '{path}' has no {topic} message")
     image_m = image_before or raw["first_image"]
     info_m = info_before or raw["first_info"]
     where = f"'{path}'"
-    camera = _camera_from_info(_decode(info_m), where)
+    calibration = _calibration_from_info(_decode(info_m), where)
+    camera = calibration.undistorted      # the camera targets and contacts are in (the arm driver projects with K)
     try:
-        rgb = image_to_numpy(_decode(image_m), ("rgb8", "bgr8"))
+        rgb = _camera_image(_decode(image_m), image_topic == COMPRESSED_TOPIC)
         cols = cloud_to_numpy(_decode(raw["measurements"]), ("x", "y", "z", "u", "v"))
     except ValueError as exc:
         raise BagError(f"bad message in {where}: {exc}") from None
     if rgb.shape[:2] != (camera.height, camera.width):
         raise BagError(f"camera image in {where} is {rgb.shape[1]}x{rgb.shape[0]} but its camera info says "
                        f"{camera.width}x{camera.height}")
+    if calibration.distorted:             # as the MDE server saw it
+        rgb = Undistorter(calibration)(rgb)
     uv = np.stack([cols["u"], cols["v"]], axis=1).astype(np.float64)
     z = cols["z"].astype(np.float64)
     good = np.isfinite(uv).all(axis=1) & np.isfinite(z) & (z > 0) & camera.contains(np.nan_to_num(uv, nan=-1.0))

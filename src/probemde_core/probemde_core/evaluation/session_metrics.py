@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..camera_calibration import decode_compressed
 from ..wire.bag import BagDamagedWarning, BagError, BagInfo, bag_info, decode_cdr, read_bag
 from ..wire.bag.allowlist import refused_note, shown
 from ..wire.contract import TOPIC_TYPES, TOPICS
@@ -22,7 +23,7 @@ from .session_record import SessionAssembler
 
 IMAGE_TOPICS = {TOPICS["depth"]: ("depth", "32FC1"), TOPICS["variance"]: ("variance", "32FC1"),
                 TOPICS["gradient"]: ("gradient", "32FC1"), TOPICS["ground_truth"]: ("ground_truth", "32FC1"),
-                TOPICS["image"]: ("rgb", ("rgb8", "bgr8"))}
+                TOPICS["image"]: ("rgb", ("rgb8", "bgr8")), TOPICS["image_compressed"]: ("rgb", "compressed")}
 STATUS_TOPIC = TOPICS["status"]
 TARGETS_TOPIC = TOPICS["targets"]
 REQUIRED = (TOPICS["depth"], TOPICS["variance"], TOPICS["gradient"], STATUS_TOPIC)
@@ -81,7 +82,8 @@ def _add_message(assembler: SessionAssembler, topic: str, msg: Any, report: BagR
     """Feed one decoded message to the assembler; ValueError if its content is malformed."""
     if topic in IMAGE_TOPICS:
         kind, enc = IMAGE_TOPICS[topic]
-        assembler.add_image(kind, stamp_ns(msg.header.stamp), image_to_numpy(msg, enc))
+        image = decode_compressed(bytes(msg.data), msg.format) if enc == "compressed" else image_to_numpy(msg, enc)
+        assembler.add_image(kind, stamp_ns(msg.header.stamp), image)
     elif topic == STATUS_TOPIC:
         for record in status_records(msg, lambda exc: report.skip(topic, str(exc))):
             assembler.add_record(record)
