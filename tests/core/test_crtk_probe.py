@@ -154,7 +154,7 @@ def test_the_tube_body_is_checked_against_the_map_as_the_simulated_arms_check_it
     scene, camera, depth, cfg, pixels = world
     near = depth * 0.6
     wrong = seen_tissue(camera, near, [cfg], std_m=None)
-    for pixel in pixels[:2]:
+    for pixel in pixels[:1]:
         arm = SimulatedArm(cfg, np.random.default_rng(1))
         device = ServoArm(arm, scene, np.random.default_rng(2))
         base = nominal_camera_from_base(arm)

@@ -386,13 +386,13 @@ class RayProbe:
         return None
 
     def _stop(self, now_s: float, status: str, reason: str, safety_stop: str = "") -> tuple[str, np.ndarray | None]:
-        """End the probe: a device fault holds the device where it is and ends it now; a safety stop backs off along
-        the ray, tissue met on the approach back to the retracted tip, before it ends."""
+        """End the probe: a device fault holds the device where it is and ends it now; a stop on the ray backs off
+        along it, one before the tip is on the ray (a move) goes back to the retracted tip, before it ends."""
         if status == DEVICE_FAULT:
             self.outcome = ProbeOutcome(status, reason, duration_s=now_s - self.t0)
             return HOLD, None
         self.result = ProbeOutcome(status, reason, safety_stop=safety_stop)
-        if self.phase == "approach":
+        if self.phase in ("approach", "rehome"):    # off the ray: back the way it came
             self.phase = "home"
             return self._move(self.home, now_s)
         return self._backoff()

@@ -35,7 +35,7 @@ from probemde_core.wire.crtk import ACTUATOR_NAMES, CAPACITANCE_SUFFIX, FAULT, c
 
 from ..conversions import pose_stamped, pose_to_numpy
 from ..node_util import declare, run_node
-from ..target_driver import BUSY, REFUSED, TargetDriver
+from ..target_driver import BUSY, CANCELLED, REFUSED, TargetDriver
 
 #: commands: reliable, the latest only; readings: best-effort, so a reliable or best-effort device matches
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -241,6 +241,20 @@ class CrtkArmDriver(TargetDriver):
         elif outcome.status == "safety_stop":
             self.get_logger().warning(f"safety stop on {self.namespaces[arm_index]}: {outcome.reason}")
         self.publish_status(PHASE_PROBING)
+
+    def cancel(self, why: str) -> None:
+        """A newer batch or a stop: the probe under way ends first (its back-off is the next safe point: the tip is
+        not left in tissue), the batch's other targets are cancelled at once."""
+        batch = self.batch
+        if batch is None or batch.probe is None:
+            super().cancel(why)
+            return
+        left = batch.unprobed - 1
+        if left:
+            batch.order = batch.order[:batch.next + 1]
+            self.count(CANCELLED, left)
+            self.get_logger().warning(f"batch cancelled with {left} of {len(batch.results)} targets unprobed, after "
+                                      f"the probe under way: {why}")
 
     def _refuse_rest_on(self, k: int) -> None:
         """After a device fault, the batch's other targets on that arm are answered unprobed (refused)."""
