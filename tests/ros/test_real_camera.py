@@ -113,7 +113,7 @@ def test_a_session_runs_on_compressed_images_with_a_calibration_file_and_a_crtk_
     """`probemde session --image-transport compressed --camera-info FILE --arm crtk`, the lab's rig simulated: the
     simulated camera sends PNG, the server reads it with the file's calibration (published on /camera/camera_info in
     its place) and the first prediction's metrics are those of the raw image's depth to the last bit; the CRTK arm
-    driver probes the targets with the simulated CRTK device (four times real time) and the loop closes on them."""
+    driver probes the targets with the simulated CRTK device (eight times real time) and the loop closes on them."""
     from probemde_core.metrics import depth_metrics
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights
     from probemde_core.sim.scene import make_scene
@@ -127,7 +127,7 @@ def test_a_session_runs_on_compressed_images_with_a_calibration_file_and_a_crtk_
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", "200000", "--iterations", "1",
            "--per-iteration", "3", "--image-transport", "compressed", "--camera-info", str(calib),
            "--arm", "crtk", "--out", str(tmp_path / "s"), "--timeout", "300",
-           "--ros-args", "-p", "sim_crtk_arm:real_time_factor:=4", "-p", "crtk_arm_driver:max_speed_m_s:=0.1"]
+           "--ros-args", "-p", "sim_crtk_arm:real_time_factor:=8", "-p", "crtk_arm_driver:max_speed_m_s:=0.2"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=400,
                           env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"})
     assert done.returncode == 0, done.stderr[-3000:]
