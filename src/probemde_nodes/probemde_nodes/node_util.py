@@ -25,7 +25,8 @@ from probemde_core.wire.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
-           "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs", "Diagnostics",
+           "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs",
+           "declare_crtk_namespaces", "Diagnostics",
            "OK", "WARN", "ERROR", "Throttled", "run_node", "run_nodes"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
@@ -105,6 +106,17 @@ def declare(node: Node, name: str, default: Any, description: str,
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
     return node.declare_parameter(name, default, desc).value
+
+
+def declare_crtk_namespaces(node: Node, cfgs: list) -> list[str]:
+    """Each arm's CRTK namespace (parameter ``namespaces``, default /ves/<arm name>), one per arm config."""
+    from probemde_core.wire.crtk import default_namespace
+
+    namespaces = list(declare(node, "namespaces", [default_namespace(c.name) for c in cfgs],
+                              "CRTK namespace of each arm, in the order of arm_configs (e.g. /ves/right)"))
+    if len(namespaces) != len(cfgs):
+        raise ProbeMDEError(f"{len(namespaces)} namespaces for {len(cfgs)} arms (arm_configs)")
+    return namespaces
 
 
 def declare_arm_configs(node: Node, purpose: str) -> list[str]:

@@ -1,5 +1,6 @@
-"""The CRTK topics a CRTK arm driver and a CRTK device share (Collaborative Robotics Toolkit naming, as the
-Virtuoso's ROS interface and the dVRK use), per arm under its namespace (e.g. /ves/right), with their ROS types.
+"""The CRTK names a CRTK arm driver and a CRTK device share (Collaborative Robotics Toolkit naming, as the
+Virtuoso's ROS interface and the dVRK use): each arm's topics under its namespace (e.g. /ves/right), its actuators'
+names, its operating states. The topics and their types are listed in docs/HARDWARE.md.
 
 crtk_msgs has no wheel here: the operating state is a std_msgs/String holding the CRTK state name (ENABLED,
 DISABLED, PAUSED, FAULT) and hold is a std_msgs/Empty, where a full CRTK install has crtk_msgs/OperatingState and
@@ -7,26 +8,13 @@ a StringStamped command.
 """
 from __future__ import annotations
 
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
-FLOAT64_TYPE = "std_msgs/msg/Float64"
-BOOL_TYPE = "std_msgs/msg/Bool"
-STRING_TYPE = "std_msgs/msg/String"
-EMPTY_TYPE = "std_msgs/msg/Empty"
-
-#: topic suffix -> ROS type of a CRTK arm's topics
-CRTK_TOPICS: dict[str, str] = {
-    "measured_cp": POSE_TYPE, "setpoint_cp": POSE_TYPE, "servo_cp": POSE_TYPE, "move_cp": POSE_TYPE,
-    "measured_js": JOINT_STATE_TYPE, "operating_state": STRING_TYPE, "hold": EMPTY_TYPE,
-}
 #: the four actuators of a Virtuoso arm as measured_js names them (after the arm's link prefix), in the order of the
 #: arm model's actuator vector
 ACTUATOR_NAMES = ("outer_rotation", "outer_translation", "inner_rotation", "inner_translation")
 #: the contact signal of the simulated device: its capacitance reading [pF]
 CAPACITANCE_SUFFIX = "capacitance"
-#: CRTK operating states; a driver stops on FAULT
-ENABLED, DISABLED, PAUSED, FAULT = "ENABLED", "DISABLED", "PAUSED", "FAULT"
-OPERATING_STATES = (ENABLED, DISABLED, PAUSED, FAULT)
+#: the CRTK operating states the simulated device reports (CRTK also has DISABLED and PAUSED); a driver stops on FAULT
+ENABLED, FAULT = "ENABLED", "FAULT"
 
 
 def default_namespace(arm_name: str) -> str:

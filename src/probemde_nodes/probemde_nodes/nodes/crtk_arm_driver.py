@@ -22,7 +22,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty, Float64, String
 
-from probemde_core.arm.crtk_probe import CONTACT_TYPES, DEVICE_FAULT, HOLD, MOVE, TRANSITS, ProbeOutcome, RayProbe, \
+from probemde_core.arm.crtk_probe import DEVICE_FAULT, HOLD, MOVE, TRANSITS, ProbeOutcome, RayProbe, \
     Reading, TraceLimits, default_limits, ray_probe, sensed_contact
 from probemde_core.arm.probe import SimulatedArm
 from probemde_core.arm.servo_arm import Rigid, heading_quaternion, nominal_camera_from_base
@@ -31,10 +31,10 @@ from probemde_core.arm.urdf import base_link
 from probemde_core.arm.workspace import assign_arms
 from probemde_core.errors import ProbeMDEError
 from probemde_core.wire.contract import CRTK_ARM_DRIVER, PHASE_PROBING
-from probemde_core.wire.crtk import ACTUATOR_NAMES, CAPACITANCE_SUFFIX, FAULT, crtk_topic, default_namespace
+from probemde_core.wire.crtk import ACTUATOR_NAMES, CAPACITANCE_SUFFIX, FAULT, crtk_topic
 
 from ..conversions import pose_stamped, pose_to_numpy
-from ..node_util import declare, run_node
+from ..node_util import declare, declare_crtk_namespaces, run_node
 from ..target_driver import BUSY, CANCELLED, REFUSED, TargetDriver
 
 #: commands: reliable, the latest only; readings: best-effort, so a reliable or best-effort device matches
@@ -104,15 +104,10 @@ class CrtkArmDriver(TargetDriver):
                          "URDF and config give each arm's workspace, trace speed, sensor and safety limits")
         rate = declare(self, "rate_hz", 200.0, "control rate: servo_cp steps per second [Hz]", (1.0, 2000.0))
         self.set_step_period(1.0 / rate)
-        namespaces = declare(self, "namespaces", [default_namespace(c.name) for c in self.cfgs],
-                             "CRTK namespace of each arm, in the order of arm_configs (e.g. /ves/right)")
-        if len(namespaces) != len(self.cfgs):
-            raise ProbeMDEError(f"{len(namespaces)} namespaces for {len(self.cfgs)} arms (arm_configs)")
+        self.namespaces = namespaces = declare_crtk_namespaces(self, self.cfgs)
         contact_type = declare(self, "contact_type", "capacitance", "the contact signal: 'capacitance' "
                                "(std_msgs/Float64 in pF; tared, threshold and debounce of the arm config's sensor) or "
-                               "'flag' (std_msgs/Bool, true on contact)")
-        if contact_type not in CONTACT_TYPES:
-            raise ProbeMDEError(f"contact_type '{contact_type}' is not one of {', '.join(CONTACT_TYPES)}")
+                               "'flag' (std_msgs/Bool, true on contact)")   # checked with the limits below
         contact_suffix = declare(self, "contact_topic", CAPACITANCE_SUFFIX, "the contact signal's topic under each "
                                  "arm's namespace")
         transit = declare(self, "transit", "channel", f"after each probe: {' or '.join(TRANSITS)} (back into the "
@@ -139,19 +134,18 @@ class CrtkArmDriver(TargetDriver):
             if trace_speed > 0:
                 changes["step_m"] = trace_speed / rate
             self.trace_limits.append(default_limits(cfg, rate, **changes))
+        self.models = [SimulatedArm(c, np.random.default_rng(0)) for c in self.cfgs]   # nominal models only
         self.bases: list[Rigid] = []
-        for cfg in self.cfgs:
+        for cfg, model in zip(self.cfgs, self.models):
             pose = declare(self, f"hand_eye.{cfg.name}", [0.0], f"the {cfg.name} arm base's pose in camera_optical, "
                            "[x, y, z, qx, qy, qz, qw] (m; a hand-eye calibration); [0.0]: the URDF's")
-            nominal = nominal_camera_from_base(SimulatedArm(cfg, np.random.default_rng(0)))
             try:
-                self.bases.append(nominal if list(pose) == [0.0] else Rigid.from_xyz_quat(pose))
+                self.bases.append(nominal_camera_from_base(model) if list(pose) == [0.0] else Rigid.from_xyz_quat(pose))
             except ValueError as exc:
                 raise ProbeMDEError(f"parameter hand_eye.{cfg.name}: {exc}") from None
         self.body_check = declare(self, "body_check", True, "check the nominal tube body of measured_js against the "
                                   "tissue map on every reading, as the simulated arms do (needs measured_js with the "
                                   "arm config's four actuators; false: the robot's controller keeps the body safe)")
-        self.models = [SimulatedArm(c, np.random.default_rng(0)) for c in self.cfgs]   # nominal models only
         self.homes = [b.to_child(a.nominal_tip(a.home()))[0] for a, b in zip(self.models, self.bases)]
         self.readings: list[Reading | None] = [None] * len(self.cfgs)
         self._tips: list[tuple[np.ndarray, float] | None] = [None] * len(self.cfgs)
@@ -169,7 +163,6 @@ class CrtkArmDriver(TargetDriver):
             self.create_subscription(signal_type, t(contact_suffix), lambda m, k=k: self.on_signal(k, m), READING_QOS)
             self.create_subscription(String, t("operating_state"), lambda m, k=k: self.on_state(k, m), READING_QOS)
             self.create_subscription(JointState, t("measured_js"), lambda m, k=k: self.on_joints(k, m), READING_QOS)
-        self.namespaces = list(namespaces)
         self.get_logger().info(f"CRTK arms: {', '.join(f'{c.name} on {ns}' for c, ns in zip(self.cfgs, namespaces))}")
         self.waiting()
 

@@ -31,10 +31,11 @@ from probemde_core.errors import ProbeMDEError
 from probemde_core.sim.scene import scene_from_json
 from probemde_core.streams import run_generator
 from probemde_core.wire.contract import SIM_CRTK_ARM, TOPICS
-from probemde_core.wire.crtk import ACTUATOR_NAMES, CAPACITANCE_SUFFIX, ENABLED, FAULT, crtk_topic, default_namespace
+from probemde_core.wire.crtk import ACTUATOR_NAMES, CAPACITANCE_SUFFIX, ENABLED, FAULT, crtk_topic
 
 from ..conversions import pose_orientation, pose_stamped, pose_to_numpy
-from ..node_util import OK, WARN, Diagnostics, declare, declare_arm_configs, run_node, topic_qos
+from ..node_util import OK, WARN, Diagnostics, declare, declare_arm_configs, declare_crtk_namespaces, run_node, \
+    topic_qos
 
 #: CRTK topics: reliable, only the latest matters (a best-effort reader matches too)
 CRTK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -47,10 +48,7 @@ class SimCrtkArm(Node):
         super().__init__(SIM_CRTK_ARM)
         configs = declare_arm_configs(self, "the arms this device simulates (default: the right and the left arm)")
         self.cfgs = load_arm_configs(configs)
-        namespaces = declare(self, "namespaces", [default_namespace(c.name) for c in self.cfgs],
-                             "CRTK namespace of each arm, in the order of arm_configs")
-        if len(namespaces) != len(self.cfgs):
-            raise ProbeMDEError(f"{len(namespaces)} namespaces for {len(self.cfgs)} arms")
+        self.namespaces = declare_crtk_namespaces(self, self.cfgs)
         seed = declare(self, "seed", 0, "seed of the simulated sensor/encoder noise and model errors", (0, 2**31 - 1))
         scene_seed = declare(self, "scene_seed", -1, "the scene's seed, if known: the arms then draw their model "
                              "errors as the simulated arm driver's (-1: from seed alone)", (-1, 2**31 - 1))
@@ -67,7 +65,6 @@ class SimCrtkArm(Node):
                                    "further than asked [m]", (0.0, 0.1))
         self.rng = run_generator(seed, scene_seed, stream) if scene_seed >= 0 else np.random.default_rng(seed)
         self.arms = [SimulatedArm(c, self.rng) for c in self.cfgs]   # model errors drawn as the arm driver's
-        self.namespaces = list(namespaces)
         self.devices: list[ServoArm] | None = None
         self.driven_s = 0.0                     # how long the device has been commanded (for the fault injection)
         self.commanded = False
@@ -119,12 +116,13 @@ class SimCrtkArm(Node):
             return
         try:
             target = pose_to_numpy(msg)
+            heading = quaternion_heading(pose_orientation(msg)) if kind == "move" else None
         except ValueError as exc:
             self.get_logger().warning(f"ignoring {kind}_cp: {exc}")
             return
         self.commanded = True
         device = self.devices[k]
-        ok = device.move(target, quaternion_heading(pose_orientation(msg))) if kind == "move" else device.servo(target)
+        ok = device.move(target, heading) if kind == "move" else device.servo(target)
         if not ok:
             self.get_logger().warning(f"{self.namespaces[k]}: no pose puts the tip at {np.round(target * 1e3, 2)} mm "
                                       f"({kind}_cp ignored)")
