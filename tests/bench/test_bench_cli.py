@@ -19,10 +19,10 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs"
 
 #: The tools (docs/BENCHMARKS.md, "Studies that left main", for the scripts that answered their question and left).
-#: The calibration, the block runner and the run comparison are `probemde` commands (tests/cli/test_cli_tools.py).
+#: The calibration, the run directories and the run comparison are `probemde` commands (tests/cli/test_cli_tools.py).
 TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "killed_session", "live_camera",
          "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time", "render",
-         "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth"]
+         "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines", "chunks_to_run"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.
@@ -91,6 +91,38 @@ def test_body_limit_report_reproduces_the_shipped_margins_row_from_the_committed
     assert code == 0
     # docs/RESULTS.md, "How safe is the arm?": k = 0, 30 validation scenes, 6 of 1,145 attempts past, 1.488 mm
     assert re.search(r"^\| k0: k=0; 0\.30 \| 30 \| 1145 \| 1\.488 \| [\d.]+ \| 6 \(0\.52 %\) \|", out, re.M), out
+
+
+def test_chunks_to_run_turns_a_chunked_block_into_a_run_that_reports_its_numbers(monkeypatch, capsys, tmp_path):
+    from helpers import run_doc
+    from probemde_nodes.cli import main
+
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "block.json").write_text(json.dumps({"seeds": [200000, 200004], "chunk": 2, "commit": "abc1234",
+                                                  "benchmark_args": ["--retries", "2", "--jobs", "2"]}))
+    curves = {"random": [[0.10, 0.07], [0.20, 0.11], [0.12, 0.08], [0.16, 0.09]],
+              "lookahead": [[0.10, 0.06], [0.20, 0.10], [0.12, 0.07], [0.16, 0.09]]}
+    for lo in (200000, 200002):
+        seeds = [lo, lo + 1]
+        doc = {"config": {"seeds": [lo, lo + 2], "scenes": 2, "strategies": ["random", "lookahead"],
+                          "per_iteration": 5, "iterations": 1, "precision": "fp32", "resolution": [64, 64],
+                          "touch": "arm_touch", "jobs": 2}, "per_scene": {}}
+        for name, rows in curves.items():
+            part = run_doc(seeds, rows[lo - 200000:lo - 200000 + 2], [[0.0, 10.0]] * 2)["per_scene"]["random"]
+            doc["per_scene"][name] = part
+        (block / f"chunk_{lo}_{lo + 2}.json").write_text(json.dumps(doc))
+    out = tmp_path / "run"
+    code, text = run_tool("chunks_to_run", [str(block), "--out", str(out), "--planner", "lookahead",
+                                            "--baselines", "random"], monkeypatch, capsys)
+    assert code == 0 and "8 rows of 4 scenes written" in text
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["benchmark_args"] == ["--retries", "2"] and plan["provenance"]["commit"] == "abc1234"
+    assert "after it" in plan["note"] and plan["created"] is None
+    assert main(["run", "report", str(out)]) == 0
+    report = capsys.readouterr().out
+    # lookahead minus random after the budget: -0.01, -0.01, -0.01, 0 -> mean -0.0075 (by hand)
+    assert "| random | 0.0875 | 0.0800 | -0.0075 ± " in report and "unadjusted" in report
 
 
 @pytest.mark.parametrize("block", ["val", "test_201410"])

@@ -1,7 +1,7 @@
 """The tools that make a shipped artefact or run a pre-registered block, as `probemde` commands: each answers
---help with the options its docstring lists; `compare` pairs runs at equal simulated time; a block refuses another
-plan, counts its chunks without reading them, joins only chunks run alike and reproduces the committed block's
-report; `calibrate` writes a touch-noise config the trainer reads."""
+--help with the options its docstring lists; `compare` pairs runs at equal simulated time; `run report`
+reproduces the committed pre-registered block from its rows (the run directory itself: test_cli_run.py);
+`calibrate` writes a touch-noise config the trainer reads."""
 import json
 import re
 from pathlib import Path
@@ -11,17 +11,16 @@ import pytest
 
 from helpers import assert_figure, run_doc
 from probemde_core.errors import ProbeMDEError
-from probemde_core.evaluation import block, paired_runs
+from probemde_core.evaluation import paired_runs
 from probemde_nodes.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs"
 CLI = ROOT / "src" / "probemde_nodes" / "probemde_nodes" / "cli"
 #: the commands, and their actions
-COMMANDS = {"calibrate": [], "block": ["run", "status", "report"], "compare": []}
+COMMANDS = {"calibrate": [], "run": ["plan", "go", "status", "report"], "compare": []}
 #: An option in a docstring's usage line, not a word with a dash in it.
 OPTION = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
-PLAN = {"seeds": [100, 130], "chunk": 10, "benchmark_args": ["--probe", "arm"]}
 
 
 def probemde(args: list[str], capsys) -> tuple[int, str, str]:
@@ -74,9 +73,9 @@ def test_a_command_answers_help_with_the_options_its_docstring_lists(name, capsy
 def test_the_general_help_lists_the_tools_after_bag(capsys):
     code, out, _ = probemde(["--help"], capsys)
     assert code == 0
-    assert [n for n in ("bag", "calibrate", "block", "compare") if re.search(rf"^    {n} ", out, re.M)] == [
-        "bag", "calibrate", "block", "compare"]
-    assert out.index("    bag ") < out.index("    calibrate ") < out.index("    block ") < out.index("    compare ")
+    assert [n for n in ("bag", "calibrate", "run", "compare") if re.search(rf"^    {n} ", out, re.M)] == [
+        "bag", "calibrate", "run", "compare"]
+    assert out.index("\n    bag ") < out.index("\n    calibrate ") < out.index("\n    run ") < out.index("\n    compare ")
 
 
 def test_equal_time_reads_the_other_run_where_it_had_probed_as_long(tmp_path, capsys):
@@ -105,75 +104,22 @@ def test_equal_time_reads_the_other_run_where_it_had_probed_as_long(tmp_path, ca
     assert code == 2 and err.count("error:") == 1 and "probing seconds" in err and "Traceback" not in err
 
 
-def test_a_block_refuses_another_plan_and_counts_chunks_unread(tmp_path, capsys):
-    (tmp_path / "block.json").write_text(json.dumps({**PLAN, "commit": "0123456789"}))
-    code, _, err = probemde(["block", "run", "--seeds", "100:130", "--chunk", "10", "--out", tmp_path, "--",
-                             "--probe", "arm", "--retries", "2"], capsys)
-    assert code == 2 and "holds a block planned as" in err and err.count("error:") == 1
-    chunks = block.chunk_paths(tmp_path, 100, 130, 10)
-    assert [(a, b) for a, b, _ in chunks] == [(100, 110), (110, 120), (120, 130)]
-    chunks[1][2].write_text("not even JSON: status must not read it")
-    chunks[2][2].with_suffix(".partial.json").write_text("{}")       # a chunk cut short counts as not done
-    code, out, err = probemde(["block", "status", tmp_path], capsys)
+def test_run_report_reproduces_the_pre_registered_block_from_its_committed_rows(capsys):
+    code, out, err = probemde(["run", "report", RUNS / "block470"], capsys)
     assert code == 0, err
-    assert "1 of 3 chunks finished" in out and "; next: 100:110" in out
-    code, _, err = probemde(["block", "status", tmp_path / "none"], capsys)
-    assert code == 2 and "no block" in err
-    code, _, err = probemde(["block", "run", "--seeds", "100:130", "--out", tmp_path, "--", "--seeds", "1:2"], capsys)
-    assert code == 2 and "--seeds is the block's to set" in err
-
-
-def test_a_block_joins_only_chunks_run_alike(tmp_path, capsys):
-    for (lo, hi), jobs in (((100, 102), 2), ((102, 104), 1)):      # jobs may differ between chunks
-        doc = run_doc(range(lo, hi), [[0.1, 0.05]] * 2, [[0.0, 5.0]] * 2, seeds=[lo, hi], jobs=jobs)
-        (tmp_path / f"chunk_{lo}_{hi}.json").write_text(json.dumps(doc))
-    config, values = block.joined(tmp_path)
-    assert values["random"]["seeds"].tolist() == [100, 101, 102, 103] and config == {"touch": "arm"}
-    odd = run_doc([104], [[0.1, 0.05]], [[0.0, 5.0]], seeds=[104, 105], retries=2)
-    (tmp_path / "chunk_104_105.json").write_text(json.dumps(odd))
-    with pytest.raises(ProbeMDEError, match="not run with the same settings"):
-        block.joined(tmp_path)
-    code, _, err = probemde(["block", "report", tmp_path, "--planner", "random", "--baselines", ""], capsys)
-    assert code == 2 and "not run with the same settings" in err and err.count("error:") == 1
-
-
-def test_a_block_reports_every_strategy_and_draws_its_figures(tmp_path, capsys):
-    for lo, curves in ((100, [[0.10, 0.08, 0.05], [0.20, 0.10, 0.10]]), (102, [[0.10, 0.09, 0.06]] * 2)):
-        doc = run_doc(range(lo, lo + 2), curves, [[0.0, 10.0, 30.0]] * 2, seeds=[lo, lo + 2], per_iteration=5)
-        doc["per_scene"]["lookahead"] = run_doc(range(lo, lo + 2), [[a, a * 0.9, a * 0.4] for a, *_ in curves],
-                                                [[0.0, 12.0, 40.0]] * 2)["per_scene"]["random"]
-        (tmp_path / f"chunk_{lo}_{lo + 2}.json").write_text(json.dumps(doc))
-    merged = block.merged(tmp_path)
-    assert merged["config"]["scenes"] == 4 and merged["config"]["seeds"] == [100, 104]
-    assert [e["probes"] for e in merged["results"]["random"]] == [0, 5, 10]
-    assert merged["results"]["random"][-1]["mean"]["abs_rel"] == pytest.approx((0.05 + 0.10 + 0.06 + 0.06) / 4)
-    assert merged["probing_seconds"]["lookahead"]["mean"] == pytest.approx([0.0, 12.0, 40.0])
-    figures = tmp_path / "figures"
-    code, out, err = probemde(["block", "report", tmp_path, "--planner", "lookahead", "--baselines", "random",
-                               "--figures", figures], capsys)
-    assert code == 0, err
-    assert "| random | 0.0675 | 0.0500 | -0.0175 ± " in out and "| 0.125 | -25.9 % |" in out   # Wilcoxon: 4 of 4
-    # random's AbsRel per scene 0 -> budget: -50 %, -50 %, -40 %, -40 %: mean -45 %; 8 contacts of 10 attempts
-    assert "| random | 0.1250 | 0.0675 | -45.0 ± " in out and "| 10.0 | 8.0 | 30.0 |" in out
-    assert "| lookahead | 0.1250 | 0.0500 | -60.0 ± 0.0 % |" in out     # the same change on every scene
-    assert f"reproduce: probemde block report {tmp_path} --planner lookahead --baselines random --figures {figures}" \
-        in out
-    assert_figure(figures / "metrics_vs_probes.png", (1352, 520), (1, 2))
-    assert_figure(figures / "metrics_vs_seconds.png", (1352, 520), (1, 2))
-    code, _, err = probemde(["block", "report", tmp_path, "--planner", "greedy_gradient"], capsys)
-    assert code == 2 and "no strategy 'greedy_gradient' in the block (it has random, lookahead)" in err
-
-
-def test_block_report_reproduces_the_pre_registered_block_from_its_committed_chunks(capsys):
-    code, out, err = probemde(["block", "report", RUNS / "block470", "--planner", "lookahead",
-                               "--baselines", "spaced_random,farthest_point"], capsys)
-    assert code == 0, err
-    assert "470 scenes (200880–201349)" in out
+    assert "470 of 470 planned scenes of" in out and "(seeds 200880:201350)" in out
     # docs/RESULTS.md, "Do touches help?" and "Does uncertainty choose better touches?"
-    assert "| spaced_random | 0.0701 | 0.0683 | -0.0017 ± 0.0012 | 0.00608 | 0.00193 | -2.5 % |" in out
-    assert "| farthest_point | 0.0694 | 0.0683 | -0.0011 ± 0.0011 | 0.0448 | 0.367 | -1.6 % |" in out
-    assert "| spaced_random | 0.1270 | 0.0701 | -37.4 ± 2.3 % | 2.925 → 2.176 | 35.9 | 23.5 | 261.0 |" in out
-    assert "| lookahead | 0.1270 | 0.0683 | -38.5 ± 2.4 % | 2.925 → 2.206 | 37.4 | 22.8 | 267.9 |" in out
+    assert "| spaced_random | 0.0701 | 0.0683 | -0.0017 ± 0.0012 | 0.00608 | 0.00608 | lookahead beats " \
+           "spaced_random |" in out
+    assert "| farthest_point | 0.0694 | 0.0683 | -0.0011 ± 0.0011 | 0.0448 | 0.0448 | lookahead beats " \
+           "farthest_point |" in out
+    assert "| Look-ahead (beyond the paper) | 0.127 ± 0.005 | 0.101 ± 0.004 | 0.084 ± 0.003 | 0.075 ± 0.002 | " \
+           "0.071 ± 0.002 | 0.068 ± 0.002 |" in out
+    assert "| Spaced Random | 2.925 ± 0.116 | 2.536 ± 0.098 | 2.361 ± 0.089 | 2.257 ± 0.082 | 2.201 ± 0.076 | " \
+           "2.176 ± 0.074 |" in out
+    assert "| Look-ahead (beyond the paper) | -0.002 ± 0.001 (p 0.006, -2.5 %) | 0.031 ± 0.024 (p 0.011, +1.4 %) |" \
+           in out
+    assert "| Spaced Random | 35.9 | 23.5 | 261.0 ± 6.0 | 0.127 → 0.070 |" in out
 
 
 def test_calibrate_writes_a_config_the_trainer_reads(capsys, tmp_path):

@@ -42,6 +42,17 @@ def test_frames_match_a_fresh_render_of_their_scene(generated):
     np.testing.assert_allclose(f.intrinsics, [again.camera.fx, again.camera.fy, again.camera.cx, again.camera.cy])
 
 
+def test_a_dataset_rendered_by_ray_workers_is_the_local_one_byte_for_byte(generated, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    generate_dataset(out, n_scenes=5, views=2, seed=3, resolution=(32, 24), engine="ray", workers=2)
+    names = sorted(p.relative_to(generated) for p in generated.rglob("*.npz"))
+    assert names == sorted(p.relative_to(out) for p in out.rglob("*.npz")) and len(names) == 10
+    for name in names:
+        assert (out / name).read_bytes() == (generated / name).read_bytes(), name
+    assert ds.read_manifest(out)["splits"] == ds.read_manifest(generated)["splits"]
+
+
 def test_resume_rewrites_only_missing_frames(tmp_path):
     out = tmp_path / "d"
     generate_dataset(out, 3, 1, 0, (16, 16))

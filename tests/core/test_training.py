@@ -179,6 +179,23 @@ def test_models_trained_apart_then_joined_equal_one_run(data, tmp_path):
         train(data, apart, replace(s, only=("member_5",)), log=_quiet)
 
 
+def test_models_trained_as_ray_tasks_equal_one_run(data, tmp_path):
+    pytest.importorskip("ray")
+    from probemde_core.training import train_on_engine
+
+    s = tiny_settings(members=2, rgb_only=True, epochs=1, threads=1)
+    straight = tmp_path / "straight"
+    train(data, straight, s, log=_quiet)
+    on_ray = tmp_path / "ray"
+    said = []
+    result = train_on_engine(data, on_ray, s, engine="ray", workers=2, log=said.append)
+    assert not result.get("partial") and (on_ray / "ensemble.json").is_file()
+    assert sorted(line for line in said if line.endswith(": trained")) == [
+        "member_0: trained", "member_1: trained", "rgb_only: trained"]
+    for name in ("member_0", "member_1", "rgb_only"):          # each trained in its own Ray worker
+        torch.testing.assert_close(_weights(on_ray, name), _weights(straight, name), rtol=0, atol=0)
+
+
 def test_channels_last_training_equals_contiguous_up_to_rounding(data, tmp_path):
     s = tiny_settings(members=1, rgb_only=False, epochs=1)
     fast = train(data, tmp_path / "cl", s, log=_quiet)

@@ -29,25 +29,36 @@ def _call(item: Any) -> Any:
 
 
 def map_in_processes(task: Callable[[Any], Any], items: Sequence[Any], jobs: int = 1,
-                     progress: Callable[[Iterable], Iterable] | None = None) -> list:
+                     progress: Callable[[Iterable], Iterable] | None = None,
+                     on_result: Callable[[Any, Any], None] | None = None) -> list:
     """[task(i) for i in items], in ``jobs`` forked processes when jobs > 1 (here, in this process, when 1).
 
-    ``progress`` wraps the iterator of results (e.g. a tqdm bar). A task's exception is raised here.
+    ``progress`` wraps the iterator of results (e.g. a tqdm bar); ``on_result(item, result)`` sees each result
+    here, in order, as it comes. A task's exception is raised here.
     """
     global _TASK
     jobs = int(jobs)
     if jobs < 1:
         raise ProbeMDEError(f"need at least one job, got {jobs}")
     if jobs == 1 or len(items) <= 1:
-        it: Iterable = (task(i) for i in items)
-        return list(progress(it) if progress is not None else it)
+        return _collect(items, (task(i) for i in items), progress, on_result)
     if "fork" not in multiprocessing.get_all_start_methods():
         raise ProbeMDEError("running scenes in several processes needs the 'fork' start method (Linux, macOS); "
                             "use one job")
     _TASK = task
     try:
         with multiprocessing.get_context("fork").Pool(min(jobs, len(items)), initializer=_init_worker) as pool:
-            it = pool.imap(_call, items)
-            return list(progress(it) if progress is not None else it)
+            return _collect(items, pool.imap(_call, items), progress, on_result)
     finally:
         _TASK = None
+
+
+def _collect(items: Sequence[Any], results: Iterable, progress: Callable[[Iterable], Iterable] | None,
+             on_result: Callable[[Any, Any], None] | None) -> list:
+    """The results in order, through the progress bar, each handed to ``on_result`` with its item."""
+    out = []
+    for item, result in zip(items, progress(results) if progress is not None else results):
+        if on_result is not None:
+            on_result(item, result)
+        out.append(result)
+    return out

@@ -7,6 +7,7 @@ an interrupted command skips every whole frame and refuses a directory made with
 from __future__ import annotations
 
 import os
+import platform
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -73,9 +74,16 @@ def _prepare(out: Path, manifest: dict) -> dict:
 
 def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: int,
                      resolution: tuple[int, int], fov_deg: float = DEFAULT_FOV_DEG,
-                     track: Tracker = _no_progress, scene_kind: str | Sequence[str] = DEFAULT_SCENE_KIND) -> dict:
+                     track: Tracker = _no_progress, scene_kind: str | Sequence[str] = DEFAULT_SCENE_KIND,
+                     engine: str = "local", workers: int | None = 1, address: str | None = None) -> dict:
     """Render ``n_scenes`` scenes of the ``scene_kind`` source x ``views`` camera poses into a dataset at ``out``;
-    return its manifest. Several scene specs (e.g. one per airway mesh) take the scenes of each split in turn."""
+    return its manifest. Several scene specs (e.g. one per airway mesh) take the scenes of each split in turn.
+    ``engine`` / ``workers`` / ``address``: where the scenes render (``engine.map_tasks``; one scene per task,
+    each worker writing its frames into ``out``, which every worker must see)."""
+    from ..engine import check_engine, map_tasks
+    from ..sim.precompile import compile_kernels
+
+    check_engine(engine, address)
     kinds = [scene_kind] if isinstance(scene_kind, str) else list(scene_kind)
     if not kinds:
         raise ProbeMDEError("no scene source given")
@@ -99,16 +107,24 @@ def generate_dataset(out: str | os.PathLike, n_scenes: int, views: int, seed: in
     for split, i, _ in jobs:
         manifest["splits"][split].extend(ds.frame_name(split, i * views + v) for v in range(views))
     _prepare(out, manifest)
-    for split, i, scene_seed in track(jobs, len(jobs)):
+
+    def render_scene(job: tuple[str, int, int]) -> int:
+        """Write one scene's missing frames; how many it wrote."""
+        split, i, scene_seed = job
+        if not out.is_dir():
+            raise DatasetError(f"{out} is not visible on this worker ({platform.node()}): generating on a cluster "
+                               "needs --out on a filesystem every node shares")
         names = [ds.frame_name(split, i * views + v) for v in range(views)]
         todo = [v for v, n in enumerate(names) if not ds.frame_is_complete(out / n)]
-        if not todo:
-            continue
         scenes = [make_scene(scene_seed, v, kind=kinds[i % len(kinds)], fov_deg=fov_deg) for v in todo]
-        for v, scene, frame in zip(todo, scenes, render_views(scenes, width, height)):
+        for v, scene, frame in zip(todo, scenes, render_views(scenes, width, height) if scenes else []):
             cam = frame.camera
             ds.write_frame(out / names[v], ds.FrameRecord(
                 frame.rgb, frame.depth, np.array([cam.fx, cam.fy, cam.cx, cam.cy]), scene_to_json(scene), scene_seed, v))
+        return len(todo)
+
+    map_tasks(render_scene, jobs, engine=engine, workers=workers, address=address,
+              progress=lambda it: track(it, len(jobs)), per_node=compile_kernels)     # per_node: Ray only
     manifest["complete"] = True
     ds.write_manifest(out, manifest)
     return manifest

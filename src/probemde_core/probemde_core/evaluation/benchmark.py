@@ -28,7 +28,7 @@ from ..config import split_of_seed, split_seed_ranges
 from ..errors import ProbeMDEError
 from ..loop.probing_loop import ProbingLoop
 from ..metrics import depth_metrics
-from ..parallel import map_in_processes
+from ..engine import check_engine, map_tasks
 from ..planning import make_planner, planner_names
 from .results import NO_SPARSE, REFERENCE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
@@ -37,7 +37,7 @@ from .uncertainty_quality import depth_variance_m2, uncertainty_metrics
 from ..sensing import TouchSensor, make_touch_sensor
 
 __all__ = ["NO_SPARSE", "REFERENCE", "strategy_names", "check_seeds", "resolve_strategies", "run_scene",
-           "run_benchmark", "make_planner", "BenchmarkResult", "SceneResult", "StrategyRun"]
+           "benchmark_config", "run_benchmark", "make_planner", "BenchmarkResult", "SceneResult", "StrategyRun"]
 
 
 def check_seeds(seeds: Sequence[int], split: str = "test") -> None:
@@ -212,21 +212,48 @@ def _repeat_last(run: StrategyRun) -> None:
             series.append(series[-1])
 
 
+def benchmark_config(ensemble: Any, seeds: Sequence[int], iterations: int, per_iteration: int,
+                     strategies: Sequence[str], planner_config: dict[str, dict], world: TouchSensor,
+                     split: str | None, generator_seed: int = 0, retries: int = 0, min_gain_m2_per_s: float = 0.0,
+                     extra_config: dict | None = None) -> dict:
+    """The ``config`` of a benchmark's JSON: what ran, on which scenes, with which ensemble and touch."""
+    seeds = [int(s) for s in seeds]
+    planned = [n for n in strategies if n != NO_SPARSE]
+    return {"seeds": [seeds[0], seeds[-1] + 1] if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)) else seeds,
+            "scenes": len(seeds), "split": split, "iterations": int(iterations),
+            "per_iteration": int(per_iteration), "strategies": list(strategies),
+            "resolution": list(ensemble.resolution), "generator_seed": int(generator_seed),
+            "touch": getattr(world, "name", type(world).__name__),
+            "planner_config": {n: json_clean(planner_config.get(n, {})) for n in planned},
+            "ensemble": getattr(ensemble, "config", {}).get("directory"),
+            "ensemble_members": getattr(ensemble, "size", None),
+            "precision": getattr(ensemble, "precision", None),           # what 'auto' resolved to on this machine
+            "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
+            **({"retries": int(retries)} if retries else {}),
+            **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}
+
+
 def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_iteration: int = 5,
                   strategies: Sequence[str] | None = None, rgb_only: Any = None,
                   planner_config: dict[str, dict] | None = None, world: TouchSensor | None = None,
                   split: str | None = "test", generator_seed: int = 0, keep_arrays_for: Iterable[int] = (),
                   progress: Callable[[Iterable], Iterable] | None = None, extra_config: dict | None = None,
-                  retries: int = 0, min_gain_m2_per_s: float = 0.0, jobs: int = 1) -> BenchmarkResult:
+                  retries: int = 0, min_gain_m2_per_s: float = 0.0, jobs: int | None = 1, engine: str = "local",
+                  address: str | None = None, on_scene: Callable[[SceneResult], None] | None = None,
+                  provenance: Callable[[], dict] | None = None) -> BenchmarkResult:
     """Run the benchmark over ``seeds`` (all in ``split``'s range unless split is None, which warns).
 
     ``planner_config`` maps a strategy to its ``make_planner`` options. ``rgb_only`` is the
     no-sparse baseline model (needed when 'no_sparse' is among ``strategies``). ``progress`` wraps
     the scene iterator (e.g. a tqdm bar). ``world`` renders and touches (default: ground truth).
-    ``jobs`` > 1 runs that many scenes at once in forked processes of one torch thread each
-    (``parallel.map_in_processes``): the numbers of a one-thread run, each scene's timings its own process's.
+    ``jobs`` > 1 runs that many scenes at once in processes of one torch thread each, forked here (``engine``
+    'local') or as the actors of a Ray cluster ('ray', at ``address``; jobs None: one per CPU of the cluster):
+    the numbers of a one-thread run, each scene's timings its own process's (``engine.map_tasks``).
+    ``on_scene`` sees each scene's result as it finishes (a run directory appends it); ``provenance``, called in
+    the process that ran the scene, fills its ``SceneResult.provenance``.
     """
     world = world if world is not None else make_touch_sensor("gt")
+    check_engine(engine, address)
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ProbeMDEError("no scene seeds to benchmark")
@@ -248,26 +275,25 @@ def run_benchmark(ensemble: Any, seeds: Sequence[int], iterations: int = 5, per_
         raise ProbeMDEError(f"planner options given for unknown strategy '{stray[0]}'")
     planners = {n: make_planner(n, **planner_config.get(n, {})) for n in names if n != NO_SPARSE}
     keep = set(int(s) for s in keep_arrays_for)
-    config = {"seeds": [seeds[0], seeds[-1] + 1] if seeds == list(range(seeds[0], seeds[-1] + 1)) else seeds,
-              "scenes": len(seeds), "split": split, "iterations": int(iterations),
-              "per_iteration": int(per_iteration), "strategies": names,
-              "resolution": list(ensemble.resolution), "generator_seed": int(generator_seed),
-              "touch": getattr(world, "name", type(world).__name__),
-              "planner_config": {n: json_clean(planner_config.get(n, {})) for n in planners},
-              "ensemble": getattr(ensemble, "config", {}).get("directory"),
-              "ensemble_members": getattr(ensemble, "size", None),
-              "precision": getattr(ensemble, "precision", None),           # what 'auto' resolved to on this machine
-              "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
-              **({"retries": int(retries)} if retries else {}),
-              **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}
-    if int(jobs) > 1:
-        config["jobs"] = int(jobs)
+    config = benchmark_config(ensemble, seeds, iterations, per_iteration, names, planner_config, world, split,
+                              generator_seed, retries, min_gain_m2_per_s, extra_config)
+    if engine != "local" or (jobs or 1) > 1:
+        config["jobs"] = None if jobs is None else int(jobs)
+    if engine != "local":
+        config["engine"] = engine
 
     def scene(seed: int) -> SceneResult:
-        return run_scene(ensemble, seed, planners, iterations, per_iteration, world=world,
-                         rgb_only=rgb_only if NO_SPARSE in names else None, generator_seed=generator_seed,
-                         keep_arrays=seed in keep, retries=retries, min_gain_m2_per_s=min_gain_m2_per_s)
+        result = run_scene(ensemble, seed, planners, iterations, per_iteration, world=world,
+                           rgb_only=rgb_only if NO_SPARSE in names else None, generator_seed=generator_seed,
+                           keep_arrays=seed in keep, retries=retries, min_gain_m2_per_s=min_gain_m2_per_s)
+        if provenance is not None:
+            result.provenance = provenance()
+        return result
+
+    from ..sim.precompile import compile_kernels
 
     t_all = time.perf_counter()
-    scenes = map_in_processes(scene, seeds, jobs, progress)
+    scenes = map_tasks(scene, seeds, engine=engine, workers=jobs, address=address, progress=progress,
+                       on_result=None if on_scene is None else lambda _seed, result: on_scene(result),
+                       per_node=compile_kernels)             # per_node: Ray only
     return BenchmarkResult(config=config, strategies=names, scenes=scenes, wall_s=time.perf_counter() - t_all)

@@ -252,7 +252,9 @@ def markdown_report(doc: dict[str, Any]) -> str:
         parts += ["", "Probing cost: attempts and successful contacts per scene, the simulated seconds the arm "
                   "spent (tracing, approach, retraction and tube rotation, failed probes included; mean ± 95 % CI), "
                   "and the AbsRel reduction per simulated minute.", "", cost]
-    jobs = doc.get("config", {}).get("jobs")
-    parts += ["", f"Timing ({jobs} scenes at a time, one process and torch thread each):" if jobs else "Timing:", "",
-              timing_table(doc), ""]
+    config = doc.get("config", {})
+    jobs, engine = config.get("jobs"), config.get("engine", "local")
+    at_once = f"{jobs} scenes at a time" if jobs else "one scene per CPU of the cluster"
+    parts += ["", f"Timing ({at_once}{' on Ray' if engine == 'ray' else ''}, one process and torch thread each):"
+              if jobs or engine != "local" else "Timing:", "", timing_table(doc), ""]
     return "\n".join(parts)

@@ -63,6 +63,7 @@ class SceneResult:
     rgb: np.ndarray | None = None
     depth_gt: np.ndarray | None = None
     no_sparse_depth: np.ndarray | None = None
+    provenance: dict | None = None      # where it ran, when asked for (a run directory's rows)
 
 
 @dataclass
@@ -131,7 +132,7 @@ class BenchmarkResult:
                          "touch_per_iteration": timing_summary([t for r in runs for t in r.touch_s]),
                          "wall_s": float(wall)}
         out["strategies"] = per
-        firsts = [s.runs[n].ensemble_s[0] for s in self.scenes for n in list(s.runs)[:1]]
+        firsts = [s.runs[n].ensemble_s[0] for s in self.scenes for n in list(s.runs)[:1] if s.runs[n].ensemble_s]
         out["ensemble_single_prediction"] = timing_summary(firsts)
         return out
 

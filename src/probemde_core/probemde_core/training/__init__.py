@@ -40,7 +40,7 @@ _LAZY = {"RGB_ONLY": "baseline", "RGB_ONLY_SEED_OFFSET": "baseline", "rgb_only_s
          "SparseBank": "batches", "_Split": "batches", "_to_split": "batches", "load_training_data": "batches",
          "Dist": "distributed", "init_distributed": "distributed", "train_model": "loop",
          "log_validation_metrics": "report", "validation_metrics": "report", "STATE_FORMAT": "resume",
-         "train": "run"}
+         "train": "run", "train_on_engine": "run", "model_names": "run"}
 
 
 def __getattr__(name: str):
@@ -51,5 +51,6 @@ def __getattr__(name: str):
 __all__ = [
     "PROFILES", "RGB_ONLY", "RGB_ONLY_SEED_OFFSET", "STATE_FORMAT", "TRAIN_SETS_SEED_OFFSET", "VAL_SETS_SEED_OFFSET",
     "Dist", "SparseBank", "TrainSettings", "init_distributed", "load_profile", "load_training_data",
-    "log_validation_metrics", "rgb_only_splits", "settings_from_profile", "train", "train_model", "validation_metrics",
+    "log_validation_metrics", "model_names", "rgb_only_splits", "settings_from_profile", "train", "train_model",
+    "train_on_engine", "validation_metrics",
 ]

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import os
+import platform
 import shutil
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -161,12 +163,47 @@ def _train(data_dir, out_dir, settings: TrainSettings, d: Dist, device: torch.de
     return result
 
 
+def model_names(settings: TrainSettings) -> list[str]:
+    """The models this run trains: its members, and the RGB-only model unless it is copied (--heads-on) or off."""
+    trains_rgb_only = settings.rgb_only and not settings.heads_on          # --heads-on copies it instead
+    return [f"member_{k}" for k in range(settings.members)] + ([RGB_ONLY] if trains_rgb_only else [])
+
+
+def train_on_engine(data_dir: str | os.PathLike, out_dir: str | os.PathLike, settings: TrainSettings,
+                    engine: str = "ray", workers: int | None = None, address: str | None = None,
+                    progress: Callable | None = None, log: Callable[[str], None] = print) -> dict:
+    """Train the run's models (or ``settings.only``) as independent tasks on ``engine``, each in its own process
+    with ``settings.threads`` (default 1) torch threads, then join them here as ``train`` does; the same weights
+    as one run of ``train``. Every worker must see ``out_dir`` and ``data_dir`` (one machine, or a shared
+    filesystem): each task writes its model's weights and resumable state there."""
+    from ..engine import map_tasks
+
+    _check_only(settings)
+    threads = int(settings.threads or 1)
+    settings = replace(settings, threads=threads)
+    names = list(settings.only or model_names(settings))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def one(name: str) -> str:
+        if not out.is_dir():
+            raise ProbeMDEError(f"{out} is not visible on this worker ({platform.node()}): training on a cluster "
+                                "needs --out and --data on a filesystem every node shares")
+        train(data_dir, out, replace(settings, only=(name,)), progress=None, log=lambda _line: None)
+        return name
+
+    map_tasks(one, names, engine=engine, workers=workers, address=address, threads_per_task=threads,
+              progress=None if progress is None else (lambda it: progress(it, total=len(names), desc="models",
+                                                                          unit="model")),
+              on_result=lambda name, _: log(f"{name}: trained"))
+    return train(data_dir, out, settings, progress=progress, log=log)
+
+
 def _check_only(settings: TrainSettings) -> None:
     """ProbeMDEError when --models names a model this run does not have."""
     if settings.only is None:
         return
-    trains_rgb_only = settings.rgb_only and not settings.heads_on          # --heads-on copies it instead
-    names = [f"member_{k}" for k in range(settings.members)] + ([RGB_ONLY] if trains_rgb_only else [])
+    names = model_names(settings)
     unknown = sorted(set(settings.only) - set(names))
     if unknown:
         raise ProbeMDEError(f"--models: {', '.join(unknown)} not among this run's models ({', '.join(names)})")

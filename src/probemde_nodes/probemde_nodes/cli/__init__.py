@@ -6,6 +6,8 @@ one line and exit 2; Ctrl-C exits 130 (a stop signal 128 + its number). Neither 
 warnings print as one ``warning: ...`` line each, without file and line. ``--plugin MODULE`` (before the command,
 repeatable) imports a module that registers planners, touch sensors or scene sources (probemde_core.plugins).
 ``--ros-args ... [--]`` is split off before argparse; a command that takes them has a ``ros_args`` default.
+What follows a bare ``--`` is another command's arguments (``probemde run plan ... -- BENCHMARK_ARGS``): a command
+that takes them has a ``passthrough`` default.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from ..ros_args import split_ros_args
 
 #: Subcommands in the order --help lists them (the README's command table); modules not listed follow.
 ORDER = ("scene", "generate", "import", "train", "benchmark", "probe", "session", "eval", "replay", "bag",
-         "calibrate", "block", "compare")
+         "calibrate", "run", "compare")
 _HELPERS = {"common", "__main__"}
 
 
@@ -99,8 +101,14 @@ def _run(argv: list[str]) -> int:
     if names:
         os.environ[PLUGINS_ENV] = ",".join(names)       # the nodes a session starts load them too
     argv, ros_args = split_ros_args(argv)        # `... --ros-args ARGS [--]`: rcl's, not argparse's
+    passed = argv[argv.index("--") + 1:] if "--" in argv else None      # `... -- ARGS`: another command's
+    argv = argv[:argv.index("--")] if "--" in argv else argv
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    if passed is not None and not hasattr(args, "passthrough"):
+        parser.error(f"'probemde {args.command}' takes no arguments after --")
+    if passed is not None:
+        args.passthrough = passed
     if ros_args and not hasattr(args, "ros_args"):
         parser.error(f"'probemde {args.command}' takes no --ros-args (probemde session passes them to its nodes)")
     if ros_args:

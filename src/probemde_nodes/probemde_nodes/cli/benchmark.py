@@ -9,8 +9,8 @@ from pathlib import Path
 from probemde_core.arm.policy import APPROACHES, DEFAULT_POLICY, ORDERS, TRANSITS, ProbePolicy
 from probemde_core.errors import ProbeMDEError
 
-from .common import (DEVICE_FORMS, add_json_option, add_scene_options, check_device, device, non_negative_float,
-                     non_negative_int, positive_int, progress, scene_spec, seed, seed_range)
+from .common import (DEVICE_FORMS, add_engine_choice, add_json_option, add_scene_options, check_device, device,
+                     non_negative_float, non_negative_int, positive_int, progress, scene_spec, seed, seed_range)
 
 DESCRIPTION = """\
 Reproduce the paper's Table I in simulation. For each scene seed the scene is rendered at the
@@ -144,22 +144,29 @@ def register(subparsers) -> None:
                    help="with --probe arm: a strategy stops once its last iteration's fall of U_total per simulated "
                         "second of probing is below this many m^2/s; its later entries repeat its last (default 0, "
                         "off: every strategy spends the whole budget)")
-    p.add_argument("--jobs", metavar="N", type=positive_int, default=1,
-                   help="benchmark N scenes at once, each in its own process with one torch thread (default 1: "
-                        "one process, torch's threads). The numbers equal a one-process run with "
-                        "OMP_NUM_THREADS=1; each scene's timings are its own process's, so they are only "
-                        "comparable within one run")
+    add_engine_options(p, "scenes")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def add_engine_options(p: argparse.ArgumentParser, what: str = "scenes") -> None:
+    """--jobs, --engine and --address: where the benchmark's scenes run."""
+    p.add_argument("--jobs", metavar="N", type=positive_int, default=None,
+                   help=f"benchmark N {what} at once, each in its own process with one torch thread (default: 1 "
+                        "with --engine local, one process with torch's threads; one per CPU of the cluster with "
+                        "--engine ray). The numbers equal a one-process run with OMP_NUM_THREADS=1 on either "
+                        "engine; each scene's timings are its own process's, so they are only comparable within "
+                        "one run")
+    add_engine_choice(p)
+
+
+def setup(args: argparse.Namespace) -> dict:
+    """Check the arguments and load what the benchmark needs: ``run_benchmark``'s keyword arguments (the loaded
+    ensemble, RGB-only model, planner options and touch sensor), before any scene runs."""
+    from probemde_core.engine import check_engine
     from probemde_core.evaluation import benchmark as bm
-    from probemde_core.evaluation.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
-                                                 plot_planning_time, plot_scene_figure)
-    from probemde_core.evaluation.benchmark_report import markdown_report
     from probemde_core.config import split_seed_ranges
     from probemde_core.model.ensemble import Ensemble, arm_touch_weights, load_rgb_only
-    from probemde_core.io_utils import atomic_write, ensure_writable_dir, write_json
+    from probemde_core.io_utils import ensure_writable_dir
     from probemde_core.planning import with_arm_touch_options
     from probemde_core.sensing import make_touch_sensor, touch_sensor_class
     from probemde_core.sim.scene import scene_class
@@ -198,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
     if args.weights is None and args.probe == "arm":
         args.weights = arm_touch_weights()
     check_device(args.device)
+    check_engine(args.engine, args.address)
 
     ensemble = Ensemble.load(args.weights, device=args.device, precision=args.precision,
                              uncertainty=args.uncertainty)
@@ -213,17 +221,33 @@ def run(args: argparse.Namespace) -> int:
                              reach_margin_std=args.arm_margin_std)
         sensor_options = dict(cfg=load_arm_configs(arm_selection(args.arms)), mask_from=args.arm_mask, policy=policy)
     world = make_touch_sensor(args.probe, seed=args.generator_seed, scene_kind=args.scene_kind, **sensor_options)
-    result = bm.run_benchmark(
-        ensemble, seeds, iterations=args.iterations, per_iteration=args.per_iteration, strategies=strategies,
-        rgb_only=rgb_only, planner_config=planner_config, split=args.split, generator_seed=args.generator_seed,
-        keep_arrays_for=keep, progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
+    return dict(
+        ensemble=ensemble, seeds=seeds, iterations=args.iterations, per_iteration=args.per_iteration,
+        strategies=strategies, rgb_only=rgb_only, planner_config=planner_config, split=args.split,
+        generator_seed=args.generator_seed, keep_arrays_for=keep,
+        progress=lambda it: progress(it, total=len(seeds), desc="benchmark", unit="scene"),
         extra_config={"probe": args.probe, **({"scene_kind": args.scene_kind} if args.scene_kind != "airway" else {}),
                       **({"arm_mask": args.arm_mask, "arm_order": args.arm_order,
                                                "arm_approach": args.arm_approach, "arms": args.arms,
                                                "arm_transit": args.arm_transit,
                                                "arm_margin_std": args.arm_margin_std}
                                               if args.probe == "arm" else {})},
-        world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain, jobs=args.jobs)
+        world=world, retries=args.retries, min_gain_m2_per_s=args.min_gain, jobs=args.jobs, engine=args.engine,
+        address=args.address)
+
+
+def run(args: argparse.Namespace) -> int:
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.evaluation.benchmark_figures import (plot_calibration, plot_metrics_vs_probes, plot_metrics_vs_seconds,
+                                                 plot_planning_time, plot_scene_figure)
+    from probemde_core.evaluation.benchmark_report import markdown_report
+    from probemde_core.io_utils import atomic_write, write_json
+
+    options = setup(args)
+    result = bm.run_benchmark(**options)
+    ensemble, seeds, world = options["ensemble"], options["seeds"], options["world"]
+    planner_config = options["planner_config"]
+    figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)

@@ -184,3 +184,16 @@ def _is_terminal(stream) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
+
+
+def add_engine_choice(p: argparse.ArgumentParser) -> None:
+    """--engine local|ray and --address: where a command's independent tasks run (``engine.map_tasks``)."""
+    from probemde_core.engine import ENGINES
+
+    p.add_argument("--engine", choices=ENGINES, default="local",
+                   help="where the tasks run: 'local' (this machine's processes, default) or 'ray' (the actors "
+                        "of a Ray cluster: --address, else RAY_ADDRESS, else a local instance on 127.0.0.1 sized "
+                        "to --jobs)")
+    p.add_argument("--address", metavar="HOST:PORT", default=None,
+                   help="with --engine ray: the cluster to join, e.g. 10.0.0.5:6379 or 'auto' for the one `ray "
+                        "start` runs on this machine (default: RAY_ADDRESS, else a local instance)")

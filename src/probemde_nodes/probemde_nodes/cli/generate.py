@@ -8,7 +8,7 @@ from pathlib import Path
 from probemde_core.camera import DEFAULT_FOV_DEG
 from probemde_core.io_utils import write_json
 
-from .common import (add_json_option, add_scene_options, field_of_view, positive_int, progress, resolution,
+from .common import (add_engine_choice, add_json_option, add_scene_options, field_of_view, positive_int, progress, resolution,
                      scene_specs, seed)
 
 
@@ -28,6 +28,10 @@ def register(sub) -> None:
     add_scene_options(p, many_meshes=True)
     p.add_argument("--fov", type=field_of_view, default=DEFAULT_FOV_DEG,
                    help=f"horizontal field of view in degrees (default: {DEFAULT_FOV_DEG})")
+    p.add_argument("--jobs", metavar="N", type=positive_int, default=None,
+                   help="render N scenes at once, each in its own process (default: 1 with --engine local; one per "
+                        "CPU of the cluster with --engine ray); the frames are the same")
+    add_engine_choice(p)
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -41,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         return progress(it, total=total, desc="scenes", unit="scene")
 
     m = generate_dataset(args.out, args.scenes, args.views, args.seed, args.resolution, args.fov, track,
-                         scene_kind=scene_specs(args))
+                         scene_kind=scene_specs(args), engine=args.engine, workers=args.jobs, address=args.address)
     n = {s: len(v) for s, v in m["splits"].items()}
     dt = time.perf_counter() - t0
     print(f"dataset {args.out}: {n['train']} train, {n['val']} val, {n['test']} test frames at "

@@ -4,11 +4,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from probemde_core.errors import ProbeMDEError
 from probemde_core.io_utils import write_json
 from probemde_core.training import PROFILES, settings_from_profile
 from probemde_core.training.profile import load_touch_noise
 
-from .common import add_json_option, non_negative_float, positive_int, probability, progress, seed
+from .common import add_engine_choice, add_json_option, non_negative_float, positive_int, probability, progress, seed
 
 
 def register(sub) -> None:
@@ -73,12 +74,22 @@ def register(sub) -> None:
                    help="draw this share (0-1) of the sparse sets as dense clusters: many touches within a few "
                         "pixels, as greedy planners and repeated touches give (beyond the paper; default: the "
                         "profile's)")
+    p.add_argument("--jobs", metavar="N", type=positive_int, default=None,
+                   help="with --engine ray: train up to N models at once, each its own task with --threads torch "
+                        "threads (default 1) (default: as many as the cluster has CPUs for)")
+    add_engine_choice(p)
     add_json_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from probemde_core.training import train                 # torch: only when run
+    from probemde_core.engine import check_engine
+    from probemde_core.training import train, train_on_engine                 # torch: only when run
+
+    check_engine(args.engine, args.address)
+    if args.jobs is not None and args.engine == "local":
+        raise ProbeMDEError("--jobs trains models side by side on Ray: use it with --engine ray (locally, train "
+                            "with --models in several processes, or under torchrun)")
 
     settings = settings_from_profile(
         args.profile, epochs=args.epochs, members=args.members, batch_size=args.batch_size,
@@ -89,7 +100,11 @@ def run(args: argparse.Namespace) -> int:
         heads_on=args.heads_on, init_from=args.init_from, variance_head=args.variance_head, only=args.models,
         save_every_s=args.save_every, reach_probability=args.reach_touches,
         dense_cluster_probability=args.dense_clusters)
-    result = train(args.data, args.out, settings, progress=progress, log=print)
+    if args.engine == "ray":
+        result = train_on_engine(args.data, args.out, settings, engine="ray", workers=args.jobs,
+                                 address=args.address, progress=progress, log=print)
+    else:
+        result = train(args.data, args.out, settings, progress=progress, log=print)
     if int(result.get("world_size", 1)) > 1 and not _is_rank0():
         return 0
     for m in result["models"]:

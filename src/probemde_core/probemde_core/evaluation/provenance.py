@@ -1,0 +1,118 @@
+"""What produced a result: content hashes of the code, the configs and the weights, the precision and the compute
+features that decide it, and (for information) the commit, the host and the engine.
+
+A run directory's plan records this before its first row and every row records it where it ran, so a row from
+other code, configs, weights or numerics is caught whatever machine or engine wrote it. Hashes are of file
+contents, not of git: an uncommitted edit or an untracked new module changes them.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import platform
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+
+#: the fields two results must share to be one configuration (the others say where and how they ran)
+DECIDING = ("code", "config", "weights", "precision", "numerics")
+#: suffixes of the files whose contents are the code (the two packages' sources and their data)
+CODE_SUFFIXES = (".py", ".yaml", ".json", ".urdf", ".xml")
+
+__all__ = ["DECIDING", "tree_hash", "code_hash", "config_hash", "weights_hash", "numerics", "provenance",
+           "differences"]
+
+
+def tree_hash(root: Path, suffixes: tuple[str, ...] | None = None) -> str:
+    """sha256 over the relative paths and contents of the files under ``root`` (those ending in ``suffixes``
+    when given), in sorted order; caches and compiled files are left out."""
+    h = hashlib.sha256()
+    root = Path(root)
+    files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                   and not any(part.endswith(".egg-info") for part in p.parts)
+                   and (suffixes is None or p.suffix in suffixes))
+    for p in files:
+        h.update(p.relative_to(root).as_posix().encode() + b"\0")
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+@lru_cache(maxsize=None)
+def code_hash() -> str:
+    """The hash of the installed probemde_core and probemde_nodes packages' sources (one per process)."""
+    roots = []
+    for package in ("probemde_core", "probemde_nodes"):         # found, not imported: the core has no ROS shell
+        spec = importlib.util.find_spec(package)
+        if spec is not None and spec.origin:
+            roots.append(Path(spec.origin).resolve().parent)
+    h = hashlib.sha256()
+    for root in roots:
+        h.update(root.name.encode() + b"\0" + tree_hash(root, CODE_SUFFIXES).encode())
+    return h.hexdigest()
+
+
+def config_hash() -> str:
+    """The hash of the config/ directory in use (``config.config_dir``)."""
+    from ..config import config_dir
+
+    return tree_hash(config_dir())
+
+
+def weights_hash(directory: str | os.PathLike | None) -> str | None:
+    """The hash of an ensemble directory's files (a path or a shipped name), or None without one."""
+    if directory is None:
+        return None
+    from ..model.ensemble import resolve_ensemble_dir
+
+    return tree_hash(resolve_ensemble_dir(directory))
+
+
+@lru_cache(maxsize=None)
+def numerics(device: str = "cpu") -> dict:
+    """What decides the numbers beyond the code: torch's version, the device and the CPU's vector capability and
+    native bf16 (the same precision gives other bits on a CPU with other kernels)."""
+    import torch
+
+    from ..precision import native_bf16
+
+    dev = torch.device(device)
+    out = {"torch": torch.__version__.split("+")[0], "device": dev.type,
+           "cpu_capability": torch.backends.cpu.get_cpu_capability(), "bf16_native": native_bf16(dev)}
+    if dev.type == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(dev)
+    return out
+
+
+def _commit() -> dict:
+    """The commit of the checkout this code runs from and whether src/ or config/ differ from it (information;
+    the hashes decide), or {} outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return {}
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src", "config"], cwd=head_root(here),
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+
+
+def head_root(here: Path) -> Path:
+    done = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True,
+                          timeout=10)
+    return Path(done.stdout.strip()) if done.returncode == 0 else here
+
+
+def provenance(weights: str | os.PathLike | None, precision: str | None, device: str = "cpu",
+               engine: str | None = None) -> dict:
+    """This process's provenance for results made with ``weights`` in ``precision`` on ``device``."""
+    return {"code": code_hash(), "config": config_hash(), "weights": weights_hash(weights),
+            "precision": precision, "numerics": numerics(str(device)), **_commit(),
+            "host": platform.node(), "engine": engine}
+
+
+def differences(expected: dict, found: dict) -> list[str]:
+    """The DECIDING fields in which ``found`` differs from ``expected``, named for a message."""
+    return [k for k in DECIDING if expected.get(k) != found.get(k)]
