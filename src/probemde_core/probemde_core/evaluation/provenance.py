@@ -21,7 +21,7 @@ DECIDING = ("code", "config", "weights", "precision", "numerics")
 CODE_SUFFIXES = (".py", ".yaml", ".json", ".urdf", ".xml")
 
 __all__ = ["DECIDING", "tree_hash", "code_hash", "config_hash", "weights_hash", "numerics", "provenance",
-           "differences"]
+           "worker_provenance", "differences"]
 
 
 def tree_hash(root: Path, suffixes: tuple[str, ...] | None = None) -> str:
@@ -84,6 +84,7 @@ def numerics(device: str = "cpu") -> dict:
     return out
 
 
+@lru_cache(maxsize=None)
 def _commit() -> dict:
     """The commit of the checkout this code runs from and whether src/ or config/ differ from it (information;
     the hashes decide), or {} outside a git checkout."""
@@ -92,14 +93,15 @@ def _commit() -> dict:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
         if head.returncode != 0:
             return {}
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src", "config"], cwd=head_root(here),
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src", "config"], cwd=_repo_root(here),
                                capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return {}
     return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
 
 
-def head_root(here: Path) -> Path:
+def _repo_root(here: Path) -> Path:
+    """The top of the git checkout holding ``here`` (``here`` itself if git cannot say)."""
     done = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True,
                           timeout=10)
     return Path(done.stdout.strip()) if done.returncode == 0 else here
@@ -111,6 +113,13 @@ def provenance(weights: str | os.PathLike | None, precision: str | None, device:
     return {"code": code_hash(), "config": config_hash(), "weights": weights_hash(weights),
             "precision": precision, "numerics": numerics(str(device)), **_commit(),
             "host": platform.node(), "engine": engine}
+
+
+def worker_provenance(weights_sha: str | None, precision: str | None, device: str = "cpu",
+                      engine: str | None = None) -> dict:
+    """The provenance of the process that ran a scene: its own code, configs and numerics, and the weights it was
+    handed (hashed by the driver that loaded them; a cluster's workers need no copy of the files)."""
+    return {**provenance(None, precision, device, engine), "weights": weights_sha}
 
 
 def differences(expected: dict, found: dict) -> list[str]:

@@ -153,19 +153,11 @@ def plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def worker_provenance(weights_sha: str | None, precision: str, device: str, engine: str) -> dict:
-    """The provenance of the process that ran a scene: its own code, configs and numerics; the weights it was
-    handed (hashed where they were loaded)."""
-    from probemde_core.evaluation.provenance import provenance
-
-    return {**provenance(None, precision, device, engine), "weights": weights_sha}
-
-
 def go(args: argparse.Namespace) -> int:
     from probemde_core.engine import check_engine
     from probemde_core.evaluation import benchmark as bm
     from probemde_core.evaluation import run_dir
-    from probemde_core.evaluation.provenance import differences
+    from probemde_core.evaluation.provenance import differences, worker_provenance
 
     check_engine(args.engine, args.address)
     doc = run_dir.read_plan(args.out)
