@@ -156,6 +156,7 @@ class SessionOptions:
     per_iteration: int = 5
     epsilon: float = 0.0
     weights: str = ARM_TOUCH_WEIGHTS    # '' = the nodes' own default (the shipped 'default')
+    device: str = "cpu"                 # torch device of the MDE server's and the planner's ensembles
     bag: Path = Path("out/session/bag")
     log_dir: Path = Path("out/session/logs")
     sim_camera: bool = True
@@ -210,12 +211,14 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
         MDE_SERVER: {"output_resolution": opts.output_resolution, "image_transport": opts.image_transport,
                      **({"camera_info_file": opts.camera_info_file} if opts.camera_info_file else {}),
                      "first_readers": ",".join(depth_readers(opts)),
-                     **({"weights": opts.weights} if opts.weights else {})},
+                     **({"weights": opts.weights} if opts.weights else {}),
+                     **({"device": opts.device} if opts.device != "cpu" else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
                         "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
                         **({"weights": opts.weights} if opts.weights else {}),    # lookahead predicts with them too
+                        **({"device": opts.device} if opts.device != "cpu" else {}),
                         **({"scene_seed": opts.seed} if opts.sim_camera else {})},  # the benchmark row's draws
         ARM_DRIVER: {"seed": 0, "scene_seed": opts.seed, "stream": opts.strategy, "arm_configs": arms,
                      "probe_transit": opts.arm_transit,

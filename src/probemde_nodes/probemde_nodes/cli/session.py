@@ -9,8 +9,8 @@ from pathlib import Path
 
 from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
 
-from .common import (add_scene_options, non_negative_float, non_negative_int, positive_float, positive_int, scene_spec,
-                     seed, view_index)
+from .common import (DEVICE_FORMS, add_scene_options, check_device, device, non_negative_float, non_negative_int,
+                     positive_float, positive_int, scene_spec, seed, view_index)
 
 
 def _strategy(name: str) -> str:
@@ -61,6 +61,8 @@ def register(sub) -> None:
                    help="ensemble weights directory or shipped name (default: standard_noise, the shipped ensemble "
                         "for arm touches, 128x128, fine-tuned on arm-like noisy touches; 'default' is the one for "
                         "exact touches)")
+    p.add_argument("--device", type=device, default="cpu", metavar="DEV",
+                   help=f"torch device of the MDE server's and the planner's ensembles: {DEVICE_FORMS} (default cpu)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
@@ -205,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
         args.seed = demo_seeds()[0]
     if args.weights is None:
         args.weights = arm_touch_weights()
+    check_device(args.device)
     if args.camera_size is None:           # the camera renders what the ensemble sees, as in the benchmark
         args.camera_size = ensemble_resolution(args.weights)
     if calibration is not None and not args.no_sim_camera and \
@@ -225,6 +228,7 @@ def run(args: argparse.Namespace) -> int:
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
                           output_resolution=args.output_resolution, isolate=args.isolate)
     opts.ros_args = ros_args
+    opts.device = args.device
     opts.arm, opts.sim_device = args.arm, not args.no_sim_device
     opts.image_transport = args.image_transport
     opts.camera_info_file = str(args.camera_info.resolve()) if args.camera_info else ""
@@ -247,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
         if monitor is None:                # stopped before the graph existed: nothing was recorded
             raise
     assembler = monitor.assembler
-    config = {**scene_config(args), "strategy": args.strategy,
+    config = {**scene_config(args), "strategy": args.strategy, "device": args.device,
               "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "arm_transit": args.arm_transit, "arm": args.arm, "retries": args.retries,
