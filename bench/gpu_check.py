@@ -3,7 +3,8 @@
 member equal the CPU's in fp32 within a stated tolerance; then the paper profile (widths 64-128-256, K = 3,
 512x512) is timed there: the planning step, a look-ahead iteration, training samples per second.
 
-    python -m bench.gpu_check [--device cuda] [--resolution 512] [--repeats 5] [--tolerance 1e-3] [--batch 8]
+    python -m bench.gpu_check [--device cuda] [--weights default] [--resolution 512] [--repeats 5] \
+        [--tolerance 1e-3] [--batch 8]
 
 A difference is max |device - cpu| over max |cpu| of each array. With --device cpu the CPU is compared with
 itself (the differences must then be 0) and the profile is timed on the CPU: the suite runs it so at a small
@@ -44,9 +45,9 @@ def _touches(depth: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([u[pick], v[pick], depth[v[pick], u[pick]]], 1).astype(np.float64)
 
 
-def compare(device: str) -> dict[str, float]:
-    """The differences between the CPU and ``device`` (fp32) on one validation scene."""
-    cpu, dev = Ensemble.load("default", precision="fp32"), Ensemble.load("default", device=device, precision="fp32")
+def compare(device: str, weights: str = "default") -> dict[str, float]:
+    """The differences between the CPU and ``device`` (fp32) on one validation scene, with ``weights``."""
+    cpu, dev = Ensemble.load(weights, precision="fp32"), Ensemble.load(weights, device=device, precision="fp32")
     w, h = cpu.resolution
     frame = GroundTruthSensor().render(SCENE, w, h)
     depth = np.asarray(frame.depth, dtype=np.float64)
@@ -130,6 +131,8 @@ def profile_timings(device: str, resolution: int, repeats: int, batch: int) -> d
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.gpu_check", description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda", help="the device checked against the CPU (default: cuda)")
+    ap.add_argument("--weights", default="default",
+                    help="the ensemble compared (a shipped name or a directory; default: default, 128x128)")
     ap.add_argument("--resolution", type=int, default=512, help="square size of the timed profile (default: 512)")
     ap.add_argument("--repeats", type=int, default=5, help="timed calls per figure, median reported (default: 5)")
     ap.add_argument("--tolerance", type=float, default=1e-3,
@@ -141,11 +144,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = torch.cuda.get_device_name(args.device) if args.device.startswith("cuda") else "cpu"
     tolerance = 0.0 if args.device == "cpu" else args.tolerance
-    print(f"# {args.device} ({name}) against the CPU, fp32, torch {torch.__version__}; shipped default on "
+    print(f"# {args.device} ({name}) against the CPU, fp32, torch {torch.__version__}; ensemble {args.weights} on "
           f"validation scene {SCENE}")
     print("| compared | max relative difference | within |\n| --- | ---: | --- |")
     ok = True
-    for what, d in compare(args.device).items():
+    for what, d in compare(args.device, args.weights).items():
         good = d <= tolerance
         ok &= good
         print(f"| {what} | {d:.2e} | {'yes' if good else 'NO'} (tolerance {tolerance:g}) |")
@@ -155,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     for what, v in profile_timings(args.device, args.resolution, args.repeats, args.batch).items():
         print(f"| {what} | {v:.4g} |")
     print(f"\n{'all checks passed' if ok else 'a check FAILED'}")
-    print(f"reproduce: python -m bench.gpu_check --device {args.device} --resolution {args.resolution} "
+    print(f"reproduce: python -m bench.gpu_check --device {args.device} --weights {args.weights} "
+          f"--resolution {args.resolution} "
           f"--repeats {args.repeats} --tolerance {args.tolerance:g} --batch {args.batch}")
     return 0 if ok else 1
 

@@ -50,9 +50,7 @@ def per_scene(doc: dict) -> dict:
 def local_rows(tmp_path_factory):
     """The uninterrupted local benchmark of the run's scenes (two forked workers of one torch thread each)."""
     path = tmp_path_factory.mktemp("local") / "local.json"
-    done = subprocess.run([*PROBEMDE, "benchmark", "--seeds", SEEDS, *SMALL, "--jobs", "2", "--json", str(path)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
+    assert main(["benchmark", "--seeds", SEEDS, *SMALL, "--jobs", "2", "--json", str(path)]) == 0
     return json.loads(path.read_text())
 
 
@@ -144,8 +142,7 @@ def finished_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("finished") / "run"
     for args in (["run", "plan", str(out), "--seeds", "200000:200002", "--planner", "probemde", "--baselines",
                   "random", "--", *SMALL], ["run", "go", str(out)]):
-        done = subprocess.run([*PROBEMDE, *args], capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, done.stderr
+        assert main(args) == 0
     return out
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import assert_figure, run_doc
+from helpers import run_doc
 from probemde_core.errors import ProbeMDEError
 from probemde_core.evaluation import paired_runs
 from probemde_nodes.cli import main

@@ -3,7 +3,6 @@ task's error raised in the caller, and on Ray a worker killed mid-task losing an
 real local instance on loopback (a node lost mid-run: test_engine_cluster.py)."""
 import os
 import sys
-import time
 
 import pytest
 
