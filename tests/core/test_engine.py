@@ -2,6 +2,7 @@
 task's error raised in the caller, and on Ray a worker killed mid-task losing and repeating nothing. Ray runs as a
 real local instance on loopback (a node lost mid-run: test_engine_cluster.py)."""
 import os
+import subprocess
 import sys
 
 import pytest
@@ -99,3 +100,10 @@ class Unloadable:
 def test_workers_that_cannot_start_say_why(local_ray):
     with pytest.raises(ProbeMDEError, match="workers failed to start .*this task does not load here"):
         map_tasks(Unloadable(), [0, 1], engine="ray", workers=1, retries=1)
+
+
+def test_the_local_engine_never_imports_ray():
+    code = ("import sys\nfrom probemde_core.engine import map_tasks\nimport probemde_core.evaluation.benchmark\n"
+            "assert map_tasks(abs, [-1, 2], workers=2) == [1, 2]\nprint('ray' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "False", done.stderr
