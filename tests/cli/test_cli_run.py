@@ -105,7 +105,8 @@ def test_a_ray_worker_killed_mid_run_loses_and_repeats_no_row(local_rows, tmp_pa
     assert per_scene(json.loads((tmp_path / "report.json").read_text())) == per_scene(local_rows)
 
 
-def test_a_killed_driver_resumes_where_it_stopped_to_the_uninterrupted_rows(local_rows, tmp_path, capsys):
+def test_a_killed_driver_resumes_where_it_stopped_on_another_engine_to_the_uninterrupted_rows(local_rows, tmp_path,
+                                                                                              capsys):
     out = tmp_path / "run"
     plan(out, capsys)
     plan_doc = json.loads((out / "plan.json").read_text())
@@ -124,11 +125,12 @@ def test_a_killed_driver_resumes_where_it_stopped_to_the_uninterrupted_rows(loca
         fh.write(b'{"seed": 200005, "strategy": "random", "run": {"metr')
     code, out_text, err = probemde(["run", "status", out], capsys)
     assert code == 0 and f"{len(before)} of 6 scenes finished" in out_text
-    code, out_text, err = probemde(["run", "go", out, "--jobs", "2"], capsys)
+    code, out_text, err = probemde(["run", "go", out, "--engine", "ray", "--jobs", "2"], capsys)   # on another engine
     assert code == 0, err
     assert "cut" in err and "a scene the last run left unfinished" in err
     rows = run_dir.read_rows(out)
     _once_each(rows)
+    assert {r["provenance"]["engine"] for r in rows} == {"local", "ray"}
     code, _, err = probemde(["run", "report", out, "--json", tmp_path / "report.json"], capsys)
     assert code == 0, err
     assert per_scene(json.loads((tmp_path / "report.json").read_text())) == per_scene(local_rows)
