@@ -107,3 +107,8 @@ def test_the_local_engine_never_imports_ray():
             "assert map_tasks(abs, [-1, 2], workers=2) == [1, 2]\nprint('ray' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "False", done.stderr
+
+
+def test_tasks_that_need_a_gpu_are_refused_by_a_cluster_without_one(local_ray):
+    with pytest.raises(ProbeMDEError, match="need a GPU each and the Ray cluster has none"):
+        map_tasks(abs, [-1, 2], engine="ray", workers=1, gpus_per_task=1.0)

@@ -82,20 +82,20 @@ def _reason(error: BaseException) -> str:
 def ray_map(task: Callable[[Any], Any], items: Sequence[Any], workers: int | None = None, address: str | None = None,
             progress: Callable[[Iterable], Iterable] | None = None,
             on_result: Callable[[Any, Any], None] | None = None, threads_per_task: int = 1,
-            per_node: Callable[[], Any] | None = None, retries: int = 3) -> list:
+            per_node: Callable[[], Any] | None = None, retries: int = 3, gpus_per_task: float = 0.0) -> list:
     """``engine.map_tasks`` on Ray (see there)."""
     if not items:
         return []
     threads = max(1, int(threads_per_task))
     ray, started = start_ray(address, None if workers is None else int(workers) * threads)
     try:
-        return _map(ray, task, items, workers, progress, on_result, threads, per_node, retries)
+        return _map(ray, task, items, workers, progress, on_result, threads, per_node, retries, float(gpus_per_task))
     finally:
         if started:
             ray.shutdown()
 
 
-def _map(ray, task, items, workers, progress, on_result, threads, per_node, retries) -> list:
+def _map(ray, task, items, workers, progress, on_result, threads, per_node, retries, gpus: float) -> list:
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     if per_node is not None:
@@ -103,9 +103,15 @@ def _map(ray, task, items, workers, progress, on_result, threads, per_node, retr
         for node in (n for n in ray.nodes() if n.get("Alive")):
             ray.get(warm.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node["NodeID"], soft=False))
                     .remote(per_node))
+    resources = ray.cluster_resources()
+    if gpus and not resources.get("GPU"):                # the workers would wait for a GPU for ever
+        raise ProbeMDEError("the tasks need a GPU each and the Ray cluster has none (ray start --num-gpus N, or "
+                            "run them on the CPU)")
     if workers is None:
-        workers = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
-    pool = _Pool(ray, ray.remote(num_cpus=threads, max_restarts=0, max_task_retries=0)(_Worker),
+        workers = max(1, int(resources.get("CPU", 1)) // threads)
+        if gpus:
+            workers = max(1, min(workers, int(resources["GPU"] / gpus)))
+    pool = _Pool(ray, ray.remote(num_cpus=threads, num_gpus=gpus, max_restarts=0, max_task_retries=0)(_Worker),
                  ray.put(task), threads, items, retries)
     try:
         for _ in range(min(int(workers), len(items))):

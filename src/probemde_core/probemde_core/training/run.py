@@ -173,7 +173,8 @@ def train_on_engine(data_dir: str | os.PathLike, out_dir: str | os.PathLike, set
                     engine: str = "ray", workers: int | None = None, address: str | None = None,
                     progress: Callable | None = None, log: Callable[[str], None] = print) -> dict:
     """Train the run's models (or ``settings.only``) as independent tasks on ``engine``, each in its own process
-    with ``settings.threads`` (default 1) torch threads, then join them here as ``train`` does; the same weights
+    with ``settings.threads`` (default 1) torch threads and, for a CUDA device, a GPU of its own, then join them
+    here as ``train`` does; the same weights
     as one run of ``train``. Every worker must see ``out_dir`` and ``data_dir`` (one machine, or a shared
     filesystem): each task writes its model's weights and resumable state there."""
     from ..engine import map_tasks
@@ -192,7 +193,9 @@ def train_on_engine(data_dir: str | os.PathLike, out_dir: str | os.PathLike, set
         train(data_dir, out, replace(settings, only=(name,)), progress=None, log=lambda _line: None)
         return name
 
+    on_gpu = str(settings.device).startswith("cuda") or (settings.device == "auto" and torch.cuda.is_available())
     map_tasks(one, names, engine=engine, workers=workers, address=address, threads_per_task=threads,
+              gpus_per_task=1.0 if on_gpu else 0.0,
               progress=None if progress is None else (lambda it: progress(it, total=len(names), desc="models",
                                                                           unit="model")),
               on_result=lambda name, _: log(f"{name}: trained"))
