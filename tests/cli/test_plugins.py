@@ -83,3 +83,20 @@ def test_probemde_generate_renders_a_dataset_of_a_plugin_scene(plugin_env, tmp_p
     wall_m = 0.02 + 0.002 * (seed % 5)                     # the plug-in's wall depth on the optical axis
     assert abs(float(train.depth[0][16, 16]) - wall_m) < 0.001
     assert (np.diff(train.depth[0][:, 16]) < 0).all()      # tilted towards the camera down the image
+
+
+def test_a_plugins_code_is_part_of_a_runs_provenance(plugin_env, tmp_path):
+    """A run of a plug-in's planner records the plug-in's source in its code hash: an edited plug-in is other code."""
+    code = ("import json\nfrom probemde_core.evaluation.provenance import code_hash\nprint(json.dumps(code_hash()))")
+    hashes = []
+    for plugins in ("", "my_lab_doors", "my_lab_doors"):
+        env = {**plugin_env, "PROBEMDE_PLUGINS": plugins}
+        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        hashes.append(json.loads(done.stdout))
+        folder = Path(plugin_env["PYTHONPATH"].split(os.pathsep)[0])
+        if len(hashes) == 2:                                  # the lab edits its planner
+            path = folder / "my_lab_doors.py"
+            path.write_text(path.read_text() + "\n# tuned\n")
+    assert len(set(hashes)) == 3, "the plug-in's source (and its edit) must change the code hash"
+

@@ -38,17 +38,25 @@ def tree_hash(root: Path, suffixes: tuple[str, ...] | None = None) -> str:
     return h.hexdigest()
 
 
-@lru_cache(maxsize=None)
 def code_hash() -> str:
-    """The hash of the installed probemde_core and probemde_nodes packages' sources (one per process)."""
-    roots = []
-    for package in ("probemde_core", "probemde_nodes"):         # found, not imported: the core has no ROS shell
-        spec = importlib.util.find_spec(package)
-        if spec is not None and spec.origin:
-            roots.append(Path(spec.origin).resolve().parent)
+    """The hash of the installed probemde_core and probemde_nodes packages' sources and of the plug-in modules
+    loaded (``PROBEMDE_PLUGINS``: a lab's planner is code of the run too); once per process and plug-in set."""
+    from ..plugins import plugin_names
+
+    return _code_hash(tuple(plugin_names()))
+
+
+@lru_cache(maxsize=None)
+def _code_hash(plugins: tuple[str, ...]) -> str:
     h = hashlib.sha256()
-    for root in roots:
-        h.update(root.name.encode() + b"\0" + tree_hash(root, CODE_SUFFIXES).encode())
+    for name in ("probemde_core", "probemde_nodes", *plugins):   # found, not imported: the core has no ROS shell
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.origin:
+            continue
+        origin = Path(spec.origin).resolve()
+        package = spec.submodule_search_locations is not None
+        digest = tree_hash(origin.parent, CODE_SUFFIXES) if package else hashlib.sha256(origin.read_bytes()).hexdigest()
+        h.update(name.encode() + b"\0" + digest.encode())
     return h.hexdigest()
 
 
