@@ -23,6 +23,7 @@ import numpy as np
 from scipy import stats
 
 from ..errors import ProbeMDEError
+from .paired_runs import paired
 from .provenance import DECIDING, differences
 from .results import NO_SPARSE, BenchmarkResult, SceneResult, StrategyRun
 from .stats import json_clean
@@ -247,7 +248,7 @@ def result_from_rows(plan: dict, rows: list[dict], config: dict | None = None) -
         scenes.append(scene)
     return BenchmarkResult(config={**(config or {}), "seeds": [done[0], done[-1] + 1] if done else [],
                                    "scenes": len(done), "strategies": strategies},
-                           strategies=[s for s in strategies], scenes=scenes)
+                           strategies=strategies, scenes=scenes)
 
 
 def _adjust(p: list[float], rule: str) -> list[float]:
@@ -274,16 +275,12 @@ def decide(plan: dict, result: BenchmarkResult) -> list[dict]:
     out = []
     for name in plan["baselines"]:
         theirs = np.array([run[-1][metric] for run in result.per_scene(name)], dtype=np.float64)
-        d = ours - theirs
-        if len(d) < 2 or not np.any(d != 0):
-            p = float("nan")
-        elif plan["test"] == "wilcoxon":
+        pair = paired(theirs, ours)                      # ours − theirs, its 95 % CI and the t-test p
+        p = pair["p"]
+        if plan["test"] == "wilcoxon" and np.isfinite(p):
             p = float(stats.wilcoxon(ours, theirs).pvalue)
-        else:
-            p = float(stats.ttest_rel(ours, theirs).pvalue)
-        half = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
-        out.append({"baseline": name, "planner_mean": float(ours.mean()), "baseline_mean": float(theirs.mean()),
-                    "diff": float(d.mean()), "ci95": half, "p": p})
+        out.append({"baseline": name, "planner_mean": pair["b"], "baseline_mean": pair["a"], "diff": pair["diff"],
+                    "ci95": pair["ci95"], "p": p})
     for row, q in zip(out, _adjust([r["p"] if np.isfinite(r["p"]) else 1.0 for r in out], plan["multiplicity"])):
         row["p_adjusted"] = q
         significant = q < float(plan["alpha"])

@@ -211,8 +211,9 @@ def setup(args: argparse.Namespace) -> dict:
                              uncertainty=args.uncertainty)
     rgb_only = load_rgb_only(args.weights, device=args.device, precision=args.precision) \
         if bm.NO_SPARSE in strategies else None
-    figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
-    keep = [figure_seed] if figure_seed in seeds else []
+    if args.figure and args.figure_seed is None:        # the figure's scene: the first benchmarked one
+        args.figure_seed = seeds[0]
+    keep = [args.figure_seed] if args.figure and args.figure_seed in seeds else []
     sensor_options: dict = {}
     if args.probe == "arm":
         from probemde_core.arm.arm_config import arm_selection, load_arm_configs
@@ -247,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     result = bm.run_benchmark(**options)
     ensemble, seeds, world = options["ensemble"], options["seeds"], options["world"]
     planner_config = options["planner_config"]
-    figure_seed = (args.figure_seed if args.figure_seed is not None else seeds[0]) if args.figure else None
+    figure_seed = args.figure_seed
     doc = result.to_json()
     report = markdown_report(doc)
     print(report)
