@@ -31,21 +31,22 @@ RETRIES = 2
 
 
 def rule_name(k: float | None, margin_m: float | None, free_radius_m: float | None = None,
-              unseen_m: float | None = None) -> str:
+              unseen_m: float | None = None, unseen_tissue: str | None = None) -> str:
     """The folder of one rule: 'config' for config/arm.yaml's safety as it is, else k<K> and, where they are not
-    the config's, m<margin>, f<free radius> and u<unseen clearance> (micrometres)."""
-    if k is None and margin_m is None and free_radius_m is None and unseen_m is None:
+    the config's, m<margin>, f<free radius> and u<unseen clearance> (micrometres) and the unseen-tissue model."""
+    if k is None and margin_m is None and free_radius_m is None and unseen_m is None and unseen_tissue is None:
         return "config"
     return (("k-config" if k is None else f"k{k:g}") + ("" if margin_m is None else f"_m{margin_m * 1e6:.0f}um")
             + ("" if free_radius_m is None else f"_f{free_radius_m * 1e6:.0f}um")
-            + ("" if unseen_m is None else f"_u{unseen_m * 1e6:.0f}um"))
+            + ("" if unseen_m is None else f"_u{unseen_m * 1e6:.0f}um")
+            + ("" if unseen_tissue is None else f"_{unseen_tissue}"))
 
 
 def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float | None = None,
-                 unseen_m: float | None = None) -> tuple:
+                 unseen_m: float | None = None, unseen_tissue: str | None = None) -> tuple:
     """Both arms' configs with safety.body_margin_std = k, safety.body_margin_m = margin_m,
-    safety.free_radius_m = free_radius_m and safety.unseen_clearance_m = unseen_m where given (None:
-    config/arm.yaml's)."""
+    safety.free_radius_m = free_radius_m, safety.unseen_clearance_m = unseen_m and safety.unseen_tissue =
+    unseen_tissue where given (None: config/arm.yaml's)."""
     from probemde_core.arm.arm_config import load_arm_configs
 
     over: dict = {}
@@ -57,6 +58,8 @@ def rule_configs(k: float | None, margin_m: float | None, free_radius_m: float |
         over["safety.free_radius_m"] = float(free_radius_m)
     if unseen_m is not None:
         over["safety.unseen_clearance_m"] = float(unseen_m)
+    if unseen_tissue is not None:
+        over["safety.unseen_tissue"] = unseen_tissue
     return tuple(c.replace(**over) if over else c for c in load_arm_configs())
 
 
@@ -72,6 +75,7 @@ def run_chunk(ensemble, seeds: list[int], split: str, cfgs: tuple, strategy: str
                                             "body_margin_m": cfgs[0].safety.body_margin_m,
                                             "free_radius_m": cfgs[0].safety.free_radius_m,
                                             "unseen_clearance_m": cfgs[0].safety.unseen_clearance_m,
+                                            "unseen_tissue": cfgs[0].safety.unseen_tissue,
                                             "max_body_penetration_m": min(c.safety.max_body_penetration_m
                                                                           for c in cfgs)})
     return result.to_json()
@@ -86,14 +90,14 @@ def run(args: argparse.Namespace) -> int:
     bm.check_seeds(range(lo, hi), args.split)
     ensemble = Ensemble.load(args.weights or arm_touch_weights())
     for k in args.k:
-        folder = args.out / rule_name(k, args.margin_m, args.free_radius_m, args.unseen_m)
+        folder = args.out / rule_name(k, args.margin_m, args.free_radius_m, args.unseen_m, args.unseen_tissue)
         folder.mkdir(parents=True, exist_ok=True)
         for a in range(lo, hi, args.chunk):
             b = min(a + args.chunk, hi)
             path = folder / f"chunk_{a}_{b}.json"
             if path.exists():
                 continue
-            cfgs = rule_configs(k, args.margin_m, args.free_radius_m, args.unseen_m)
+            cfgs = rule_configs(k, args.margin_m, args.free_radius_m, args.unseen_m, args.unseen_tissue)
             doc = run_chunk(ensemble, list(range(a, b)), args.split, cfgs, args.strategy, args.retries, args.jobs)
             write_json(path, doc)
             press = doc["body_press"][args.strategy]
@@ -190,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="safety.free_radius_m (default: config/arm.yaml)")
     r.add_argument("--unseen-m", type=float, default=None,
                    help="safety.unseen_clearance_m (default: config/arm.yaml)")
+    r.add_argument("--unseen-tissue", choices=("nearest", "wall"), default=None,
+                   help="safety.unseen_tissue (default: config/arm.yaml)")
     r.add_argument("--out", type=Path, required=True, help="folder of the rules' chunk JSONs")
     r.add_argument("--chunk", type=int, default=5, help="scenes per chunk (default 5)")
     r.add_argument("--jobs", type=int, default=1, help="scenes at once (default 1)")

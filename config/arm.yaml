@@ -114,6 +114,9 @@ safety:
   # What the camera does not see may hold tissue: outside the view, a tube surface is checked as if the tissue lay
   # this much nearer than the nearest surface the map shows (arm/body.py DepthMapTissue).
   unseen_clearance_m: 0.0
+  # How tissue outside the view is modelled: 'nearest' (the nearest seen surface, less unseen_clearance_m) or
+  # 'wall' (also the wall at the image's border continued toward the lens along the optical axis).
+  unseen_tissue: nearest
 
 probing:
   min_depth_m: 0.002               # rays are traced from this depth on (nothing to feel at the lens)

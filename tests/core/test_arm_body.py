@@ -59,6 +59,50 @@ def test_tissue_outside_the_view_is_assumed_unseen_clearance_nearer():
         cfg.replace(**{"safety.unseen_clearance_m": -0.001})
 
 
+def test_the_wall_at_the_border_goes_on_beside_the_lens():
+    """safety.unseen_tissue 'wall': outside the view, tissue lies beyond the wall of the border pixel continued
+    toward the lens along the optical axis (the airway wraps around the endoscope); 'nearest' is unchanged."""
+    cam = PinholeCamera.from_fov(48, 48, 85.0)
+    depth = np.full((48, 48), 0.010)
+    nearest, wall = DepthMapTissue(cam, depth), DepthMapTissue(cam, depth, unseen_wall=True)
+    edge_x = (0 - cam.cx) / cam.fx * 0.010                     # the left border's wall, 10 mm deep
+    pts = np.array([[edge_x - 0.0005, 0.0, 0.005],             # beside the lens, 0.5 mm into the continued wall
+                    [edge_x + 0.001, 0.0, 0.005],              # 1 mm inside the lumen
+                    [0.0, 0.0, 0.008]])                        # in view: the map's own distance
+    assert not cam.contains(cam.project(pts[:2])[0]).any()
+    np.testing.assert_allclose(wall.signed_distance(pts[:2]), [-0.0005, 0.001], atol=1e-9)
+    assert (nearest.signed_distance(pts[:2]) > 0.001).all()   # today's model: free, whatever the wall does
+    np.testing.assert_array_equal(wall.signed_distance(pts[2:]), nearest.signed_distance(pts[2:]))
+    open_border = depth.copy()
+    open_border[:, 0] = np.nan                                 # no surface at the border: no wall to continue
+    np.testing.assert_array_equal(DepthMapTissue(cam, open_border, unseen_wall=True).signed_distance(pts[:2]),
+                                  DepthMapTissue(cam, open_border).signed_distance(pts[:2]))
+    cfgs = [c.replace(**{"safety.unseen_tissue": "wall"}) for c in load_arm_configs()]
+    assert seen_tissue(cam, depth, cfgs, std_m=None).unseen_wall
+    assert not seen_tissue(cam, depth, load_arm_configs(), std_m=None).unseen_wall
+    with pytest.raises(ProbeMDEError, match="unseen_tissue must be one of nearest, wall"):
+        load_arm_config().replace(**{"safety.unseen_tissue": "plane"})
+
+
+def test_the_continued_wall_finds_the_tissue_beside_the_lens_of_a_real_scene():
+    """Validation scene 100037, whose left wall runs beside the left arm's channel: points of the true wall just
+    outside the view (found by tracing the scene's own field) lie in the continued wall of the rendered depth,
+    which the nearest-surface model shows 0.3 to 1.5 mm away."""
+    scene = AirwayScene.from_seed(100037)
+    frame = render_frame(scene, 128, 128)
+    cam, depth = frame.camera, np.asarray(frame.depth, dtype=np.float64)
+    nearest, wall = DepthMapTissue(cam, depth), DepthMapTissue(cam, depth, unseen_wall=True)
+    t = np.linspace(0.001, 0.02, 4000)
+    for u, v in ((-5.0, 60.0), (-12.0, 74.0), (-20.0, 90.0), (-45.0, 74.0)):
+        ray = cam.rays(np.array([[u, v]]))[0]
+        inside = scene.signed_distance(t[:, None] * ray[None]) < 0
+        on_wall = t[int(np.argmax(inside))] * ray                # the first tissue along this unseen ray
+        assert inside.any() and not cam.contains(cam.project(on_wall[None])[0])[0]
+        sd_wall, sd_nearest = wall.signed_distance(on_wall[None])[0], nearest.signed_distance(on_wall[None])[0]
+        assert sd_wall <= 5e-5, (u, v)                           # the tissue is there, or nearer, to 0.05 mm
+        assert sd_nearest >= 2.5e-4 + max(sd_wall, 0.0), (u, v)  # the nearest seen surface: farther
+
+
 def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(monkeypatch):
     cfgs = load_arm_configs()
     frame = render_frame(AirwayScene.from_seed(VAL_SEEDS[0]), 48, 48)

@@ -88,6 +88,7 @@ class SafetyConfig:
     body_margin_std: float
     free_radius_m: float
     unseen_clearance_m: float
+    unseen_tissue: str
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,9 @@ class ArmConfig:
                                     source=self.source + " (modified)")
 
 
+#: how a controller models tissue outside the camera's view (safety.unseen_tissue): 'nearest', the nearest seen
+#: surface (less safety.unseen_clearance_m); 'wall', also the wall at the view's border continued beside the lens
+UNSEEN_TISSUE = ("nearest", "wall")
 #: top-level string keys of an arm config besides its sections
 TOP_LEVEL_KEYS = ("urdf", "name", "link_prefix")
 #: the arms of the Virtuoso system, one on each side of the optic: the right-hand arm first
@@ -391,6 +395,7 @@ def validate(cfg: ArmConfig) -> None:
     need(0 <= sf.body_margin_std <= 10, "safety.body_margin_std must be in [0, 10]")
     need(0 <= sf.free_radius_m <= 0.005, "safety.free_radius_m must be in [0, 0.005] m")
     need(0 <= sf.unseen_clearance_m <= 0.005, "safety.unseen_clearance_m must be in [0, 0.005] m")
+    need(sf.unseen_tissue in UNSEEN_TISSUE, f"safety.unseen_tissue must be one of {', '.join(UNSEEN_TISSUE)}")
     _, deepest = detection_band_m(cfg)
     need(s.debounce_samples * max_step_m(cfg) <= sf.max_advance_after_crossing_m,
          "the debounce needs more travel than safety.max_advance_after_crossing_m allows")

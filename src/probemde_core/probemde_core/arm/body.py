@@ -122,6 +122,12 @@ def unseen_clearance_m(cfgs: Sequence[ArmConfig]) -> float:
     return max(c.safety.unseen_clearance_m for c in cfgs)
 
 
+def unseen_wall(cfgs: Sequence[ArmConfig]) -> bool:
+    """Whether these arms' controllers continue the wall at the view's border toward the lens outside the view
+    (safety.unseen_tissue 'wall' on any of them: they share one map)."""
+    return any(c.safety.unseen_tissue == "wall" for c in cfgs)
+
+
 def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmConfig], *,
                 std_m: np.ndarray | None) -> "DepthMapTissue":
     """The tissue a depth map shows to these arms' controllers and reach masks (distances capped where no check
@@ -129,7 +135,8 @@ def seen_tissue(camera: PinholeCamera, depth_m: np.ndarray, cfgs: Sequence[ArmCo
     checked safety.body_margin_std of them nearer, ``checked_depth_m``), or None for an exact map (rendered
     ground truth)."""
     return DepthMapTissue(camera, checked_depth_m(depth_m, std_m, body_margin_std(cfgs)),
-                          far_m=decisive_distance_m(cfgs), unseen_m=unseen_clearance_m(cfgs))
+                          far_m=decisive_distance_m(cfgs), unseen_m=unseen_clearance_m(cfgs),
+                          unseen_wall=unseen_wall(cfgs))
 
 
 class DepthMapTissue:
@@ -138,19 +145,23 @@ class DepthMapTissue:
     Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
     distance); a point is inside (negative) when it projects into the image behind the surface there. A point
     outside the view is ``unseen_m`` nearer the tissue than its distance to the nearest seen point (tissue the
-    camera does not see may lie there); behind occluders counts as free: the check is only as good as the map.
+    camera does not see may lie there); with ``unseen_wall``, also no nearer than the wall at the view's border
+    continued toward the lens along the optical axis (an airway wraps around the endoscope: the wall seen at the
+    image's edge goes on beside the lens, where the tubes leave their channels). Behind occluders counts as free:
+    the check is only as good as the map.
     Distances beyond ``far_m`` (default FAR_M) are reported as ``far_m``: the search is much faster, and the arms'
     checks need far less (``seen_tissue``).
     """
 
     FAR_M = 0.005
 
-    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray, far_m: float = FAR_M, unseen_m: float = 0.0):
+    def __init__(self, camera: PinholeCamera, depth_m: np.ndarray, far_m: float = FAR_M, unseen_m: float = 0.0,
+                 unseen_wall: bool = False):
         if not far_m > 0:
             raise ValueError(f"far_m must be positive, got {far_m}")
         if not 0 <= unseen_m < far_m:
             raise ValueError(f"unseen_m must be in [0, far_m), got {unseen_m}")
-        self.far_m, self.unseen_m = float(far_m), float(unseen_m)
+        self.far_m, self.unseen_m, self.unseen_wall = float(far_m), float(unseen_m), bool(unseen_wall)
         depth = np.asarray(depth_m, dtype=np.float64)
         if depth.shape != (camera.height, camera.width):
             raise ValueError(f"depth {depth.shape} does not match the camera {camera.height}x{camera.width}")
@@ -182,7 +193,27 @@ class DepthMapTissue:
         rows = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.camera.height - 1)
         with np.errstate(invalid="ignore"):
             behind = inside & (p[:, 2] > self.depth[rows, cols])
-        return np.where(behind, -dist, np.where(inside, dist, dist - self.unseen_m))
+        out = np.where(behind, -dist, np.where(inside, dist, dist - self.unseen_m))
+        if self.unseen_wall and not inside.all():
+            out[~inside] = np.minimum(out[~inside], self._border_wall_distance(p[~inside]))
+        return out
+
+    def _border_wall_distance(self, points_m: np.ndarray) -> np.ndarray:
+        """Signed distance (N,) of points outside the view to the wall at the nearest border pixel, continued
+        toward the lens parallel to the optical axis: negative beyond it (outward of the border), +inf where the
+        border pixel shows no surface."""
+        c, p = self.camera, points_m
+        z = np.maximum(p[:, 2], 1e-6)
+        u, v = c.cx + c.fx * p[:, 0] / z, c.cy + c.fy * p[:, 1] / z
+        cols = np.clip(np.rint(u), 0, c.width - 1).astype(np.int64)
+        rows = np.clip(np.rint(v), 0, c.height - 1).astype(np.int64)
+        d = self.depth[rows, cols]
+        ex, ey = (cols - c.cx) / c.fx * d, (rows - c.cy) / c.fy * d
+        with np.errstate(invalid="ignore"):
+            beyond_x = np.where(u < 0, ex - p[:, 0], np.where(u > c.width - 1, p[:, 0] - ex, -np.inf))
+            beyond_y = np.where(v < 0, ey - p[:, 1], np.where(v > c.height - 1, p[:, 1] - ey, -np.inf))
+        beyond = np.maximum(beyond_x, beyond_y)
+        return np.where(np.isfinite(d) & (d > 0) & np.isfinite(beyond), -beyond, np.inf)
 
 
 class NoBodyCheck:
