@@ -22,6 +22,7 @@ from ..errors import SceneError
 from .airway_render import render_views as _render_views
 from .frame import Frame
 from .scene import SeededView, scene_source
+from .view_path import PATH_STEP_M, ViewPath, path_along
 from ..validation import MAX_SEED, check_int, check_number_fields, shown
 from ..validation import is_number as _is_number       # JSON's numbers: finite, a bool is not one
 
@@ -240,6 +241,21 @@ class AirwayScene(SeededView):
     def render_views(cls, views: list["AirwayScene"], width: int, height: int) -> list[Frame]:
         """Several camera views of one airway in a single batched trace (same geometry, other poses)."""
         return _render_views(views, width, height)
+
+    def view_path(self) -> ViewPath:
+        """The camera's path down the lumen from this view (view_path.py; metres, world frame): along the bent
+        centreline towards the carina, until the camera would come within 1.5 mm of tissue (a tumour, the end)."""
+        z = np.arange(self._pose[2, 3] - 5.0, self.params["length_mm"], PATH_STEP_M / MM)
+        centre = np.column_stack([self._centerline_np(z), z]) * MM
+        start = self._pose.copy()
+        start[:3, 3] *= MM
+        return path_along(centre, start, lambda p: field_sdf(self._field, p / MM) * MM)
+
+    def at_pose(self, camera_to_world_m: np.ndarray) -> "AirwayScene":
+        """The same airway and look seen from another camera pose (4x4 camera_optical -> world, metres)."""
+        pose = np.array(camera_to_world_m, np.float64).reshape(4, 4)
+        pose[:3, 3] /= MM
+        return AirwayScene({**self.params, "camera_pose": pose.tolist()})
 
     def _centerline_np(self, z: np.ndarray) -> np.ndarray:
         a, lam, ph = self._bend

@@ -28,6 +28,7 @@ from .mesh import FRAMES, UNITS, AirwayMesh, file_sha256, load_airway_mesh
 from .mesh_render import cast_rays, pixel_rays, render_mesh_view
 from .scene import SeededView, scene_source
 from .shading import ShadingParams, pack_shading
+from .view_path import ViewPath, path_along
 
 __all__ = ["MeshScene", "MESH_SCENE_VERSION", "BRANCHING_MESH_PATH", "SAMPLE_PREFIX", "CAMERA_CLEARANCE_M"]
 
@@ -48,6 +49,8 @@ MIN_LUMEN_AHEAD_M = 0.02
 MAX_ESCAPING_RAYS = 0.0
 HOLE_CHECK_PX = 32
 MAX_TILT = math.radians(22.0)
+#: a moving camera's path follows the voxel skeleton averaged over this length [m] (its steps and jogs smoothed)
+MESH_PATH_SMOOTHING_M = 8e-3
 _UNIT = (0.0, 1.0)
 _SCALARS: dict[str, tuple[float, float]] = {
     "fov_deg": (20.0, 140.0), "exposure": (0.05, 20.0), "vignetting": (0.0, 1.0), "sensor_noise": (0.0, 0.5),
@@ -184,6 +187,33 @@ class MeshScene(SeededView):
     def render(self, width: int, height: int) -> Frame:
         """The endoscope frame (rgb, depth in metres with NaN where invalid, tissue) at width x height."""
         return render_mesh_view(self, width, height)
+
+    def view_path(self) -> ViewPath:
+        """The camera's path down the lumen from this view (view_path.py; metres, world frame): along the
+        centreline from its node nearest the camera down the longest branch ahead, until the camera would come
+        within 1.5 mm of the wall."""
+        graph = lumen_graph(self.airway_mesh)
+        pos = graph.positions
+        node = int(np.argmin(np.linalg.norm(pos - self.camera_to_world[:3, 3], axis=1)))
+        children: list[list[int]] = [[] for _ in pos]
+        for i, p in enumerate(graph.parent):
+            if p >= 0:
+                children[p].append(i)
+        ahead = graph.length_ahead()
+        behind, back = [], node                 # a little of the centreline behind the camera, for the smoothing
+        while graph.parent[back] >= 0 and len(behind) < 8:
+            back = int(graph.parent[back])
+            behind.append(back)
+        chain = behind[::-1] + [node]
+        while children[chain[-1]]:
+            chain.append(max(children[chain[-1]], key=lambda c: ahead[c]))
+        return path_along(pos[chain], self.camera_to_world, self.airway_mesh.signed_distance_world,
+                          MESH_PATH_SMOOTHING_M)
+
+    def at_pose(self, camera_to_world_m: np.ndarray) -> "MeshScene":
+        """The same mesh and look seen from another camera pose (4x4 camera_optical -> world, metres)."""
+        pose = np.asarray(camera_to_world_m, np.float64).reshape(4, 4)
+        return MeshScene({**self.params, "camera_pose": pose.tolist()}, self.airway_mesh)
 
     def signed_distance(self, points: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         """Exact distance (metres) from points (..., 3) in camera_optical to the mesh: positive in the lumen."""

@@ -11,6 +11,7 @@ from .airway_render import render_views
 from .airway import AirwayScene
 from .mesh_scene import MeshScene
 from .shading import pack_shading, shade_hits
+from .stream_render import SurfaceRenderer
 
 
 def compile_kernels() -> float:
@@ -27,6 +28,7 @@ def compile_kernels() -> float:
     shade_hits(scene.field, pack_shading(scene.params), points, dirs, t)                      # shading alone
     mesh = MeshScene.from_seed(0)                                       # the mesh's ray cast, shading, distance
     mesh.render(32, 32)
+    SurfaceRenderer(mesh, 32, 32).render(mesh.camera_to_world)         # the moving camera's raster and shading
     mesh.signed_distance(np.zeros((4, 3)))
     return time.perf_counter() - t0
 

@@ -19,8 +19,8 @@ from skimage.measure import marching_cubes
 from .airway import AirwayScene
 from .mesh_scene import BRANCHING_MESH_PATH
 
-__all__ = ["procedural_airway_mesh", "branching_airway_mesh", "branching_tree", "branching_sdf_mm",
-           "write_sample_meshes", "write_branching_trees",
+__all__ = ["procedural_airway_mesh", "airway_scene_mesh", "branching_airway_mesh", "branching_tree",
+           "branching_sdf_mm", "write_sample_meshes", "write_branching_trees",
            "BRANCHING_MESH_PATH", "BRANCHING_SEGMENTS_MM", "BRANCHING_TUMOUR_MM", "BRANCHING_BIFURCATIONS_MM"]
 
 TUMOUR_RGBA = (200, 40, 40, 255)
@@ -141,7 +141,11 @@ def branching_airway_mesh(pitch_mm: float = 0.7, seed: int | None = None) -> tri
 def procedural_airway_mesh(seed: int, pitch_mm: float = 0.6, box_mm: tuple | None = None) -> trimesh.Trimesh:
     """The marching-cubes surface (mm, the airway's world frame) of procedural airway ``seed``'s field over its
     bounding box, or over ``box_mm`` = (lower corner, upper corner) to mesh only a part (e.g. a camera's view)."""
-    scene = AirwayScene.from_seed(seed)
+    return airway_scene_mesh(AirwayScene.from_seed(seed), pitch_mm, box_mm)
+
+
+def airway_scene_mesh(scene: AirwayScene, pitch_mm: float = 0.6, box_mm: tuple | None = None) -> trimesh.Trimesh:
+    """procedural_airway_mesh of a given airway scene (one rebuilt from its description, say)."""
     p = scene.params
     if box_mm is None:
         reach = p["radius_mm"] * 1.2 + np.abs(np.asarray(p["bend"])[0]).sum() * 2 + 2.0
