@@ -12,7 +12,15 @@ attempt, body and tip safety stops, attempts and contacts per scene, AbsRel afte
 
     python -m bench.body_limit run --seeds 100000:100030 --k 0,1,2 --out runs/body_limit --jobs 2
     python -m bench.body_limit run --split test --seeds 201360:201390 --out runs/body_limit_test --jobs 2   # as shipped
-    python -m bench.body_limit report runs/body_limit
+    python -m bench.body_limit report runs/body_limit [--baseline k0]
+    python -m bench.body_limit explain --seeds 100037:100038 --k 0 [--unseen-tissue wall]
+    python -m bench.body_limit reach --seeds 100000:100020 [--scene-kind mesh:PATH] [--resolution 64]
+
+``explain`` reruns scenes as ``run`` does (one thread, as in a ``--jobs`` worker, so the rows are the sweep's) and
+prints one JSON line per attempt past the limit: where the real tube surface pressed deepest (the body point, in view
+or not, its pixel), what the controller's map showed there (its depth and std against the true depth), and the angle
+between the target's ray and the predicted surface (90: head-on). ``reach`` prints the share of each view's true depth that the arms reach
+with each model of the tissue outside the view (safety.unseen_tissue), and the views where they reach nothing.
 """
 from __future__ import annotations
 
@@ -106,19 +114,140 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def incidence_deg(camera, depth_m: np.ndarray) -> np.ndarray:
+    """Angle (H, W, degrees; 90 head-on, 0 grazing) between each pixel's ray and the surface a depth map shows
+    there (its normal from the back-projected neighbours); NaN where the map has no surface."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    uv = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
+    points = camera.back_project(uv, depth.ravel()).reshape(camera.height, camera.width, 3)
+    normal = np.cross(np.gradient(points, axis=1), np.gradient(points, axis=0))
+    norm = np.linalg.norm(normal, axis=2)
+    rays = camera.rays(uv).reshape(camera.height, camera.width, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.abs(np.einsum("hwc,hwc->hw", normal, rays)) / norm
+    return np.degrees(np.arcsin(np.clip(cos, 0.0, 1.0)))
+
+
+def _incidence_at(camera, depth_m: np.ndarray, pixel) -> float:
+    """incidence_deg of a depth map (any resolution of the view) at a pixel of ``camera``."""
+    cam = camera.scaled(depth_m.shape[1], depth_m.shape[0])
+    col = min(max(int(round(pixel[0] * cam.width / camera.width)), 0), cam.width - 1)
+    row = min(max(int(round(pixel[1] * cam.height / camera.height)), 0), cam.height - 1)
+    return float(incidence_deg(cam, depth_m)[row, col])
+
+
+def explain_attempt(touch, result, tissue, std_m: np.ndarray, depth_m: np.ndarray) -> dict:
+    """What one attempt past the limit pressed, and what its controller's map showed there (see the docstring)."""
+    from probemde_core.arm.probe import ground_truth_depth
+
+    arm = next(a for a in touch.arms if a.cfg.name == result.arm)
+    points, radius = arm.true_body(result.actuators)
+    press = radius[None] - touch.scene.signed_distance(points.reshape(-1, 3)).reshape(points.shape[:2])
+    sample, q = np.unravel_index(np.argmax(press), press.shape)
+    nominal = arm.nominal_body(result.actuators[sample:sample + 1])[0][0, q]
+    uv, _ = touch.camera.project(nominal[None])
+    in_view = bool(nominal[2] > 0 and touch.camera.contains(uv)[0])
+    out = {"seed": touch.scene.seed, "arm": result.arm, "status": result.status, "pixel": list(result.pixel),
+           "press_mm": round(float(press[sample, q]) * 1e3, 3), "body_point": int(q), "of_points": press.shape[1],
+           "in_view": in_view, "body_pixel": [round(float(x), 1) for x in uv[0]],
+           "map_sd_mm": round(float(tissue.signed_distance(nominal[None])[0]) * 1e3, 3),
+           "grazing_deg": round(_incidence_at(touch.camera, depth_m, result.pixel), 1)}
+    if in_view:
+        col = min(max(int(round(uv[0, 0] * depth_m.shape[1] / touch.camera.width)), 0), depth_m.shape[1] - 1)
+        row = min(max(int(round(uv[0, 1] * depth_m.shape[0] / touch.camera.height)), 0), depth_m.shape[0] - 1)
+        out.update(predicted_depth_mm=round(float(depth_m[row, col]) * 1e3, 2),
+                   std_mm=round(float(std_m[row, col]) * 1e3, 3),
+                   true_depth_mm=round(ground_truth_depth(touch.scene, touch.camera, uv[0]) * 1e3, 2))
+    return out
+
+
+def explain(args: argparse.Namespace) -> int:
+    import torch
+
+    from probemde_core.arm.touch import ArmTouch
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.model.ensemble import Ensemble, arm_touch_weights
+    from probemde_core.planning import with_arm_touch_options
+    from probemde_core.sensing.arm_sensor import ArmSensor
+
+    class KeepingTouch(ArmTouch):
+        """The arms as the benchmark's sensor, keeping each probe with the map and std its controller checked."""
+
+        def see(self, depth_m, std_m):
+            super().see(depth_m, std_m)
+            self.seen = (np.asarray(depth_m, dtype=np.float64), np.asarray(std_m, dtype=np.float64))
+
+        def __call__(self, pixels):
+            n = len(self.results)
+            rows = super().__call__(pixels)
+            self.kept += [(r, self.tissue, *self.seen) for r in self.results[n:]]
+            return rows
+
+    class KeepingSensor(ArmSensor):
+        def toucher(self, frame, strategy):
+            touch = super().toucher(frame, strategy)
+            touch.__class__, touch.kept = KeepingTouch, []
+            self.touches.append(touch)
+            return touch
+
+    torch.set_num_threads(1)
+    lo, hi = args.seeds
+    bm.check_seeds(range(lo, hi), args.split)
+    cfgs = rule_configs(args.k[0], args.margin_m, args.free_radius_m, args.unseen_m, args.unseen_tissue)
+    limit = min(c.safety.max_body_penetration_m for c in cfgs)
+    ensemble = Ensemble.load(args.weights or arm_touch_weights())
+    for seed in range(lo, hi):
+        world = KeepingSensor(cfgs, seed=0)
+        world.touches = []
+        bm.run_benchmark(ensemble, [seed], strategies=[args.strategy], split=args.split, world=world,
+                         planner_config=with_arm_touch_options({}, [args.strategy]), retries=args.retries)
+        for touch in world.touches:
+            for result, tissue, depth, std in touch.kept:
+                if result.max_body_penetration_m > limit and len(result.actuators):
+                    print(json.dumps(explain_attempt(touch, result, tissue, std, depth)), flush=True)
+    return 0
+
+
+def reach(args: argparse.Namespace) -> int:
+    from probemde_core.arm.arm_config import UNSEEN_TISSUE, load_arm_configs
+    from probemde_core.arm.workspace import reachability_mask
+    from probemde_core.evaluation import benchmark as bm
+    from probemde_core.sim.scene import make_scene, render_frame
+
+    lo, hi = args.seeds
+    bm.check_seeds(range(lo, hi), args.split)
+    models = {m: [c.replace(**{"safety.unseen_tissue": m}) for c in load_arm_configs()] for m in UNSEEN_TISSUE}
+    counts = {m: [] for m in models}
+    for seed in range(lo, hi):
+        frame = render_frame(make_scene(seed, 0, kind=args.scene_kind), args.resolution, args.resolution)
+        for m, cfgs in models.items():
+            counts[m].append(int(reachability_mask(frame.camera, frame.depth, cfgs).sum()))
+    pixels = args.resolution ** 2
+    print(f"| unseen tissue | reached share of {hi - lo} views ({args.scene_kind}, {args.resolution}x{args.resolution}) "
+          "| views with nothing reached | views changed against nearest |")
+    print("|---|---:|---:|---:|")
+    for m, c in counts.items():
+        changed = sum(a != b for a, b in zip(c, counts["nearest"]))
+        print(f"| {m} | {100 * sum(c) / (pixels * len(c)):.1f} % | {sum(x == 0 for x in c)} | {changed} |")
+    return 0
+
+
 def summarise(docs: list[dict]) -> dict:
     """One rule's figures over its chunks (see the module's docstring)."""
     strategy = docs[0]["config"]["strategies"][0]
     limit = docs[0]["config"]["max_body_penetration_m"]
-    press, attempts, contacts, absrel, seeds = [], [], [], [], []
+    press, attempts, contacts, absrel, rmse, seeds, past = [], [], [], [], [], [], []
     stops: dict[str, int] = {}
     for d in docs:
         per = d["per_scene"][strategy]
         seeds += per["seeds"]
         press += [p for scene in per["body_press_m"] for p in scene]
+        past += [sum(p > limit for p in scene) for scene in per["body_press_m"]]
         attempts += [a[-1] for a in per["attempts"]]
         contacts += [c[-1] for c in per["contacts"]]
         absrel += [m[-1]["abs_rel"] for m in per["metrics"]]
+        rmse += [m[-1]["rmse"] for m in per["metrics"]]
         for kind, n in d["safety_stops"].get(strategy, {}).items():
             stops[kind] = stops.get(kind, 0) + n
     press_arr = np.asarray(press)
@@ -133,7 +262,23 @@ def summarise(docs: list[dict]) -> dict:
             "body_margin_std": docs[0]["config"]["body_margin_std"],
             "body_margin_m": docs[0]["config"]["body_margin_m"],
             "free_radius_m": docs[0]["config"].get("free_radius_m"),
-            "unseen_clearance_m": docs[0]["config"].get("unseen_clearance_m")}
+            "unseen_clearance_m": docs[0]["config"].get("unseen_clearance_m"),
+            "unseen_tissue": docs[0]["config"].get("unseen_tissue", "nearest"),
+            "per_scene": {"seeds": seeds, "past_limit": past, "contacts": [c[-1] for d in docs
+                                                                              for c in d["per_scene"][strategy]["contacts"]],
+                          "abs_rel": absrel, "rmse_m": rmse}}
+
+
+def paired_with(rule: dict, baseline: dict) -> dict:
+    """Paired differences (rule − baseline, per scene; paired_runs.paired) of the attempts past the limit, the
+    contacts and AbsRel and RMSE after the budget, over the scenes both rules ran."""
+    from probemde_core.evaluation.paired_runs import paired
+
+    a, b = baseline["per_scene"], rule["per_scene"]
+    common = sorted(set(a["seeds"]) & set(b["seeds"]))
+    pick = lambda per, key: np.array([per[key][per["seeds"].index(s)] for s in common], dtype=float)  # noqa: E731
+    return {"scenes": len(common), **{key: paired(pick(a, key), pick(b, key))
+                                      for key in ("past_limit", "contacts", "abs_rel", "rmse_m")}}
 
 
 def report(args: argparse.Namespace) -> int:
@@ -155,9 +300,44 @@ def report(args: argparse.Namespace) -> int:
               f"{r['body_stops']} / {r['tip_stops']} | {r['attempts_per_scene']:.1f} / {r['contacts_per_scene']:.1f} | "
               f"{r['abs_rel_final']:.4f}"
               + ("" if r["abs_rel_final_ci95"] is None else f" ± {r['abs_rel_final_ci95']:.4f}") + " |")
+    if args.baseline is not None:
+        if args.baseline not in rows:
+            raise SystemExit(f"error: no rule '{args.baseline}' under {args.out} (rules: {', '.join(rows)})")
+        print(f"\nPaired against {args.baseline} (rule − baseline per scene, mean ± 95 % CI, paired t-test p):\n")
+        print("| rule | scenes | attempts past the limit | contacts | AbsRel after the budget | RMSE mm |")
+        print("|---|---:|---:|---:|---:|---:|")
+        fmt = lambda d, scale=1.0, digits=2: (f"{d['diff'] * scale:+.{digits}f} ± {d['ci95'] * scale:.{digits}f} "  # noqa: E731
+                                              f"(p {d['p']:.2g})")
+        for name, r in rows.items():
+            if name == args.baseline:
+                continue
+            c = paired_with(r, rows[args.baseline])
+            r["paired_with_" + args.baseline] = c
+            print(f"| {name} | {c['scenes']} | {fmt(c['past_limit'])} | {fmt(c['contacts'], digits=1)} | "
+                  f"{fmt(c['abs_rel'], digits=4)} | {fmt(c['rmse_m'], 1e3, 3)} |")
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
+
+
+def _rule_options(ap: argparse.ArgumentParser) -> None:
+    """The options that say which scenes and which body-check rule (``run`` and ``explain``)."""
+    ap.add_argument("--seeds", type=_seeds, required=True, help="half-open seed range A:B")
+    ap.add_argument("--split", choices=("val", "test"), default="val",
+                    help="the split the seeds must lie in (default val: choose on validation only)")
+    ap.add_argument("--k", type=_ks, default=[None],
+                    help="comma-separated safety.body_margin_std values (default: config/arm.yaml's; explain "
+                    "takes the first)")
+    ap.add_argument("--margin-m", type=float, default=None, help="safety.body_margin_m (default: config/arm.yaml)")
+    ap.add_argument("--free-radius-m", type=float, default=None,
+                    help="safety.free_radius_m (default: config/arm.yaml)")
+    ap.add_argument("--unseen-m", type=float, default=None,
+                    help="safety.unseen_clearance_m (default: config/arm.yaml)")
+    ap.add_argument("--unseen-tissue", choices=("nearest", "wall"), default=None,
+                    help="safety.unseen_tissue (default: config/arm.yaml)")
+    ap.add_argument("--strategy", default=STRATEGY, help=f"the planner (default {STRATEGY}, the session's)")
+    ap.add_argument("--retries", type=int, default=RETRIES, help=f"re-plans per iteration (default {RETRIES})")
+    ap.add_argument("--weights", default=None, help="ensemble (default: the arm-touch ensemble)")
 
 
 def _seeds(text: str) -> tuple[int, int]:
@@ -184,28 +364,26 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="benchmark the seeds under each rule, chunk by chunk (resumable)")
-    r.add_argument("--seeds", type=_seeds, required=True, help="half-open seed range A:B")
-    r.add_argument("--split", choices=("val", "test"), default="val",
-                   help="the split the seeds must lie in (default val: choose on validation only)")
-    r.add_argument("--k", type=_ks, default=[None],
-                   help="comma-separated safety.body_margin_std values (default: config/arm.yaml's)")
-    r.add_argument("--margin-m", type=float, default=None, help="safety.body_margin_m (default: config/arm.yaml)")
-    r.add_argument("--free-radius-m", type=float, default=None,
-                   help="safety.free_radius_m (default: config/arm.yaml)")
-    r.add_argument("--unseen-m", type=float, default=None,
-                   help="safety.unseen_clearance_m (default: config/arm.yaml)")
-    r.add_argument("--unseen-tissue", choices=("nearest", "wall"), default=None,
-                   help="safety.unseen_tissue (default: config/arm.yaml)")
+    e = sub.add_parser("explain", help="rerun scenes under one rule and print what each attempt past the limit "
+                       "pressed and what its map showed there")
+    for q in (r, e):
+        _rule_options(q)
     r.add_argument("--out", type=Path, required=True, help="folder of the rules' chunk JSONs")
     r.add_argument("--chunk", type=int, default=5, help="scenes per chunk (default 5)")
     r.add_argument("--jobs", type=int, default=1, help="scenes at once (default 1)")
-    r.add_argument("--strategy", default=STRATEGY, help=f"the planner (default {STRATEGY}, the session's)")
-    r.add_argument("--retries", type=int, default=RETRIES, help=f"re-plans per iteration (default {RETRIES})")
-    r.add_argument("--weights", default=None, help="ensemble (default: the arm-touch ensemble)")
     r.set_defaults(func=run)
+    e.set_defaults(func=explain)
+    a = sub.add_parser("reach", help="the share of each view the arms reach with each model of unseen tissue")
+    a.add_argument("--seeds", type=_seeds, required=True, help="half-open seed range A:B")
+    a.add_argument("--split", choices=("val", "test"), default="val", help="the split the seeds must lie in")
+    a.add_argument("--scene-kind", default="airway", help="scene source (airway, or mesh:PATH; default airway)")
+    a.add_argument("--resolution", type=int, default=64, help="image side in pixels (default 64)")
+    a.set_defaults(func=reach)
     p = sub.add_parser("report", help="the rules' figures over their chunks")
     p.add_argument("out", type=Path)
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    p.add_argument("--baseline", default=None,
+                   help="a rule's folder name (e.g. k0): also compare every other rule with it, paired by scene")
     p.set_defaults(func=report)
     args = ap.parse_args(argv)
     return args.func(args)

@@ -115,8 +115,10 @@ safety:
   # this much nearer than the nearest surface the map shows (arm/body.py DepthMapTissue).
   unseen_clearance_m: 0.0
   # How tissue outside the view is modelled: 'nearest' (the nearest seen surface, less unseen_clearance_m) or
-  # 'wall' (also the wall at the image's border continued toward the lens along the optical axis).
-  unseen_tissue: nearest
+  # 'wall' (also the wall at the image's border continued toward the lens along the optical axis, as an airway
+  # wraps around the endoscope). 'wall' took the attempts past the body limit from 27 to 8 of ~1,600 on 40
+  # validation scenes and from 12 to 8 on test block 201450-201479, for 1-2 fewer contacts a scene (BENCHMARKS.md).
+  unseen_tissue: wall
 
 probing:
   min_depth_m: 0.002               # rays are traced from this depth on (nothing to feel at the lens)

@@ -20,10 +20,10 @@ RUNS = ROOT / "runs"
 
 #: The tools (docs/BENCHMARKS.md, "Studies that left main", for the scripts that answered their question and left).
 #: The calibration, the run directories and the run comparison are `probemde` commands (tests/cli/test_cli_tools.py).
-TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "killed_session", "live_camera",
-         "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time", "render",
-         "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines", "chunks_to_run",
-         "gpu_check"]
+TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "camera_rate", "killed_session",
+         "live_camera", "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time",
+         "render", "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines",
+         "chunks_to_run", "gpu_check"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.
@@ -90,8 +90,30 @@ def test_a_tool_starts_from_the_repository_root_as_its_docstring_says():
 def test_body_limit_report_reproduces_the_shipped_margins_row_from_the_committed_runs(monkeypatch, capsys):
     code, out = run_tool("body_limit", ["report", str(RUNS / "body_limit" / "val")], monkeypatch, capsys)
     assert code == 0
-    # docs/RESULTS.md, "How safe is the arm?": k = 0, 30 validation scenes, 6 of 1,145 attempts past, 1.488 mm
+    # docs/BENCHMARKS.md, "The tube-body limit with predicted maps": k = 0, 30 validation scenes, 6 of 1,145 past
     assert re.search(r"^\| k0: k=0; 0\.30 \| 30 \| 1145 \| 1\.488 \| [\d.]+ \| 6 \(0\.52 %\) \|", out, re.M), out
+
+
+def test_body_limit_report_pairs_the_wall_beside_the_lens_with_the_older_model_on_its_test_block(monkeypatch,
+                                                                                                 capsys):
+    code, out = run_tool("body_limit", ["report", str(RUNS / "body_limit" / "test_201450_201479"), "--baseline", "k0"],
+                         monkeypatch, capsys)
+    assert code == 0
+    # docs/RESULTS.md, "How safe is the arm?": 8 of 1,206 attempts past with the wall, 12 of 1,099 without
+    assert re.search(r"^\| k0_wall: k=0; 0\.30 \| 30 \| 1206 \| 1\.635 \| [\d.]+ \| 8 \(0\.66 %\) \|", out, re.M), out
+    assert re.search(r"^\| k0: k=0; 0\.30 \| 30 \| 1099 \| 1\.635 \| [\d.]+ \| 12 \(1\.09 %\) \|", out, re.M), out
+    # the paired row: 2.0 contacts a scene fewer (p 0.1)
+    assert re.search(r"^\| k0_wall \| 30 \| [^|]+\| -2\.0 ± 2\.4 \(p 0\.1\) \|", out, re.M), out
+    code, _ = run_tool("body_limit", ["report", str(RUNS / "body_limit" / "test_201450_201479"), "--baseline", "k9"],
+                       monkeypatch, capsys)
+    assert code != 0
+
+
+def test_body_limit_reach_counts_what_each_model_of_unseen_tissue_leaves_the_arms(monkeypatch, capsys):
+    code, out = run_tool("body_limit", ["reach", "--seeds", "100000:100002", "--resolution", "24"], monkeypatch, capsys)
+    assert code == 0
+    share = {m: float(x) for m, x in re.findall(r"^\| (nearest|wall) \| ([\d.]+) % \|", out, re.M)}
+    assert set(share) == {"nearest", "wall"} and 0 < share["wall"] <= share["nearest"], out
 
 
 def test_chunks_to_run_turns_a_chunked_block_into_a_run_that_reports_its_numbers(monkeypatch, capsys, tmp_path):

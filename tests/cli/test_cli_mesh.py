@@ -89,13 +89,16 @@ def test_benchmark_runs_table_one_on_views_of_a_mesh(mesh_files, tmp_path, capsy
 
 
 def test_probe_touches_a_mesh_within_the_arm_noise_of_its_depth(mesh_files, tmp_path):
+    # the next test view: the first one's lumen narrows ahead, and the wall continued from its image's border
+    # (safety.unseen_tissue 'wall') leaves the arms no reachable tissue there
+    seed = TEST_SEED + 1
     spec = f"mesh:{mesh_files['ply']}?units=mm&frame=LPS"
-    frame = render_frame(make_scene(TEST_SEED, 0, kind=spec), 40, 40)
+    frame = render_frame(make_scene(seed, 0, kind=spec), 40, 40)
     v, u = np.nonzero(reachability_mask(frame.camera, frame.depth, load_arm_configs()))
     assert len(u) > 10, "the view has no reachable tissue"
     pick = np.random.default_rng(0).choice(len(u), 3, replace=False)
     out = tmp_path / "probes.json"
-    assert main(["probe", "--mesh", str(mesh_files["ply"]), "--seed", str(TEST_SEED),
+    assert main(["probe", "--mesh", str(mesh_files["ply"]), "--seed", str(seed),
                  "--pixels", *[f"{u[i]},{v[i]}" for i in pick], "--resolution", "40", "--json", str(out)]) == 0
     probes = json.loads(out.read_text())["probes"]
     assert all(p["status"] in STATUSES for p in probes)

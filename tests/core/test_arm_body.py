@@ -6,7 +6,7 @@ import pytest
 from probemde_core.arm import arcs, workspace
 from probemde_core.arm.body import (NO_BODY_CHECK, DepthMapTissue, body_axis, body_penetration_m,
                                     carved_penetration_m, controller_limit_m, decisive_distance_m, seen_tissue,
-                                    unseen_clearance_m)
+                                    unseen_clearance_m, unseen_wall)
 from probemde_core.arm.arm_config import load_arm_config, load_arm_configs
 from probemde_core.arm.kinematics import arm_kinematics
 from probemde_core.arm.touch import ArmTouch
@@ -77,9 +77,9 @@ def test_the_wall_at_the_border_goes_on_beside_the_lens():
     open_border[:, 0] = np.nan                                 # no surface at the border: no wall to continue
     np.testing.assert_array_equal(DepthMapTissue(cam, open_border, unseen_wall=True).signed_distance(pts[:2]),
                                   DepthMapTissue(cam, open_border).signed_distance(pts[:2]))
-    cfgs = [c.replace(**{"safety.unseen_tissue": "wall"}) for c in load_arm_configs()]
-    assert seen_tissue(cam, depth, cfgs, std_m=None).unseen_wall
-    assert not seen_tissue(cam, depth, load_arm_configs(), std_m=None).unseen_wall
+    older = [c.replace(**{"safety.unseen_tissue": "nearest"}) for c in load_arm_configs()]
+    assert seen_tissue(cam, depth, load_arm_configs(), std_m=None).unseen_wall     # the default
+    assert not seen_tissue(cam, depth, older, std_m=None).unseen_wall
     with pytest.raises(ProbeMDEError, match="unseen_tissue must be one of nearest, wall"):
         load_arm_config().replace(**{"safety.unseen_tissue": "plane"})
 
@@ -103,12 +103,13 @@ def test_the_continued_wall_finds_the_tissue_beside_the_lens_of_a_real_scene():
         assert sd_nearest >= 2.5e-4 + max(sd_wall, 0.0), (u, v)  # the nearest seen surface: farther
 
 
-def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(monkeypatch):
-    cfgs = load_arm_configs()
+@pytest.mark.parametrize("unseen_tissue", ["nearest", "wall"])
+def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(monkeypatch, unseen_tissue):
+    cfgs = [c.replace(**{"safety.unseen_tissue": unseen_tissue}) for c in load_arm_configs()]
     frame = render_frame(AirwayScene.from_seed(VAL_SEEDS[0]), 48, 48)
     depth = np.asarray(frame.depth, dtype=np.float64)
     unseen = unseen_clearance_m(cfgs)
-    full = DepthMapTissue(frame.camera, depth, unseen_m=unseen)
+    full = DepthMapTissue(frame.camera, depth, unseen_m=unseen, unseen_wall=unseen_wall(cfgs))
     capped = seen_tissue(frame.camera, depth, cfgs, std_m=None)
     cap = decisive_distance_m(cfgs)
     assert capped.far_m == cap < full.far_m
@@ -119,7 +120,9 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
         pen_full, pen_capped = body_penetration_m(points, radius, full), body_penetration_m(points, radius, capped)
         for limit in (controller_limit_m(cfg), cfg.safety.max_body_penetration_m):
             np.testing.assert_array_equal(pen_full > limit, pen_capped > limit)
-        assert (pen_full > controller_limit_m(cfg)).any() and (pen_full <= controller_limit_m(cfg)).any()
+        assert (pen_full > controller_limit_m(cfg)).any()
+        if unseen_tissue == "nearest":      # with the wall beside the lens, every random pose here presses into it
+            assert (pen_full <= controller_limit_m(cfg)).any()
         tips = points[:, -1]
         sd_full, sd_capped = full.signed_distance(tips), capped.signed_distance(tips)
         np.testing.assert_array_equal(sd_full < -cfg.safety.max_penetration_m,
@@ -128,7 +131,8 @@ def test_capping_the_seen_tissue_at_the_decisive_distance_changes_no_verdict(mon
         np.testing.assert_array_equal(sd_full[near], sd_capped[near])      # below the cap, the same distances
     capped_mask = reachability_mask(frame.camera, depth, cfgs)
     monkeypatch.setattr(workspace, "seen_tissue",                                            # uncapped
-                        lambda camera, d, _cfgs, std_m: DepthMapTissue(camera, d, unseen_m=unseen))
+                        lambda camera, d, _cfgs, std_m: DepthMapTissue(camera, d, unseen_m=unseen,
+                                                                       unseen_wall=unseen_wall(cfgs)))
     np.testing.assert_array_equal(reachability_mask(frame.camera, depth, cfgs), capped_mask)
 
 
@@ -223,12 +227,19 @@ def val_world():
     return scene, render_frame(scene, 40, 40)
 
 
+#: the arms with the nearest-surface model of unseen tissue: the in-view body check alone, what the two tests below
+#: measure (the continued wall beside the lens takes more pixels out on this scene: test_the_continued_wall_...)
+NEAREST = [c.replace(**{"safety.unseen_tissue": "nearest"}) for c in load_arm_configs()]
+
+
 def test_the_mask_leaves_out_pixels_whose_tube_body_would_press_into_the_wall(val_world):
     scene, frame = val_world
-    with_body = reachability_mask(frame.camera, frame.depth)
+    with_body = reachability_mask(frame.camera, frame.depth, NEAREST)
     without = reachability_mask(frame.camera, frame.depth, body=False)
     assert (with_body <= without).all() and with_body.sum() < without.sum()
     assert with_body.sum() > 0.5 * without.sum()
+    walled = reachability_mask(frame.camera, frame.depth)           # the default: the wall beside the lens too
+    assert (walled <= with_body).all() and walled.sum() > 0
 
 
 def test_the_body_guard_stops_probes_that_would_press_the_tubes_into_tissue(val_world):
@@ -243,7 +254,7 @@ def test_the_body_guard_stops_probes_that_would_press_the_tubes_into_tissue(val_
     limit = load_arm_config().safety.max_body_penetration_m
     pressed = [r.max_body_penetration_m > limit for r in free.results]
     assert any(pressed)
-    guarded = ArmTouch(scene, frame.camera, rng=np.random.default_rng(3))
+    guarded = ArmTouch(scene, frame.camera, NEAREST, rng=np.random.default_rng(3))
     guarded.see(frame.depth, None)
     guarded(px)
     stops = [r for r in guarded.results if "tube body" in r.reason]
