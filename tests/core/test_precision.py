@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from probemde_core.model.ensemble import Ensemble
+from probemde_core.errors import ProbeMDEError
 from probemde_core.precision import native_bf16, resolve_precision
 
 from helpers import tiny_ensemble
@@ -98,7 +99,7 @@ def test_asking_for_bf16_without_native_support_warns_and_keeps_it(bf16_probe):
 @pytest.mark.parametrize("bad", ["fp8", "BF16", "", "float32"])
 def test_unknown_precisions_are_refused_whatever_the_hardware(bf16_probe, native, bad):
     bf16_probe(native)
-    with pytest.raises(ValueError, match=f"precision must be one of auto, fp32, bf16, got '{bad}'"):
+    with pytest.raises(ValueError, match=f"precision must be one of auto, fp32, bf16, portable, got '{bad}'"):
         resolve_precision(bad)
 
 
@@ -121,3 +122,14 @@ def test_the_ensemble_runs_in_the_resolved_precision(bf16_probe, tiny_weights):
     bf16_probe(False)
     with pytest.warns(RuntimeWarning, match="no native bf16"):
         assert Ensemble.load(tiny_weights, precision="bf16").precision == "bf16"     # explicit: kept, with a warning
+
+
+def test_portable_needs_the_kernels_pinned_before_torch_loads():
+    """This process loaded torch with its own kernels: 'portable' is refused, naming what to set; and it is a CPU
+    precision."""
+    if torch.backends.cpu.get_cpu_capability() == "DEFAULT":
+        pytest.skip("this process runs ATen's portable kernels already (a CPU without AVX2, or the pins set)")
+    with pytest.raises(ProbeMDEError, match="ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE"):
+        resolve_precision("portable")
+    with pytest.raises(ValueError, match="use it with device cpu"):
+        resolve_precision("portable", "cuda")

@@ -17,8 +17,10 @@ from collections import Counter, deque
 from typing import Any, Callable, Iterable, Sequence
 
 from .errors import ProbeMDEError
+from .precision import PORTABLE_ENV
 
-#: environment variables the driver hands to every worker (where set): the config directory and the like
+#: environment variables the driver hands to every worker (where set): the config directory and the like, and the
+#: kernel pins of precision 'portable' (precision.PORTABLE_ENV)
 FORWARDED_ENV_PREFIX = "PROBEMDE_"
 
 
@@ -52,7 +54,7 @@ def start_ray(address: str | None, num_cpus: int | None):
         raise ProbeMDEError("--engine ray needs the 'ray' package (pip install 'ray>=2.60')") from None
     if ray.is_initialized():
         return ray, False
-    env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIX)}
+    env = {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIX) or k in PORTABLE_ENV}
     options: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
                                    runtime_env={"env_vars": env} if env else None)
     try:

@@ -77,14 +77,19 @@ def weights_hash(directory: str | os.PathLike | None) -> str | None:
 
 
 @lru_cache(maxsize=None)
-def numerics(device: str = "cpu") -> dict:
+def numerics(device: str = "cpu", precision: str | None = None) -> dict:
     """What decides the numbers beyond the code: torch's version, the device and the CPU's vector capability and
-    native bf16 (the same precision gives other bits on a CPU with other kernels)."""
+    native bf16 (the same precision gives other bits on a CPU with other kernels); with precision 'portable' (the
+    kernels pinned) only torch's version, the device and the pins."""
     import torch
 
-    from ..precision import native_bf16
+    from ..precision import PORTABLE_ENV, native_bf16
 
     dev = torch.device(device)
+    if precision == "portable":
+        return {"torch": torch.__version__.split("+")[0], "device": dev.type,
+                "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+                "pinned": {k: os.environ.get(k, "") for k in PORTABLE_ENV}}
     out = {"torch": torch.__version__.split("+")[0], "device": dev.type,
            "cpu_capability": torch.backends.cpu.get_cpu_capability(), "bf16_native": native_bf16(dev)}
     if dev.type == "cuda":
@@ -119,7 +124,7 @@ def provenance(weights: str | os.PathLike | None, precision: str | None, device:
                engine: str | None = None) -> dict:
     """This process's provenance for results made with ``weights`` in ``precision`` on ``device``."""
     return {"code": code_hash(), "config": config_hash(), "weights": weights_hash(weights),
-            "precision": precision, "numerics": numerics(str(device)), **_commit(),
+            "precision": precision, "numerics": numerics(str(device), precision), **_commit(),
             "host": platform.node(), "engine": engine}
 
 

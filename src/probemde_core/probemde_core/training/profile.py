@@ -9,6 +9,9 @@ from ..errors import ProbeMDEError
 from ..model import STAGES
 from ..precision import PRECISIONS
 
+#: what training runs in ('portable' pins inference kernels only)
+TRAINING_PRECISIONS = tuple(p for p in PRECISIONS if p != "portable")
+
 
 PROFILES = ("cpu", "cpu_si", "standard", "standard_si", "paper")
 #: Seed offsets of the fixed sparse sets: training sets seed + 2000, validation sets seed + 3000.
@@ -146,6 +149,7 @@ def settings_from_profile(name: str, reach_probability: float | None = None,
         raise ProbeMDEError(f"variance head must be one of {', '.join(VARIANCE_HEADS)}, got '{s.variance_head}'")
     if s.heads_on and not s.heteroscedastic:
         raise ProbeMDEError(f"--heads-on trains variance heads, but profile '{name}' has no heteroscedastic: true")
-    if s.precision not in PRECISIONS:
-        raise ProbeMDEError(f"training precision must be one of {', '.join(PRECISIONS)}, got '{s.precision}'")
+    if s.precision not in TRAINING_PRECISIONS:
+        raise ProbeMDEError(f"training precision must be one of {', '.join(TRAINING_PRECISIONS)}, got "
+                            f"'{s.precision}'")
     return s

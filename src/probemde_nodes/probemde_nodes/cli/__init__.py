@@ -66,9 +66,21 @@ def print_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    pin_kernels_if_asked(argv)
     with warnings.catch_warnings():        # the hook is undone on return (main may run inside another program)
         warnings.showwarning = print_warning
         return _run(argv)
+
+
+def pin_kernels_if_asked(argv: list[str]) -> None:
+    """``--precision portable`` pins the CPU kernels (precision.PORTABLE_ENV), which torch fixes as it loads: before
+    the arguments are parsed, since parsing some of them loads the planners and torch with them."""
+    from probemde_core.precision import PORTABLE_ENV
+
+    asked = any(a == "--precision=portable" or (a == "--precision" and nxt == "portable")
+                for a, nxt in zip(argv, argv[1:] + [""]))
+    if asked and "torch" not in sys.modules:
+        os.environ.update(PORTABLE_ENV)
 
 
 def split_plugins(argv: list[str]) -> tuple[list[str], list[str]]:

@@ -88,9 +88,10 @@ def register(subparsers) -> None:
                    help="seed of the planners' random generators (default 0)")
     p.add_argument("--device", type=device, default="cpu", metavar="DEV",
                    help=f"torch device for the ensemble: {DEVICE_FORMS} (default cpu)")
-    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16", "portable"), default=None,
                    help="ensemble inference precision (default: auto, bf16 where the hardware does bf16 natively, "
-                        "else fp32)")
+                        "else fp32; portable: fp32 with the CPU kernels pinned, the same rows on any x86 CPU and "
+                        "thread count, about twice as slow)")
     p.add_argument("--uncertainty", choices=("depth", "log_depth"), default="depth",
                    help="U is the ensemble variance of depth (m^2, the paper's; default) or of log depth "
                         "(relative; an experiment, see docs/BENCHMARKS.md)")
@@ -162,6 +163,10 @@ def add_engine_options(p: argparse.ArgumentParser, what: str = "scenes") -> None
 def setup(args: argparse.Namespace) -> dict:
     """Check the arguments and load what the benchmark needs: ``run_benchmark``'s keyword arguments (the loaded
     ensemble, RGB-only model, planner options and touch sensor), before any scene runs."""
+    if args.precision == "portable":         # the kernels are chosen as torch loads: pin them first
+        from probemde_core.precision import pin_portable_kernels
+
+        pin_portable_kernels()
     from probemde_core.engine import check_engine
     from probemde_core.evaluation import benchmark as bm
     from probemde_core.config import split_seed_ranges
