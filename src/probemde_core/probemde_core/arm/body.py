@@ -145,8 +145,8 @@ class DepthMapTissue:
     Distance is to the nearest back-projected pixel (within about half a pixel's footprint of the true surface
     distance); a point is inside (negative) when it projects into the image behind the surface there. A point
     outside the view is ``unseen_m`` nearer the tissue than its distance to the nearest seen point (tissue the
-    camera does not see may lie there); with ``unseen_wall``, also no nearer than the wall at the view's border
-    continued toward the lens along the optical axis (an airway wraps around the endoscope: the wall seen at the
+    camera does not see may lie there); with ``unseen_wall``, at most its signed distance to the wall at the
+    view's border continued toward the lens along the optical axis (an airway wraps around the endoscope: the wall seen at the
     image's edge goes on beside the lens, where the tubes leave their channels). Behind occluders counts as free:
     the check is only as good as the map.
     Distances beyond ``far_m`` (default FAR_M) are reported as ``far_m``: the search is much faster, and the arms'
