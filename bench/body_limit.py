@@ -129,12 +129,20 @@ def incidence_deg(camera, depth_m: np.ndarray) -> np.ndarray:
     return np.degrees(np.arcsin(np.clip(cos, 0.0, 1.0)))
 
 
+def _map_pixel(camera, map_shape: tuple, uv) -> tuple[int, int]:
+    """(row, col) of a map of ``map_shape`` (H, W; any resolution of the view) nearest pixel ``uv`` of ``camera``."""
+    from probemde_core.camera import nearest_pixel, rescale_uv
+
+    h, w = map_shape[:2]
+    rows, cols = nearest_pixel(rescale_uv(np.asarray(uv, dtype=np.float64), (camera.width, camera.height), (w, h)),
+                               w, h)
+    return int(rows[0]), int(cols[0])
+
+
 def _incidence_at(camera, depth_m: np.ndarray, pixel) -> float:
     """incidence_deg of a depth map (any resolution of the view) at a pixel of ``camera``."""
-    cam = camera.scaled(depth_m.shape[1], depth_m.shape[0])
-    col = min(max(int(round(pixel[0] * cam.width / camera.width)), 0), cam.width - 1)
-    row = min(max(int(round(pixel[1] * cam.height / camera.height)), 0), cam.height - 1)
-    return float(incidence_deg(cam, depth_m)[row, col])
+    row, col = _map_pixel(camera, depth_m.shape, pixel)
+    return float(incidence_deg(camera.scaled(depth_m.shape[1], depth_m.shape[0]), depth_m)[row, col])
 
 
 def explain_attempt(touch, result, tissue, std_m: np.ndarray, depth_m: np.ndarray) -> dict:
@@ -154,8 +162,7 @@ def explain_attempt(touch, result, tissue, std_m: np.ndarray, depth_m: np.ndarra
            "map_sd_mm": round(float(tissue.signed_distance(nominal[None])[0]) * 1e3, 3),
            "grazing_deg": round(_incidence_at(touch.camera, depth_m, result.pixel), 1)}
     if in_view:
-        col = min(max(int(round(uv[0, 0] * depth_m.shape[1] / touch.camera.width)), 0), depth_m.shape[1] - 1)
-        row = min(max(int(round(uv[0, 1] * depth_m.shape[0] / touch.camera.height)), 0), depth_m.shape[0] - 1)
+        row, col = _map_pixel(touch.camera, depth_m.shape, uv[0])
         out.update(predicted_depth_mm=round(float(depth_m[row, col]) * 1e3, 2),
                    std_mm=round(float(std_m[row, col]) * 1e3, 3),
                    true_depth_mm=round(ground_truth_depth(touch.scene, touch.camera, uv[0]) * 1e3, 2))
@@ -264,9 +271,8 @@ def summarise(docs: list[dict]) -> dict:
             "free_radius_m": docs[0]["config"].get("free_radius_m"),
             "unseen_clearance_m": docs[0]["config"].get("unseen_clearance_m"),
             "unseen_tissue": docs[0]["config"].get("unseen_tissue", "nearest"),
-            "per_scene": {"seeds": seeds, "past_limit": past, "contacts": [c[-1] for d in docs
-                                                                              for c in d["per_scene"][strategy]["contacts"]],
-                          "abs_rel": absrel, "rmse_m": rmse}}
+            "per_scene": {"seeds": seeds, "past_limit": past, "contacts": contacts, "abs_rel": absrel,
+                          "rmse_m": rmse}}
 
 
 def paired_with(rule: dict, baseline: dict) -> dict:
@@ -376,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     a = sub.add_parser("reach", help="the share of each view the arms reach with each model of unseen tissue")
     a.add_argument("--seeds", type=_seeds, required=True, help="half-open seed range A:B")
     a.add_argument("--split", choices=("val", "test"), default="val", help="the split the seeds must lie in")
-    a.add_argument("--scene-kind", default="airway", help="scene source (airway, or mesh:PATH; default airway)")
+    a.add_argument("--scene-kind", default="airway", help="scene source (airway, mesh for the shipped mesh, or mesh:PATH; default airway)")
     a.add_argument("--resolution", type=int, default=64, help="image side in pixels (default 64)")
     a.set_defaults(func=reach)
     p = sub.add_parser("report", help="the rules' figures over their chunks")

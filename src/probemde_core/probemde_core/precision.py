@@ -4,7 +4,7 @@ bf16 autocast pays off on a CPU with native bf16 (AMX, AVX-512-BF16); on one wit
 reference path many times slower than fp32 (docs/BENCHMARKS.md, "Precision on a CPU without native bf16"). 'auto'
 therefore picks bf16 on such hardware only: a CPU whose oneDNN reports bf16 support, or a CUDA device that has it.
 'portable' is fp32 with the CPU kernels pinned (``pin_portable_kernels``), so the numbers are the same on any x86 CPU
-and thread count, at about twice the time.
+and thread count, at several times the time of a prediction.
 """
 from __future__ import annotations
 

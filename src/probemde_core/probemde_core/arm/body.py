@@ -205,8 +205,7 @@ class DepthMapTissue:
         c, p = self.camera, points_m
         z = np.maximum(p[:, 2], 1e-6)
         u, v = c.cx + c.fx * p[:, 0] / z, c.cy + c.fy * p[:, 1] / z
-        cols = np.clip(np.rint(u), 0, c.width - 1).astype(np.int64)
-        rows = np.clip(np.rint(v), 0, c.height - 1).astype(np.int64)
+        rows, cols = nearest_pixel(np.stack([u, v], axis=1), c.width, c.height)
         d = self.depth[rows, cols]
         ex, ey = (cols - c.cx) / c.fx * d, (rows - c.cy) / c.fy * d
         with np.errstate(invalid="ignore"):

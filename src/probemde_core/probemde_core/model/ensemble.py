@@ -12,7 +12,7 @@ and were slower on a CPU: docs/BENCHMARKS.md, "Depth ensemble").
 from __future__ import annotations
 
 import os
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Sequence
 
@@ -141,6 +141,24 @@ def _squeeze(out: torch.Tensor) -> torch.Tensor:
 UNCERTAINTIES = ("depth", "log_depth")
 
 
+@contextmanager
+def _without_onednn():
+    """oneDNN off for the block, as it was after (the attribute: torch.backends.mkldnn.flags also sets oneDNN's TF32
+    switch, which warns on every CPU build)."""
+    before = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = False
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = before
+
+
+def _kernels_for(precision: str):
+    """The context the networks run in for a resolved ``precision``: oneDNN off for 'portable' (ATen's own
+    convolutions and MKL's GEMM, pinned by precision.PORTABLE_ENV), else torch's choice."""
+    return _without_onednn() if precision == "portable" else nullcontext()
+
+
 class Ensemble:
     """K depth networks trained alike from different seeds; their spread is the paper's uncertainty U.
 
@@ -219,14 +237,9 @@ class Ensemble:
         img = prepare_rgb(img, w, h)
         return img, sparse_map(pts, w, h, self.encoding)
 
-    def _kernels(self):
-        """The kernels the members run on: oneDNN off for precision 'portable' (ATen's own convolutions and MKL's
-        GEMM, pinned by precision.PORTABLE_ENV), else torch's choice."""
-        return torch.backends.mkldnn.flags(enabled=False) if self.precision == "portable" else nullcontext()
-
     def forward(self, rgb: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         """Member depths (K, B, H, W) in metres for tensors rgb (B,3,H,W) [0, 1] and S (B,1,H,W)."""
-        with self._kernels(), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
+        with _kernels_for(self.precision), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
                                               enabled=self.precision == "bf16"):
             log_depth = self._runner(rgb, s)
         return torch.exp(log_depth)
@@ -236,7 +249,7 @@ class Ensemble:
 
         Epistemic: the population variance of the members (the paper's U); aleatoric: the mean of the members'
         predicted variance (zero without log-variance heads). Units: m^2, or unitless for ``log_depth``."""
-        with self._kernels(), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
+        with _kernels_for(self.precision), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
                                               enabled=self.precision == "bf16"):
             out = self._runner(rgb, s, with_log_variance=self.heteroscedastic)
         log_depth, log_var = out if self.heteroscedastic else (out, None)
@@ -263,7 +276,7 @@ class Ensemble:
         rgb_t = (torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2)
                  .to(self.device, dtype).contiguous())
         s_t = torch.from_numpy(np.stack([p[1] for p in pairs]))[:, None].to(self.device, dtype)
-        with self._kernels(), torch.enable_grad() if gradient else torch.no_grad():
+        with _kernels_for(self.precision), torch.enable_grad() if gradient else torch.no_grad():
             s_t.requires_grad_(gradient)
             members, epistemic, aleatoric = self.variances(rgb_t, s_t)    # (K, B, H, W), (B, H, W) x 2
             touched = [int((p[1] != self.encoding["unobserved"]).sum()) for p in pairs]   # what the networks see
@@ -315,7 +328,7 @@ class RGBOnlyModel:
         w, h = self.resolution
         x = torch.from_numpy(np.stack([prepare_rgb(r, w, h) for r in rgbs])).permute(0, 3, 1, 2).contiguous()
         s = torch.full((len(rgbs), 1, h, w), -1.0)
-        with torch.backends.mkldnn.flags(enabled=self.precision != "portable"), \
+        with _kernels_for(self.precision), \
                 torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
             out = self.model(x.to(self.device), s.to(self.device))
         return torch.exp(out[:, 0].float()).cpu().numpy().astype(np.float32)

@@ -91,7 +91,7 @@ def register(subparsers) -> None:
     p.add_argument("--precision", choices=("auto", "fp32", "bf16", "portable"), default=None,
                    help="ensemble inference precision (default: auto, bf16 where the hardware does bf16 natively, "
                         "else fp32; portable: fp32 with the CPU kernels pinned, the same rows on any x86 CPU and "
-                        "thread count, about twice as slow)")
+                        "thread count, several times slower)")
     p.add_argument("--uncertainty", choices=("depth", "log_depth"), default="depth",
                    help="U is the ensemble variance of depth (m^2, the paper's; default) or of log depth "
                         "(relative; an experiment, see docs/BENCHMARKS.md)")
