@@ -28,7 +28,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 demo: venv
 	rm -rf $(DEMO_OUT)
-	$(BIN)/probemde session --out $(DEMO_OUT)
+	$(BIN)/probemde session --precision portable --out $(DEMO_OUT)
 	@echo "main job done: see $(DEMO_OUT)/fig4.png, $(DEMO_OUT)/session.json and the bag $(DEMO_OUT)/bag"
 
 test: venv

@@ -3,6 +3,8 @@ mde_server:
   ros__parameters:
     weights: ""           # "" = the shipped default ensemble
     device: cpu
+    precision: auto       # auto (bf16 where native) | fp32 | bf16 | portable (the same numbers on any x86 CPU;
+                          # needs ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE set, as probemde session does)
     output_resolution: model   # depth/variance size: model (the ensemble's grid), camera, or WIDTHxHEIGHT
     first_readers: ""     # nodes whose readers must be matched before the first prediction goes out (probemde
                           # session names its recorder, planner, arm driver and monitor); "" = publish at once

@@ -14,3 +14,5 @@ probe_planner:
     exhaustive_batch: 25  # exhaustive mode: targets sent per batch (each batch waits for its measurements)
     weights: ""           # lookahead only: its ensemble ("" = the shipped default; the session passes the server's)
     device: cpu
+    precision: auto       # auto (bf16 where native) | fp32 | bf16 | portable (the same numbers on any x86 CPU;
+                          # needs ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE set, as probemde session does)

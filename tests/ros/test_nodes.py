@@ -16,6 +16,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import String
 
 from probemde_core.camera import PinholeCamera
+from probemde_core.precision import PORTABLE_ENV
 from probemde_core.sim.scene import render_frame
 from probemde_core.sim.airway import AirwayScene
 from probemde_nodes import conversions as cv
@@ -279,15 +280,20 @@ def test_the_planner_holds_volatile_targets_until_an_arm_driver_listens(graph, w
         stop(*procs)
 
 
-def test_depth_comes_at_the_cameras_size_and_the_planner_still_plans_on_the_ensembles_grid(graph, weights, tmp_path):
+def test_depth_comes_at_the_cameras_size_and_the_planner_still_plans_on_the_ensembles_grid(graph, weights, tmp_path,
+                                                                                          monkeypatch):
     """output_resolution:=camera: another stack gets depth, variance and camera info at the camera's 48x40; the
     gradient stays on the ensemble's 32x32 grid, where the planner's targets lie. A bad value stops the server
-    with one line naming it."""
-    (tmp_path / "bad").mkdir()
-    bad = start_node("mde_server", tmp_path / "bad", f"weights:={weights}", "output_resolution:=huge")
-    assert bad.wait(timeout=120) != 0
-    text = (tmp_path / "bad" / "mde_server.log").read_text()
-    assert "output_resolution 'huge' is not one of" in text and "Traceback" not in text, text[-2000:]
+    with one line naming it, as does precision portable without the kernel pins in the node's environment."""
+    for name in PORTABLE_ENV:
+        monkeypatch.delenv(name, raising=False)
+    for case, param, says in (("bad", "output_resolution:=huge", "output_resolution 'huge' is not one of"),
+                              ("unpinned", "precision:=portable", "ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE")):
+        (tmp_path / case).mkdir()
+        bad = start_node("mde_server", tmp_path / case, f"weights:={weights}", param)
+        assert bad.wait(timeout=120) != 0
+        text = (tmp_path / case / "mde_server.log").read_text()
+        assert says in text and "Traceback" not in text, text[-2000:]
     procs = [start_node("scene_publisher", tmp_path, "width:=48", "height:=40", "rate_hz:=5.0"),
              start_node("mde_server", tmp_path, f"weights:={weights}", "output_resolution:=camera"),
              start_node("probe_planner", tmp_path, f"weights:={weights}", "strategy:=random", "iterations:=1",

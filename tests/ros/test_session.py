@@ -49,7 +49,7 @@ def domain():
 
 @pytest.mark.slow
 def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
-    proc = session(tmp_path)
+    proc = session(tmp_path, "--precision", "portable")            # what make demo runs
     out, err = proc.communicate(timeout=500)
     assert proc.returncode == 0, err[-3000:]
     rows = [ln for ln in out.splitlines() if ln.startswith("|") and ln.split("|")[1].strip().isdigit()]
@@ -63,11 +63,13 @@ def test_session_runs_five_iterations_and_beats_zero_probes(tmp_path):
     # ensemble's grid, the planner and the arm driver draw the benchmark's random streams (scene_seed), and the
     # benchmark's arms take targets and give contacts at the topics' float32, in the targets' order (with exact
     # pixels and float64 contacts this scene's row parted from the session's at 20 probes)
-    assert doc["config"]["camera_size"] == [128, 128]
+    # portable in both: the nodes' processes ran with the kernels pinned (a bf16 or unpinned server parts from
+    # this row within the first iterations)
+    assert doc["config"]["camera_size"] == [128, 128] and doc["config"]["precision"] == "portable"
     bench_json = tmp_path / "benchmark.json"
     seeds = f"{SEED}:{int(SEED) + 1}"
     done = subprocess.run([sys.executable, "-m", "probemde_nodes.cli", "benchmark", "--seeds", seeds, "--probe", "arm",
-                           "--strategies", "probemde", "--json", str(bench_json)],
+                           "--strategies", "probemde", "--precision", "portable", "--json", str(bench_json)],
                           capture_output=True, text=True, env={**os.environ, "PROBEMDE_NO_PROGRESS": "1"}, timeout=400)
     assert done.returncode == 0, done.stderr[-3000:]
     bench = json.loads(bench_json.read_text())

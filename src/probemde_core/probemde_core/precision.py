@@ -31,7 +31,7 @@ def pin_portable_kernels() -> None:
     if not portable_kernels_pinned():
         raise ProbeMDEError("precision 'portable' needs the CPU kernels pinned before torch loads: run with "
                             + " ".join(f"{k}={v}" for k, v in PORTABLE_ENV.items()) + " (probemde benchmark "
-                            "--precision portable sets them itself)")
+                            "--precision portable and probemde session --precision portable set them themselves)")
 
 
 def portable_kernels_pinned() -> bool:

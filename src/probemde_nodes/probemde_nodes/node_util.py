@@ -26,7 +26,7 @@ from probemde_core.wire.contract import TOPIC_TYPES as TOPIC_TYPE_NAMES
 __all__ = ["STREAM_QOS", "PREDICTION_QOS", "LATCHED_QOS", "STATUS_READER_QOS", "EVENT_QOS", "COMMAND_QOS",
            "CAMERA_READER_QOS", "LATEST_FRAME_QOS", "QOS_PROFILES", "TOPICS", "TOPIC_TYPES", "topic_qos",
            "camera_reader_qos", "recording_qos", "message_class", "declare", "declare_arm_configs",
-           "declare_crtk_namespaces", "Diagnostics",
+           "declare_crtk_namespaces", "check_precision", "PRECISION_HELP", "Diagnostics",
            "OK", "WARN", "ERROR", "Throttled", "run_node", "run_nodes"]
 
 #: images, depth, camera info, clouds: reliable with a small queue (reliable and best-effort readers match)
@@ -106,6 +106,22 @@ def declare(node: Node, name: str, default: Any, description: str,
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
     return node.declare_parameter(name, default, desc).value
+
+
+#: the ``precision`` parameter's description (the MDE server's and the planner's ensembles)
+PRECISION_HELP = ("float precision of the ensemble: auto (bf16 where the CPU has it natively, else fp32), fp32, bf16, "
+                  "or portable (fp32 with the CPU kernels pinned: the same numbers on any x86 CPU; needs "
+                  "ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE in the environment, as probemde session "
+                  "--precision portable sets)")
+
+
+def check_precision(precision: str) -> str:
+    """``precision`` if it is one of precision.PRECISIONS, else a ProbeMDEError that names the accepted ones."""
+    from probemde_core.precision import PRECISIONS
+
+    if precision not in PRECISIONS:
+        raise ProbeMDEError(f"precision '{precision}' is not one of {', '.join(PRECISIONS)}")
+    return precision
 
 
 def declare_crtk_namespaces(node: Node, cfgs: list) -> list[str]:

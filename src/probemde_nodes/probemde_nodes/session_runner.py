@@ -157,6 +157,7 @@ class SessionOptions:
     epsilon: float = 0.0
     weights: str = ARM_TOUCH_WEIGHTS    # '' = the nodes' own default (the shipped 'default')
     device: str = "cpu"                 # torch device of the MDE server's and the planner's ensembles
+    precision: str = "auto"             # their float precision (precision.PRECISIONS)
     bag: Path = Path("out/session/bag")
     log_dir: Path = Path("out/session/logs")
     sim_camera: bool = True
@@ -212,13 +213,15 @@ def node_params(opts: SessionOptions) -> dict[str, dict]:
                      **({"camera_info_file": opts.camera_info_file} if opts.camera_info_file else {}),
                      "first_readers": ",".join(depth_readers(opts)),
                      **({"weights": opts.weights} if opts.weights else {}),
-                     **({"device": opts.device} if opts.device != "cpu" else {})},
+                     **({"device": opts.device} if opts.device != "cpu" else {}),
+                     **({"precision": opts.precision} if opts.precision != "auto" else {})},
         PROBE_PLANNER: {"strategy": opts.strategy, "iterations": opts.iterations,
                         "per_iteration": opts.per_iteration, "epsilon": float(opts.epsilon),
                         "exhaustive": int(opts.exhaustive), "exhaustive_batch": int(opts.exhaustive_batch),
                         "arm_configs": arms, "min_gain": float(opts.min_gain), "retries": int(opts.retries),
                         **({"weights": opts.weights} if opts.weights else {}),    # lookahead predicts with them too
                         **({"device": opts.device} if opts.device != "cpu" else {}),
+                        **({"precision": opts.precision} if opts.precision != "auto" else {}),
                         **({"scene_seed": opts.seed} if opts.sim_camera else {})},  # the benchmark row's draws
         ARM_DRIVER: {"seed": 0, "scene_seed": opts.seed, "stream": opts.strategy, "arm_configs": arms,
                      "probe_transit": opts.arm_transit,

@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
 from pathlib import Path
 
 from probemde_core.arm.policy import DEFAULT_POLICY, TRANSITS
+from probemde_core.precision import PORTABLE_ENV, PRECISIONS
 
 from .common import (DEVICE_FORMS, add_scene_options, check_device, device, non_negative_float, non_negative_int,
                      positive_float, positive_int, scene_spec, seed, view_index)
@@ -63,6 +65,10 @@ def register(sub) -> None:
                         "exact touches)")
     p.add_argument("--device", type=device, default="cpu", metavar="DEV",
                    help=f"torch device of the MDE server's and the planner's ensembles: {DEVICE_FORMS} (default cpu)")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="the ensembles' float precision: auto (bf16 where the CPU has it natively, else fp32), fp32, "
+                        "bf16, or portable (fp32 with the CPU kernels pinned: the same rows on any x86 CPU, several "
+                        "times slower per prediction; what make demo runs) (default: auto)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory for bag, figure, JSON and node logs (default: out/session_<seed>_<strategy>)")
     p.add_argument("--bag", type=Path, default=None, help="bag directory to write (default: OUT/bag)")
@@ -208,6 +214,8 @@ def run(args: argparse.Namespace) -> int:
     if args.weights is None:
         args.weights = arm_touch_weights()
     check_device(args.device)
+    if args.precision == "portable" and not args.device.startswith("cpu"):
+        raise ProbeMDEError(f"--precision portable pins CPU kernels: use it with --device cpu, not {args.device}")
     if args.camera_size is None:           # the camera renders what the ensemble sees, as in the benchmark
         args.camera_size = ensemble_resolution(args.weights)
     if calibration is not None and not args.no_sim_camera and \
@@ -228,7 +236,9 @@ def run(args: argparse.Namespace) -> int:
                           retries=args.retries, foxglove_port=args.foxglove, camera_size=args.camera_size,
                           output_resolution=args.output_resolution, isolate=args.isolate)
     opts.ros_args = ros_args
-    opts.device = args.device
+    opts.device, opts.precision = args.device, args.precision
+    if args.precision == "portable":       # the node processes inherit the pins (the CLI set them before torch)
+        os.environ.update(PORTABLE_ENV)
     opts.arm, opts.sim_device = args.arm, not args.no_sim_device
     opts.image_transport = args.image_transport
     opts.camera_info_file = str(args.camera_info.resolve()) if args.camera_info else ""
@@ -251,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
         if monitor is None:                # stopped before the graph existed: nothing was recorded
             raise
     assembler = monitor.assembler
-    config = {**scene_config(args), "strategy": args.strategy, "device": args.device,
+    config = {**scene_config(args), "strategy": args.strategy, "device": args.device, "precision": args.precision,
               "iterations": args.iterations,
               "per_iteration": args.per_iteration, "epsilon": args.epsilon, "weights": args.weights or "default",
               "arms": args.arms, "arm_transit": args.arm_transit, "arm": args.arm, "retries": args.retries,

@@ -47,7 +47,7 @@ from probemde_core.model.upsample import guided_upsample
 from ..conversions import (calibration_from_info, calibration_info, camera_info, cloud_to_numpy, compressed_to_numpy,
                            header, image_to_numpy, numpy_to_image, stamp_ns, status_message)
 from ..node_util import (ERROR, LATEST_FRAME_QOS, OK, WARN, Diagnostics, Throttled, camera_reader_qos, declare,
-                         declare_sanity_limits, run_node, topic_qos)
+                         declare_sanity_limits, PRECISION_HELP, check_precision, run_node, topic_qos)
 
 #: no camera image for this long: /diagnostics warns
 STALE_CAMERA_S = 3.0
@@ -63,6 +63,7 @@ class MDEServer(Node):
         self.warn = Throttled(self.get_logger().warning)    # per-message warnings: one line per cause per 5 s
         weights = declare(self, "weights", "", "ensemble weights directory ('' = the shipped default)")
         device = declare(self, "device", "cpu", "torch device, e.g. cpu or cuda:0")
+        precision = declare(self, "precision", "auto", PRECISION_HELP)
         self.output_resolution = declare(self, "output_resolution", "model",
                                          f"size of depth, variance and their camera info: {OUTPUT_RESOLUTION_FORMS}")
         output_size(self.output_resolution, (1, 1), (1, 1))     # a bad value stops the node here, before the load
@@ -85,7 +86,7 @@ class MDEServer(Node):
         self.undistort: Undistorter | None = None
         if info_file:
             self.set_calibration(load_calibration(info_file))   # a bad file stops the node here, in one line
-        self.ensemble = Ensemble.load(weights or None, device=device)
+        self.ensemble = Ensemble.load(weights or None, device=device, precision=check_precision(precision))
         self.camera = None if self.calibration is None else self.calibration.undistorted
         self.points = np.zeros((0, 3))            # measured points in camera_optical [m]
         self.reset_offset = 0

@@ -33,7 +33,7 @@ from probemde_core.streams import run_generator
 from ..conversions import camera_from_info, cloud_to_numpy, header, image_to_numpy, numpy_to_cloud, stamp_ns, \
     status_message
 from ..node_util import OK, STATUS_READER_QOS, WARN, Diagnostics, Throttled, camera_reader_qos, declare, \
-    declare_arm_configs, run_node, topic_qos
+    declare_arm_configs, PRECISION_HELP, check_precision, run_node, topic_qos
 
 #: targets unanswered (or unsent, for want of an arm driver) this long: /diagnostics warns
 STALE_TARGETS_S = 60.0
@@ -77,7 +77,9 @@ class ProbePlanner(Node):
         weights = declare(self, "weights", "", "ensemble weights directory of strategies that predict themselves "
                           "(lookahead; '' = the shipped default); the session passes the MDE server's")
         device = declare(self, "device", "cpu", "torch device of that ensemble, e.g. cpu or cuda:0")
-        self.ensemble = Ensemble.load(weights or None, device=device) if needs_ensemble(self.settings) else None
+        precision = check_precision(declare(self, "precision", "auto", PRECISION_HELP))
+        self.ensemble = Ensemble.load(weights or None, device=device, precision=precision) \
+            if needs_ensemble(self.settings) else None
         self.pending = PendingPredictions(rgb=self.ensemble is not None)
         self.targets_stamp = 0                   # stamp of the last targets sent; 0 before the first
         self.known_contacts = 0                  # contacts in the last measurements cloud
