@@ -23,11 +23,15 @@ def arm_study_weights(given: str | None = None) -> str:
     return given or os.environ.get(WEIGHTS_ENV) or ARM_STUDY_WEIGHTS
 
 
-def validation_seeds(description: str, argv: list[str] | None, default: str = "100000:100024") -> range:
-    """Parse ``--seeds A:B`` and check the range lies in the validation split (never tune on test)."""
+def validation_parser(description: str, default: str = "100000:100024") -> argparse.ArgumentParser:
+    """A tool's parser with ``--seeds A:B`` (validation scenes); read it back with ``validation_seeds``."""
     ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default=default, help=f"validation seed range A:B (default {default})")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def validation_seeds(ap: argparse.ArgumentParser, args: argparse.Namespace) -> range:
+    """``args.seeds`` as a range, checked to lie in the validation split (never tune on test); else ap.error."""
     try:
         lo, hi = (int(x) for x in args.seeds.split(":"))
     except ValueError:

@@ -23,7 +23,7 @@ RUNS = ROOT / "runs"
 TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "camera_rate", "killed_session",
          "live_camera", "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time",
          "render", "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines",
-         "chunks_to_run", "gpu_check", "portable"]
+         "chunks_to_run", "gpu_check", "portable", "lookahead_gain"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.
@@ -146,6 +146,28 @@ def test_chunks_to_run_turns_a_chunked_block_into_a_run_that_reports_its_numbers
     report = capsys.readouterr().out
     # lookahead minus random after the budget: -0.01, -0.01, -0.01, 0 -> mean -0.0075 (by hand)
     assert "| random | 0.0875 | 0.0800 | -0.0075 ± " in report and "unadjusted" in report
+
+
+def test_lookahead_gain_generates_fits_and_checks_a_surrogate_of_an_ensemble(monkeypatch, capsys, tmp_path):
+    """On a tiny ensemble: five training-split states, the surrogate's file beside the ensemble, look-ahead loads it."""
+    from helpers import tiny_ensemble
+    from probemde_core.model.ensemble import Ensemble
+    from probemde_core.planning import make_planner
+
+    weights, data = tiny_ensemble(tmp_path / "tiny", rgb_only=False), tmp_path / "gains.npz"
+    code, out = run_tool("lookahead_gain", ["generate", "--seeds", "50000:50005", "--weights", str(weights),
+                                            "--out", str(data)], monkeypatch, capsys)
+    assert code == 0 and "5 states x 48 pixels" in out and "reproduce: python -m bench.lookahead_gain" in out, out
+    code, out = run_tool("lookahead_gain", ["fit", str(data), "--out", str(weights / "lookahead_gain.json")],
+                         monkeypatch, capsys)
+    assert code == 0 and (weights / "lookahead_gain.json").is_file(), out
+    planner = make_planner("lookahead", scorer="surrogate").bind(Ensemble.load(weights))
+    assert planner.gain_model.meta["fitted_on"].startswith("5 training-split states, seeds 50000-50004")
+    code, out = run_tool("lookahead_gain", ["check", str(data)], monkeypatch, capsys)
+    assert code == 0 and re.search(r"Spearman\(surrogate, exact gain\) within an image: -?[\d.]+", out), out
+    code, out = run_tool("lookahead_gain", ["generate", "--seeds", "200000:200002", "--out", str(data)],
+                         monkeypatch, capsys)
+    assert code == 1, "test scenes are never fitted on"
 
 
 def test_gpu_check_checks_itself_on_the_cpu(monkeypatch, capsys):

@@ -95,6 +95,14 @@ def test_scores_are_the_hallucinated_uncertainty_and_picks_beat_the_rejected(ens
     relative = np.mean(after.variance.astype(np.float64) / after.depth.astype(np.float64) ** 2)
     np.testing.assert_allclose(make_planner("lookahead", ensemble=ens).score(pred, [[u, v]]), [relative], rtol=1e-5)
     assert relative > 100 * after.u_total, "depths of centimetres: the relative variance is the larger number"
+    # depth_power between: variance / depth (2 is the default's relative variance, 0 the paper's U)
+    per_metre = np.mean(after.variance.astype(np.float64) / after.depth.astype(np.float64))
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens, depth_power=1).score(pred, [[u, v]]),
+                               [per_metre], rtol=1e-5)
+    np.testing.assert_allclose(make_planner("lookahead", ensemble=ens, depth_power=0).score(pred, [[u, v]]),
+                               [after.u_total], rtol=1e-5)
+    with pytest.raises(ProbeMDEError, match="depth_power"):
+        make_planner("lookahead", depth_power=-1)
 
 
 def test_members_missing_from_the_prediction_are_predicted_again(ens, scene, touched):

@@ -14,6 +14,14 @@ touched too (lazy greedy on the reduction of U_total), which costs ``rescore`` m
 With ``relative`` the objective is taken over the relative variance, variance / depth² (to first order the
 variance of ln depth; what an ensemble with ``uncertainty='log_depth'`` already gives): the paper's U in m² is
 dominated by the far lumen, and chasing it made the arm's touches worsen RMSE (docs/BENCHMARKS.md).
+``depth_power`` p sets the weight between them: variance / depth^p (2: relative, 0: the paper's U; 1 between,
+a touch's worth in metres of error rather than in m² or in fractions of the depth).
+
+``scorer='surrogate'`` reads the gains off a learned surrogate fitted to this ensemble's hallucinated gains
+(planning.touch_gain, stored beside the ensemble) instead of asking the ensemble: no forward pass, milliseconds
+an iteration. It knows the default objective only (the relative U_total of one touch at the mean; rescore is
+refused). ``scorer='auto'`` (the default) uses it where the ensemble has one and the objective options are the
+defaults, else asks the ensemble.
 
 Cost per iteration: (candidates + rescore * (n - 1)) forward passes, times K members with 'members'.
 The ensemble comes from the constructor or ``bind``; the benchmark, the exhaustive protocol and the planner
@@ -21,7 +29,8 @@ node bind theirs. It needs ``Prediction.rgb`` and ``Prediction.sparse_points`` (
 """
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -31,8 +40,9 @@ from ..errors import ProbeMDEError
 from .base import Planner, register_planner
 from .pixels import farthest_points, spaced_indices, spaced_points
 from ..model.prediction import Prediction
+from .touch_gain import GAIN_FILE, TouchGainModel, load_touch_gain, relative_variance
 
-__all__ = ["LookaheadPlanner", "HALLUCINATIONS", "OBJECTIVES", "POOLS"]
+__all__ = ["LookaheadPlanner", "HALLUCINATIONS", "OBJECTIVES", "POOLS", "SCORERS"]
 
 #: how a hallucinated touch gets its depth: the ensemble mean, or each member's own depth (one touch per member)
 HALLUCINATIONS = ("mean", "members")
@@ -40,6 +50,8 @@ HALLUCINATIONS = ("mean", "members")
 OBJECTIVES = ("u_total", "u_free")
 #: how the candidates are drawn: spaced random (spaced_random's rule) or a farthest-point design (farthest_point's)
 POOLS = ("spaced", "farthest")
+#: who scores a candidate: the ensemble, predicting with the touch hallucinated, or the surrogate fitted to it
+SCORERS = ("auto", "ensemble", "surrogate")
 
 
 @register_planner
@@ -47,8 +59,9 @@ class LookaheadPlanner(Planner):
     """Pick the pixels whose hallucinated touch leaves the lowest predicted uncertainty (module docstring).
 
     Defaults: candidates=16, hallucination='mean', objective='u_total', rescore=0, exclusion_radius=0.15 (image
-    units, as the SVGD planners), relative=True, chosen on validation scenes (docs/BENCHMARKS.md; 'members' costs
-    K times more forwards); the arms' touches pin ``relative`` (``arm_touch_options``).
+    units, as the SVGD planners), relative=True, depth_power=2, scorer='auto', chosen on validation scenes
+    (docs/BENCHMARKS.md; 'members' costs K times more forwards); the arms' touches pin ``relative``
+    (``arm_touch_options``).
     ``last_candidates`` (C, 2) and ``last_scores`` (C,) keep the pool and its first scores of the last select.
     """
 
@@ -59,7 +72,8 @@ class LookaheadPlanner(Planner):
 
     def __init__(self, mask: np.ndarray | None = None, *, ensemble: Any = None, candidates: int = 16,
                  exclusion_radius: float = 0.15, hallucination: str = "mean", objective: str = "u_total",
-                 rescore: int = 0, relative: bool = True, pool: str = "spaced"):
+                 rescore: int = 0, relative: bool = True, pool: str = "spaced", depth_power: float = 2.0,
+                 scorer: str = "auto"):
         super().__init__(mask)
         if int(candidates) < 1:
             raise ProbeMDEError(f"candidates must be >= 1, got {candidates}")
@@ -71,12 +85,20 @@ class LookaheadPlanner(Planner):
             raise ProbeMDEError(f"objective must be one of {', '.join(OBJECTIVES)}, got '{objective}'")
         if int(rescore) < 0:
             raise ProbeMDEError(f"rescore must be >= 0, got {rescore}")
+        if not 0.0 <= float(depth_power) <= 4.0:
+            raise ProbeMDEError(f"depth_power must be within [0, 4], got {depth_power}")
         if pool not in POOLS:
             raise ProbeMDEError(f"pool must be one of {', '.join(POOLS)}, got '{pool}'")
+        if scorer not in SCORERS:
+            raise ProbeMDEError(f"scorer must be one of {', '.join(SCORERS)}, got '{scorer}'")
+        if scorer == "surrogate" and int(rescore):
+            raise ProbeMDEError("rescore asks the ensemble again after every pick: use it with scorer 'ensemble'")
         self.candidates, self.exclusion_radius = int(candidates), float(exclusion_radius)
         self.hallucination, self.objective, self.rescore = hallucination, objective, int(rescore)
-        self.relative, self.pool = bool(relative), pool
+        self.relative, self.pool, self.depth_power = bool(relative), pool, float(depth_power)
+        self.scorer = scorer
         self.ensemble = None
+        self.gain_model: TouchGainModel | None = None
         if ensemble is not None:
             self.bind(ensemble)
         self.last_candidates = np.zeros((0, 2), dtype=np.int64)
@@ -86,8 +108,28 @@ class LookaheadPlanner(Planner):
         """Plan with ``ensemble`` (an ``Ensemble``: anything with ``predict`` and ``predict_batch``)."""
         if not (hasattr(ensemble, "predict_batch") and hasattr(ensemble, "predict")):
             raise ProbeMDEError(f"lookahead needs an Ensemble to predict with, got {type(ensemble).__name__}")
+        directory = getattr(ensemble, "config", {}).get("directory")
+        self.gain_model = None
+        if self.scorer == "surrogate":
+            if directory is None:
+                raise ProbeMDEError("lookahead.scorer=surrogate needs an ensemble loaded from a directory (its "
+                                    f"surrogate is {GAIN_FILE} there)")
+            self.gain_model = load_touch_gain(directory)
+        elif self.scorer == "auto" and self._default_objective() and directory is not None \
+                and (Path(directory) / GAIN_FILE).is_file():
+            self.gain_model = load_touch_gain(directory)
         self.ensemble = ensemble
         return self
+
+    def _default_objective(self) -> bool:
+        """Whether the scoring options are the ones the surrogate was fitted to."""
+        return (self.hallucination, self.objective, self.rescore, self.relative, self.depth_power) == \
+            ("mean", "u_total", 0, True, 2.0)
+
+    @property
+    def scores_with(self) -> str:
+        """'surrogate' or 'ensemble': who scores the candidates, as bound."""
+        return "surrogate" if self.gain_model is not None else "ensemble"
 
     # ------------------------------------------------------------------ scoring
 
@@ -149,12 +191,13 @@ class LookaheadPlanner(Planner):
 
     def _objective_of(self, prediction: Prediction, region: np.ndarray | None) -> float:
         """The objective of one prediction: the mean of its (relative) variance over ``region`` (None: all)."""
-        relative = self.relative and getattr(self.ensemble, "uncertainty", "depth") == "depth"
+        relative = self.relative and self.depth_power > 0 and getattr(self.ensemble, "uncertainty", "depth") == "depth"
         if not relative and region is None:
             return float(prediction.u_total)
         variance = np.asarray(prediction.variance, dtype=np.float64)
         if relative:
-            variance = variance / np.maximum(np.asarray(prediction.depth, dtype=np.float64) ** 2, 1e-12)
+            depth = np.asarray(prediction.depth, dtype=np.float64)
+            variance = variance / np.maximum(depth ** self.depth_power, 1e-6 ** self.depth_power)
         return float(np.mean(variance if region is None or not region.any() else variance[region]))
 
     def _objective_now(self, prediction: Prediction, free: np.ndarray) -> float:
@@ -172,27 +215,46 @@ class LookaheadPlanner(Planner):
         return spaced_points(free, measured, size, radius_px, generator)
 
     def _select(self, prediction, free, n, generator, measured):
-        self._check(prediction)
         radius_px = self.exclusion_radius * (max(free.shape) - 1)
+        if self.scorer == "surrogate" and self.gain_model is None:
+            raise ProbeMDEError("lookahead.scorer=surrogate has no surrogate: bind the ensemble it was fitted to")
+        if self.gain_model is not None:
+            pool = self._pool(free, measured, min(max(self.candidates, n), int(free.sum())), radius_px, generator)
+            vrel = relative_variance(prediction.variance, prediction.depth)
+            gain = self.gain_model.gain_map(vrel, prediction.depth, measured)[pool[:, 1], pool[:, 0]]
+            self.last_candidates, self.last_scores = pool, -gain   # lower is better, as the ensemble's scores
+            return pool[self._pick(pool, gain, n, radius_px)]
+        self._check(prediction)
         pool = self._pool(free, measured, min(max(self.candidates, n), int(free.sum())), radius_px, generator)
         depths = self.touch_depths(prediction)
         scores = self.score(prediction, pool, depths=depths, free=free)
         self.last_candidates, self.last_scores = pool, scores.copy()
-        u_now = self._objective_now(prediction, free)
-        gain = u_now - scores                                      # predicted reduction of U, all fresh
-        pair = np.hypot(*(pool[:, None, :] - pool[None, :, :]).transpose(2, 0, 1))
+        u_now = [self._objective_now(prediction, free)]
+        gain = u_now[0] - scores                                   # predicted reduction of U, all fresh
+
+        def rescore(picks: list[int], remaining: np.ndarray) -> None:   # lazy greedy: the best left, asked again
+            u_now[0] -= gain[picks[-1]]
+            if self.rescore and len(picks) < n and remaining.any():
+                left = np.flatnonzero(remaining)
+                top = left[np.argsort(-gain[left], kind="stable")[:self.rescore]]
+                gain[top] = u_now[0] - self.score(prediction, pool[top], given=pool[picks], depths=depths, free=free)
+
+        return pool[self._pick(pool, gain, n, radius_px, rescore)]
+
+    @staticmethod
+    def _pick(pool: np.ndarray, gain: np.ndarray, n: int, radius_px: float,
+              after_pick: Callable[[list[int], np.ndarray], None] | None = None) -> list[int]:
+        """The indices of n picks by gain, each ``radius_px`` from the earlier picks (halving when none is left);
+        ``after_pick(picks, remaining)`` may update ``gain`` in place after each."""
         to_picks = np.full(len(pool), np.inf)
         remaining = np.ones(len(pool), dtype=bool)
         picks: list[int] = []
-        for i in range(n):
+        for _ in range(n):
             idx = spaced_indices(remaining, to_picks, radius_px)
             j = int(idx[np.argmax(gain[idx])])                    # first best: pool order (the generator's)
-            u_now -= gain[j]
             picks.append(j)
             remaining[j] = False
-            to_picks = np.minimum(to_picks, pair[j])
-            if self.rescore and i < n - 1 and remaining.any():
-                left = np.flatnonzero(remaining)
-                top = left[np.argsort(-gain[left], kind="stable")[:self.rescore]]
-                gain[top] = u_now - self.score(prediction, pool[top], given=pool[picks], depths=depths, free=free)
-        return pool[picks]
+            to_picks = np.minimum(to_picks, np.hypot(*(pool - pool[j]).T))
+            if after_pick is not None:
+                after_pick(picks, remaining)
+        return picks
