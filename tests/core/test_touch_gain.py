@@ -91,9 +91,9 @@ def test_lookahead_with_the_surrogate_picks_the_pool_by_its_gain(fitted):
     pool, scores = planner.last_candidates, planner.last_scores
     assert len(pool) == 64 and allowed[picks[:, 1], picks[:, 0]].all() and not measured[picks[:, 1], picks[:, 0]].any()
     assert len({tuple(p) for p in picks.tolist()}) == 5 and {tuple(p) for p in picks.tolist()} <= {tuple(p) for p in pool.tolist()}
-    gain = TouchGainModel.load(directory / GAIN_FILE).gain_map(relative_variance(pred.variance, pred.depth),
-                                                               pred.depth, measured)
-    np.testing.assert_allclose(scores, -gain[pool[:, 1], pool[:, 0]])
+    model = TouchGainModel.load(directory / GAIN_FILE)
+    features = gain_features(relative_variance(pred.variance, pred.depth), pred.depth, measured)
+    np.testing.assert_allclose(scores, -model.predict(np.moveaxis(features, 0, -1))[pool[:, 1], pool[:, 0]])
     np.testing.assert_array_equal(picks[0], pool[np.argmin(scores)])       # the best first
     auto = make_planner("lookahead", ensemble=ens, candidates=64)              # the default scorer: auto
     assert auto.scores_with == "surrogate"

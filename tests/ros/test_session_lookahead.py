@@ -1,14 +1,20 @@
 """`probemde session --strategy lookahead` over real DDS: the planner node loads the session's ensemble (the one
 the MDE server gets), keeps the camera images by stamp and plans with hallucinated touches; the arm driver
-retracts into the channel between probes (the 'channel' transit, not the default). The planner itself
+retracts into the channel between probes (the 'channel' transit, not the default); with a learned surrogate beside
+the ensemble the planner scores with it. The planner itself
 is tested without ROS in tests/core/test_lookahead.py."""
 import json
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+from bench.lookahead_gain import state_gains
+from probemde_core.model.ensemble import Ensemble
+from probemde_core.planning.touch_gain import GAIN_FILE, TouchGainModel
+from probemde_core.sensing.ground_truth import GroundTruthSensor
 from probemde_core.wire.bag import read_bag
 
 from helpers import tiny_ensemble
@@ -25,6 +31,11 @@ def domain():
 @pytest.mark.slow
 def test_session_with_the_lookahead_planner(tmp_path):
     weights = tiny_ensemble(tmp_path / "tiny", resolution=(32, 32))     # the camera streams 64 x 64
+    # with a learned surrogate beside it (fitted to three of its states), which the planner node then scores with
+    ensemble, world = Ensemble.load(weights), GroundTruthSensor()
+    states = [state_gains(seed, ensemble, world) for seed in (50000, 50001, 50002)]
+    TouchGainModel.fit(np.stack([s["features"] for s in states]),
+                       np.stack([s["gain"] / s["u_now"] for s in states])).save(weights / GAIN_FILE)
     out = tmp_path / "session"
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
            "--weights", str(weights), "--strategy", "lookahead", "--iterations", "1", "--per-iteration", "3",
@@ -42,3 +53,4 @@ def test_session_with_the_lookahead_planner(tmp_path):
     assert len(targets) == 1, "one iteration of three targets"
     log = (out / "logs" / "container.log").read_text()          # the planner, composed with the other torch nodes
     assert "Traceback" not in log and "done after 3 probes" in log, log[-2000:]
+    assert "lookahead scores its candidates with the ensemble's learned surrogate" in log, log[-2000:]

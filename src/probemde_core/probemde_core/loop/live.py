@@ -74,14 +74,17 @@ def live_loop(settings: LiveLoopSettings, prediction: Prediction, camera: Pinhol
     allowed = _reachable(cam, settings.arm)
     if not settings.exhaustive_points:
         planner = make_planner(settings.strategy, **arm_touch_options(settings.strategy))   # the arms touch
+        notes = []
         if planner.predicts_itself:
             if ensemble is None:
                 raise ProbeMDEError(f"strategy '{settings.strategy}' plans with an ensemble; none was loaded")
             planner.bind(ensemble)
+            if getattr(planner, "scores_with", None) == "surrogate":
+                notes.append(f"{settings.strategy} scores its candidates with the ensemble's learned surrogate")
         return ProbingLoop(planner, shape, generator, iterations=settings.iterations,
                            per_iteration=settings.per_iteration, retries=settings.retries,
                            epsilon_m2=settings.epsilon_m2, allowed=allowed,
-                           min_gain_m2_per_s=settings.min_gain_m2_per_s), []
+                           min_gain_m2_per_s=settings.min_gain_m2_per_s), notes
     notes = []
     mask = allowed(prediction) if allowed is not None else None
     if mask is None or mask.sum() < settings.exhaustive_points:

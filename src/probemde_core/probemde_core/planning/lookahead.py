@@ -221,7 +221,7 @@ class LookaheadPlanner(Planner):
         if self.gain_model is not None:
             pool = self._pool(free, measured, min(max(self.candidates, n), int(free.sum())), radius_px, generator)
             vrel = relative_variance(prediction.variance, prediction.depth)
-            gain = self.gain_model.gain_map(vrel, prediction.depth, measured)[pool[:, 1], pool[:, 0]]
+            gain = self.gain_model.gains(vrel, prediction.depth, measured, pool)
             self.last_candidates, self.last_scores = pool, -gain   # lower is better, as the ensemble's scores
             return pool[self._pick(pool, gain, n, radius_px)]
         self._check(prediction)

@@ -97,10 +97,11 @@ class TouchGainModel:
         """Predicted gains of (..., F) features (larger: the touch lowers the relative variance more)."""
         return _quadratic((np.asarray(features, np.float64) - self.mean) / self.std) @ self.coef
 
-    def gain_map(self, vrel: np.ndarray, depth: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """(H, W) predicted gain of a touch at every pixel."""
+    def gains(self, vrel: np.ndarray, depth: np.ndarray, measured: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """(P,) predicted gain of a touch at each pixel (u, v) of ``pixels`` (P, 2), from the whole maps."""
+        pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
         feats = gain_features(vrel, depth, measured)
-        return self.predict(np.moveaxis(feats, 0, -1))
+        return self.predict(feats[:, pixels[:, 1], pixels[:, 0]].T)
 
     def save(self, path: str | os.PathLike) -> Path:
         return write_json(path, {"format": FORMAT, "version": VERSION, "features": list(FEATURES),
