@@ -12,15 +12,16 @@ attempt, body and tip safety stops, attempts and contacts per scene, AbsRel afte
 
     python -m bench.body_limit run --seeds 100000:100030 --k 0,1,2 --out runs/body_limit --jobs 2
     python -m bench.body_limit run --split test --seeds 201360:201390 --out runs/body_limit_test --jobs 2   # as shipped
-    python -m bench.body_limit report runs/body_limit [--baseline k0]
+    python -m bench.body_limit report runs/body_limit [MORE_FOLDERS ...] [--baseline k0]
     python -m bench.body_limit explain --seeds 100037:100038 --k 0 [--unseen-tissue wall]
-    python -m bench.body_limit reach --seeds 100000:100020 [--scene-kind mesh:PATH] [--resolution 64]
+    python -m bench.body_limit reach --seeds 100000:100020 [--scene-kind mesh:PATH] [--resolution 64] [--margin-m M,..]
 
 ``explain`` reruns scenes as ``run`` does (one thread, as in a ``--jobs`` worker, so the rows are the sweep's) and
 prints one JSON line per attempt past the limit: where the real tube surface pressed deepest (the body point, in view
 or not, its pixel), what the controller's map showed there (its depth and std against the true depth), and the angle
 between the target's ray and the predicted surface (90: head-on). ``reach`` prints the share of each view's true depth that the arms reach
-with each model of the tissue outside the view (safety.unseen_tissue), and the views where they reach nothing.
+with each model of the tissue outside the view (safety.unseen_tissue) and each ``--margin-m``, and the views where
+they reach nothing.
 """
 from __future__ import annotations
 
@@ -225,6 +226,9 @@ def reach(args: argparse.Namespace) -> int:
     lo, hi = args.seeds
     bm.check_seeds(range(lo, hi), args.split)
     models = {m: [c.replace(**{"safety.unseen_tissue": m}) for c in load_arm_configs()] for m in UNSEEN_TISSUE}
+    for margin in args.margin_m or ():
+        models[f"wall, body margin {margin * 1e3:.2f} mm"] = [
+            c.replace(**{"safety.unseen_tissue": "wall", "safety.body_margin_m": margin}) for c in load_arm_configs()]
     counts = {m: [] for m in models}
     for seed in range(lo, hi):
         frame = render_frame(make_scene(seed, 0, kind=args.scene_kind), args.resolution, args.resolution)
@@ -288,13 +292,17 @@ def paired_with(rule: dict, baseline: dict) -> dict:
 
 
 def report(args: argparse.Namespace) -> int:
-    rows = {}
-    for folder in sorted(p for p in args.out.iterdir() if p.is_dir()):
-        docs = [json.loads(p.read_text()) for p in sorted(folder.glob("chunk_*.json"))]
-        if docs:
-            rows[folder.name] = summarise(docs)
+    chunks: dict[str, dict[str, Path]] = {}                 # rule -> chunk file name -> its first folder's file
+    for out in args.out:
+        if not out.is_dir():
+            raise SystemExit(f"error: {out} is not a folder of rules")
+        for folder in sorted(p for p in out.iterdir() if p.is_dir()):
+            for path in sorted(folder.glob("chunk_*.json")):
+                chunks.setdefault(folder.name, {}).setdefault(path.name, path)
+    rows = {name: summarise([json.loads(p.read_text()) for _, p in sorted(files.items())])
+            for name, files in sorted(chunks.items())}
     if not rows:
-        raise SystemExit(f"error: no chunks under {args.out}")
+        raise SystemExit(f"error: no chunks under {', '.join(map(str, args.out))}")
     print("| rule (folder: k; margin mm) | scenes | attempts | deepest real body press mm | 99th pct mm | "
           "past the limit | contacts / attempt | body / tip stops | attempts / contacts per scene | "
           "AbsRel after the budget |")
@@ -308,7 +316,8 @@ def report(args: argparse.Namespace) -> int:
               + ("" if r["abs_rel_final_ci95"] is None else f" ± {r['abs_rel_final_ci95']:.4f}") + " |")
     if args.baseline is not None:
         if args.baseline not in rows:
-            raise SystemExit(f"error: no rule '{args.baseline}' under {args.out} (rules: {', '.join(rows)})")
+            raise SystemExit(f"error: no rule '{args.baseline}' under {', '.join(map(str, args.out))} "
+                             f"(rules: {', '.join(rows)})")
         print(f"\nPaired against {args.baseline} (rule − baseline per scene, mean ± 95 % CI, paired t-test p):\n")
         print("| rule | scenes | attempts past the limit | contacts | AbsRel after the budget | RMSE mm |")
         print("|---|---:|---:|---:|---:|---:|")
@@ -356,6 +365,16 @@ def _seeds(text: str) -> tuple[int, int]:
     return lo, hi
 
 
+def _margins(text: str) -> list[float]:
+    try:
+        margins = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated metres, got '{text}'") from None
+    if not all(0 <= m <= 0.005 for m in margins):
+        raise argparse.ArgumentTypeError("each margin must be in [0, 0.005] m")
+    return margins
+
+
 def _ks(text: str) -> list[float]:
     try:
         ks = [float(x) for x in text.split(",")]
@@ -384,9 +403,12 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--split", choices=("val", "test"), default="val", help="the split the seeds must lie in")
     a.add_argument("--scene-kind", default="airway", help="scene source (airway, mesh for the shipped mesh, or mesh:PATH; default airway)")
     a.add_argument("--resolution", type=int, default=64, help="image side in pixels (default 64)")
+    a.add_argument("--margin-m", type=_margins, default=None,
+                   help="comma-separated safety.body_margin_m values: also a row per value with the wall")
     a.set_defaults(func=reach)
     p = sub.add_parser("report", help="the rules' figures over their chunks")
-    p.add_argument("out", type=Path)
+    p.add_argument("out", type=Path, nargs="+",
+                   help="folders of rules (as run's --out); a rule's chunks are gathered from all of them")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     p.add_argument("--baseline", default=None,
                    help="a rule's folder name (e.g. k0): also compare every other rule with it, paired by scene")

@@ -99,7 +99,9 @@ safety:
   # The tubes' surfaces (everything behind the probe wire) may press at most this far into undeformed tissue,
   # as much as the tip: a graze, as when the tubes rest on mucosa. The controller checks its nominal body on
   # every motion against the tissue it knows (the predicted depth map; arm/body.py) and stops body_margin_m
-  # short of the limit, which covers how far the real tubes stray from the nominal model (model_error).
+  # short of the limit, which covers how far the real tubes stray from the nominal model (model_error). A wider
+  # margin for the map's error does not hold the limit with predicted maps either: 0.9 mm held on validation, kept
+  # 44 % of the contacts and failed on a test block (docs/BENCHMARKS.md, the fourth round).
   max_body_penetration_m: 0.001
   body_margin_m: 0.0003
   # A predicted map's surface may lie nearer than predicted: the controller can check the body against the

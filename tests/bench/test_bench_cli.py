@@ -109,11 +109,34 @@ def test_body_limit_report_pairs_the_wall_beside_the_lens_with_the_older_model_o
     assert code != 0
 
 
-def test_body_limit_reach_counts_what_each_model_of_unseen_tissue_leaves_the_arms(monkeypatch, capsys):
-    code, out = run_tool("body_limit", ["reach", "--seeds", "100000:100002", "--resolution", "24"], monkeypatch, capsys)
+def test_body_limit_report_gathers_a_rule_from_several_folders_and_pairs_the_margins_on_their_test_block(
+        monkeypatch, capsys, tmp_path):
+    val = RUNS / "body_limit"
+    code, out = run_tool("body_limit", ["report", str(val / "val_margin"), str(val / "val_wall"), "--baseline",
+                                        "k0_wall"], monkeypatch, capsys)
     assert code == 0
-    share = {m: float(x) for m, x in re.findall(r"^\| (nearest|wall) \| ([\d.]+) % \|", out, re.M)}
-    assert set(share) == {"nearest", "wall"} and 0 < share["wall"] <= share["nearest"], out
+    # docs/BENCHMARKS.md, fourth round: the 0.9 mm margin held on 60 validation scenes, and k0_wall (from val_wall)
+    # is its baseline on the 40 they share
+    assert re.search(r"^\| k0_m900um_wall: k=0; 0\.90 \| 60 \| 3737 \| 0\.967 \| [\d.]+ \| 0 \(0\.00 %\) \|", out,
+                     re.M), out
+    assert re.search(r"^\| k0_m900um_wall \| 40 \| [^|]+\| -12\.5 ± 2\.7 ", out, re.M), out
+    code, out = run_tool("body_limit", ["report", str(val / "test_201520_201549"), "--baseline", "k0_wall"],
+                         monkeypatch, capsys)
+    # ... and failed on its test block: 11 of 1,826 attempts past the limit, all in one scene
+    assert code == 0 and re.search(r"^\| k0_m900um_wall: k=0; 0\.90 \| 30 \| 1826 \| 1\.650 \| [\d.]+ \| 11 ", out,
+                                   re.M), out
+    code, _ = run_tool("body_limit", ["report", str(tmp_path / "absent")], monkeypatch, capsys)
+    assert code != 0
+
+
+def test_body_limit_reach_counts_what_each_model_of_unseen_tissue_leaves_the_arms(monkeypatch, capsys):
+    code, out = run_tool("body_limit", ["reach", "--seeds", "100000:100002", "--resolution", "24", "--margin-m",
+                                        "0.0009"], monkeypatch, capsys)
+    assert code == 0
+    share = {m: float(x) for m, x in re.findall(r"^\| (nearest|wall|wall, body margin 0\.90 mm) \| ([\d.]+) % \|",
+                                                out, re.M)}
+    assert set(share) == {"nearest", "wall", "wall, body margin 0.90 mm"}, out
+    assert 0 < share["wall"] <= share["nearest"] and share["wall, body margin 0.90 mm"] <= share["wall"], out
 
 
 def test_chunks_to_run_turns_a_chunked_block_into_a_run_that_reports_its_numbers(monkeypatch, capsys, tmp_path):

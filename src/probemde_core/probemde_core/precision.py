@@ -11,8 +11,12 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from typing import TYPE_CHECKING
 
 from .errors import ProbeMDEError
+
+if TYPE_CHECKING:                    # annotations only: the settings that name a precision load without torch
+    import torch
 
 #: Accepted precisions: 'auto' (bf16 where native, else fp32), 'fp32', 'bf16', 'portable' (fp32, kernels pinned).
 PRECISIONS = ("auto", "fp32", "bf16", "portable")
