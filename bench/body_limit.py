@@ -365,24 +365,23 @@ def _seeds(text: str) -> tuple[int, int]:
     return lo, hi
 
 
-def _margins(text: str) -> list[float]:
+def _numbers(text: str, lo: float, hi: float, what: str) -> list[float]:
+    """Comma-separated numbers, each in [lo, hi]; an argparse error that names ``what`` otherwise."""
     try:
-        margins = [float(x) for x in text.split(",")]
+        values = [float(x) for x in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated metres, got '{text}'") from None
-    if not all(0 <= m <= 0.005 for m in margins):
-        raise argparse.ArgumentTypeError("each margin must be in [0, 0.005] m")
-    return margins
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from None
+    if not all(lo <= v <= hi for v in values):
+        raise argparse.ArgumentTypeError(f"each {what} must be in [{lo:g}, {hi:g}]")
+    return values
+
+
+def _margins(text: str) -> list[float]:
+    return _numbers(text, 0.0, 0.005, "margin (m)")
 
 
 def _ks(text: str) -> list[float]:
-    try:
-        ks = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from None
-    if not all(0 <= k <= 10 for k in ks):
-        raise argparse.ArgumentTypeError("each k must be in [0, 10]")
-    return ks
+    return _numbers(text, 0.0, 10.0, "k")
 
 
 def main(argv: list[str] | None = None) -> int:
