@@ -19,7 +19,8 @@ attempt, body and tip safety stops, attempts and contacts per scene, AbsRel afte
 ``explain`` reruns scenes as ``run`` does (one thread, as in a ``--jobs`` worker, so the rows are the sweep's) and
 prints one JSON line per attempt past the limit: where the real tube surface pressed deepest (the body point, in view
 or not, its pixel), what the controller's map showed there (its depth and std against the true depth), and the angle
-between the target's ray and the predicted surface (90: head-on). ``reach`` prints the share of each view's true depth that the arms reach
+between the target's ray and the predicted surface (90: head-on); where a first probe felt tissue on the standoff
+approach, those figures are the second probe's and ``attempt_press_mm`` (the attempt's press) is deeper. ``reach`` prints the share of each view's true depth that the arms reach
 with each model of the tissue outside the view (safety.unseen_tissue) and each ``--margin-m``, and the views where
 they reach nothing.
 """
@@ -158,7 +159,11 @@ def explain_attempt(touch, result, tissue, std_m: np.ndarray, depth_m: np.ndarra
     uv, _ = touch.camera.project(nominal[None])
     in_view = bool(nominal[2] > 0 and touch.camera.contains(uv)[0])
     out = {"seed": touch.scene.seed, "arm": result.arm, "status": result.status, "pixel": list(result.pixel),
-           "press_mm": round(float(press[sample, q]) * 1e3, 3), "body_point": int(q), "of_points": press.shape[1],
+           "press_mm": round(float(press[sample, q]) * 1e3, 3),
+           # the attempt's own figure: deeper where a first probe felt tissue on the standoff approach (its samples
+           # are not the result's, so press_mm and what follows describe the second probe)
+           "attempt_press_mm": round(float(result.max_body_penetration_m) * 1e3, 3),
+           "body_point": int(q), "of_points": press.shape[1],
            "in_view": in_view, "body_pixel": [round(float(x), 1) for x in uv[0]],
            "map_sd_mm": round(float(tissue.signed_distance(nominal[None])[0]) * 1e3, 3),
            "grazing_deg": round(_incidence_at(touch.camera, depth_m, result.pixel), 1)}

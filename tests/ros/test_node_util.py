@@ -1,5 +1,6 @@
 """node_util: Throttled, one log line per cause per interval, the repeats held back counted on the next line (a
-flood over DDS: tests/ros/test_foxglove.py); a stop signal in a finaliser prints no traceback."""
+flood over DDS: tests/ros/test_foxglove.py); a stop signal in a finaliser prints no traceback; a burst of SIGINTs
+stops a node once, with no traceback and exit status 0."""
 from probemde_nodes.node_util import Throttled
 
 
@@ -67,7 +68,55 @@ def test_an_interrupt_in_a_finaliser_during_a_stop_prints_no_traceback_but_other
     obj = _RaisesInFinaliser(KeyboardInterrupt())       # a SIGINT landing in rclpy's Future.__del__, say
     del obj
     assert capsys.readouterr().err == ""
+    obj = _RaisesInFinaliser(OSError("Signal 2 ignored due to race condition"))   # one just as SIG_IGN came in
+    del obj
+    assert capsys.readouterr().err == ""
     obj = _RaisesInFinaliser(ValueError("a real bug in a finaliser"))
     del obj
     err = capsys.readouterr().err
     assert "Traceback" in err and "a real bug in a finaliser" in err
+
+
+SLOW_STOP_NODE = """
+import sys, time
+from rclpy.node import Node
+from probemde_nodes.node_util import run_node
+
+class SlowStop(Node):
+    def __init__(self):
+        super().__init__("slow_stop")
+        self.create_timer(0.001, lambda: sum(range(200)))    # Python bytecode running when the signals land
+        print("up", flush=True)
+
+    def destroy_node(self):
+        time.sleep(1.0)                                       # a long stop, as a recorder finalising its bag
+        print("destroyed", flush=True)
+        return super().destroy_node()
+
+sys.exit(run_node(SlowStop))
+"""
+
+
+def test_a_burst_of_sigints_stops_a_node_once_without_a_traceback(tmp_path):
+    """rclpy stops the spin; Python raises no KeyboardInterrupt anywhere (not in a callback, a finaliser or the
+    slow stop), however many SIGINTs come (the parent-death signal, a user's repeated Ctrl-C)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "slow_stop.py"
+    script.write_text(SLOW_STOP_NODE)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        for _ in range(8):                                    # during the spin and then during the slow stop
+            proc.send_signal(signal.SIGINT)
+            time.sleep(0.15)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "destroyed" in out and "Traceback" not in err and "KeyboardInterrupt" not in err, err

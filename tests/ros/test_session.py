@@ -218,8 +218,9 @@ def test_nodes_stop_and_the_bag_is_finalised_when_the_session_is_killed(tmp_path
     proc.kill()                                            # SIGKILL: the session cannot stop anything itself
     proc.communicate(timeout=60)
     assert wait_until(lambda: not [p for p in children if alive(p)], 60), "nodes outlived a killed session"
-    # one SIGINT (the parent-death signal) stops a node twice over: rclpy shuts its context down and Python raises
-    # a KeyboardInterrupt wherever it is next; once that came in the shutdown and the bag was left unfinished
+    # the parent-death SIGINT stops each node through rclpy alone: a KeyboardInterrupt that Python raised wherever
+    # it was next once cut the shutdown short (the bag left unfinished), once printed a traceback from inside
+    # sys.unraisablehook (node_util._spin_and_destroy; tests/ros/test_node_util.py)
     log = (tmp_path / "logs" / "session_recorder.log").read_text()
     assert "Traceback" not in log and "fatal" not in log and "bag closed" in log, log
     assert read_bag(tmp_path / "bag").get("/probemde/depth", 0) >= 1   # the recorder finalised it on its way out

@@ -268,17 +268,24 @@ def stop_with_parent() -> bool:
 
 
 def _ignore_signal(signum: int, frame: object) -> None:
-    """A Python-level SIGINT handler that does nothing: an interrupt already pending when it is installed is
-    dropped silently (with SIG_IGN Python reports it as 'ignored due to race condition')."""
+    """The nodes' Python-level SIGINT handler, which does nothing: rclpy's handler, which runs first, stops the
+    spin; without this one Python would raise KeyboardInterrupt as well. An interrupt already pending when it is
+    installed is dropped silently (with SIG_IGN Python reports it as 'ignored due to race condition')."""
 
 
 def _drop_interrupts_in_finalisers(unraisable: Any) -> None:
-    """sys.unraisablehook: a SIGINT's KeyboardInterrupt that lands in a finaliser (e.g. rclpy's Future.__del__)
-    during the stop it asked for is that stop, not an error to print with a traceback; anything else is reported
-    as Python reports it."""
-    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+    """sys.unraisablehook: a KeyboardInterrupt that lands in a finaliser (e.g. rclpy's Future.__del__; from a SIGINT
+    before the nodes' handler was in place) is a stop, not an error to print with a traceback; anything else is
+    reported as Python reports it."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) or _sigint_ignored_by_race(unraisable.exc_value):
         return
     sys.__unraisablehook__(unraisable)
+
+
+def _sigint_ignored_by_race(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is Python's report of a SIGINT that came just as its handler became SIG_IGN (at the end of a
+    node's stop): that stop, not an error."""
+    return isinstance(exc, OSError) and str(exc) == f"Signal {int(signal.SIGINT)} ignored due to race condition"
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -306,13 +313,16 @@ def run_nodes(factories: dict[str, Callable[[], Node]], args: list[str] | None =
 
 
 def _spin_and_destroy(factories: dict[str, Callable[[], Node]], args: list[str] | None) -> int:
-    """run_nodes' body. One SIGINT stops the spin twice over: rclpy shuts the context down (spin then raises
-    ExternalShutdownException, or RCLError if the context died while it built its wait set) and Python raises a
-    KeyboardInterrupt at whatever bytecode comes next -- possibly in the handlers below, or even a while later."""
+    """run_nodes' body. A SIGINT stops the spin through rclpy, which shuts the context down (spin then raises
+    ExternalShutdownException, or RCLError if the context died while it built its wait set) and then calls the
+    Python handler installed before it: a no-op here. With Python's own handler each SIGINT would also raise a
+    KeyboardInterrupt at whatever bytecode came next -- in a finaliser, in sys.unraisablehook itself, or in the
+    shutdown that finalises a bag."""
     nodes: list[Node] = []
     executor = None
     building, initialised = "probemde", False
     try:
+        signal.signal(signal.SIGINT, _ignore_signal)     # before rclpy.init, which chains its handler to this one
         rclpy.init(args=args)           # inside: bad arguments (e.g. a params file rcl cannot parse) are one line
         initialised = True
         executor = SingleThreadedExecutor() if len(factories) == 1 else MultiThreadedExecutor(len(factories) + 1)
@@ -328,8 +338,8 @@ def _spin_and_destroy(factories: dict[str, Callable[[], Node]], args: list[str] 
             print(f"[{building}] fatal: {exc}", file=sys.stderr)
             return 1
     finally:
-        # the interrupt still to come (or a user pressing Ctrl-C twice) must not cut the shutdown short -- the
-        # recorder finalises its bag in destroy_node: until the no-op handler is in place each one is caught
+        # a SIGINT before the no-op handler was in place must not cut the shutdown short -- the recorder finalises
+        # its bag in destroy_node: until the handler is in place (again) each interrupt is caught
         while True:
             try:
                 signal.signal(signal.SIGINT, _ignore_signal)
@@ -342,4 +352,7 @@ def _spin_and_destroy(factories: dict[str, Callable[[], Node]], args: list[str] 
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown()
+        # the stop is done and the process exits: Python gives its own handlers back to the default as it does,
+        # so a SIGINT then (one more Ctrl-C) would end it as killed by the signal; an ignored one stays ignored
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return 0
