@@ -20,9 +20,9 @@ attempt, body and tip safety stops, attempts and contacts per scene, AbsRel afte
 prints one JSON line per attempt past the limit: where the real tube surface pressed deepest (the body point, in view
 or not, its pixel), what the controller's map showed there (its depth and std against the true depth), and the angle
 between the target's ray and the predicted surface (90: head-on); where a first probe felt tissue on the standoff
-approach, those figures are the second probe's and ``attempt_press_mm`` (the attempt's press) is deeper. ``reach`` prints the share of each view's true depth that the arms reach
-with each model of the tissue outside the view (safety.unseen_tissue) and each ``--margin-m``, and the views where
-they reach nothing.
+approach, those figures are the second probe's and ``attempt_press_mm`` (the attempt's press) is deeper. ``reach``
+prints the share of each view's true depth that the arms reach with each model of the tissue outside the view
+(safety.unseen_tissue) and each ``--margin-m``, and the views where they reach nothing.
 """
 from __future__ import annotations
 
@@ -232,8 +232,8 @@ def reach(args: argparse.Namespace) -> int:
     bm.check_seeds(range(lo, hi), args.split)
     models = {m: [c.replace(**{"safety.unseen_tissue": m}) for c in load_arm_configs()] for m in UNSEEN_TISSUE}
     for margin in args.margin_m or ():
-        models[f"wall, body margin {margin * 1e3:.2f} mm"] = [
-            c.replace(**{"safety.unseen_tissue": "wall", "safety.body_margin_m": margin}) for c in load_arm_configs()]
+        over = {"safety.unseen_tissue": "wall", "safety.body_margin_m": margin}
+        models[f"wall, body margin {margin * 1e3:.2f} mm"] = [c.replace(**over) for c in load_arm_configs()]
     counts = {m: [] for m in models}
     for seed in range(lo, hi):
         frame = render_frame(make_scene(seed, 0, kind=args.scene_kind), args.resolution, args.resolution)
