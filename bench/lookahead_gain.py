@@ -50,6 +50,17 @@ def state_gains(seed: int, ensemble, world) -> dict:
             "features": feats[:, cand[:, 1], cand[:, 0]].T}
 
 
+def stack_states(states: list[dict]) -> dict[str, np.ndarray]:
+    """``state_gains`` of several states as one array per key, as ``generate`` writes them."""
+    return {k: np.stack([s[k] for s in states]) for k in states[0]}
+
+
+def relative_gains(data) -> np.ndarray:
+    """(S, C) the exact gains of stacked states (``stack_states`` or a generate .npz) over each state's objective:
+    what the surrogate is fitted to."""
+    return data["gain"] / data["u_now"][:, None]
+
+
 def generate(args: argparse.Namespace) -> int:
     from probemde_core.engine import map_tasks
     from probemde_core.model.ensemble import Ensemble
@@ -57,15 +68,15 @@ def generate(args: argparse.Namespace) -> int:
     from probemde_core.evaluation.benchmark import check_seeds
     from probemde_nodes.cli.common import progress
 
-    seeds = _seeds(args.seeds)
+    seeds = range(*args.seeds)
     check_seeds(seeds, "train")
     ensemble, world = Ensemble.load(args.weights), GroundTruthSensor()
     states = map_tasks(lambda seed: state_gains(seed, ensemble, world), list(seeds), workers=args.jobs,
                        progress=lambda it: progress(it, total=len(seeds), desc="states", unit="state"))
-    np.savez_compressed(args.out, **{k: np.stack([s[k] for s in states]) for k in states[0]},
-                        weights=str(args.weights))
+    np.savez_compressed(args.out, **stack_states(states), weights=str(args.weights))
     print(f"wrote {args.out}: {len(states)} states x {CANDIDATES} pixels\n"
-          f"reproduce: python -m bench.lookahead_gain generate --seeds {args.seeds} --weights {args.weights} "
+          f"reproduce: python -m bench.lookahead_gain generate --seeds {seeds.start}:{seeds.stop} "
+          f"--weights {args.weights} "
           f"--jobs {args.jobs} --out {args.out}")
     return 0
 
@@ -74,7 +85,7 @@ def fit(args: argparse.Namespace) -> int:
     from probemde_core.planning.touch_gain import TouchGainModel
 
     data = np.load(args.data)
-    model = TouchGainModel.fit(data["features"], data["gain"] / data["u_now"][:, None], ridge=args.ridge,
+    model = TouchGainModel.fit(data["features"], relative_gains(data), ridge=args.ridge,
                                meta={"fitted_on": f"{len(data['seed'])} training-split states, seeds "
                                                   f"{int(data['seed'].min())}-{int(data['seed'].max())}, "
                                                   f"{CANDIDATES} pixels each, ensemble {data['weights']}",
@@ -90,7 +101,7 @@ def check(args: argparse.Namespace) -> int:
     from probemde_core.planning.touch_gain import TouchGainModel
 
     data = np.load(args.data)
-    x, y = data["features"], data["gain"] / data["u_now"][:, None]
+    x, y = data["features"], relative_gains(data)
     held = np.arange(len(y)) % 5 == 4
     model = TouchGainModel.fit(x[~held], y[~held], ridge=args.ridge)
     pred = model.predict(x[held])
@@ -108,16 +119,14 @@ def check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seeds(text: str) -> range:
-    lo, hi = (int(v) for v in text.split(":"))
-    return range(lo, hi)
-
-
 def main(argv: list[str] | None = None) -> int:
+    from probemde_nodes.cli.common import seed_range
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="exact gains and features on training-split scenes")
-    g.add_argument("--seeds", default="50000:50300", help="training-split seed range A:B (default 50000:50300)")
+    g.add_argument("--seeds", type=seed_range, default=(50000, 50300),
+                   help="training-split seed range A:B (default 50000:50300)")
     g.add_argument("--weights", default="standard", help="the ensemble (default: standard)")
     g.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     g.add_argument("--out", required=True, help="the .npz to write")

@@ -23,7 +23,7 @@ RUNS = ROOT / "runs"
 TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "camera_rate", "killed_session",
          "live_camera", "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time",
          "render", "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines",
-         "chunks_to_run", "gpu_check", "portable", "lookahead_gain"]
+         "chunks_to_run", "gpu_check", "portable", "lookahead_gain", "touch_residual"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from bench.lookahead_gain import CANDIDATES, state_gains
+from bench.lookahead_gain import CANDIDATES, relative_gains, stack_states, state_gains
 from probemde_core.config import split_seed_ranges
 from probemde_core.errors import ProbeMDEError
 from probemde_core.model.ensemble import Ensemble
@@ -25,9 +25,8 @@ def fitted(tmp_path_factory):
     directory = tiny_ensemble(tmp_path_factory.mktemp("ens") / "tiny", rgb_only=False)
     ens = Ensemble.load(directory, precision="fp32")
     world = GroundTruthSensor()
-    states = [state_gains(seed, ens, world) for seed in range(TRAIN, TRAIN + 10)]
-    features = np.stack([s["features"] for s in states])
-    gains = np.stack([s["gain"] / s["u_now"] for s in states])
+    states = stack_states([state_gains(seed, ens, world) for seed in range(TRAIN, TRAIN + 10)])
+    features, gains = states["features"], relative_gains(states)
     TouchGainModel.fit(features, gains).save(directory / GAIN_FILE)
     return ens, directory, features, gains
 

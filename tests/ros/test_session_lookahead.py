@@ -8,10 +8,9 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
-from bench.lookahead_gain import state_gains
+from bench.lookahead_gain import relative_gains, stack_states, state_gains
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.planning.touch_gain import GAIN_FILE, TouchGainModel
 from probemde_core.sensing.ground_truth import GroundTruthSensor
@@ -33,9 +32,8 @@ def test_session_with_the_lookahead_planner(tmp_path):
     weights = tiny_ensemble(tmp_path / "tiny", resolution=(32, 32))     # the camera streams 64 x 64
     # with a learned surrogate beside it (fitted to three of its states), which the planner node then scores with
     ensemble, world = Ensemble.load(weights), GroundTruthSensor()
-    states = [state_gains(seed, ensemble, world) for seed in (50000, 50001, 50002)]
-    TouchGainModel.fit(np.stack([s["features"] for s in states]),
-                       np.stack([s["gain"] / s["u_now"] for s in states])).save(weights / GAIN_FILE)
+    states = stack_states([state_gains(seed, ensemble, world) for seed in (50000, 50001, 50002)])
+    TouchGainModel.fit(states["features"], relative_gains(states)).save(weights / GAIN_FILE)
     out = tmp_path / "session"
     cmd = [sys.executable, "-m", "probemde_nodes.cli", "session", "--seed", SEED, "--out", str(out),
            "--weights", str(weights), "--strategy", "lookahead", "--iterations", "1", "--per-iteration", "3",
