@@ -68,9 +68,12 @@ def test_log_depth_uncertainty_is_the_variance_of_log_depth(tmp_path, scene):
         Ensemble.load(path, uncertainty="depth_squared")
 
 
-def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene):
+@pytest.mark.parametrize("touch_correction", [False, {"sigma_px": 3.0, "prior_touches": 0.5, "sigma_log_depth": 0.2}])
+def test_gradient_equals_finite_differences_of_u_total(tmp_path, scene, touch_correction):
+    """With the touch correction too: dU_total/dS is that of the corrected members."""
     members = [m.double() for m in _members()]
-    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, precision="fp32")
+    ens = Ensemble(members, {"resolution": [W, H], "depth_encoding": DEPTH_ENCODING}, precision="fp32",
+                   touch_correction=touch_correction)
     rgb, pts = scene
     p = ens.predict(rgb, pts)
     img, s0 = ens.inputs(rgb, pts)

@@ -26,7 +26,8 @@ from .checkpoint import load_checkpoint, read_checkpoint_config, read_ensemble_i
 from ..errors import CheckpointError, ProbeMDEError
 from .prediction import Prediction
 from ..precision import resolve_precision
-from .sparse import sparse_map
+from .sparse import decode_log_depth, sparse_map
+from .touch_correction import check_touch_correction, corrected_log_depth
 from .unet import DepthUNet
 
 #: The shipped ensemble loaded when none is named (also by the name 'default'): the 128x128 `standard` profile
@@ -165,12 +166,15 @@ class Ensemble:
     Heteroscedastic members (a log-variance head, beyond the paper) add their own predicted variance: U is then
     the deep-ensemble total, mean aleatoric + ensemble (epistemic) variance. ``variance_scale`` (from
     ``ensemble.json``, fitted on validation scenes by ``probemde train``, per number of touches; 1 if absent)
-    multiplies U (calibration.scale_for_touches).
+    multiplies U (calibration.scale_for_touches). ``touch_correction`` (from ``ensemble.json`` where it has one)
+    moves each member toward the touches it was given (model.touch_correction).
     """
 
     def __init__(self, members: Sequence[DepthUNet], config: dict, device: str | torch.device = "cpu",
-                 precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None):
-        """``channels_last``: run the members in that memory format (None: on a CPU from CHANNELS_LAST_FROM_PX)."""
+                 precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None,
+                 touch_correction: dict | bool | None = None):
+        """``channels_last``: run the members in that memory format (None: on a CPU from CHANNELS_LAST_FROM_PX).
+        ``touch_correction``: a {"sigma_px", "prior_touches"} record, False for none, None for the config's."""
         if not members:
             raise ValueError("an ensemble needs at least one member")
         if uncertainty not in UNCERTAINTIES:
@@ -194,14 +198,21 @@ class Ensemble:
             raise ValueError(str(exc)) from None
         self._runner = _Runner(self.members).to(self.device)
         self.encoding = dict(self.config["depth_encoding"])
+        record = self.config.get("touch_correction") if touch_correction is None else touch_correction or None
+        try:
+            self.touch_correction = check_touch_correction(record, "Ensemble")
+        except ProbeMDEError as exc:
+            raise ValueError(str(exc)) from None
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-             precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None) -> "Ensemble":
+             precision: str | None = None, uncertainty: str = "depth", variance_scale: float | dict | None = None, channels_last: bool | None = None,
+             touch_correction: dict | bool | None = None) -> "Ensemble":
         """Load an ensemble directory (``None`` = the shipped default, or a name in SHIPPED_ENSEMBLES); CheckpointError
         if absent or broken.
 
-        ``variance_scale``: override the index's fitted scale of U (1.0 = the raw variance)."""
+        ``variance_scale``: override the index's fitted scale of U (1.0 = the raw variance); ``touch_correction``:
+        override the index's (False: none)."""
         d = resolve_ensemble_dir(path)
         idx = read_ensemble_index(d)
         members, configs = [], []
@@ -212,11 +223,13 @@ class Ensemble:
             configs.append(cfg)
         try:
             scale = check_scale(idx.get("variance_scale", 1.0), f"ensemble index '{d / 'ensemble.json'}'")
+            correction = check_touch_correction(idx.get("touch_correction"), f"ensemble index '{d / 'ensemble.json'}'")
         except ProbeMDEError as exc:
             raise CheckpointError(str(exc)) from None
-        return cls(members, {**configs[0], "directory": str(d), "member_configs": configs, "variance_scale": scale},
+        return cls(members, {**configs[0], "directory": str(d), "member_configs": configs, "variance_scale": scale,
+                             "touch_correction": correction},
                    device=device, precision=precision, uncertainty=uncertainty,
-                   variance_scale=variance_scale, channels_last=channels_last)
+                   variance_scale=variance_scale, channels_last=channels_last, touch_correction=touch_correction)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -242,7 +255,15 @@ class Ensemble:
         with _kernels_for(self.precision), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
                                               enabled=self.precision == "bf16"):
             log_depth = self._runner(rgb, s)
-        return torch.exp(log_depth)
+        return torch.exp(self._corrected(log_depth, s))
+
+    def _corrected(self, log_depth: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """Members' log depth (K, B, H, W) with the touch correction, where the ensemble has one."""
+        if self.touch_correction is None:
+            return log_depth
+        s = s[:, 0].to(log_depth.dtype)
+        return corrected_log_depth(log_depth, decode_log_depth(s, self.encoding), s != self.encoding["unobserved"],
+                                   **self.touch_correction)
 
     def variances(self, rgb: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Member depths (K, B, H, W) in metres, epistemic and aleatoric variance (B, H, W), both unscaled.
@@ -253,6 +274,7 @@ class Ensemble:
                                               enabled=self.precision == "bf16"):
             out = self._runner(rgb, s, with_log_variance=self.heteroscedastic)
         log_depth, log_var = out if self.heteroscedastic else (out, None)
+        log_depth = self._corrected(log_depth, s)
         members = torch.exp(log_depth)
         spread_of = members if self.uncertainty == "depth" else log_depth
         epistemic = spread_of.var(dim=0, unbiased=False)

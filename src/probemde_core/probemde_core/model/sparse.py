@@ -39,6 +39,7 @@ checkpoint's config (``depth_encoding``), so a model always gets the code it was
 """
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -239,6 +240,18 @@ def encode_depth(depth_m, encoding: dict | None = None):
         if hasattr(scaled, "clamp"):
             return scaled.clamp(min=1.0).log()
         return np.log(np.maximum(scaled, 1.0))
+    raise ValueError(f"unknown sparse depth encoding '{enc['sparse']}'")
+
+
+def decode_log_depth(s, encoding: dict | None = None):
+    """ln depth_m (torch, elementwise) of encoded S values, per ``encoding`` (encode_depth's inverse; meaningless
+    where S is unobserved)."""
+    enc = encoding or DEPTH_ENCODING
+    scale = math.log(float(enc["scale_m"]))
+    if enc["sparse"] == "linear":
+        return s.clamp(min=1e-6).log() + scale
+    if enc["sparse"] == "log":
+        return s + scale
     raise ValueError(f"unknown sparse depth encoding '{enc['sparse']}'")
 
 
