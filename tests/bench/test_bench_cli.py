@@ -10,6 +10,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from helpers import _cdr_string
@@ -23,7 +24,8 @@ RUNS = ROOT / "runs"
 TOOLS = ["arm", "arm_driver_latency", "bag_flush", "bag_writer_loss", "body_limit", "camera_rate", "killed_session",
          "live_camera", "live_view_load", "mesh_render", "planning_step", "planning_time", "power", "reach_mask_time",
          "render", "startup", "touch_clusters", "touch_monotone", "upsample", "crtk_contacts", "jpeg_depth", "engines",
-         "chunks_to_run", "gpu_check", "portable", "lookahead_gain", "touch_residual"]
+         "chunks_to_run", "gpu_check", "portable", "lookahead_gain", "touch_residual", "touch_rings",
+         "touch_correction_time"]
 #: Modules the tools import, not run by themselves.
 HELPERS = ["validation"]
 #: An option in a docstring's usage line, not a word with a dash in it.
@@ -217,6 +219,14 @@ def test_touch_monotone_remakes_the_committed_tables(block, monkeypatch, capsys,
     assert (tmp_path / "table.md").read_text() == (folder / f"{block}_table.md").read_text()
 
 
+def test_touch_monotone_remakes_the_touch_correction_test_block_table(monkeypatch, capsys, tmp_path):
+    folder = RUNS / "touch_correction" / "test_201550_201589"
+    code, _ = run_tool("touch_monotone", [str(folder / "corrected.json"), "--before", str(folder / "standard.json"),
+                                          "--label", "corrected", "--markdown", str(tmp_path / "table.md")],
+                       monkeypatch, capsys)
+    assert code == 0 and (tmp_path / "table.md").read_text() == (folder / "table.md").read_text()
+
+
 def end_doc(per_strategy: dict[str, list[float]]) -> dict:
     """A benchmark JSON's per-scene AbsRel after a one-iteration budget (what power reads)."""
     return {"config": {}, "per_scene": {s: {"seeds": list(range(len(v))), "metrics": [[{"abs_rel": a}] for a in v]}
@@ -264,3 +274,27 @@ def test_bag_writer_loss_bounds_ours_by_the_interval_and_rosbags_by_its_chunk_si
     # ours flushes at 0.5, 1.0, 1.5 s: a kill just before a flush loses the 0.4 s since the last one
     assert "ours, flushed every 0.5 s: a kill loses median 0.20 s, at most 0.40 s of messages; the first 5 " \
            "messages' kills leave nothing on disk" in out, out
+
+
+def test_touch_rings_shares_add_up_to_the_change_and_the_correction_can_be_left_out(monkeypatch, capsys):
+    from bench.touch_rings import ring_shares
+
+    gt = np.full((8, 8), 0.02)
+    after = gt.copy()
+    after[0, 0] = 0.03                                   # +0.5 relative error at one pixel, 7 px from the touch
+    share, area = ring_shares(gt, after, gt, np.array([[7.0, 0.0]]))
+    assert share.sum() == pytest.approx(0.5 / 64) and share[2] == pytest.approx(0.5 / 64) and area.sum() == 1.0
+    for extra in ([], ["--without-correction"]):
+        code, out = run_tool("touch_rings", ["--seeds", "100000:100001", *extra], monkeypatch, capsys)
+        change = float(re.search(r"the AbsRel change ([+-][\d.]+)", out).group(1))
+        shares = [float(x) for x in re.findall(r"^\| [\d.]+–[\w.]+ \| ([+-][\d.]+) \|", out, re.M)]
+        assert code == 0 and len(shares) == 6 and sum(shares) == pytest.approx(change, abs=6e-4)
+        assert ("--without-correction" in out) == bool(extra)
+
+
+def test_touch_correction_time_times_both_and_refuses_an_ensemble_without_one(monkeypatch, capsys):
+    code, out = run_tool("touch_correction_time", ["--repeats", "1"], monkeypatch, capsys)
+    rows = re.findall(r"^\| (\d+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$", out, re.M)
+    assert code == 0 and [r[0] for r in rows] == ["0", "25", "100"] and all(float(r[1]) > 0 for r in rows)
+    code, _ = run_tool("touch_correction_time", ["--weights", "cpu", "--repeats", "1"], monkeypatch, capsys)
+    assert "no touch_correction record" in str(code)

@@ -85,6 +85,7 @@ def test_json_structure_and_probe_counts(result):
     assert doc["config"]["seeds"] == [SEEDS[0], SEEDS[-1] + 1] and doc["config"]["split"] == "test"
     assert doc["config"]["units"] == "metres"
     assert doc["config"]["precision"] == ens.precision in ("fp32", "bf16")   # what 'auto' resolved to here
+    assert doc["config"]["touch_correction"] == ens.touch_correction          # the index's, or None
     assert len(doc["results"]["no_sparse"]) == 1 and doc["results"]["no_sparse"][0]["probes"] == 0
     for name in planner_names():
         entries = doc["results"][name]

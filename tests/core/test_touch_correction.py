@@ -8,6 +8,7 @@ import torch
 
 from probemde_core.errors import CheckpointError, ProbeMDEError
 from probemde_core.model.ensemble import Ensemble
+from probemde_core.model.map_sanity import map_sanity
 from probemde_core.model.touch_correction import check_touch_correction, corrected_log_depth
 
 H, W = 20, 30
@@ -113,6 +114,10 @@ def test_the_corrected_ensemble_meets_its_touches_and_its_gradient_is_that_of_th
     miss_c = np.abs(np.log(c.depth[v, u] / touches[:, 2]))
     assert np.median(miss_c) < 0.7 * np.median(miss_p)
     assert np.isfinite(c.gradient).all() and not np.array_equal(c.gradient, p.gradient)
+    # what the networks said before the correction: the uncorrected ensemble's map, which the sanity figure reads
+    assert p.network_depth is None and np.allclose(c.network_depth, p.depth, rtol=1e-5)
+    assert map_sanity(c, none_c.u_total).touch_residual_median == pytest.approx(
+        map_sanity(p, none_p.u_total).touch_residual_median, rel=1e-4)
 
 
 @pytest.fixture(scope="module")

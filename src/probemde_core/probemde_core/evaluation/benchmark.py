@@ -229,6 +229,7 @@ def benchmark_config(ensemble: Any, seeds: Sequence[int], iterations: int, per_i
             "ensemble_members": getattr(ensemble, "size", None),
             "precision": getattr(ensemble, "precision", None),           # what 'auto' resolved to on this machine
             "uncertainty": getattr(ensemble, "uncertainty", "depth"), "units": "metres",
+            "touch_correction": getattr(ensemble, "touch_correction", None),   # the index's (model.touch_correction)
             **({"retries": int(retries)} if retries else {}),
             **({"min_gain_m2_per_s": float(min_gain_m2_per_s)} if min_gain_m2_per_s else {}), **(extra_config or {})}
 

@@ -270,19 +270,23 @@ class Ensemble:
 
         Epistemic: the population variance of the members (the paper's U); aleatoric: the mean of the members'
         predicted variance (zero without log-variance heads). Units: m^2, or unitless for ``log_depth``."""
+        return self._variances(rgb, s)[1:]
+
+    def _variances(self, rgb: torch.Tensor, s: torch.Tensor):
+        """:meth:`variances` after the networks' own log depths (K, B, H, W), before the touch correction."""
         with _kernels_for(self.precision), torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
                                               enabled=self.precision == "bf16"):
             out = self._runner(rgb, s, with_log_variance=self.heteroscedastic)
-        log_depth, log_var = out if self.heteroscedastic else (out, None)
-        log_depth = self._corrected(log_depth, s)
+        network_log_depth, log_var = out if self.heteroscedastic else (out, None)
+        log_depth = self._corrected(network_log_depth, s)
         members = torch.exp(log_depth)
         spread_of = members if self.uncertainty == "depth" else log_depth
         epistemic = spread_of.var(dim=0, unbiased=False)
         if log_var is None:
-            return members, epistemic, torch.zeros_like(epistemic)
+            return network_log_depth, members, epistemic, torch.zeros_like(epistemic)
         # a member's variance of ln depth as a depth variance (delta method: var d = d^2 var ln d)
         member_var = torch.exp(log_var) * (members * members if self.uncertainty == "depth" else 1.0)
-        return members, epistemic, member_var.mean(dim=0)
+        return network_log_depth, members, epistemic, member_var.mean(dim=0)
 
     def predict(self, rgb: np.ndarray, sparse_points: np.ndarray | Sequence = (), gradient: bool = True) -> Prediction:
         """Mean depth, variance U, U_total and dU_total/dS for one image and its touched points (u, v, depth_m)."""
@@ -300,7 +304,7 @@ class Ensemble:
         s_t = torch.from_numpy(np.stack([p[1] for p in pairs]))[:, None].to(self.device, dtype)
         with _kernels_for(self.precision), torch.enable_grad() if gradient else torch.no_grad():
             s_t.requires_grad_(gradient)
-            members, epistemic, aleatoric = self.variances(rgb_t, s_t)    # (K, B, H, W), (B, H, W) x 2
+            network_log_depth, members, epistemic, aleatoric = self._variances(rgb_t, s_t)  # (K,B,H,W)x2, (B,H,W)x2
             touched = [int((p[1] != self.encoding["unobserved"]).sum()) for p in pairs]   # what the networks see
             scale = torch.from_numpy(scale_for_touches(self.variance_scale, touched))
             scale = scale.to(self.device, epistemic.dtype)[:, None, None]
@@ -309,6 +313,7 @@ class Ensemble:
             u_total = variance.mean(dim=(1, 2))                     # (B,)
             grad = torch.autograd.grad(u_total.sum(), s_t)[0][:, 0] if gradient else torch.zeros_like(variance)
         mean = members.mean(dim=0)
+        network = None if self.touch_correction is None else torch.exp(network_log_depth.detach()).mean(dim=0)
         out = []
         for b in range(len(pairs)):
             out.append(Prediction(depth=mean[b].detach().cpu().numpy().astype(np.float32),
@@ -318,6 +323,8 @@ class Ensemble:
                                   members=members[:, b].detach().cpu().numpy().astype(np.float32),
                                   epistemic_variance=epistemic[b].detach().cpu().numpy().astype(np.float32),
                                   aleatoric_variance=aleatoric[b].detach().cpu().numpy().astype(np.float32),
+                                  network_depth=None if network is None else
+                                  network[b].cpu().numpy().astype(np.float32),
                                   rgb=np.asarray(rgbs[b]),   # what it was given, for planners that predict again
                                   sparse_points=np.asarray(sparse_points[b], dtype=np.float64).reshape(-1, 3)))
         return out

@@ -103,7 +103,8 @@ def map_sanity(prediction: Prediction, reference_u_total: float, points_uvd: np.
     if image_size is None:
         src = prediction.rgb if prediction.rgb is not None else prediction.depth
         image_size = (int(np.shape(src)[1]), int(np.shape(src)[0]))
-    res = touch_residuals(prediction.depth, pts, image_size)
+    depth = prediction.depth if prediction.network_depth is None else prediction.network_depth
+    res = touch_residuals(depth, pts, image_size)
     res = np.minimum(res, MAX_TOUCH_RESIDUAL)
     median = float(np.median(res)) if len(res) else 0.0
     largest = float(res.max()) if len(res) else 0.0

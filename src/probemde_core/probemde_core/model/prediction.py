@@ -20,6 +20,8 @@ class Prediction:
     sparse_points -- the (N, 3) (u, v, depth_m) points it was given, on the grid of ``rgb`` (optional, as rgb)
     epistemic_variance -- (H, W) the members' spread part of U, metres^2 (optional; U itself for the paper's ensemble)
     aleatoric_variance -- (H, W) the members' predicted-variance part of U, metres^2 (optional; zero without heads)
+    network_depth -- (H, W) the members' mean depth before the touch correction, metres (optional: only an ensemble
+                 with one gives it; the map's sanity figure asks how far the networks themselves miss the touches)
     """
 
     depth: np.ndarray
@@ -31,6 +33,7 @@ class Prediction:
     sparse_points: np.ndarray | None = None
     epistemic_variance: np.ndarray | None = None
     aleatoric_variance: np.ndarray | None = None
+    network_depth: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
