@@ -19,28 +19,27 @@ import torch
 
 from ..errors import ProbeMDEError
 
-#: the record's fields and their ranges
+#: the record's numeric fields and their ranges (sigma_px and prior_touches required)
 FIELDS = {"sigma_px": (0.25, 64.0), "prior_touches": (1e-3, 100.0), "sigma_log_depth": (0.0, 10.0)}
+#: the record's flag (optional)
+FLAG = "clusters_count_once"
 
 
 def check_touch_correction(record: dict | None, where: str) -> dict | None:
-    """A validated copy of an ensemble index's ``touch_correction`` record (FIELDS and clusters_count_once; the
-    last two optional, 0 and false where absent), or None where it is absent; ProbeMDEError naming ``where`` for a
-    bad one."""
+    """A validated copy of an ensemble index's ``touch_correction`` record (FIELDS and FLAG; sigma_log_depth 0 and
+    the flag false where absent), or None where it is absent; ProbeMDEError naming ``where`` for a bad one."""
     if record is None:
         return None
-    if not isinstance(record, dict) or not {"sigma_px", "prior_touches"} <= set(record) <= {*FIELDS,
-                                                                                         "clusters_count_once"}:
+    if not isinstance(record, dict) or not {"sigma_px", "prior_touches"} <= set(record) <= {*FIELDS, FLAG}:
         raise ProbeMDEError(f"{where}: touch_correction must have sigma_px and prior_touches (and optionally "
-                            f"sigma_log_depth and clusters_count_once), got {record!r}")
-    out = {"sigma_log_depth": 0.0, "clusters_count_once": bool(record.get("clusters_count_once", False))}
-    if not isinstance(record.get("clusters_count_once", False), bool):
-        raise ProbeMDEError(f"{where}: touch_correction.clusters_count_once must be true or false, got "
-                            f"{record['clusters_count_once']!r}")
-    for key, value in record.items():
-        if key == "clusters_count_once":
-            continue
+                            f"sigma_log_depth and {FLAG}), got {record!r}")
+    flag = record.get(FLAG, False)
+    if not isinstance(flag, bool):
+        raise ProbeMDEError(f"{where}: touch_correction.{FLAG} must be true or false, got {flag!r}")
+    out = {"sigma_log_depth": 0.0, FLAG: flag}
+    for key in (k for k in FIELDS if k in record):
         lo, hi = FIELDS[key]
+        value = record[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                 or not lo <= value <= hi:
             raise ProbeMDEError(f"{where}: touch_correction.{key} must be a number in [{lo:g}, {hi:g}], got {value!r}")
