@@ -9,8 +9,9 @@ Part 2, what sets of touches look like: the greedy planners' 25 exact touches (a
 and the training sampler's sets (the profile's density) measured alike: distinct pixels, radius of gyration, the
 share within 5 px of their median pixel, and each set's largest number of touches within 5 px of one touch.
 
-    python -m bench.touch_clusters [--seeds 100000:100020] [--weights standard] [--points 1,5,10,25,50]
-        [--radius-px 2,5,10] [--json runs/touch_clusters/standard.json] [--figure docs/figures/touch_clusters.png]
+    python -m bench.touch_clusters [--seeds 100000:100020] [--weights standard] [--without-correction]
+        [--points 1,5,10,25,50] [--radius-px 2,5,10] [--json runs/touch_clusters/standard.json]
+        [--figure docs/figures/touch_clusters.png]
 """
 from __future__ import annotations
 
@@ -243,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="100000:100020", help="validation scene seeds lo:hi (default 100000:100020)")
     ap.add_argument("--weights", default="standard", help="ensemble (a shipped name or a directory)")
+    ap.add_argument("--without-correction", action="store_true",
+                    help="the ensemble without its index's touch correction (model.touch_correction)")
     ap.add_argument("--profile", default="standard", help="profile whose training sampler part 2 measures")
     ap.add_argument("--points", default="1,5,10,25,50", help="touches per disc, comma-separated")
     ap.add_argument("--radius-px", default="2,5,10", help="disc radii [px], comma-separated")
@@ -267,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = (int(x) for x in a.seeds.split(":"))
         seeds = list(range(lo, hi))
         bm.check_seeds(seeds, "val")
-        ensemble = Ensemble.load(a.weights)
+        ensemble = Ensemble.load(a.weights, touch_correction=False if a.without_correction else None)
         points = [int(x) for x in a.points.split(",")]
         radii = [float(x) for x in a.radius_px.split(",")]
     except (ValueError, ProbeMDEError) as exc:
@@ -284,10 +287,11 @@ def main(argv: list[str] | None = None) -> int:
         figure(table, a.figure)
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json).write_text(json.dumps(json_clean({"weights": a.weights, "seeds": a.seeds, "rows": rows,
+        Path(a.json).write_text(json.dumps(json_clean({"weights": a.weights, "touch_correction":
+                                                       ensemble.touch_correction, "seeds": a.seeds, "rows": rows,
                                                        "table": table, "shapes": shapes}), indent=1))
     print(f"\nreproduce: python -m bench.touch_clusters --seeds {a.seeds} --weights {a.weights} --points {a.points} "
-          f"--radius-px {a.radius_px}")
+          f"--radius-px {a.radius_px}{' --without-correction' if a.without_correction else ''}")
     return 0
 
 

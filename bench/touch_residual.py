@@ -4,7 +4,8 @@ Per scene: 25 and 50 exact touches in a 5-px disc at the pixel of highest zero-t
 goes first; bench.touch_clusters' draw) and 25 random valid pixels; the RMSE change against no touches, as predicted
 and with the touches' log residual (ln touched - ln predicted) spread by a Gaussian normalised convolution of each
 ``--sigma-px`` over the ensemble's mean depth (a prior weight of half a touch: a lone touch moves its neighbourhood
-half way). Mean change and paired t-test per case. A lead for issue 37, not a part of the model.
+half way). Mean change and paired t-test per case. The lead that became model.touch_correction (which
+corrects each member, inside the differentiable path); the ensemble is loaded without its index's correction.
 
     python -m bench.touch_residual [--seeds 100000:100020] [--weights standard] [--sigma-px 2,4,8]
 """
@@ -52,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--sigma-px: expected comma-separated numbers, got '{args.sigma_px}'")
     if not all(s > 0 for s in sigmas):
         ap.error("--sigma-px: each spread must be positive")
-    ensemble, world = Ensemble.load(args.weights), GroundTruthSensor()
+    ensemble = Ensemble.load(args.weights, touch_correction=False)   # the networks' output, as it was studied
+    world = GroundTruthSensor()
     w, h = ensemble.resolution
     cases = ("25 in a 5-px disc", "50 in a 5-px disc", "25 random over the image")
     change = {c: {s: [] for s in [None, *sigmas]} for c in cases}
