@@ -236,6 +236,11 @@ def test_markdown_and_figures(result, tmp_path):
     nll = final["entries"][-1]["mean"]["nll_gaussian"]
     assert "| ProbeMDE (Ours) | 12 | " in md and f"{nll:.2f}" in md
     assert f"| {100 * final['u_total_fell_share']:.0f} | {final['u_total_ratio_mean']:.3f}" in md
+    assert "touch correction" not in md                   # the tiny ensemble has none; one that has it is named
+    corrected = {**doc, "config": {**doc["config"], "touch_correction": {
+        "sigma_px": 8.0, "prior_touches": 0.5, "clusters_count_once": True, "sigma_log_depth": 0.0}}}
+    assert "the ensemble's touch correction σ 8 px, prior 0.5 touch, clusters counted once." in \
+        markdown_report(corrected).splitlines()[0]
     # each figure by its content: about its size (figsize x 130 dpi, trimmed) and every panel drawn on; the scene
     # figure's six panels are images, filled with colour
     images = {"min_ink": 0.4, "min_colour": 0.3}

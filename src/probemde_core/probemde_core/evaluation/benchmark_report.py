@@ -211,6 +211,16 @@ def uncertainty_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _correction_text(config: dict[str, Any]) -> str:
+    """The ensemble's touch correction as the report's first line names it ('' without one)."""
+    tc = config.get("touch_correction")
+    if not tc:
+        return ""
+    return (f", the ensemble's touch correction σ {tc['sigma_px']:g} px, prior {tc['prior_touches']:g} touch"
+            + (", clusters counted once" if tc.get("clusters_count_once") else "")
+            + (f", edge-aware at {tc['sigma_log_depth']:g} in ln depth" if tc.get("sigma_log_depth") else ""))
+
+
 def markdown_report(doc: dict[str, Any]) -> str:
     """The whole report: Table I, AbsRel / RMSE per probe count, the paired comparison, uncertainty quality, timings."""
     c = doc["config"]
@@ -220,7 +230,8 @@ def markdown_report(doc: dict[str, Any]) -> str:
     parts = [
         f"Simulated benchmark over {c.get('scenes')} {c.get('split') or 'unchecked'} scenes (seeds {seed_text}) at "
         f"{c['resolution'][0]}x{c['resolution'][1]}: {c.get('iterations')} iterations x {c.get('per_iteration')} "
-        f"probes ({total} in the end), touched depth = {c.get('touch')}. Mean ± 95 % confidence half-width "
+        f"probes ({total} in the end), touched depth = {c.get('touch')}{_correction_text(c)}. Mean ± 95 % "
+        "confidence half-width "
         "(Student t) across scenes. **SqRel and RMSE in millimetres**; the other errors are unitless. "
         "Lower is better except for δ. Best mean per column in bold.",
         "", final_table(doc), "",
