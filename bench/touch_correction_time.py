@@ -19,6 +19,7 @@ TOUCHES = (0, 25, 100)
 def main(argv: list[str] | None = None) -> int:
     from probemde_core.errors import ProbeMDEError
     from probemde_core.model.ensemble import Ensemble
+    from probemde_core.model.sparse import valid_pixels
     from probemde_core.sensing.ground_truth import GroundTruthSensor
 
     ap = validation_parser(__doc__, default="100000:100001")
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     without = Ensemble.load(args.weights, touch_correction=False)
     frame = GroundTruthSensor().render(seeds.start, *with_it.resolution)
     rgb, gt = np.asarray(frame.rgb), np.asarray(frame.depth, np.float64)
-    valid = np.flatnonzero(np.isfinite(gt) & (gt > 0))
+    valid = valid_pixels(gt)
     w = gt.shape[1]
     rng = np.random.default_rng(0)
     print(f"one prediction with its gradient, {w}x{gt.shape[0]}, {args.weights} (precision {with_it.precision}), "

@@ -9,6 +9,7 @@ import torch
 from probemde_core.errors import CheckpointError, ProbeMDEError
 from probemde_core.model.ensemble import Ensemble
 from probemde_core.model.map_sanity import map_sanity
+from probemde_core.model.sparse import valid_pixels
 from probemde_core.model.touch_correction import check_touch_correction, corrected_log_depth
 
 H, W = 20, 30
@@ -127,5 +128,5 @@ def scene_128():
     frame = GroundTruthSensor().render(100003, 128, 128)
     gt = np.asarray(frame.depth, np.float64)
     rng = np.random.default_rng(0)
-    flat = rng.choice(np.flatnonzero(np.isfinite(gt) & (gt > 0)), 25, replace=False)
+    flat = rng.choice(valid_pixels(gt), 25, replace=False)
     return np.asarray(frame.rgb), gt, np.column_stack([flat % 128, flat // 128, gt.reshape(-1)[flat]])
